@@ -43,7 +43,7 @@ class GLBackendError(RuntimeError):
     """No usable offscreen OpenGL backend for MuJoCo rendering."""
 
 
-_INSTALL_HINT = (
+INSTALL_HINT = (
     "Offscreen rendering needs EGL or OSMesa. On Debian/Ubuntu install one of:\n"
     "  apt-get install libegl1 libgl1 libglvnd0 libgles2 libegl-mesa0   (EGL, Mesa llvmpipe or a GPU driver)\n"
     "  apt-get install libosmesa6                                     (OSMesa, slower)\n"
@@ -66,5 +66,5 @@ def check_gl() -> str:
         renderer = mujoco.Renderer(model, 8, 8)
         renderer.close()
     except Exception as err:  # mujoco raises assorted errors (RuntimeError, AttributeError, ImportError)
-        raise GLBackendError(f"MUJOCO_GL={name!r} cannot create an offscreen context ({err}).\n{_INSTALL_HINT}") from err
+        raise GLBackendError(f"MUJOCO_GL={name!r} cannot create an offscreen context ({err}).\n{INSTALL_HINT}") from err
     return name

@@ -36,6 +36,7 @@ class TaskSpec:
         goal: goal values of those joints.
         threshold: success when ``||qpos[qpos_indices] - goal||_2 < threshold``.
         horizon: episode length in env steps (0.08 s each).
+        robot_offset: nominal x/y shift (m) of the robot's mount for this task, before reset randomisation.
     """
 
     slug: str
@@ -48,6 +49,7 @@ class TaskSpec:
     goal: tuple[float, ...]
     threshold: float = 0.3
     horizon: int = 150
+    robot_offset: tuple[float, float] = (0.0, 0.0)
     notes: str = field(default="", compare=False)
 
     def distance(self, qpos: np.ndarray) -> float:
@@ -77,7 +79,7 @@ TASKS: dict[str, TaskSpec] = {
             site="microhandle_site",
             qpos_indices=(22,),
             goal=(-0.75,),
-            horizon=130,
+            horizon=160,
         ),
         TaskSpec(
             slug="open_left_door",
@@ -86,12 +88,16 @@ TASKS: dict[str, TaskSpec] = {
             object_name="left door",
             object_bodies=("hingeleftdoor",),
             site="hinge_site1",
-            # The env's "hinge cabinet" task opens the RIGHT door (qpos 21 -> 1.45, left door shut). This is
-            # its mirror image: left door (qpos 20, range [-1.57, 0]) -> -1.45 with the right door shut.
+            # The env's "hinge cabinet" task opens the RIGHT door (qpos 21 -> 1.45, left door shut). Ours scores
+            # the left door (qpos 20, range [-1.57, 0]) at R3M's goal -1.25 rad with the right door shut.
             qpos_indices=(20, 21),
-            goal=(-1.45, 0.0),
+            goal=(-1.25, 0.0),
             horizon=180,
-            notes="mirror of the env's hinge-cabinet goal; the env itself has no left-door task",
+            # The left door's handle (x = -0.68, z = 2.6) is ~7 cm beyond the Franka's reach from the stock mount
+            # (joint 4 at its limit), and the opened door swings further left. As R3M moved the kitchen relative
+            # to the robot, this task places the robot 0.4 m to the left (the camera stays with the kitchen).
+            robot_offset=(-0.4, 0.0),
+            notes="R3M's left-door goal (-1.25 rad); robot mounted 0.4 m further left; the env has no such task",
         ),
         TaskSpec(
             slug="slide_cabinet",

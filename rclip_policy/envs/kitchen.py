@@ -1,0 +1,163 @@
+"""The pixel kitchen environment: one FrankaKitchen task with RGB frames, object masks and proprioception.
+
+``KitchenPixelEnv`` drives gymnasium-robotics' Franka robot inside the kitchen model (``KitchenEnv.robot_env``)
+and adds what the benchmark needs and the stock env lacks: offscreen pixels from a chosen camera, the binary
+mask of the task's object from segmentation rendering, our own task registry (incl. "open left door", which the
+env does not have), and seeded reset randomisation (the stock reset is the same for every seed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from rclip_policy import gl  # noqa: F401  - sets MUJOCO_GL before mujoco is imported
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from rclip_policy.envs.render import FreeCamera, SceneRenderer, object_geom_ids
+from rclip_policy.envs.tasks import TaskSpec, get_task
+
+__all__ = ["ResetRandomization", "KitchenPixelEnv", "make_kitchen_env", "ROBOT_MOUNT_BODY"]
+
+ROBOT_MOUNT_BODY = 1  # the unnamed body (pos 0, 0, 1.8) that carries panda0_link0
+
+
+@dataclass(frozen=True)
+class ResetRandomization:
+    """Seeded reset perturbations (R3M randomised both the robot joints and the kitchen's placement).
+
+    Attributes:
+        joint_noise: half-width (rad) of the uniform noise added to each of the 7 arm joints at reset.
+        mount_xy: half-width (m) of the uniform x/y shift of the robot's mount, i.e. of the kitchen's placement
+            relative to the robot (the camera stays attached to the kitchen).
+    """
+
+    joint_noise: float = 0.1
+    mount_xy: float = 0.04
+
+    @classmethod
+    def off(cls) -> "ResetRandomization":
+        return cls(0.0, 0.0)
+
+
+def _kitchen_robot(env_key: str | None) -> Any:
+    """The gymnasium-robotics kitchen env (gives us the kitchen model and the Franka servo logic)."""
+    from gymnasium_robotics.envs.franka_kitchen.kitchen_env import KitchenEnv  # noqa: PLC0415
+
+    tasks = [env_key] if env_key is not None else ["microwave"]  # left door: the env's key is irrelevant to us
+    return KitchenEnv(tasks_to_complete=tasks, terminate_on_tasks_completed=False)
+
+
+class KitchenPixelEnv(gym.Env):
+    """One kitchen task with observations ``Dict(pixels, mask, proprio)``.
+
+    - ``pixels``: (H, W, 3) uint8 frame from ``camera``; ``mask``: (H, W) uint8 {0,1} of the task's object;
+      ``proprio``: (9,) float32 robot joint positions (7 arm + 2 fingers, with the env's observation noise).
+    - reward 1.0 on the step the task succeeds; the episode terminates there; truncation at ``horizon``.
+    - ``info``: ``success`` (bool), ``distance`` (to the goal), ``task``, ``instruction``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
+
+    def __init__(
+        self,
+        task: str | TaskSpec,
+        image_size: int = 128,
+        camera: str | FreeCamera = "default",
+        randomization: ResetRandomization = ResetRandomization(),
+        horizon: int | None = None,
+        render_mode: str | None = "rgb_array",
+        render_observations: bool = True,
+    ) -> None:
+        self.task = task if isinstance(task, TaskSpec) else get_task(task)
+        self.instruction = self.task.instruction
+        self.image_size = int(image_size)
+        self.randomization = randomization
+        self.horizon = int(horizon or self.task.horizon)
+        self.render_mode = render_mode
+        # False: pixels and mask stay zero (state-only rollouts: expert scoring, raw step-rate benchmarks).
+        self.render_observations = bool(render_observations)
+        self._kitchen = _kitchen_robot(self.task.env_key)
+        self._robot = self._kitchen.robot_env
+        self.model: mujoco.MjModel = self._robot.model
+        self.data: mujoco.MjData = self._robot.data
+        self._mount_pos0 = self.model.body_pos[ROBOT_MOUNT_BODY].copy()
+        self._init_qpos = np.array(self._robot.init_qpos, dtype=np.float64)
+        self._geoms = object_geom_ids(self.model, self.task.object_bodies)
+        self.renderer = SceneRenderer(self.model, self.image_size, self.image_size, camera)
+        s = self.image_size
+        self.observation_space = spaces.Dict(
+            {
+                "pixels": spaces.Box(0, 255, (s, s, 3), np.uint8),
+                "mask": spaces.Box(0, 1, (s, s), np.uint8),
+                "proprio": spaces.Box(-np.inf, np.inf, (9,), np.float32),
+            }
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (9,), np.float32)
+        self._t = 0
+        self._proprio = np.zeros(9, np.float32)
+
+    # -- gymnasium API -------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        # The robot env owns the observation-noise RNG; derive its seed from ours so one seed fixes everything.
+        self._robot.reset(seed=int(self.np_random.integers(2**31 - 1)))
+        self._randomize()
+        self._t = 0
+        self._proprio = self._robot._get_obs()[:9].astype(np.float32)  # also resets the servo's reference
+        return self._observe(), self._info()
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        robot_obs, *_ = self._robot.step(action)
+        self._proprio = robot_obs[:9].astype(np.float32)
+        self._t += 1
+        success = self.task.is_success(self.data.qpos)
+        truncated = self._t >= self.horizon and not success
+        return self._observe(), float(success), success, truncated, self._info(success)
+
+    def render(self) -> np.ndarray:
+        return self.renderer.rgb(self.data)
+
+    def close(self) -> None:
+        self.renderer.close()
+        self._robot.close()
+
+    # -- helpers -------------------------------------------------------------------------------------------
+    def _randomize(self) -> None:
+        rng, r = self.np_random, self.randomization
+        qpos = self._init_qpos.copy()
+        qpos[:7] += rng.uniform(-r.joint_noise, r.joint_noise, 7)
+        lo, hi = self.model.jnt_range[:7, 0], self.model.jnt_range[:7, 1]
+        qpos[:7] = np.clip(qpos[:7], lo, hi)
+        self.model.body_pos[ROBOT_MOUNT_BODY] = self._mount_pos0
+        self.model.body_pos[ROBOT_MOUNT_BODY, :2] += np.asarray(self.task.robot_offset)
+        self.model.body_pos[ROBOT_MOUNT_BODY, :2] += rng.uniform(-r.mount_xy, r.mount_xy, 2)
+        self._robot.set_state(qpos, np.zeros(self.model.nv))
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        if not self.render_observations:
+            s = self.image_size
+            return {"pixels": np.zeros((s, s, 3), np.uint8), "mask": np.zeros((s, s), np.uint8), "proprio": self._proprio.copy()}
+        return {
+            "pixels": self.renderer.rgb(self.data),
+            "mask": self.renderer.mask(self.data, self._geoms),
+            "proprio": self._proprio.copy(),
+        }
+
+    def _info(self, success: bool = False) -> dict[str, Any]:
+        return {
+            "success": bool(success),
+            "distance": self.task.distance(self.data.qpos),
+            "task": self.task.slug,
+            "instruction": self.instruction,
+        }
+
+
+def make_kitchen_env(task: str, image_size: int = 128, camera: str | FreeCamera = "default", **kwargs: Any) -> KitchenPixelEnv:
+    """Build the pixel env of one benchmark task (see ``KitchenPixelEnv`` for the keyword arguments)."""
+    return KitchenPixelEnv(task, image_size=image_size, camera=camera, **kwargs)

@@ -1,0 +1,151 @@
+"""Offscreen RGB and object-mask rendering of the kitchen with ``mujoco.Renderer``.
+
+We render with our own ``mujoco.Renderer`` rather than the gym renderer path (the field notes saw black
+frames after changing flags through the gym viewer). Shadows and reflections are switched off: with them a
+224x224 frame costs ~0.4 s on Mesa llvmpipe, without them ~0.05 s.
+"""
+
+from __future__ import annotations
+
+import atexit
+import weakref
+from dataclasses import dataclass
+
+from rclip_policy import gl  # noqa: F401  - sets MUJOCO_GL before mujoco is imported
+
+import mujoco
+import numpy as np
+
+from rclip_policy.envs.tasks import UnknownNameError
+
+__all__ = ["FreeCamera", "CAMERAS", "camera_names", "SceneRenderer", "object_geom_ids"]
+
+
+@dataclass(frozen=True)
+class FreeCamera:
+    """A free (look-at) camera: the point looked at, distance (m), azimuth and elevation (degrees)."""
+
+    lookat: tuple[float, float, float]
+    distance: float
+    azimuth: float
+    elevation: float
+
+    def jittered(self, rng: np.random.Generator, scale: float) -> "FreeCamera":
+        """A nearby camera: lookat +- 5 cm, distance +- 10 cm, angles +- 5 deg, all times ``scale``."""
+        la = np.asarray(self.lookat) + rng.uniform(-0.05, 0.05, 3) * scale
+        return FreeCamera(
+            tuple(float(v) for v in la),
+            self.distance + float(rng.uniform(-0.1, 0.1)) * scale,
+            self.azimuth + float(rng.uniform(-5, 5)) * scale,
+            self.elevation + float(rng.uniform(-5, 5)) * scale,
+        )
+
+
+# "default" frames all five task objects (microwave, both cabinets, knobs, light switch) from behind the robot.
+# "overview" is the env's own default free camera. Named model cameras are selected by their name.
+CAMERAS: dict[str, FreeCamera | str] = {
+    "default": FreeCamera((-0.2, 0.7, 2.2), 2.5, 90.0, -35.0),
+    "overview": FreeCamera((-0.2, 0.5, 2.0), 2.2, 70.0, -35.0),
+    "left_cap": "left_cap",
+    "right_cap": "right_cap",
+}
+
+
+def camera_names() -> list[str]:
+    return list(CAMERAS)
+
+
+def object_geom_ids(model: mujoco.MjModel, root_bodies: tuple[str, ...]) -> np.ndarray:
+    """Ids of all geoms whose body lies in the subtree of one of ``root_bodies``."""
+    roots = set()
+    for name in root_bodies:
+        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+        if bid < 0:
+            raise ValueError(f"body {name!r} is not in the model")
+        roots.add(bid)
+    ids = []
+    for g in range(model.ngeom):
+        b = int(model.geom_bodyid[g])
+        while b != 0 and b not in roots:
+            b = int(model.body_parentid[b])
+        if b in roots:
+            ids.append(g)
+    return np.asarray(ids, dtype=np.int32)
+
+
+_LIVE: "weakref.WeakSet[SceneRenderer]" = weakref.WeakSet()
+
+
+_EXIT_HOOK = False
+
+
+def _close_all() -> None:
+    # An EGL context freed by the garbage collector after mujoco's own atexit hook has terminated the EGL
+    # display raises EGLError noise; free ours first. Registered after the first context exists, so that it
+    # runs before mujoco's hook (atexit is last-in, first-out).
+    for r in list(_LIVE):
+        r.close()
+
+
+class SceneRenderer:
+    """Renders RGB frames and binary object masks of one MjModel/MjData pair from one camera."""
+
+    def __init__(self, model: mujoco.MjModel, height: int, width: int, camera: str | FreeCamera = "default"):
+        self.model = model
+        self._renderer = None
+        try:
+            self._renderer = mujoco.Renderer(model, height, width)
+        except (mujoco.FatalError, RuntimeError, AttributeError) as err:
+            raise gl.GLBackendError(
+                f"cannot create a MuJoCo offscreen renderer with MUJOCO_GL={gl.backend()!r} ({err}). "
+                "If mujoco was imported before rclip_policy, set MUJOCO_GL=egl in the environment.\n"
+                + gl.INSTALL_HINT
+            ) from err
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self.set_camera(camera)
+        _LIVE.add(self)
+        global _EXIT_HOOK
+        if not _EXIT_HOOK:
+            atexit.register(_close_all)
+            _EXIT_HOOK = True
+
+    def set_camera(self, camera: str | FreeCamera) -> None:
+        if isinstance(camera, str):
+            if camera not in CAMERAS:
+                raise UnknownNameError(f"unknown camera {camera!r}; valid cameras: {', '.join(CAMERAS)}")
+            camera = CAMERAS[camera]
+        if isinstance(camera, str):  # a camera defined in the model
+            self._camera: mujoco.MjvCamera | str = camera
+            return
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = camera.lookat
+        cam.distance, cam.azimuth, cam.elevation = camera.distance, camera.azimuth, camera.elevation
+        self._camera = cam
+
+    def rgb(self, data: mujoco.MjData) -> np.ndarray:
+        """(H, W, 3) uint8 frame."""
+        self._renderer.update_scene(data, self._camera)
+        return self._renderer.render().copy()
+
+    def segmentation(self, data: mujoco.MjData) -> np.ndarray:
+        """(H, W) int32 geom id per pixel, -1 where no geom (background or non-geom objects)."""
+        self._renderer.enable_segmentation_rendering()
+        try:
+            self._renderer.update_scene(data, self._camera)
+            seg = self._renderer.render()
+        finally:
+            self._renderer.disable_segmentation_rendering()
+        ids = seg[..., 0].astype(np.int32)
+        ids[seg[..., 1] != int(mujoco.mjtObj.mjOBJ_GEOM)] = -1
+        return ids
+
+    def mask(self, data: mujoco.MjData, geom_ids: np.ndarray) -> np.ndarray:
+        """(H, W) uint8 {0, 1} mask of the given geoms."""
+        return np.isin(self.segmentation(data), geom_ids).astype(np.uint8)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
