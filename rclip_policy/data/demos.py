@@ -1,0 +1,234 @@
+"""Demonstration collection with the scripted experts, stored as local Minari datasets.
+
+Collection is resumable: every finished episode is first written atomically to a staging file
+(``<out>/.staging/<name>/seed_XXXXXXX.npz``; failed seeds leave a ``.failed`` marker), so an interrupted run
+loses at most the episode in progress and a rerun continues where it stopped. When enough successful episodes
+exist, they are packed into a Minari dataset (``minari.create_dataset_from_buffers``, hdf5, no JPEG encoding
+so masks stay exact) with a ``rclip.json`` sidecar holding the instruction, seeds and collection settings.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from rclip_policy.data.episodes import Episode
+from rclip_policy.envs.kitchen import KitchenPixelEnv
+from rclip_policy.envs.tasks import get_task
+from rclip_policy.experts.scripted import make_expert
+
+__all__ = ["DemoConfig", "DatasetError", "collect_demos", "load_demos", "rollout_expert", "dataset_dir", "EVAL_SEED_OFFSET"]
+
+# Evaluation episodes use seeds from here on, so they never share a reset with a demonstration.
+EVAL_SEED_OFFSET = 1_000_000
+META_FILE = "rclip.json"
+
+
+class DatasetError(RuntimeError):
+    """A dataset is missing, incomplete or corrupt."""
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What to collect.
+
+    Attributes:
+        task: task slug.
+        episodes: number of successful episodes to keep.
+        noise: std of the Gaussian action noise of the expert (on all 9 action dims).
+        image_size: square frame size in pixels.
+        camera: camera name (see ``rclip_policy.envs.render.CAMERAS``).
+        first_seed: reset seed of the first attempt; attempts use consecutive seeds.
+        keep_failures: keep unsuccessful episodes too (default: successes only).
+        max_attempts: give up after this many seeds (default: 2 x episodes + 10).
+    """
+
+    task: str
+    episodes: int = 50
+    noise: float = 0.1
+    image_size: int = 128
+    camera: str = "default"
+    first_seed: int = 0
+    keep_failures: bool = False
+    max_attempts: int | None = None
+
+    @property
+    def name(self) -> str:
+        """Minari dataset name (without namespace and version)."""
+        # Minari names allow letters, digits, '_' and '-' only: the noise is written in hundredths.
+        noise = int(round(self.noise * 100))
+        return f"{self.task}-{self.camera}-{self.image_size}px-noise{noise:03d}-seed{self.first_seed}-n{self.episodes}"
+
+    @property
+    def dataset_id(self) -> str:
+        return f"rclip/{self.name}-v0"
+
+
+def dataset_dir(cfg: DemoConfig, out: Path) -> Path:
+    return Path(out) / "rclip" / f"{cfg.name}-v0"
+
+
+@contextlib.contextmanager
+def _minari_root(out: Path) -> Iterator[None]:
+    # Minari locates datasets only through MINARI_DATASETS_PATH; point it at our folder for the call.
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(Path(out).resolve())
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def rollout_expert(env: KitchenPixelEnv, seed: int, noise: float) -> Episode:
+    """One expert episode from ``env.reset(seed=seed)`` until success or the horizon."""
+    obs, _ = env.reset(seed=seed)
+    expert = make_expert(env, noise=noise, seed=seed)
+    frames, masks, props, actions, rewards, success = [obs["pixels"]], [obs["mask"]], [obs["proprio"]], [], [], []
+    for _ in range(env.horizon):
+        action = expert.act()
+        obs, reward, terminated, truncated, info = env.step(action)
+        frames.append(obs["pixels"]), masks.append(obs["mask"]), props.append(obs["proprio"])
+        actions.append(action), rewards.append(reward), success.append(info["success"])
+        if terminated or truncated:
+            break
+    return Episode(
+        task=env.task.slug, instruction=env.instruction, seed=seed, rgb=np.stack(frames), mask=np.stack(masks),
+        proprio=np.stack(props).astype(np.float32), actions=np.stack(actions).astype(np.float32),
+        rewards=np.asarray(rewards, np.float32), success=np.asarray(success, bool),
+    )
+
+
+def _save_staged(path: Path, ep: Episode) -> None:
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, rgb=ep.rgb, mask=ep.mask, proprio=ep.proprio, actions=ep.actions, rewards=ep.rewards, success=ep.success)
+    os.replace(tmp, path)
+
+
+def _load_staged(path: Path, cfg: DemoConfig, seed: int) -> Episode:
+    with np.load(path) as z:
+        return Episode(cfg.task, get_task(cfg.task).instruction, seed, **{k: z[k] for k in z.files})
+
+
+def _stage(cfg: DemoConfig, staging: Path, progress: bool) -> list[Episode]:
+    """Collect (or reuse staged) episodes until ``cfg.episodes`` are kept."""
+    staging.mkdir(parents=True, exist_ok=True)
+    kept: list[Episode] = []
+    attempts = cfg.max_attempts or 2 * cfg.episodes + 10
+    env: KitchenPixelEnv | None = None
+    bar = tqdm(total=cfg.episodes, desc=f"demos {cfg.task}", disable=not progress, unit="ep")
+    try:
+        for seed in range(cfg.first_seed, cfg.first_seed + attempts):
+            if len(kept) >= cfg.episodes:
+                break
+            npz, failed = staging / f"seed_{seed:07d}.npz", staging / f"seed_{seed:07d}.failed"
+            if npz.exists():
+                ep = _load_staged(npz, cfg, seed)
+            elif failed.exists() and not cfg.keep_failures:
+                continue
+            else:
+                env = env or KitchenPixelEnv(cfg.task, image_size=cfg.image_size, camera=cfg.camera)
+                ep = rollout_expert(env, seed, cfg.noise)
+                if ep.succeeded or cfg.keep_failures:
+                    _save_staged(npz, ep)
+                else:
+                    failed.touch()
+            if ep.succeeded or cfg.keep_failures:
+                kept.append(ep)
+                bar.update(1)
+    finally:
+        bar.close()
+        if env is not None:
+            env.close()
+    if len(kept) < cfg.episodes:
+        raise DatasetError(f"only {len(kept)} of {cfg.episodes} episodes succeeded in {attempts} attempts for {cfg.task}")
+    return kept
+
+
+def _write_minari(cfg: DemoConfig, episodes: list[Episode], out: Path, seconds: float) -> Path:
+    import minari  # noqa: PLC0415 - heavy import, only needed here
+    from minari.data_collector import EpisodeBuffer  # noqa: PLC0415
+
+    probe = KitchenPixelEnv(cfg.task, image_size=cfg.image_size, camera=cfg.camera, render_observations=False)
+    buffers = [
+        EpisodeBuffer(
+            id=i, seed=ep.seed, observations={"pixels": ep.rgb, "mask": ep.mask, "proprio": ep.proprio},
+            actions=ep.actions, rewards=ep.rewards, terminations=ep.success.copy(),
+            truncations=np.r_[np.zeros(ep.length - 1, bool), [not ep.succeeded]], infos={"success": ep.success},
+        )
+        for i, ep in enumerate(episodes)
+    ]
+    target = dataset_dir(cfg, out)
+    with _minari_root(out), warnings.catch_warnings():
+        # Minari warns about metadata (author e-mail, code permalink, env spec) that a local dataset lacks.
+        warnings.simplefilter("ignore", UserWarning)
+        if target.exists():
+            shutil.rmtree(target)
+        minari.create_dataset_from_buffers(
+            cfg.dataset_id, buffers, observation_space=probe.observation_space, action_space=probe.action_space,
+            algorithm_name=f"rclip scripted expert (noise {cfg.noise:g})", author="rclip-bench",
+            description=f"{get_task(cfg.task).instruction}: scripted-expert demonstrations", jpeg_encoding=False,
+        )
+    probe.close()
+    meta = {
+        "task": cfg.task, "instruction": get_task(cfg.task).instruction, "config": asdict(cfg),
+        "seeds": [ep.seed for ep in episodes], "steps": [ep.length for ep in episodes], "collect_seconds": seconds,
+    }
+    (target / META_FILE).write_text(json.dumps(meta, indent=1))
+    return target
+
+
+def collect_demos(cfg: DemoConfig, out: Path | str = "data/demos", progress: bool = True) -> Path:
+    """Collect ``cfg.episodes`` expert episodes (resuming staged ones) and return the Minari dataset folder."""
+    get_task(cfg.task)  # unknown task -> error listing the valid ones, before any work
+    out = Path(out)
+    target = dataset_dir(cfg, out)
+    if (target / META_FILE).exists():
+        return target
+    t0 = time.perf_counter()
+    staging = out / ".staging" / cfg.name
+    episodes = _stage(cfg, staging, progress)
+    path = _write_minari(cfg, episodes, out, time.perf_counter() - t0)
+    shutil.rmtree(staging, ignore_errors=True)
+    return path
+
+
+def load_demos(path: Path | str) -> list[Episode]:
+    """Load a dataset folder written by ``collect_demos`` as typed episodes."""
+    path = Path(path)
+    meta_file = path / META_FILE
+    if not meta_file.exists():
+        raise DatasetError(f"{path} is not an rclip demo dataset (no {META_FILE}); create it with `rclip-bench demos`")
+    try:
+        meta = json.loads(meta_file.read_text())
+        import minari  # noqa: PLC0415
+
+        with _minari_root(path.parent.parent):
+            ds = minari.load_dataset(f"rclip/{path.name}")
+            episodes = [
+                Episode(
+                    meta["task"], meta["instruction"], int(seed),
+                    rgb=e.observations["pixels"], mask=e.observations["mask"], proprio=e.observations["proprio"],
+                    actions=e.actions.astype(np.float32), rewards=e.rewards.astype(np.float32),
+                    success=np.asarray(e.infos["success"], bool)[-len(e.actions):],
+                )
+                for e, seed in zip(ds.iterate_episodes(), meta["seeds"])
+            ]
+            n_stored = ds.total_episodes
+    except (OSError, KeyError, ValueError, json.JSONDecodeError) as err:
+        raise DatasetError(f"dataset {path} is broken ({type(err).__name__}: {err}); delete it and collect again") from err
+    if n_stored != len(meta["seeds"]):
+        raise DatasetError(f"dataset {path} holds {n_stored} episodes, its metadata lists {len(meta['seeds'])}")
+    return episodes

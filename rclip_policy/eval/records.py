@@ -1,0 +1,213 @@
+"""Per-run records: one JSON file per (encoder, task, seed, config), written atomically, for resumable sweeps.
+
+Layout: ``<out_dir>/<run_id>/record.json``. A record is written only once the run has finished (via a
+temporary file in the same directory and ``os.replace``, so a crash never leaves a half-written record), which
+makes "the record exists and parses" the definition of done.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import re
+import subprocess
+import tempfile
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass, field, fields
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+__all__ = ["RECORD_NAME", "RecordError", "RunRecord", "write_record", "read_record", "load_records", "run_id",
+           "config_hash", "record_path", "is_done", "collect_versions", "git_commit"]
+
+RECORD_NAME = "record.json"
+SCHEMA_VERSION = 1
+_REQUIRED = ("encoder", "task", "seed", "config", "commit", "versions", "outcomes")
+_VERSIONED = ("torch", "numpy", "scipy", "gymnasium", "gymnasium-robotics", "mujoco", "stable-baselines3",
+              "open-clip-torch", "rclip-bench")
+
+
+class RecordError(ValueError):
+    """A record file that cannot be read: corrupt JSON, missing or mistyped fields. Names the file."""
+
+
+@dataclass
+class RunRecord:
+    """Everything needed to rebuild the tables for one run.
+
+    Attributes:
+        encoder: encoder name (``expert`` / ``proprio`` for the ceiling / floor rows).
+        task: task slug.
+        seed: training seed.
+        config: the full run configuration (JSON-able).
+        commit: git commit of the code that produced the run.
+        versions: package versions (``collect_versions``).
+        outcomes: per evaluation episode, success or not (of the checkpoint named in ``which_checkpoint``).
+        eval_curve: (step, success rate) pairs during training.
+        timings: wall-clock seconds per phase (e.g. ``encode``, ``train``, ``eval``).
+        best_success: best success rate over training evaluations.
+        final_success: success rate of the final checkpoint.
+        which_checkpoint: ``best`` or ``final``: the checkpoint ``outcomes`` were measured with.
+        run_id: the run's id (``run_id(...)``); also its directory name.
+        schema: record format version.
+    """
+
+    encoder: str
+    task: str
+    seed: int
+    config: dict[str, Any]
+    commit: str
+    versions: dict[str, str]
+    outcomes: list[bool]
+    eval_curve: list[tuple[int, float]] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    best_success: float = float("nan")
+    final_success: float = float("nan")
+    which_checkpoint: str = "best"
+    run_id: str = ""
+    schema: int = SCHEMA_VERSION
+
+    @property
+    def success(self) -> float:
+        """Success rate over ``outcomes`` (NaN for none)."""
+        return sum(self.outcomes) / len(self.outcomes) if self.outcomes else float("nan")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["eval_curve"] = [[int(s), float(v)] for s, v in self.eval_curve]
+        d["outcomes"] = [bool(o) for o in self.outcomes]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "<dict>") -> RunRecord:
+        """Validate and build; raises ``RecordError`` naming ``source`` and the offending field."""
+        if not isinstance(d, dict):
+            raise RecordError(f"{source}: expected a JSON object, got {type(d).__name__}")
+        missing = [k for k in _REQUIRED if k not in d]
+        if missing:
+            raise RecordError(f"{source}: incomplete record, missing field(s) {', '.join(missing)}")
+        known = {f.name for f in fields(cls)}
+        kw = {k: v for k, v in d.items() if k in known}
+        _check_types(kw, source)
+        kw["eval_curve"] = [(int(s), float(v)) for s, v in kw.get("eval_curve", [])]
+        return cls(**kw)
+
+
+def _check_types(kw: dict[str, Any], source: str) -> None:
+    expect = {"encoder": str, "task": str, "seed": int, "config": dict, "commit": str, "versions": dict,
+              "outcomes": list, "eval_curve": list, "timings": dict, "best_success": (int, float),
+              "final_success": (int, float), "which_checkpoint": str, "run_id": str, "schema": int}
+    for k, typ in expect.items():
+        if k in kw and not isinstance(kw[k], typ):
+            raise RecordError(f"{source}: field {k!r} has type {type(kw[k]).__name__}")
+    if not all(isinstance(o, bool) for o in kw["outcomes"]):
+        raise RecordError(f"{source}: field 'outcomes' must hold booleans")
+    if any(not isinstance(p, list) or len(p) != 2 for p in kw.get("eval_curve", [])):
+        raise RecordError(f"{source}: field 'eval_curve' must hold [step, success] pairs")
+    if kw.get("which_checkpoint", "best") not in ("best", "final"):
+        raise RecordError(f"{source}: which_checkpoint must be 'best' or 'final'")
+
+
+def write_record(path: str | Path, record: RunRecord) -> Path:
+    """Write ``record`` as JSON at ``path`` atomically (temp file in the same dir, fsync, ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(record.to_dict(), indent=2, sort_keys=True, allow_nan=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # leave no temp file behind, whatever interrupted us; then re-raise
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_record(path: str | Path) -> RunRecord:
+    """Read one record file; ``RecordError`` (naming the file) when it is unreadable or incomplete."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise RecordError(f"{path}: cannot read run record ({e})") from e
+    return RunRecord.from_dict(data, source=str(path))
+
+
+def load_records(run_dirs: Iterable[str | Path]) -> list[RunRecord]:
+    """Load records from record files, run directories (holding ``record.json``) or sweep directories
+    (searched recursively). Sorted by (encoder, task, seed, run_id); raises ``RecordError`` on a bad file."""
+    files: set[Path] = set()
+    for entry in run_dirs:
+        entry = Path(entry)
+        if entry.is_file():
+            files.add(entry)
+        elif (entry / RECORD_NAME).is_file():
+            files.add(entry / RECORD_NAME)
+        elif entry.is_dir():
+            files.update(entry.rglob(RECORD_NAME))
+        else:
+            raise RecordError(f"{entry}: no such record file or directory")
+    records = [read_record(f) for f in sorted(files)]
+    return sorted(records, key=lambda r: (r.encoder, r.task, r.seed, r.run_id))
+
+
+def config_hash(config: dict[str, Any], length: int = 10) -> str:
+    """Stable short hash of a JSON-able config (key order does not matter)."""
+    blob = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:length]
+
+
+def run_id(encoder: str, task: str, seed: int, config_hash: str) -> str:
+    """Directory-safe id ``<encoder>__<task>__s<seed>__<hash>`` (``__`` only ever separates the parts)."""
+    def safe(s: str) -> str:
+        s = re.sub(r"[^A-Za-z0-9._+-]+", "-", str(s))
+        return re.sub(r"_{2,}", "_", s).strip("-_") or "x"
+
+    return f"{safe(encoder)}__{safe(task)}__s{int(seed)}__{safe(config_hash)}"
+
+
+def record_path(out_dir: str | Path, rid: str) -> Path:
+    """Where the record of run ``rid`` lives under ``out_dir``."""
+    return Path(out_dir) / rid / RECORD_NAME
+
+
+def is_done(out_dir: str | Path, run_id: str) -> bool:
+    """True when the run's record exists and is valid. A corrupt record counts as not done (the rerun
+    overwrites it); records are written atomically, so this only happens after outside damage."""
+    path = record_path(out_dir, run_id)
+    if not path.is_file():
+        return False
+    try:
+        read_record(path)
+    except RecordError:
+        return False
+    return True
+
+
+def collect_versions(packages: Iterable[str] = _VERSIONED) -> dict[str, str]:
+    """Python and package versions (``"absent"`` for packages not installed)."""
+    out = {"python": platform.python_version()}
+    for name in packages:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def git_commit(repo_dir: str | Path = ".") -> str:
+    """The HEAD commit of ``repo_dir`` (suffixed ``-dirty`` with uncommitted changes), or ``unknown``."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo_dir, capture_output=True, text=True,
+                              check=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo_dir,
+                               capture_output=True, text=True, check=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return f"{head}-dirty" if dirty else head

@@ -1,0 +1,167 @@
+"""Success statistics: per-cell mean / std over seeds / bootstrap CI, and aggregates over tasks.
+
+Pure functions on arrays of per-episode outcomes (bools or 0/1) and per-run success rates, built on scipy only
+(rliable 1.2.0 pulls arch 7.x, which fails under pandas 3).
+
+* A *cell* is one (encoder, task): several seeds, each with its evaluation episodes. Its mean is the mean of
+  the per-seed success rates (the "mean +- std over seeds" the papers report); its CI resamples episodes
+  within each seed (a stratified bootstrap, ``scipy.stats.bootstrap`` with one sample per seed).
+* The *aggregate* over tasks follows rliable's recipe: per-run scores (a run = one seed on one task), mean and
+  interquartile mean (``trim_mean(x, 0.25)``) over all runs, with a bootstrap that resamples runs within each
+  task (stratified by task).
+
+CIs use the percentile method by default: BCa is unstable (and warns) on the all-0 / all-1 outcomes common in
+robot success rates. Strata with a single observation are held fixed (there is nothing to resample).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+__all__ = ["CellStats", "AggregateStats", "success_rate", "iqm", "stratified_bootstrap_ci", "cell_stats",
+           "aggregate_over_tasks"]
+
+
+@dataclass(frozen=True)
+class CellStats:
+    """Statistics of one (encoder, task) cell, as fractions in [0, 1].
+
+    Attributes:
+        mean: mean over seeds of the per-seed success rates.
+        std: std over seeds of those rates (``ddof`` as requested; 0 with one seed).
+        n_seeds: number of seeds.
+        n_episodes: total evaluation episodes.
+        ci_low, ci_high: bootstrap confidence interval of ``mean`` (episodes resampled within seeds).
+    """
+
+    mean: float
+    std: float
+    n_seeds: int
+    n_episodes: int
+    ci_low: float
+    ci_high: float
+
+
+@dataclass(frozen=True)
+class AggregateStats:
+    """Aggregate over tasks of per-run scores, as fractions in [0, 1].
+
+    Attributes:
+        mean, mean_ci: mean over all runs and its stratified-bootstrap CI (low, high).
+        iqm, iqm_ci: interquartile mean (25% trimmed each side) and its CI.
+        n_runs: number of runs (seed x task).
+        n_tasks: number of tasks.
+    """
+
+    mean: float
+    mean_ci: tuple[float, float]
+    iqm: float
+    iqm_ci: tuple[float, float]
+    n_runs: int
+    n_tasks: int
+
+
+def success_rate(outcomes: Sequence[bool] | np.ndarray) -> float:
+    """Fraction of successful episodes (NaN for none)."""
+    x = np.asarray(outcomes, dtype=np.float64)
+    return float(x.mean()) if x.size else float("nan")
+
+
+def iqm(scores: Sequence[float] | np.ndarray, axis: int = -1) -> np.ndarray | float:
+    """Interquartile mean: the mean of the middle 50% (``scipy.stats.trim_mean(x, 0.25)``)."""
+    return stats.trim_mean(np.asarray(scores, dtype=np.float64), 0.25, axis=axis)
+
+
+def stratified_bootstrap_ci(
+    strata: Sequence[np.ndarray],
+    statistic: Callable[[Sequence[np.ndarray], int], np.ndarray],
+    confidence: float = 0.95,
+    n_resamples: int = 9999,
+    seed: int = 0,
+    method: str = "percentile",
+) -> tuple[float, float]:
+    """Bootstrap CI of ``statistic(strata, axis)``, resampling each stratum independently.
+
+    ``statistic`` receives the list of strata (resampled ones with a leading batch axis; singleton strata
+    broadcast) and the sample axis (-1), and must be vectorised along the other axes.
+    """
+    strata = [np.asarray(s, dtype=np.float64).reshape(-1) for s in strata]
+    point = float(statistic(strata, -1))
+    free = [i for i, s in enumerate(strata) if s.size > 1]
+    if not free or all(np.all(strata[i] == strata[i][0]) for i in free):
+        return point, point  # nothing varies under resampling
+
+    def resampled(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
+        full = list(strata)
+        batch = samples[0].shape[:-1]
+        for i, s in zip(free, samples):
+            full[i] = s
+        for i in set(range(len(strata))) - set(free):
+            full[i] = np.broadcast_to(strata[i], (*batch, 1))
+        return statistic(full, axis)
+
+    res = stats.bootstrap([strata[i] for i in free], resampled, n_resamples=n_resamples, vectorized=True,
+                          confidence_level=confidence, method=method, rng=np.random.default_rng(seed), axis=-1)
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def _mean_of_means(strata: Sequence[np.ndarray], axis: int) -> np.ndarray:
+    return np.mean(np.stack(np.broadcast_arrays(*[np.mean(s, axis=axis) for s in strata])), axis=0)
+
+
+def cell_stats(per_seed_outcomes: Sequence[Sequence[bool]], confidence: float = 0.95, n_resamples: int = 9999,
+               seed: int = 0, ddof: int = 0) -> CellStats:
+    """Statistics of one cell from its per-seed lists of episode outcomes.
+
+    Args:
+        per_seed_outcomes: one sequence of episode outcomes (bool / 0-1) per seed; none may be empty.
+        confidence: CI level.
+        n_resamples: bootstrap resamples.
+        seed: bootstrap RNG seed.
+        ddof: delta degrees of freedom of the std over seeds (0: population std, numpy's default).
+    """
+    strata = [np.asarray(o, dtype=np.float64).reshape(-1) for o in per_seed_outcomes]
+    if not strata or any(s.size == 0 for s in strata):
+        raise ValueError("cell_stats needs at least one seed and no seed without episodes")
+    rates = np.array([s.mean() for s in strata])
+    std = float(rates.std(ddof=ddof)) if len(rates) > ddof else float("nan")
+    lo, hi = stratified_bootstrap_ci(strata, _mean_of_means, confidence, n_resamples, seed)
+    return CellStats(float(rates.mean()), std, len(strata), int(sum(s.size for s in strata)), lo, hi)
+
+
+def _pooled(fn: Callable[[np.ndarray, int], np.ndarray]) -> Callable[[Sequence[np.ndarray], int], np.ndarray]:
+    def statistic(strata: Sequence[np.ndarray], axis: int) -> np.ndarray:
+        batch = np.broadcast_shapes(*[s.shape[:-1] for s in strata])
+        return fn(np.concatenate([np.broadcast_to(s, (*batch, s.shape[-1])) for s in strata], axis=-1), axis)
+
+    return statistic
+
+
+def aggregate_over_tasks(per_task_scores: Mapping[str, Sequence[float]], confidence: float = 0.95,
+                         n_resamples: int = 9999, seed: int = 0) -> AggregateStats:
+    """Mean and IQM over all runs of all tasks, with CIs from a bootstrap stratified by task.
+
+    Args:
+        per_task_scores: task -> per-run scores (e.g. success rate of each seed).
+        confidence: CI level.
+        n_resamples: bootstrap resamples.
+        seed: bootstrap RNG seed.
+    """
+    strata = [np.asarray(v, dtype=np.float64).reshape(-1) for v in per_task_scores.values()]
+    if not strata or any(s.size == 0 for s in strata):
+        raise ValueError("aggregate_over_tasks needs at least one task and one run per task")
+    mean_fn = _pooled(lambda x, axis: np.mean(x, axis=axis))
+    iqm_fn = _pooled(lambda x, axis: iqm(x, axis=axis))
+    pooled = np.concatenate(strata)
+    return AggregateStats(
+        mean=float(pooled.mean()),
+        mean_ci=stratified_bootstrap_ci(strata, mean_fn, confidence, n_resamples, seed),
+        iqm=float(iqm(pooled)),
+        iqm_ci=stratified_bootstrap_ci(strata, iqm_fn, confidence, n_resamples, seed),
+        n_runs=int(pooled.size),
+        n_tasks=len(strata),
+    )

@@ -1,0 +1,261 @@
+"""Rebuild the result tables from stored run records: Markdown, CSV and a bar plot.
+
+* Main table: encoders x tasks. Cell ``mean ± std [CI low, CI high] n=<episodes>`` in percent: mean and std
+  over seeds of the per-seed success rates, the 95% CI from a bootstrap over episodes (within seeds). The
+  aggregate columns give the mean and the IQM over all (seed, task) runs with a task-stratified bootstrap CI.
+  Records of encoder ``expert`` form the ceiling row and ``proprio`` (proprioception-only BC) the floor row.
+* Triplet ablation: ``robotic-notriplet`` (without) vs ``robotic`` (with) per task, when both exist.
+
+Nothing is recomputed from checkpoints: the tables depend only on the records' per-episode outcomes.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rclip_policy.eval.records import RunRecord
+from rclip_policy.eval.stats import AggregateStats, CellStats, aggregate_over_tasks, cell_stats
+
+__all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "build_tables"]
+
+CEILING = "expert"
+FLOOR = "proprio"
+ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
+_ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)"}
+
+
+@dataclass
+class Summary:
+    """Statistics behind the tables.
+
+    Attributes:
+        encoders: table rows in order (regular encoders sorted, then ceiling, then floor when present).
+        tasks: table columns in order (registry order, then unknown tasks sorted).
+        cells: (encoder, task) -> cell statistics.
+        aggregates: encoder -> aggregate over the tasks it has.
+        runs: (encoder, task) -> per-run (seed) success rates, in seed order.
+        confidence, n_resamples, seed: the bootstrap settings used.
+    """
+
+    encoders: list[str]
+    tasks: list[str]
+    cells: dict[tuple[str, str], CellStats]
+    aggregates: dict[str, AggregateStats]
+    runs: dict[tuple[str, str], list[float]]
+    confidence: float = 0.95
+    n_resamples: int = 9999
+    seed: int = 0
+
+
+def _group(records: Sequence[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
+    groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
+    seen: dict[tuple[str, str, int], str] = {}
+    for r in records:
+        key = (r.encoder, r.task, r.seed)
+        if key in seen:  # mixing two configs in one cell would silently average them
+            raise ValueError(f"two records for encoder={r.encoder} task={r.task} seed={r.seed}: "
+                             f"{seen[key] or '?'} and {r.run_id or '?'}; filter the records first")
+        seen[key] = r.run_id
+        if not r.outcomes:
+            raise ValueError(f"record {r.run_id or key} has no evaluation outcomes")
+        groups[(r.encoder, r.task)].append(r)
+    return {k: sorted(v, key=lambda r: r.seed) for k, v in groups.items()}
+
+
+def _registry_order() -> list[str]:
+    # imported lazily: ``rclip_policy.envs`` pulls in MuJoCo, which table rebuilding should not need
+    try:
+        from rclip_policy.envs.tasks import TASKS
+    except ImportError:
+        return []
+    return list(TASKS)
+
+
+def _order(groups: dict[tuple[str, str], list[RunRecord]]) -> tuple[list[str], list[str]]:
+    encs = {e for e, _ in groups}
+    tasks = {t for _, t in groups}
+    enc_order = sorted(encs - {CEILING, FLOOR}) + [e for e in (CEILING, FLOOR) if e in encs]
+    known = [t for t in _registry_order() if t in tasks]
+    return enc_order, known + sorted(tasks - set(known))
+
+
+def summarize(records: Sequence[RunRecord], confidence: float = 0.95, n_resamples: int = 9999,
+              seed: int = 0) -> Summary:
+    """Per-cell and per-encoder statistics of ``records`` (raises on duplicate (encoder, task, seed))."""
+    groups = _group(records)
+    encoders, tasks = _order(groups)
+    cells = {k: cell_stats([r.outcomes for r in v], confidence, n_resamples, seed) for k, v in groups.items()}
+    runs = {k: [r.success for r in v] for k, v in groups.items()}
+    aggregates = {}
+    for enc in encoders:
+        scores = {t: runs[(enc, t)] for t in tasks if (enc, t) in runs}
+        aggregates[enc] = aggregate_over_tasks(scores, confidence, n_resamples, seed)
+    return Summary(encoders, tasks, cells, aggregates, runs, confidence, n_resamples, seed)
+
+
+def _pct(x: float) -> str:
+    return f"{100.0 * x:.1f}"
+
+
+def format_cell(c: CellStats | None) -> str:
+    """``mean ± std [lo, hi] n=N`` in percent; ``–`` for a missing cell."""
+    if c is None:
+        return "–"
+    return f"{_pct(c.mean)} ± {_pct(c.std)} [{_pct(c.ci_low)}, {_pct(c.ci_high)}] n={c.n_episodes}"
+
+
+def _format_agg(a: AggregateStats, n_tasks: int, which: str) -> str:
+    value, (lo, hi) = (a.mean, a.mean_ci) if which == "mean" else (a.iqm, a.iqm_ci)
+    partial = f" ({a.n_tasks}/{n_tasks} tasks)" if a.n_tasks < n_tasks else ""
+    return f"{_pct(value)} [{_pct(lo)}, {_pct(hi)}]{partial}"
+
+
+def _md_table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows]) + "\n"
+
+
+def _main_markdown(s: Summary) -> str:
+    header = ["encoder", *s.tasks, "aggregate mean", "aggregate IQM"]
+    rows = [[_ROLE_LABEL.get(e, e), *(format_cell(s.cells.get((e, t))) for t in s.tasks),
+             _format_agg(s.aggregates[e], len(s.tasks), "mean"), _format_agg(s.aggregates[e], len(s.tasks), "iqm")]
+            for e in s.encoders]
+    note = (f"Success rate (%): mean ± std over seeds, [{100 * s.confidence:g}% bootstrap CI over episodes], "
+            "n = evaluation episodes. Aggregates: mean / IQM over (seed, task) runs, CI from a bootstrap over "
+            "runs stratified by task (it collapses to the point with one run per task).\n\n")
+    return note + _md_table(header, rows)
+
+
+_CSV_FIELDS = ["encoder", "role", "task", "n_seeds", "n_runs", "n_episodes", "mean_pct", "std_pct", "ci_low_pct",
+               "ci_high_pct", "iqm_pct", "iqm_ci_low_pct", "iqm_ci_high_pct"]
+
+
+def _role(enc: str) -> str:
+    return {CEILING: "ceiling", FLOOR: "floor"}.get(enc, "encoder")
+
+
+def _main_csv_rows(s: Summary) -> list[dict[str, object]]:
+    rows: list[dict[str, object]] = []
+    for e in s.encoders:
+        for t in s.tasks:
+            c = s.cells.get((e, t))
+            if c is not None:
+                rows.append({"encoder": e, "role": _role(e), "task": t, "n_seeds": c.n_seeds,
+                             "n_episodes": c.n_episodes, "mean_pct": _pct(c.mean), "std_pct": _pct(c.std),
+                             "ci_low_pct": _pct(c.ci_low), "ci_high_pct": _pct(c.ci_high)})
+        a = s.aggregates[e]
+        rows.append({"encoder": e, "role": _role(e), "task": "aggregate", "n_runs": a.n_runs,
+                     "n_episodes": sum(s.cells[(e, t)].n_episodes for t in s.tasks if (e, t) in s.cells),
+                     "mean_pct": _pct(a.mean), "ci_low_pct": _pct(a.mean_ci[0]), "ci_high_pct": _pct(a.mean_ci[1]),
+                     "iqm_pct": _pct(a.iqm), "iqm_ci_low_pct": _pct(a.iqm_ci[0]),
+                     "iqm_ci_high_pct": _pct(a.iqm_ci[1])})
+    return rows
+
+
+def _write_csv(path: Path, fields: list[str], rows: list[dict[str, object]]) -> Path:
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields, restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+_ABLATION_FIELDS = ["task", "without_mean_pct", "without_std_pct", "without_ci_low_pct", "without_ci_high_pct",
+                    "without_n_episodes", "with_mean_pct", "with_std_pct", "with_ci_low_pct", "with_ci_high_pct",
+                    "with_n_episodes", "delta_pp"]
+
+
+def _ablation_csv_row(task: str, a: CellStats | None, b: CellStats | None, delta: str) -> dict[str, object]:
+    row: dict[str, object] = {"task": task, "delta_pp": delta}
+    for prefix, c in (("without", a), ("with", b)):
+        if c is not None:
+            row |= {f"{prefix}_mean_pct": _pct(c.mean), f"{prefix}_std_pct": _pct(c.std),
+                    f"{prefix}_ci_low_pct": _pct(c.ci_low), f"{prefix}_ci_high_pct": _pct(c.ci_high),
+                    f"{prefix}_n_episodes": c.n_episodes}
+    return row
+
+
+def _ablation(s: Summary) -> tuple[list[list[str]], list[dict[str, object]]]:
+    """Markdown rows and CSV rows of the triplet ablation; the aggregate uses the tasks both variants have."""
+    without, with_ = ABLATION
+    md, rows, common = [], [], []
+    for t in s.tasks:
+        a, b = s.cells.get((without, t)), s.cells.get((with_, t))
+        if a is None and b is None:
+            continue
+        delta = f"{100.0 * (b.mean - a.mean):+.1f}" if a is not None and b is not None else ""
+        common += [t] if delta else []
+        md.append([t, format_cell(a), format_cell(b), delta or "–"])
+        rows.append(_ablation_csv_row(t, a, b, delta))
+    if common:
+        ag = [aggregate_over_tasks({t: s.runs[(e, t)] for t in common}, s.confidence, s.n_resamples, s.seed)
+              for e in ABLATION]
+        delta = f"{100.0 * (ag[1].mean - ag[0].mean):+.1f}"
+        label = f"aggregate mean ({len(common)} common tasks)"
+        md.append([label, *(_format_agg(x, len(common), "mean") for x in ag), delta])
+        rows.append({"task": "aggregate", "without_mean_pct": _pct(ag[0].mean), "with_mean_pct": _pct(ag[1].mean),
+                     "without_ci_low_pct": _pct(ag[0].mean_ci[0]), "without_ci_high_pct": _pct(ag[0].mean_ci[1]),
+                     "with_ci_low_pct": _pct(ag[1].mean_ci[0]), "with_ci_high_pct": _pct(ag[1].mean_ci[1]),
+                     "delta_pp": delta})
+    return md, rows
+
+
+def _plot(s: Summary, path: Path) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    cols = [*s.tasks, "aggregate"]
+    fig = Figure(figsize=(max(6.0, 1.6 * len(cols)), 4))
+    FigureCanvasAgg(fig)  # Agg without pyplot: no global backend switch
+    ax = fig.add_subplot()
+    width = 0.8 / max(1, len(s.encoders))
+    x = np.arange(len(cols))
+    for i, e in enumerate(s.encoders):
+        means, errs = [], []
+        for t in s.tasks:
+            c = s.cells.get((e, t))
+            means.append(np.nan if c is None else 100 * c.mean)
+            errs.append(0.0 if c is None else 100 * c.std)
+        a = s.aggregates[e]
+        means.append(100 * a.mean)
+        errs.append(100 * (a.mean_ci[1] - a.mean_ci[0]) / 2)
+        ax.bar(x + (i - (len(s.encoders) - 1) / 2) * width, means, width, yerr=errs, capsize=2,
+               label=_ROLE_LABEL.get(e, e))
+    ax.set_xticks(x, [c.replace("_", "\n") for c in cols], fontsize="small")
+    ax.set_ylabel("success rate (%)")
+    ax.legend(fontsize="small")
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    return path
+
+
+def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: float = 0.95,
+                 n_resamples: int = 9999, seed: int = 0) -> dict[str, Path]:
+    """Write the tables and the plot under ``out_dir``.
+
+    Returns:
+        ``main_md``, ``main_csv``, ``plot`` and, when both ablation encoders have records, ``ablation_md``
+        and ``ablation_csv``: name -> written path.
+    """
+    if not records:
+        raise ValueError("no records to tabulate")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    s = summarize(records, confidence, n_resamples, seed)
+    paths = {"main_md": out / "main.md", "main_csv": out / "main.csv"}
+    paths["main_md"].write_text(_main_markdown(s), encoding="utf-8")
+    _write_csv(paths["main_csv"], _CSV_FIELDS, _main_csv_rows(s))
+    if all(e in s.aggregates for e in ABLATION):
+        header = ["task", f"without triplet ({ABLATION[0]})", f"with triplet ({ABLATION[1]})", "Δ (pp)"]
+        md_rows, csv_rows = _ablation(s)
+        paths["ablation_md"] = out / "ablation_triplet.md"
+        paths["ablation_md"].write_text(_md_table(header, md_rows), encoding="utf-8")
+        paths["ablation_csv"] = out / "ablation_triplet.csv"
+        _write_csv(paths["ablation_csv"], _ABLATION_FIELDS, csv_rows)
+    paths["plot"] = _plot(s, out / "success_bars.png")
+    return paths

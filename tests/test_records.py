@@ -1,0 +1,165 @@
+"""Run records (atomic write, errors naming the file, resume bookkeeping) and tables rebuilt from them."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+import pytest
+
+from rclip_policy.eval import records as rec_mod
+from rclip_policy.eval.records import (
+    RecordError,
+    RunRecord,
+    config_hash,
+    is_done,
+    load_records,
+    read_record,
+    record_path,
+    run_id,
+    write_record,
+)
+from rclip_policy.eval.tables import build_tables
+
+
+def make(encoder: str, task: str, seed: int, outcomes: list[bool], **kw) -> RunRecord:
+    cfg = {"bc": {"steps": 100}, "encoder": encoder}
+    return RunRecord(encoder=encoder, task=task, seed=seed, config=cfg, commit="abc123",
+                     versions={"torch": "2.14.1"}, outcomes=outcomes, eval_curve=[(50, 0.25), (100, 0.5)],
+                     timings={"train": 1.5}, best_success=0.5, final_success=0.5, which_checkpoint="best",
+                     run_id=run_id(encoder, task, seed, config_hash(cfg)), **kw)
+
+
+def test_round_trip_and_no_temp_left(tmp_path) -> None:
+    r = make("clip", "open_microwave", 0, [True, False, True])
+    path = write_record(record_path(tmp_path, r.run_id), r)
+    assert path == tmp_path / r.run_id / "record.json"
+    assert read_record(path) == r and read_record(path).success == pytest.approx(2 / 3)
+    assert os.listdir(path.parent) == ["record.json"]
+    assert json.loads(path.read_text())["eval_curve"] == [[50, 0.25], [100, 0.5]]
+
+
+def test_atomic_write_keeps_old_record_on_failure(tmp_path, monkeypatch) -> None:
+    path = tmp_path / "record.json"
+    old = make("clip", "open_microwave", 0, [True])
+    write_record(path, old)
+
+    def boom(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(rec_mod.os, "replace", boom)
+    with pytest.raises(OSError, match="disk full"):
+        write_record(path, make("clip", "open_microwave", 0, [False, False]))
+    assert read_record(path) == old  # the previous record survives intact
+    assert os.listdir(tmp_path) == ["record.json"]  # and the temp file is gone
+
+
+def test_corrupt_and_incomplete_records_name_the_file(tmp_path) -> None:
+    good = make("clip", "open_microwave", 0, [True])
+    write_record(tmp_path / "good" / "record.json", good)
+    bad = tmp_path / "bad" / "record.json"
+    bad.parent.mkdir()
+    bad.write_text(json.dumps(good.to_dict())[:40])  # truncated JSON
+    with pytest.raises(RecordError, match=str(bad)):
+        load_records([tmp_path])
+    d = good.to_dict()
+    del d["outcomes"]
+    bad.write_text(json.dumps(d))
+    with pytest.raises(RecordError, match=r"bad/record\.json.*missing field\(s\) outcomes"):
+        load_records([tmp_path])
+    d = good.to_dict() | {"outcomes": [1, 0]}
+    bad.write_text(json.dumps(d))
+    with pytest.raises(RecordError, match="booleans"):
+        load_records([bad])
+    with pytest.raises(RecordError, match="no such record"):
+        load_records([tmp_path / "nowhere"])
+
+
+def test_run_id_hash_and_resume(tmp_path) -> None:
+    assert config_hash({"a": 1, "b": [1, 2]}) == config_hash({"b": [1, 2], "a": 1})
+    assert config_hash({"a": 1}) != config_hash({"a": 2})
+    rid = run_id("alpha clip/b16", "open_microwave", 2, "0123456789")
+    assert rid == "alpha-clip-b16__open_microwave__s2__0123456789"
+    assert run_id("a__b", "t", 0, "h") == "a_b__t__s0__h"  # "__" stays a separator only
+    r = make("clip", "slide_cabinet", 1, [True])
+    assert not is_done(tmp_path, r.run_id)
+    write_record(record_path(tmp_path, r.run_id), r)
+    assert is_done(tmp_path, r.run_id)
+    record_path(tmp_path, r.run_id).write_text("{")  # damaged after the fact: rerun it
+    assert not is_done(tmp_path, r.run_id)
+
+
+def test_load_records_from_files_run_dirs_and_sweeps(tmp_path) -> None:
+    recs = [make("robotic", "open_microwave", 1, [True]), make("clip", "open_microwave", 0, [False]),
+            make("clip", "open_microwave", 1, [True])]
+    for r in recs:
+        write_record(record_path(tmp_path / "sweep", r.run_id), r)
+    loaded = load_records([tmp_path / "sweep"])
+    assert [(r.encoder, r.seed) for r in loaded] == [("clip", 0), ("clip", 1), ("robotic", 1)]
+    one_dir = tmp_path / "sweep" / recs[0].run_id
+    assert load_records([one_dir, one_dir / "record.json"]) == [recs[0]]  # de-duplicated
+
+
+def _table_records() -> list[RunRecord]:
+    T, F = True, False
+    return [
+        make("clip", "open_microwave", 0, [T, T, F, F]),  # 0.50
+        make("clip", "open_microwave", 1, [T, F, F, F]),  # 0.25
+        make("clip", "slide_cabinet", 0, [T, T, T, T]),
+        make("clip", "slide_cabinet", 1, [T, T, T, T]),
+        make("robotic", "open_microwave", 0, [T, T, T, F]),  # 0.75
+        make("robotic-notriplet", "open_microwave", 0, [T, F, F, F]),  # 0.25
+        make("expert", "open_microwave", 0, [T, T, T, T]),
+        make("proprio", "open_microwave", 0, [F, F, F, F]),
+    ]
+
+
+def _md_rows(text: str) -> dict[str, list[str]]:
+    rows = [line.strip("|").split("|") for line in text.splitlines() if line.startswith("| ")]
+    return {cells[0].strip(): [c.strip() for c in cells[1:]] for cells in rows}
+
+
+def test_tables_from_stored_records(tmp_path) -> None:
+    for r in _table_records():
+        write_record(record_path(tmp_path / "runs", r.run_id), r)
+    paths = build_tables(load_records([tmp_path / "runs"]), tmp_path / "tables", n_resamples=999)
+    assert set(paths) == {"main_md", "main_csv", "ablation_md", "ablation_csv", "plot"}
+    rows = _md_rows(paths["main_md"].read_text())
+    assert rows["encoder"] == ["open_microwave", "slide_cabinet", "aggregate mean", "aggregate IQM"]
+    # order: encoders sorted, then ceiling, then floor
+    assert list(rows)[1:] == ["clip", "robotic", "robotic-notriplet", "expert (ceiling)", "proprio (floor)"]
+    clip_mw, clip_sc, clip_mean, clip_iqm = rows["clip"]
+    assert clip_mw.startswith("37.5 ± 12.5 [") and clip_mw.endswith("] n=8")
+    assert clip_sc == "100.0 ± 0.0 [100.0, 100.0] n=8"
+    # aggregate over runs (0.5, 0.25, 1, 1): mean 0.6875; IQM = mean(0.5, 1) = 0.75
+    assert clip_mean.startswith("68.8 [") and clip_iqm.startswith("75.0 [")
+    assert rows["expert (ceiling)"][:2] == ["100.0 ± 0.0 [100.0, 100.0] n=4", "–"]
+    assert rows["proprio (floor)"][2] == "0.0 [0.0, 0.0] (1/2 tasks)"
+
+    with paths["main_csv"].open() as fh:
+        csv_rows = {(r["encoder"], r["task"]): r for r in csv.DictReader(fh)}
+    assert csv_rows[("clip", "open_microwave")]["mean_pct"] == "37.5"
+    assert csv_rows[("clip", "open_microwave")]["n_episodes"] == "8"
+    assert csv_rows[("clip", "aggregate")]["iqm_pct"] == "75.0"
+    assert csv_rows[("expert", "open_microwave")]["role"] == "ceiling"
+
+    ablation = _md_rows(paths["ablation_md"].read_text())
+    assert ablation["open_microwave"][2] == "+50.0"  # 75.0 with triplet vs 25.0 without
+    assert ablation["open_microwave"][1].startswith("75.0 ± 0.0 [")
+    assert ablation["aggregate mean (1 common tasks)"][2] == "+50.0"
+    with paths["ablation_csv"].open() as fh:
+        abl_csv = {r["task"]: r for r in csv.DictReader(fh)}
+    assert (abl_csv["open_microwave"]["without_mean_pct"], abl_csv["open_microwave"]["with_mean_pct"]) == (
+        "25.0", "75.0")
+    assert abl_csv["open_microwave"]["delta_pp"] == "+50.0" and abl_csv["open_microwave"]["with_n_episodes"] == "4"
+    assert paths["plot"].read_bytes()[:4] == b"\x89PNG"
+
+
+def test_tables_without_optional_rows_and_duplicates(tmp_path) -> None:
+    recs = [make("clip", "open_microwave", 0, [True, False])]
+    paths = build_tables(recs, tmp_path, n_resamples=99)
+    assert "ablation_md" not in paths
+    assert "ceiling" not in paths["main_md"].read_text()
+    with pytest.raises(ValueError, match="two records for encoder=clip task=open_microwave seed=0"):
+        build_tables(recs + [make("clip", "open_microwave", 0, [True])], tmp_path)
