@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import importlib.util
 import os
 import sys
 
@@ -28,6 +29,21 @@ def _probe_backend() -> str:
         return name
     return "egl"
 
+
+def _preload_triton() -> None:
+    """Load triton's native library before Mesa's.
+
+    triton (which torch._dynamo imports lazily, e.g. when open_clip builds a model) bundles its own LLVM; loading
+    it *after* Mesa llvmpipe has created a GL context segfaults the process. Loading it first is safe.
+    """
+    if importlib.util.find_spec("triton") is not None:
+        try:
+            import triton  # noqa: F401, PLC0415
+        except ImportError:  # a broken triton install only matters to GPU users; rendering works without it
+            pass
+
+
+_preload_triton()
 
 if "mujoco" not in sys.modules and "MUJOCO_GL" not in os.environ:
     os.environ["MUJOCO_GL"] = _probe_backend()

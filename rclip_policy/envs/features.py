@@ -2,7 +2,7 @@
 
 The wrapped env's observation must be ``Dict(pixels=Box(0,255,(H,W,3),uint8), mask=Box(0,1,(H,W),uint8),
 proprio=Box(-inf,inf,(P,),float32))`` and its instruction ``env.unwrapped.instruction`` (a str). The new observation
-is a flat ``Box(-inf, inf, (N,), float32)``::
+is a flat ``Box(float32)`` (features in [-1, 1], proprio with the env's bounds)::
 
     concat[ image features (D) , proprio (P, optional) , text features (D, optional) ]
 
@@ -41,8 +41,8 @@ def _encoder(encoder: FrozenEncoder | str) -> FrozenEncoder:
     return encoder
 
 
-def check_kitchen_space(space: spaces.Space, *, need_mask: bool, need_proprio: bool) -> int:
-    """Validate a kitchen observation space; returns the proprio size (0 when not needed)."""
+def check_kitchen_space(space: spaces.Space, *, need_mask: bool, need_proprio: bool) -> spaces.Box | None:
+    """Validate a kitchen observation space; returns its proprio Box (None when not needed)."""
     if not isinstance(space, spaces.Dict):
         raise TypeError(f"EncoderObservation needs a Dict observation space, got {type(space).__name__}")
     pixels = space.spaces.get("pixels")
@@ -54,16 +54,34 @@ def check_kitchen_space(space: spaces.Space, *, need_mask: bool, need_proprio: b
         if not (isinstance(mask, spaces.Box) and mask.shape == pixels.shape[:2]):
             raise ValueError(f"observation 'mask' must be Box(0, 1, {pixels.shape[:2]}, uint8), got {mask}")
     if not need_proprio:
-        return 0
+        return None
     proprio = space.spaces.get("proprio")
     if not (isinstance(proprio, spaces.Box) and len(proprio.shape) == 1):
         raise ValueError(f"observation 'proprio' must be a 1-D Box, got {proprio}")
-    return int(proprio.shape[0])
+    return proprio
 
 
-def feature_space(encoder: FrozenEncoder, proprio_dim: int, include_text: bool) -> spaces.Box:
-    size = encoder.embed_dim + proprio_dim + (encoder.embed_dim if include_text else 0)
-    return spaces.Box(-np.inf, np.inf, shape=(size,), dtype=np.float32)
+def feature_space(encoder: FrozenEncoder, proprio: spaces.Box | None, include_text: bool) -> spaces.Box:
+    """Box of ``concat[image features, proprio?, text features?]``; features are unit vectors, so in [-1, 1]."""
+    unit = np.ones(encoder.embed_dim, np.float32)
+    low, high = [-unit], [unit]
+    if proprio is not None:
+        low.append(proprio.low.astype(np.float32))
+        high.append(proprio.high.astype(np.float32))
+    if include_text:
+        low.append(-unit)
+        high.append(unit)
+    return spaces.Box(np.concatenate(low), np.concatenate(high), dtype=np.float32)
+
+
+def _assemble(image: torch.Tensor, proprio: Any, text: torch.Tensor | None) -> np.ndarray:
+    """(N, D) image, (N, P) proprio or None, (N, D) text or None -> (N, size) float32 array."""
+    parts = [image.clamp(-1.0, 1.0)]  # unit vectors; the clamp only absorbs float rounding (|x| = 1 + 1e-7)
+    if proprio is not None:
+        parts.append(torch.as_tensor(np.asarray(proprio, np.float32), device=image.device).reshape(len(image), -1))
+    if text is not None:
+        parts.append(text.clamp(-1.0, 1.0))
+    return torch.cat(parts, dim=1).cpu().numpy().astype(np.float32)
 
 
 class _TextFeatures:
@@ -136,8 +154,8 @@ class EncoderObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         gym.ObservationWrapper.__init__(self, env)
         self.encoder = _encoder(encoder)
         self.include_text, self.include_proprio, self._instruction = include_text, include_proprio, instruction
-        self._proprio_dim = check_kitchen_space(env.observation_space, need_mask=True, need_proprio=include_proprio)
-        self.observation_space = feature_space(self.encoder, self._proprio_dim, include_text)
+        proprio = check_kitchen_space(env.observation_space, need_mask=True, need_proprio=include_proprio)
+        self.observation_space = feature_space(self.encoder, proprio, include_text)
         self._text = _TextFeatures(self.encoder, 1)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -149,12 +167,9 @@ class EncoderObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
 
     def observation(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         pixels, mask = observation["pixels"][None], observation["mask"][None]
-        parts = [self.encoder.encode_image(pixels, mask)]
-        if self.include_proprio:
-            parts.append(torch.as_tensor(observation["proprio"], device=parts[0].device)[None].float())
-        if self.include_text:
-            parts.append(self._text.features(pixels, mask))
-        return torch.cat(parts, dim=1)[0].cpu().numpy().astype(np.float32)
+        text = self._text.features(pixels, mask) if self.include_text else None
+        proprio = observation["proprio"] if self.include_proprio else None
+        return _assemble(self.encoder.encode_image(pixels, mask), proprio, text)[0]
 
 
 class EncoderVectorObservation(VectorObservationWrapper):
@@ -170,9 +185,8 @@ class EncoderVectorObservation(VectorObservationWrapper):
         self.encoder = _encoder(encoder)
         self.include_text, self.include_proprio = include_text, include_proprio
         self._override = [instructions] * env.num_envs if isinstance(instructions, str) else instructions
-        self._proprio_dim = check_kitchen_space(env.single_observation_space, need_mask=True,
-                                                need_proprio=include_proprio)
-        self.single_observation_space = feature_space(self.encoder, self._proprio_dim, include_text)
+        proprio = check_kitchen_space(env.single_observation_space, need_mask=True, need_proprio=include_proprio)
+        self.single_observation_space = feature_space(self.encoder, proprio, include_text)
         self.observation_space = batch_space(self.single_observation_space, env.num_envs)
         self._text = _TextFeatures(self.encoder, env.num_envs)
         self._ended = np.zeros(env.num_envs, dtype=bool)
@@ -204,9 +218,6 @@ class EncoderVectorObservation(VectorObservationWrapper):
 
     def observations(self, observations: dict[str, np.ndarray]) -> np.ndarray:
         pixels, mask = observations["pixels"], observations["mask"]
-        parts = [self.encoder.encode_image(pixels, mask)]
-        if self.include_proprio:
-            parts.append(torch.as_tensor(observations["proprio"], device=parts[0].device).float())
-        if self.include_text:
-            parts.append(self._text.features(pixels, mask))
-        return torch.cat(parts, dim=1).cpu().numpy().astype(np.float32)
+        text = self._text.features(pixels, mask) if self.include_text else None
+        proprio = observations["proprio"] if self.include_proprio else None
+        return _assemble(self.encoder.encode_image(pixels, mask), proprio, text)

@@ -90,11 +90,14 @@ class KitchenPixelEnv(gym.Env):
         self._geoms = object_geom_ids(self.model, self.task.object_bodies)
         self.renderer = SceneRenderer(self.model, self.image_size, self.image_size, camera)
         s = self.image_size
+        # Joint ranges widened by 0.1 rad/m: observation noise, and the reset finger qpos lies outside 0..0.04.
+        prop_lo = (self.model.jnt_range[:9, 0] - 0.1).astype(np.float32)
+        prop_hi = (self.model.jnt_range[:9, 1] + 0.1).astype(np.float32)
         self.observation_space = spaces.Dict(
             {
                 "pixels": spaces.Box(0, 255, (s, s, 3), np.uint8),
                 "mask": spaces.Box(0, 1, (s, s), np.uint8),
-                "proprio": spaces.Box(-np.inf, np.inf, (9,), np.float32),
+                "proprio": spaces.Box(prop_lo, prop_hi, (9,), np.float32),
             }
         )
         self.action_space = spaces.Box(-1.0, 1.0, (9,), np.float32)

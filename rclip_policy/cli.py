@@ -1,0 +1,118 @@
+"""``rclip-bench``: a thin typer shell over the package's functions (each command is importable and tested).
+
+Commands: ``tasks`` (the task registry), ``demos`` (scripted demonstrations -> Minari datasets), ``encoders``
+(registered encoders and their weights; ``encoders build`` trains the offline defaults), ``kitchen`` (the
+benchmark: demos -> frozen encoder -> LIV -> BC -> evaluation -> records + table), ``table`` (rebuild tables
+from stored run records).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from rclip_policy.envs.tasks import TASKS, UnknownNameError, get_task
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
+encoders_app = typer.Typer(help="List the registered encoders, or build the offline default checkpoints.")
+app.add_typer(encoders_app, name="encoders")
+console = Console()
+
+
+def _fail(message: str, code: int = 2) -> None:
+    console.print(f"[bold red]error:[/] {message}")
+    raise typer.Exit(code)
+
+
+def expand_tasks(task: str) -> list[str]:
+    """``all`` -> every task; otherwise one validated slug (unknown slugs list the valid ones)."""
+    if task == "all":
+        return list(TASKS)
+    return [get_task(task).slug]
+
+
+@app.command("tasks")
+def tasks_cmd() -> None:
+    """List the benchmark tasks with instruction, object, horizon and success rule."""
+    table = Table("task", "instruction", "object (mask bodies)", "horizon", "success rule")
+    for t in TASKS.values():
+        table.add_row(t.slug, t.instruction, f"{t.object_name} ({', '.join(t.object_bodies)})", str(t.horizon), t.success_rule)
+    console.print(table)
+
+
+@app.command("demos")
+def demos_cmd(
+    task: Annotated[str, typer.Option(help="task slug or 'all'")] = "all",
+    episodes: Annotated[int, typer.Option(min=1, help="successful episodes per task")] = 50,
+    noise: Annotated[float, typer.Option(min=0.0, help="expert action-noise std")] = 0.1,
+    image_size: Annotated[int, typer.Option(min=16, help="frame size (pixels)")] = 128,
+    camera: Annotated[str, typer.Option(help="camera name")] = "default",
+    out: Annotated[Path, typer.Option(help="folder of the Minari datasets")] = Path("data/demos"),
+    first_seed: Annotated[int, typer.Option(help="reset seed of the first attempt")] = 0,
+    keep_failures: Annotated[bool, typer.Option(help="also keep unsuccessful episodes")] = False,
+) -> None:
+    """Collect scripted-expert demonstrations as local Minari datasets (resumable: rerun after Ctrl-C)."""
+    from rclip_policy.data.demos import DatasetError, DemoConfig, collect_demos  # noqa: PLC0415
+    from rclip_policy.envs.render import camera_names  # noqa: PLC0415
+
+    try:
+        slugs = expand_tasks(task)
+        if camera not in camera_names():
+            raise UnknownNameError(f"unknown camera {camera!r}; valid cameras: {', '.join(camera_names())}")
+        for slug in slugs:
+            cfg = DemoConfig(slug, episodes, noise, image_size, camera, first_seed, keep_failures)
+            console.print(f"{slug}: {collect_demos(cfg, out)}")
+    except UnknownNameError as err:
+        _fail(str(err))
+    except DatasetError as err:
+        _fail(str(err), 1)
+    except KeyboardInterrupt:
+        console.print("interrupted: finished episodes are kept; rerun the same command to resume")
+        raise typer.Exit(130) from None
+
+
+@encoders_app.callback(invoke_without_command=True)
+def encoders_cmd(ctx: typer.Context) -> None:
+    """List the registered encoders with backbone, weight source and whether the weights are here."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from rclip_policy.encoders import list_encoders  # noqa: PLC0415
+
+    table = Table("encoder", "aliases", "backbone", "weights", "available")
+    for row in list_encoders():
+        table.add_row(
+            row["name"], ", ".join(row.get("aliases", ())), row["backbone"], row["weights"],
+            "yes" if row["available"] else "[red]no[/]",
+        )
+    console.print(table)
+
+
+@app.command("table")
+def table_cmd(
+    run_dirs: Annotated[Optional[list[Path]], typer.Argument(help="run folders (default: runs)")] = None,
+    out: Annotated[Path, typer.Option(help="where the tables go")] = Path("results"),
+) -> None:
+    """Rebuild the success-rate tables (Markdown, CSV, bar plot) from stored run records."""
+    from rclip_policy.eval.records import RecordError, load_records  # noqa: PLC0415
+    from rclip_policy.eval.tables import build_tables  # noqa: PLC0415
+
+    try:
+        records = load_records(run_dirs or [Path("runs")])
+    except RecordError as err:
+        _fail(str(err), 1)
+    if not records:
+        _fail(f"no run records under {', '.join(map(str, run_dirs or ['runs']))}; run `rclip-bench kitchen` first", 1)
+    for kind, path in build_tables(records, out).items():
+        console.print(f"{kind}: {path}")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

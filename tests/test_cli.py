@@ -1,0 +1,46 @@
+"""The CLI, in-process (typer's CliRunner): listings, bad input, a tiny demo collection."""
+
+from typer.testing import CliRunner
+
+from rclip_policy.cli import app
+
+runner = CliRunner()
+
+
+def test_tasks_lists_every_task_with_its_rule():
+    res = runner.invoke(app, ["tasks"], env={"COLUMNS": "200"})
+    assert res.exit_code == 0
+    for slug in ("open_microwave", "open_left_door", "slide_cabinet", "switch_on_light", "turn_on_stove"):
+        assert slug in res.output
+    assert "< 0.3" in res.output
+
+
+def test_unknown_task_is_a_clear_error():
+    res = runner.invoke(app, ["demos", "--task", "open_fridge"], env={"COLUMNS": "200"})
+    assert res.exit_code == 2
+    assert "unknown task 'open_fridge'" in res.output and "switch_on_light" in res.output
+
+
+def test_unknown_camera_is_a_clear_error():
+    res = runner.invoke(app, ["demos", "--task", "slide_cabinet", "--camera", "ceiling"], env={"COLUMNS": "200"})
+    assert res.exit_code == 2 and "valid cameras" in res.output
+
+
+def test_demos_command_writes_a_dataset(tmp_path):
+    res = runner.invoke(
+        app, ["demos", "--task", "switch_on_light", "--episodes", "1", "--image-size", "32", "--out", str(tmp_path)]
+    )
+    assert res.exit_code == 0, res.output
+    assert list((tmp_path / "rclip").glob("switch_on_light-*-v0/rclip.json"))
+
+
+def test_encoders_lists_the_registry():
+    res = runner.invoke(app, ["encoders"], env={"COLUMNS": "200"})
+    assert res.exit_code == 0
+    for name in ("clip", "alpha", "robotic", "random"):
+        assert name in res.output
+
+
+def test_table_without_records_says_what_to_do(tmp_path):
+    res = runner.invoke(app, ["table", str(tmp_path)], env={"COLUMNS": "200"})
+    assert res.exit_code == 1 and "rclip-bench kitchen" in res.output

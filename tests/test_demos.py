@@ -1,0 +1,91 @@
+"""Demonstration datasets: write -> load round trip, resume after an interruption, clear errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+import rclip_policy.data.demos as demos
+from rclip_policy.data.demos import DatasetError, DemoConfig, collect_demos, load_demos
+from rclip_policy.envs import UnknownNameError
+
+CFG = DemoConfig("switch_on_light", episodes=2, image_size=32)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos")
+    return out, collect_demos(CFG, out, progress=False)
+
+
+def test_round_trip(dataset):
+    _, path = dataset
+    eps = load_demos(path)
+    assert [e.seed for e in eps] == [0, 1]
+    for e in eps:
+        assert e.task == "switch_on_light" and e.instruction == "switch on light"
+        assert e.rgb.shape == (e.length + 1, 32, 32, 3) and e.rgb.dtype == np.uint8
+        assert e.mask.shape == (e.length + 1, 32, 32) and e.mask.max() == 1
+        assert e.actions.shape == (e.length, 9) and np.abs(e.actions).max() <= 1.0
+        assert e.succeeded and e.success[-1] and not e.success[:-1].any()
+    meta = json.loads((path / "rclip.json").read_text())
+    assert meta["seeds"] == [0, 1] and meta["instruction"] == "switch on light"
+
+
+def test_loaded_episode_replays_to_success(dataset):
+    """The stored actions, replayed from the stored seed, reproduce the stored frames and the success."""
+    from rclip_policy.envs import make_kitchen_env
+
+    ep = load_demos(dataset[1])[0]
+    env = make_kitchen_env("switch_on_light", image_size=32)
+    obs, _ = env.reset(seed=ep.seed)
+    assert np.array_equal(obs["pixels"], ep.rgb[0])
+    for a in ep.actions:
+        obs, _, terminated, _, info = env.step(a)
+    assert info["success"] and terminated
+    assert np.array_equal(obs["mask"], ep.mask[-1])
+    env.close()
+
+
+def test_second_call_reuses_the_dataset(dataset, monkeypatch):
+    out, path = dataset
+    monkeypatch.setattr(demos, "rollout_expert", lambda *a, **k: pytest.fail("re-collected a finished dataset"))
+    assert collect_demos(CFG, out, progress=False) == path
+
+
+def test_resume_after_interrupt(tmp_path, monkeypatch):
+    calls = []
+    real = demos.rollout_expert
+
+    def flaky(env, seed, noise):
+        calls.append(seed)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(env, seed, noise)
+
+    monkeypatch.setattr(demos, "rollout_expert", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        collect_demos(CFG, tmp_path, progress=False)
+    staged = sorted(p.name for p in (tmp_path / ".staging" / CFG.name).glob("*.npz"))
+    assert staged == ["seed_0000000.npz"]
+    monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise: (calls.append(seed), real(env, seed, noise))[1])
+    path = collect_demos(CFG, tmp_path, progress=False)
+    assert calls == [0, 1, 1]  # seed 0 came from the staging file, not a new rollout
+    assert [e.seed for e in load_demos(path)] == [0, 1]
+
+
+def test_unknown_task_fails_before_any_work(tmp_path):
+    with pytest.raises(UnknownNameError, match="valid tasks"):
+        collect_demos(DemoConfig("open_fridge"), tmp_path)
+
+
+def test_broken_dataset_errors(tmp_path, dataset):
+    with pytest.raises(DatasetError, match="not an rclip demo dataset"):
+        load_demos(tmp_path)
+    import shutil
+
+    broken = tmp_path / "rclip" / dataset[1].name
+    shutil.copytree(dataset[1], broken)
+    (broken / "data" / "main_data.hdf5").write_bytes(b"not hdf5")
+    with pytest.raises(DatasetError, match="broken"):
+        load_demos(broken)
