@@ -156,8 +156,8 @@ def _knob(e: ScriptedExpert) -> list[Phase]:
     ]
 
 
-def _door(site: str, joint: str, yaw_gain: float = 0.0) -> Callable[[ScriptedExpert], list[Phase]]:
-    """Grasp-and-pull script for a door hinged about world z (microwave, left cabinet door)."""
+def _door(site: str, joint: str, yaw_gain: float = 0.0, direction: float = -1.0) -> Callable[[ScriptedExpert], list[Phase]]:
+    """Grasp-and-pull script for a door hinged about world z; ``direction`` is the sign of the opening angle."""
 
     def build(e: ScriptedExpert) -> list[Phase]:
         def grip_rot(e: ScriptedExpert) -> np.ndarray:
@@ -175,7 +175,7 @@ def _door(site: str, joint: str, yaw_gain: float = 0.0) -> Callable[[ScriptedExp
 
         def pull(e: ScriptedExpert) -> Target:
             q, anchor, axis = e.joint(joint)
-            return _arc_point(e.site(site), anchor, axis, -0.25), grip_rot(e), CLOSE
+            return _arc_point(e.site(site), anchor, axis, 0.25 * direction), grip_rot(e), CLOSE
 
         def missed(e: ScriptedExpert) -> bool:
             if e.finger_gap < 0.004:  # closed on nothing: go back to the pre-grasp
@@ -199,4 +199,6 @@ _SCRIPTS: dict[str, Callable[[ScriptedExpert], list[Phase]]] = {
     "turn_on_stove": _knob,
     "open_microwave": _door("microhandle_site", "microwave"),
     "open_left_door": _door("hinge_site1", "left_hinge_cabinet"),
+    # Not a benchmark task: used for the Robotic-CLIP action clips (rclip_policy.pretrain.clips).
+    "open_right_door": _door("hinge_site2", "right_hinge_cabinet", direction=1.0),
 }

@@ -1,0 +1,64 @@
+"""Content-keyed, resumable shards of rendered data.
+
+A dataset is ``<root>/<kind>-<key>/shard_XXXXX.npz`` plus ``manifest.json``; the key is a hash of the recipe
+(everything that changes the data, including ``DATA_VERSION``). Shard ``i`` is generated from its own RNG
+(``seed``, ``i``), so a resumed generation produces the same bytes as an uninterrupted one. Shards are written
+atomically; a rerun skips the ones that exist.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+from tqdm.auto import tqdm
+
+__all__ = ["DATA_VERSION", "content_key", "build_shards", "load_shards"]
+
+DATA_VERSION = 1  # bump when the generators change what they render
+
+
+def content_key(recipe: dict[str, Any]) -> str:
+    blob = json.dumps({"version": DATA_VERSION, **recipe}, sort_keys=True, default=str)
+    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def build_shards(
+    kind: str,
+    recipe: dict[str, Any],
+    num_shards: int,
+    make_shard: Callable[[np.random.Generator, int], dict[str, np.ndarray]],
+    root: Path,
+    progress: bool = True,
+) -> Path:
+    """Generate the missing shards of a dataset; returns its folder."""
+    folder = Path(root) / f"{kind}-{content_key(recipe)}"
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "manifest.json").write_text(json.dumps({"kind": kind, "recipe": recipe, "num_shards": num_shards}, indent=1, default=str))
+    todo = [i for i in range(num_shards) if not (folder / f"shard_{i:05d}.npz").exists()]
+    seed = int(recipe.get("seed", 0))
+    for i in tqdm(todo, desc=f"render {kind}", disable=not progress, unit="shard"):
+        arrays = make_shard(np.random.default_rng([seed, i]), i)
+        tmp = folder / f"shard_{i:05d}.tmp.npz"
+        np.savez(tmp, **arrays)
+        os.replace(tmp, folder / f"shard_{i:05d}.npz")
+    return folder
+
+
+def load_shards(folder: Path) -> dict[str, np.ndarray]:
+    """Concatenate every shard's arrays (shards must all exist)."""
+    folder = Path(folder)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    parts: dict[str, list[np.ndarray]] = {}
+    for i in range(manifest["num_shards"]):
+        path = folder / f"shard_{i:05d}.npz"
+        if not path.exists():
+            raise FileNotFoundError(f"{path} is missing: rerun the generation to resume it")
+        with np.load(path, allow_pickle=False) as z:
+            for k in z.files:
+                parts.setdefault(k, []).append(z[k])
+    return {k: np.concatenate(v) for k, v in parts.items()}
