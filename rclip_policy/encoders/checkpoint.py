@@ -1,0 +1,166 @@
+"""Our own encoder checkpoints: ``NAME.safetensors`` (tensors) + ``NAME.json`` (everything else).
+
+The JSON holds::
+
+    {"format": "rclip-bench-encoder", "format_version": 1,
+     "kind": "clip" | "alpha" | "robotic", "name": registry name, "backbone": open_clip config name,
+     "model_cfg": the open_clip config (so the file loads even where that name is not registered),
+     "adapter": AdapterConfig fields or null, "preprocess": resize/normalisation/tokenizer facts,
+     "weights_source": what the weights were built from, "sha256": of the safetensors file,
+     "provenance": free-form (data recipe, seeds, commit, metrics, ...)}
+
+Every way of failing to load (no safetensors beside the JSON, corrupt or edited file, wrong kind, keys that do
+not fit) raises :class:`CheckpointError` saying which; a checkpoint with neither file is ``MissingWeightsError``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .base import FrozenEncoder
+from .clip import arch_from_config, create_clip_model, load_state_dict_strict
+from .configs import AdapterConfig, config_registry, register_config
+from .errors import CheckpointError, MissingWeightsError
+from .factory import KINDS, make_encoder
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "checkpoint_paths",
+    "is_encoder_checkpoint",
+    "read_checkpoint_config",
+    "save_encoder",
+    "load_encoder",
+]
+
+FORMAT = "rclip-bench-encoder"
+FORMAT_VERSION = 1
+
+
+def checkpoint_paths(path: str | Path) -> tuple[Path, Path]:
+    """(safetensors, json) for ``path`` given with either suffix or none."""
+    path = Path(path)
+    stem = path.with_suffix("") if path.suffix in (".safetensors", ".json") else path
+    return stem.with_name(stem.name + ".safetensors"), stem.with_name(stem.name + ".json")
+
+
+def is_encoder_checkpoint(path: str | Path) -> bool:
+    """Whether ``path`` names one of our checkpoints (its JSON says so)."""
+    _, js = checkpoint_paths(path)
+    try:
+        return json.loads(js.read_text()).get("format") == FORMAT
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def save_encoder(encoder: FrozenEncoder, path: str | Path, provenance: dict[str, Any] | None = None) -> Path:
+    """Write ``encoder`` as safetensors + JSON; returns the safetensors path."""
+    from safetensors.torch import save_file
+
+    st, js = checkpoint_paths(path)
+    st.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().to("cpu").contiguous() for k, v in encoder.state_dict().items()}
+    tmp = st.with_name(st.name + ".tmp")
+    save_file(tensors, str(tmp), metadata={"format": FORMAT, "kind": encoder.kind})
+    os.replace(tmp, st)  # never leave a half-written file under the real name
+    adapter = getattr(encoder, "adapter_cfg", None)
+    config = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "kind": encoder.kind,
+        "name": encoder.name,
+        "backbone": encoder.backbone,
+        "model_cfg": encoder.model_cfg,
+        "adapter": adapter.to_dict() if adapter is not None else None,
+        "preprocess": encoder.preprocess_config(),
+        "weights_source": encoder.weights,
+        "dtype": str(encoder.dtype).replace("torch.", ""),
+        "sha256": _sha256(st),
+        "provenance": dict(provenance if provenance is not None else encoder.provenance),
+    }
+    js.write_text(json.dumps(config, indent=2, default=str) + "\n")
+    return st
+
+
+def read_checkpoint_config(path: str | Path) -> dict[str, Any]:
+    """The JSON half of a checkpoint, validated; both files must exist."""
+    st, js = checkpoint_paths(path)
+    if not js.is_file() and not st.is_file():
+        raise MissingWeightsError(f"no encoder checkpoint at {st} (+ {js.name})")
+    if not js.is_file():
+        raise CheckpointError(f"{st} has no JSON config beside it ({js.name}); it is not a complete checkpoint")
+    if not st.is_file():
+        raise CheckpointError(f"{js} is a checkpoint config without its weights: {st.name} is missing")
+    try:
+        config = json.loads(js.read_text())
+    except ValueError as e:
+        raise CheckpointError(f"{js} is not valid JSON ({e})") from e
+    if not isinstance(config, dict) or config.get("format") != FORMAT:
+        raise CheckpointError(f"{js} is not an rclip-bench encoder checkpoint (format != {FORMAT!r})")
+    if config.get("kind") not in KINDS:
+        raise CheckpointError(f"{js}: unknown encoder kind {config.get('kind')!r}")
+    return config
+
+
+def _registered_backbone(name: str, model_cfg: dict[str, Any]) -> str:
+    """The checkpoint's backbone name, registered with its saved config (under a new name if ours differs)."""
+    cfg = {k: v for k, v in model_cfg.items() if k != "quick_gelu"}
+    known = config_registry().get(name)
+    if known is not None and {k: v for k, v in known.items() if k != "quick_gelu"} == cfg:
+        return name
+    if arch_from_config(cfg) is None:
+        raise CheckpointError(f"checkpoint backbone {name!r} is not a plain open_clip ViT config")
+    if known is not None:
+        name = f"{name}-ckpt-{hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:8]}"
+    register_config(name, cfg)
+    return name
+
+
+def _read_tensors(st: Path, config: dict[str, Any]) -> dict[str, torch.Tensor]:
+    from safetensors.torch import load_file
+
+    if config.get("sha256") and _sha256(st) != config["sha256"]:
+        raise CheckpointError(f"{st} does not match the sha256 in its JSON: corrupt or replaced")
+    try:
+        return load_file(str(st))
+    except Exception as e:  # safetensors raises SafetensorError / OSError / ValueError on a bad file
+        raise CheckpointError(f"{st} is not a readable safetensors file ({type(e).__name__}: {e})") from e
+
+
+def load_encoder(
+    path: str | Path, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32, *,
+    kind: str | None = None, name: str | None = None,
+) -> FrozenEncoder:
+    """Load a checkpoint written by :func:`save_encoder` (frozen, on ``device`` in ``dtype``).
+
+    Args:
+        kind: the kind the caller needs ("clip", "alpha", "robotic"); a checkpoint of another kind is an error.
+        name: registry name to give the encoder (default: the one saved).
+    """
+    st, _ = checkpoint_paths(path)
+    config = read_checkpoint_config(path)
+    if kind is not None and config["kind"] != kind:
+        raise CheckpointError(f"{st} holds a {config['kind']!r} encoder, but a {kind!r} encoder was asked for")
+    backbone = _registered_backbone(config["backbone"], config["model_cfg"])
+    model, model_cfg = create_clip_model(backbone, quick_gelu=bool(config["model_cfg"].get("quick_gelu")))
+    adapter = AdapterConfig(**config["adapter"]) if config.get("adapter") else None
+    encoder = make_encoder(config["kind"], name or config["name"], model, config["backbone"], model_cfg,
+                           adapter_cfg=adapter)
+    load_state_dict_strict(encoder, _read_tensors(st, config), f"checkpoint {st}")
+    encoder.weights = config.get("weights_source") or f"file:{st}"
+    encoder.provenance = dict(config.get("provenance") or {})
+    return encoder.to(device=device, dtype=dtype).freeze()
