@@ -104,7 +104,7 @@ def test_random_is_seeded_and_always_available():
     rgb, _ = frames(2)
     a, b = build_encoder("random"), build_encoder("random")
     c = build_encoder("random", seed=1)
-    assert a.backbone == "RCLIP-Mini" and a.image_size == 64
+    assert a.backbone == "RCLIP-Mini" and a.image_size == 96
     torch.testing.assert_close(a.encode_image(rgb), b.encode_image(rgb), rtol=0, atol=0)
     assert not torch.allclose(a.encode_image(rgb), c.encode_image(rgb))
 

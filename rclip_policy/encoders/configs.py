@@ -4,10 +4,13 @@ open_clip keeps its architectures as JSON files in a registry (``open_clip.facto
 the same way, with ``open_clip.add_model_config`` on the folder ``model_configs/`` beside this file:
 
 * ``RCLIP-Tiny``: for unit tests only (image 32, patch 8, width 32, 2 layers; text width 32, 2 layers, context 16).
-* ``RCLIP-Mini``: the shipped offline backbone. A standard open_clip ViT (image 64, patch 8, width 192, 4 layers,
-  3 heads of 64) with the standard CLIP BPE tokenizer and a text tower of width 256, 4 layers, 4 heads, context 32
-  (the benchmark's instructions are a few words long). Chosen by measurement: batched (64) image encoding runs
-  at 450-650 frames/s on 2 shared CPU cores (the 6-layer variant was at ~300, too close to the 300 frames/s floor).
+* ``RCLIP-Mini``: the shipped offline backbone. A standard open_clip ViT (image 96, patch 12, width 192, 4 layers,
+  3 heads of 64: 8x8 = 64 patch tokens) with the standard CLIP BPE tokenizer and a text tower of width 128, 4 layers,
+  2 heads, context 32 (the benchmark's instructions are a few words long), embed dim 256. Sized by measurement:
+  batched (64) image encoding at ~450-650 frames/s on 2 CPU cores at 64 px / patch 8 (the token count, which sets
+  the cost, is the same at 96 px / patch 12; the 6-layer variant was at ~300, too close to the 300 frames/s floor).
+  96 px rather than 64 px because the light switch and the stove knob cover only a few pixels of the kitchen view;
+  text width 128 rather than 256 halves the 49408-row token embedding, which dominates the shipped file size.
 
 ViT-B-16 / ViT-B-32 (and their ``-quickgelu`` twins for OpenAI weights) come with open_clip itself.
 """
