@@ -91,6 +91,60 @@ def encoders_cmd(ctx: typer.Context) -> None:
     console.print(table)
 
 
+def _parse_seeds(seeds: str) -> tuple[int, ...]:
+    """'0,1,2' or '0-2' -> (0, 1, 2)."""
+    try:
+        if "-" in seeds:
+            lo, hi = seeds.split("-")
+            return tuple(range(int(lo), int(hi) + 1))
+        return tuple(int(x) for x in seeds.split(",") if x.strip())
+    except ValueError:
+        raise typer.BadParameter(f"seeds must look like '0,1,2' or '0-2', got {seeds!r}") from None
+
+
+@app.command("kitchen")
+def kitchen_cmd(
+    encoder: Annotated[str, typer.Option(help="encoder name (see `rclip-bench encoders`), or proprio / expert")] = "robotic",
+    task: Annotated[str, typer.Option(help="task slug, or 'all' for one multi-task policy over the five tasks")] = "open_microwave",
+    seeds: Annotated[str, typer.Option(help="policy seeds: '0,1,2' or '0-2'")] = "0",
+    demos: Annotated[int, typer.Option(min=1, help="demonstrations per task")] = 25,
+    episodes: Annotated[int, typer.Option(min=1, help="test episodes per task and checkpoint")] = 20,
+    val_episodes: Annotated[int, typer.Option(min=1, help="validation episodes per periodic evaluation")] = 5,
+    steps: Annotated[int, typer.Option(min=1, help="BC gradient steps")] = 3000,
+    eval_every: Annotated[int, typer.Option(min=1, help="BC steps between validation evaluations")] = 1000,
+    liv_steps: Annotated[int, typer.Option(min=0, help="LIV head steps (0 with --head identity)")] = 500,
+    head: Annotated[str, typer.Option(help="LIV head: mlp, linear or identity (raw encoder features)")] = "mlp",
+    camera: Annotated[str, typer.Option(help="camera name")] = "default",
+    image_size: Annotated[int, typer.Option(min=16, help="rendered frame size")] = 128,
+    weights: Annotated[Optional[str], typer.Option(help="weight source overriding the encoder's default")] = None,
+    out: Annotated[Path, typer.Option(help="run records and tables go here")] = Path("runs"),
+    data_dir: Annotated[Path, typer.Option(help="demonstration datasets")] = Path("data/demos"),
+    cache_dir: Annotated[Path, typer.Option(help="encoded-feature cache")] = Path("cache"),
+    video: Annotated[bool, typer.Option(help="save a rollout video of the first test episode")] = False,
+) -> None:
+    """Run the benchmark: demos -> frozen encoder -> LIV head -> BC -> evaluation; prints the success table."""
+    from rclip_policy.encoders import CheckpointError, MissingWeightsError, WeightsUnavailableError  # noqa: PLC0415
+    from rclip_policy.pipeline import KitchenRunConfig, print_summary, run_kitchen  # noqa: PLC0415
+
+    try:
+        tasks = tuple(expand_tasks(task))
+        cfg = KitchenRunConfig(
+            encoder=encoder, tasks=tasks, multitask=task == "all", seeds=_parse_seeds(seeds), demos=demos,
+            episodes=episodes, val_episodes=val_episodes, steps=steps, eval_every=eval_every, liv_steps=liv_steps,
+            head=head, camera=camera, image_size=image_size, out=out, data_dir=data_dir, cache_dir=cache_dir,
+            weights=weights, video=video,
+        )
+        records = run_kitchen(cfg)
+    except UnknownNameError as err:
+        _fail(str(err))
+    except (MissingWeightsError, WeightsUnavailableError, CheckpointError) as err:
+        _fail(str(err), 1)
+    except KeyboardInterrupt:
+        console.print(f"interrupted: finished runs are kept under {out}/records; rerun the same command to resume")
+        raise typer.Exit(130) from None
+    print_summary(records)
+
+
 @app.command("table")
 def table_cmd(
     run_dirs: Annotated[Optional[list[Path]], typer.Argument(help="run folders (default: runs)")] = None,

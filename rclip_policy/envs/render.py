@@ -1,8 +1,9 @@
 """Offscreen RGB and object-mask rendering of the kitchen with ``mujoco.Renderer``.
 
 We render with our own ``mujoco.Renderer`` rather than the gym renderer path (the field notes saw black
-frames after changing flags through the gym viewer). Shadows and reflections are switched off: with them a
-224x224 frame costs ~0.4 s on Mesa llvmpipe, without them ~0.05 s.
+frames after changing flags through the gym viewer). For speed on Mesa llvmpipe, shadows, reflections, the
+skybox and multisampling are off: a 128x128 RGB frame of the default camera then costs ~40 ms instead of ~110 ms
+with the model's 8x MSAA (and several times more with shadows).
 """
 
 from __future__ import annotations
@@ -93,6 +94,9 @@ class SceneRenderer:
     def __init__(self, model: mujoco.MjModel, height: int, width: int, camera: str | FreeCamera = "default"):
         self.model = model
         self._renderer = None
+        # Multisampling (8x in the kitchen model) more than doubles a frame's cost on llvmpipe for a barely
+        # visible difference at 64-224 px; it is read when the GL context is made, so set it first.
+        model.vis.quality.offsamples = 0
         try:
             self._renderer = mujoco.Renderer(model, height, width)
         except (mujoco.FatalError, RuntimeError, AttributeError) as err:
@@ -103,6 +107,7 @@ class SceneRenderer:
             ) from err
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0  # only a strip of sky is in view
         self.set_camera(camera)
         _LIVE.add(self)
         global _EXIT_HOOK

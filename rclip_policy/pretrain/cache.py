@@ -19,7 +19,7 @@ from tqdm.auto import tqdm
 
 __all__ = ["DATA_VERSION", "content_key", "build_shards", "load_shards"]
 
-DATA_VERSION = 1  # bump when the generators change what they render
+DATA_VERSION = 2  # bump when the generators change what they render (2: no MSAA, no skybox)
 
 
 def content_key(recipe: dict[str, Any]) -> str:
