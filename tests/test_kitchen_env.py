@@ -106,3 +106,14 @@ def test_free_camera_jitter_is_seeded():
     cam = FreeCamera((0.0, 0.0, 0.0), 2.0, 90.0, -30.0)
     a = cam.jittered(np.random.default_rng(0), 1.0)
     assert a == cam.jittered(np.random.default_rng(0), 1.0) and a != cam
+
+
+def test_mask_and_pixels_can_be_switched_off():
+    env = KitchenPixelEnv("slide_cabinet", image_size=32, render_mask=False)
+    obs, _ = env.reset(seed=0)
+    assert obs["mask"].sum() == 0 and obs["pixels"].mean() > 10
+    env.close()
+    env = KitchenPixelEnv("slide_cabinet", image_size=32, render_observations=False)
+    obs, _ = env.reset(seed=0)
+    assert obs["pixels"].max() == 0 and obs["mask"].max() == 0
+    env.close()

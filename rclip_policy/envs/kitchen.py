@@ -72,6 +72,7 @@ class KitchenPixelEnv(gym.Env):
         horizon: int | None = None,
         render_mode: str | None = "rgb_array",
         render_observations: bool = True,
+        render_mask: bool = True,
     ) -> None:
         self.task = task if isinstance(task, TaskSpec) else get_task(task)
         self.instruction = self.task.instruction
@@ -81,6 +82,8 @@ class KitchenPixelEnv(gym.Env):
         self.render_mode = render_mode
         # False: pixels and mask stay zero (state-only rollouts: expert scoring, raw step-rate benchmarks).
         self.render_observations = bool(render_observations)
+        # False: the mask stays zero (saves the segmentation pass, ~30 ms a step, for mask-free encoders).
+        self.render_mask = bool(render_mask)
         self._kitchen = _kitchen_robot(self.task.env_key)
         self._robot = self._kitchen.robot_env
         self.model: mujoco.MjModel = self._robot.model
@@ -146,9 +149,10 @@ class KitchenPixelEnv(gym.Env):
         if not self.render_observations:
             s = self.image_size
             return {"pixels": np.zeros((s, s, 3), np.uint8), "mask": np.zeros((s, s), np.uint8), "proprio": self._proprio.copy()}
+        s = self.image_size
         return {
             "pixels": self.renderer.rgb(self.data),
-            "mask": self.renderer.mask(self.data, self._geoms),
+            "mask": self.renderer.mask(self.data, self._geoms) if self.render_mask else np.zeros((s, s), np.uint8),
             "proprio": self._proprio.copy(),
         }
 
