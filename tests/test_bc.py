@@ -11,13 +11,6 @@ import torch
 from rclip_policy.baselines.bc import BCConfig, BCDataset, BCPolicy, load_policy, save_policy, train_bc
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Two shared CPU cores: torch's intra-op threads spin under contention (~100x slower), so use one."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def _episodes(n: int = 3, t: int = 5, di: int = 4, dt: int = 3, seed: int = 0):

@@ -21,13 +21,6 @@ from rclip_policy.baselines.liv import (
 R2 = math.sqrt(2.0)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Two shared CPU cores: torch's intra-op threads spin under contention (~100x slower), so use one."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def t(rows: list[list[float]]) -> torch.Tensor:

@@ -20,13 +20,6 @@ from rclip_policy.baselines.reward import (
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Two shared CPU cores: torch's intra-op threads spin under contention (~100x slower), so use one."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 class FakePixelEnv(gym.Env):
