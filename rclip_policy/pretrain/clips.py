@@ -13,7 +13,6 @@ scripted experts; what differs is the seeds (clips use ``CLIP_SEED_OFFSET`` + i,
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Callable
 
