@@ -1,37 +1,53 @@
-"""End-to-end smoke test of ``run_kitchen``: real demos, the ``random`` encoder, LIV head, BC, rendered rollouts.
+"""CI smoke: the real ``rclip-bench kitchen`` command, in-process, on one evaluation episode.
 
-Budget (2 shared CPU cores): ~90 rendered demo steps + 4 evaluations of one 120-step episode (2 validation, best
-and final checkpoint) at 0.07-0.16 s a rendered step: 40-90 s in all, depending on the machine's load.
+Real demos (2, rendered), the shipped default encoder when its weights are in the package (else ``random``), LIV
+head, BC, rendered validation and test rollouts, records on disk, then ``rclip-bench table`` rebuilds the tables.
+Budget (2 shared CPU cores): ~90 rendered demo steps + 4 evaluations of one <= 120-step episode: 40-120 s.
 """
 
 from __future__ import annotations
 
+import json
 import time
 
+from typer.testing import CliRunner
 
+from rclip_policy.cli import app
+from rclip_policy.encoders import weights_available
 from rclip_policy.eval.records import load_records
-from rclip_policy.pipeline import KitchenRunConfig, print_summary, run_kitchen
+
+ENCODER = "robotic" if weights_available("shipped:robotic-mini") else "random"
 
 
-
-
-def test_run_kitchen_smoke(tmp_path) -> None:
-    cfg = KitchenRunConfig(
-        encoder="random", tasks=("switch_on_light",), demos=2, episodes=1, val_episodes=1, steps=20,
-        eval_every=10, liv_steps=5, image_size=64, out=tmp_path / "runs", data_dir=tmp_path / "demos",
-        cache_dir=tmp_path / "cache",
-    )
+def test_kitchen_cli_smoke(tmp_path) -> None:
+    runner = CliRunner()
+    args = [
+        "kitchen", "--encoder", ENCODER, "--task", "switch_on_light", "--demos", "2", "--episodes", "1",
+        "--val-episodes", "1", "--steps", "20", "--eval-every", "10", "--liv-steps", "5", "--image-size", "64",
+        "--out", str(tmp_path / "runs"), "--data-dir", str(tmp_path / "demos"), "--cache-dir", str(tmp_path / "cache"),
+    ]
     t0 = time.perf_counter()
-    records = run_kitchen(cfg, progress=False)
-    elapsed = time.perf_counter() - t0
-    print(f"run_kitchen smoke: {elapsed:.1f} s")
+    res = runner.invoke(app, args, env={"COLUMNS": "200"})
+    print(f"kitchen CLI smoke ({ENCODER}): {time.perf_counter() - t0:.1f} s")
+    assert res.exit_code == 0, res.output
+    assert "switch_on_light" in res.output and ENCODER in res.output
 
+    records = load_records([tmp_path / "runs" / "records"])
     assert len(records) == 1
     rec = records[0]
-    assert (rec.encoder, rec.task, rec.seed) == ("random", "switch_on_light", 0)
+    assert (rec.encoder, rec.task, rec.seed) == (ENCODER, "switch_on_light", 0)
     assert len(rec.outcomes) == 1 and len(rec.config["details"]["final_outcomes"]) == 1
     assert [s for s, _ in rec.eval_curve] == [10, 20]
     assert {"demos", "encode", "liv", "bc", "val_eval", "test_eval"} <= set(rec.timings)
-    on_disk = load_records([cfg.out / "records"])
-    assert [r.run_id for r in on_disk] == [rec.run_id] and on_disk[0].outcomes == rec.outcomes
-    assert "switch_on_light" in print_summary(records, echo=False, n_resamples=200)
+
+    # A rerun finds the finished record and does no work.
+    t1 = time.perf_counter()
+    again = runner.invoke(app, args, env={"COLUMNS": "200"})
+    assert again.exit_code == 0 and time.perf_counter() - t1 < 30
+    assert [r.run_id for r in load_records([tmp_path / "runs" / "records"])] == [rec.run_id]
+
+    tables = runner.invoke(app, ["table", str(tmp_path / "runs"), "--out", str(tmp_path / "results")])
+    assert tables.exit_code == 0, tables.output
+    md = (tmp_path / "results").glob("*.md")
+    assert any("switch_on_light" in p.read_text() for p in md)
+    json.dumps(rec.to_dict())  # the record is plain JSON
