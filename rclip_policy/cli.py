@@ -91,6 +91,34 @@ def encoders_cmd(ctx: typer.Context) -> None:
     console.print(table)
 
 
+@encoders_app.command("build")
+def encoders_build_cmd(
+    stage: Annotated[str, typer.Option(help="clip, alpha, robotic or all (earlier stages are reused or built)")] = "all",
+    out: Annotated[Optional[Path], typer.Option(help="where the checkpoints go (default: the package's shipped weights)")] = None,
+    smoke: Annotated[bool, typer.Option(help="a few steps per stage on a few renders (for tests and CI)")] = False,
+    work: Annotated[Path, typer.Option(help="training checkpoints (resume from here)")] = Path("cache/build"),
+    data_root: Annotated[Path, typer.Option(help="rendered pretraining data (content-keyed cache)")] = Path("cache/pretrain"),
+    exclude: Annotated[Optional[list[str]], typer.Option(help="leave this task's action clips out (zero-shot check)")] = None,
+    gates: Annotated[bool, typer.Option(help="measure the quality gates afterwards")] = True,
+) -> None:
+    """Render the pretraining data and train CLIP-mini -> Alpha-CLIP-mini -> Robotic-CLIP-mini (resumable)."""
+    from rclip_policy.pretrain.build import BuildConfig, build_encoders  # noqa: PLC0415
+
+    if stage not in ("clip", "alpha", "robotic", "all"):
+        _fail(f"unknown stage {stage!r}; valid stages: clip, alpha, robotic, all")
+    try:
+        for slug in exclude or ():
+            get_task(slug)
+        result = build_encoders(BuildConfig(stage=stage, out=out, work=work, data_root=data_root, smoke=smoke,
+                                            exclude=tuple(exclude or ()), gates=gates))
+    except UnknownNameError as err:
+        _fail(str(err))
+    except KeyboardInterrupt:
+        console.print("interrupted: rendered shards and stage checkpoints are kept; rerun the same command to resume")
+        raise typer.Exit(130) from None
+    console.print(result)
+
+
 def _parse_seeds(seeds: str) -> tuple[int, ...]:
     """'0,1,2' or '0-2' -> (0, 1, 2)."""
     try:
