@@ -11,6 +11,19 @@ The JSON holds::
 
 Every way of failing to load (no safetensors beside the JSON, corrupt or edited file, wrong kind, keys that do
 not fit) raises :class:`CheckpointError` saying which; a checkpoint with neither file is ``MissingWeightsError``.
+
+**Deduplicated (shipped) format, format_version 2.** ``save_encoder(..., base=B, storage_dtype=torch.float16)``
+stores tensors in fp16 and only those that differ from the checkpoint ``B`` (compared after the same rounding);
+the JSON then gains::
+
+    "storage_dtype": "float16",
+    "base": {"file": "clip-mini.safetensors", "sha256": <of that file>, "name": ..., "kind": ...}
+
+``base.file`` is relative to the checkpoint's own folder, and a base may itself have a base (``robotic-mini`` ->
+``alpha-mini`` -> ``clip-mini``). Loading reads the chain, checks every sha256, overlays each file's tensors on its
+base's and loads the full state dict strictly, so ``alpha-mini`` holds only its visual tower (the text tower is
+clip-mini's, frozen during the Alpha-CLIP stage) and ``robotic-mini`` only its adapter. Loading a file without
+``base``/``storage_dtype`` (format_version 1) is unchanged.
 """
 
 from __future__ import annotations
@@ -35,12 +48,16 @@ __all__ = [
     "checkpoint_paths",
     "is_encoder_checkpoint",
     "read_checkpoint_config",
+    "read_full_state_dict",
+    "checkpoint_chain",
     "save_encoder",
     "load_encoder",
 ]
 
 FORMAT = "rclip-bench-encoder"
 FORMAT_VERSION = 1
+DEDUP_FORMAT_VERSION = 2  # files with a "base" and/or a storage dtype
+_MAX_BASE_CHAIN = 8
 
 
 def checkpoint_paths(path: str | Path) -> tuple[Path, Path]:
@@ -67,20 +84,50 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def save_encoder(encoder: FrozenEncoder, path: str | Path, provenance: dict[str, Any] | None = None) -> Path:
-    """Write ``encoder`` as safetensors + JSON; returns the safetensors path."""
+def _rounded(t: torch.Tensor, dtype: torch.dtype | None) -> torch.Tensor:
+    t = t.detach().to("cpu")
+    return (t.to(dtype) if dtype is not None and t.is_floating_point() else t).contiguous()
+
+
+def save_encoder(
+    encoder: FrozenEncoder, path: str | Path, provenance: dict[str, Any] | None = None, *,
+    base: str | Path | None = None, storage_dtype: torch.dtype | None = None,
+) -> Path:
+    """Write ``encoder`` as safetensors + JSON; returns the safetensors path.
+
+    Args:
+        provenance: free-form metadata (default: ``encoder.provenance``).
+        base: an existing checkpoint; only the tensors that differ from its (full, chain-resolved) state dict
+            are written, and the JSON refers to it by file name (it must stay in the same folder) and sha256.
+        storage_dtype: store floating tensors in this dtype (e.g. ``torch.float16``); loading casts them back
+            to the dtype asked for. The comparison with ``base`` is made after this rounding.
+    """
     from safetensors.torch import save_file
 
     st, js = checkpoint_paths(path)
     st.parent.mkdir(parents=True, exist_ok=True)
-    tensors = {k: v.detach().to("cpu").contiguous() for k, v in encoder.state_dict().items()}
+    tensors = {k: _rounded(v, storage_dtype) for k, v in encoder.state_dict().items()}
+    base_info = None
+    if base is not None:
+        base_st, _ = checkpoint_paths(base)
+        if base_st.resolve().parent != st.resolve().parent:
+            raise CheckpointError(f"base {base_st} must be in the same folder as {st} (it is referred to by name)")
+        base_config = read_checkpoint_config(base_st)
+        base_sd = read_full_state_dict(base_st)
+        tensors = {k: v for k, v in tensors.items()
+                   if k not in base_sd or base_sd[k].shape != v.shape or base_sd[k].dtype != v.dtype
+                   or not torch.equal(base_sd[k], v)}
+        base_info = {"file": base_st.name, "sha256": _sha256(base_st), "name": base_config.get("name"),
+                     "kind": base_config.get("kind")}
     tmp = st.with_name(st.name + ".tmp")
     save_file(tensors, str(tmp), metadata={"format": FORMAT, "kind": encoder.kind})
     os.replace(tmp, st)  # never leave a half-written file under the real name
+    os.chmod(st, 0o644)  # safetensors writes 0600; these files are package data
     adapter = getattr(encoder, "adapter_cfg", None)
+    dedup = base_info is not None or storage_dtype is not None
     config = {
         "format": FORMAT,
-        "format_version": FORMAT_VERSION,
+        "format_version": DEDUP_FORMAT_VERSION if dedup else FORMAT_VERSION,
         "kind": encoder.kind,
         "name": encoder.name,
         "backbone": encoder.backbone,
@@ -92,6 +139,10 @@ def save_encoder(encoder: FrozenEncoder, path: str | Path, provenance: dict[str,
         "sha256": _sha256(st),
         "provenance": dict(provenance if provenance is not None else encoder.provenance),
     }
+    if dedup:
+        config["storage_dtype"] = str(storage_dtype or encoder.dtype).replace("torch.", "")
+        config["base"] = base_info
+        config["stored_keys"] = len(tensors)
     js.write_text(json.dumps(config, indent=2, default=str) + "\n")
     return st
 
@@ -141,6 +192,37 @@ def _read_tensors(st: Path, config: dict[str, Any]) -> dict[str, torch.Tensor]:
         raise CheckpointError(f"{st} is not a readable safetensors file ({type(e).__name__}: {e})") from e
 
 
+def checkpoint_chain(path: str | Path) -> list[tuple[Path, dict[str, Any]]]:
+    """[(safetensors, config)] from ``path`` down through its ``base`` references (the file itself first).
+
+    Raises CheckpointError when a base is missing, was replaced (sha256 differs from the one recorded) or the
+    chain loops."""
+    st, _ = checkpoint_paths(path)
+    chain = [(st, read_checkpoint_config(st))]
+    while chain[-1][1].get("base"):
+        ref, here = chain[-1][1]["base"], chain[-1][0]
+        if len(chain) > _MAX_BASE_CHAIN:
+            raise CheckpointError(f"{st}: base chain longer than {_MAX_BASE_CHAIN} (a loop?)")
+        base_st = here.parent / str(ref.get("file", ""))
+        if not base_st.is_file():
+            raise CheckpointError(f"{here} refers to base weights {base_st.name}, which are missing beside it "
+                                  "(shipped checkpoints are stored as differences from their base)")
+        if ref.get("sha256") and _sha256(base_st) != ref["sha256"]:
+            raise CheckpointError(f"{here} was saved on top of a different {base_st.name} (sha256 differs): "
+                                  "rebuild it, e.g. `rclip-bench encoders build --stage all`")
+        chain.append((base_st, read_checkpoint_config(base_st)))
+    return chain
+
+
+def read_full_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
+    """The full state dict of a checkpoint: its base chain's tensors overlaid in order (base first), stored
+    dtypes kept."""
+    sd: dict[str, torch.Tensor] = {}
+    for st, config in reversed(checkpoint_chain(path)):
+        sd.update(_read_tensors(st, config))
+    return sd
+
+
 def load_encoder(
     path: str | Path, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32, *,
     kind: str | None = None, name: str | None = None,
@@ -160,7 +242,10 @@ def load_encoder(
     adapter = AdapterConfig(**config["adapter"]) if config.get("adapter") else None
     encoder = make_encoder(config["kind"], name or config["name"], model, config["backbone"], model_cfg,
                            adapter_cfg=adapter)
-    load_state_dict_strict(encoder, _read_tensors(st, config), f"checkpoint {st}")
+    sd = read_full_state_dict(st)
+    own = encoder.state_dict()
+    sd = {k: (v.to(own[k].dtype) if k in own and v.is_floating_point() else v) for k, v in sd.items()}
+    load_state_dict_strict(encoder, sd, f"checkpoint {st}")
     encoder.weights = config.get("weights_source") or f"file:{st}"
     encoder.provenance = dict(config.get("provenance") or {})
     return encoder.to(device=device, dtype=dtype).freeze()

@@ -3,7 +3,10 @@
 A weight spec is one of
 
 * ``shipped:<name>``: one of our checkpoints in ``rclip_policy/weights/`` (``SHIPPED``; made by
-  ``rclip-bench encoders build``). Absent -> :class:`MissingWeightsError` saying so.
+  ``rclip-bench encoders build``). Absent -> :class:`MissingWeightsError` saying so. They are stored
+  deduplicated (fp16, each holding only what differs from its base: ``alpha-mini`` -> ``clip-mini``,
+  ``robotic-mini*`` -> ``alpha-mini``; see :mod:`.checkpoint`), so a shipped name is available only when its
+  whole base chain is there (:func:`shipped_chain_complete`).
 * ``openclip:<arch>/<tag>``: an open_clip pretrained tag, e.g. ``openclip:ViT-B-32/openai``. Served from the local
   cache when it is there; otherwise it needs the network, and offline (``HF_HUB_OFFLINE``/``RCLIP_OFFLINE`` set, or
   a 2-second connection probe failing) it fails at once with :class:`WeightsUnavailableError`.
@@ -34,6 +37,7 @@ __all__ = [
     "WeightSource",
     "parse_weights",
     "shipped_path",
+    "shipped_chain_complete",
     "weights_available",
     "network_available",
     "cached_openclip_file",
@@ -116,6 +120,26 @@ def shipped_path(name: str, *, must_exist: bool = True) -> Path:
             f"shipped weights {name!r} are missing: {path} (+ .json) does not exist; {_BUILD_HINT}"
         )
     return path
+
+
+def shipped_chain_complete(path: Path) -> bool:
+    """Whether a checkpoint's files and those of every base it refers to (by file name, same folder) exist.
+
+    Cheap (reads JSON only; sha256 checks happen when loading)."""
+    import json
+
+    for _ in range(8):
+        js = path.with_suffix(".json")
+        if not (path.is_file() and js.is_file()):
+            return False
+        try:
+            base = (json.loads(js.read_text()).get("base") or {}).get("file")
+        except (OSError, ValueError, AttributeError):
+            return False
+        if not base:
+            return True
+        path = path.parent / str(base)
+    return False
 
 
 def network_available(host: str = "huggingface.co", port: int = 443, timeout: float = 2.0) -> bool:
@@ -204,8 +228,7 @@ def weights_available(spec: str) -> bool:
         return False
     for part in parts:
         if part.scheme == "shipped":
-            path = shipped_path(part.target, must_exist=False)
-            if not (path.is_file() and path.with_suffix(".json").is_file()):
+            if not shipped_chain_complete(shipped_path(part.target, must_exist=False)):
                 return False
         if part.scheme == "file" and not Path(part.target).is_file():
             return False

@@ -1,0 +1,339 @@
+"""The encoder build: multi-positive loss, captions, shipped (deduplicated fp16) format, gates, smoke build.
+
+Unit tests use RCLIP-Tiny with random weights or hand-made features; ``test_smoke_build_end_to_end`` renders the
+smoke data into a tmp dir and runs every stage for a few steps (~1-2 minutes on 2 shared cores).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from rclip_policy.encoders import CheckpointError, build_encoder, load_encoder, save_encoder
+from rclip_policy.encoders import weights as weights_mod
+from rclip_policy.encoders.checkpoint import read_full_state_dict
+from rclip_policy.pretrain import gates as G
+from rclip_policy.pretrain.clips import ACTIONS, all_instructions
+from rclip_policy.pretrain.objects import OBJECTS
+from rclip_policy.pretrain.scenes import state_caption
+from rclip_policy.pretrain.train import (
+    Caption,
+    ClipPairStream,
+    ClipSet,
+    SceneSet,
+    as_additive,
+    caption_positives,
+    counterfactual,
+    encode_text_fast,
+    multi_positive_contrastive_loss,
+    region_caption,
+    scene_caption,
+)
+
+TINY = "random:RCLIP-Tiny"
+K = len(OBJECTS)
+
+
+# ------------------------------------------------------------------------------------------ multi-positive loss
+def test_multi_positive_loss_equals_clip_loss_for_a_permutation():
+    g = torch.Generator().manual_seed(0)
+    img, txt = torch.randn(5, 8, generator=g), torch.randn(5, 8, generator=g)
+    logits = 10.0 * F.normalize(img, dim=-1) @ F.normalize(txt, dim=-1).T
+    target = torch.arange(5)
+    clip = (F.cross_entropy(logits, target) + F.cross_entropy(logits.T, target)) / 2
+    ours = multi_positive_contrastive_loss(img, txt, torch.eye(5, dtype=torch.bool), 10.0)
+    torch.testing.assert_close(ours, clip)
+
+
+def test_multi_positive_loss_by_hand():
+    # 2 images, 2 captions: caption 0 is true of both images, caption 1 of none (a counterfactual).
+    img = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    txt = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    pos = torch.tensor([[True, False], [True, False]])
+    s = 2.0
+    logits = s * img @ txt.T  # [[2, 0], [0, 2]]
+    i2t = -(torch.log_softmax(logits, 1)[:, 0]).mean()
+    t2i = -(torch.log_softmax(logits.T[0], 0)).mean()  # caption 0 only: uniform target over both images
+    torch.testing.assert_close(multi_positive_contrastive_loss(img, txt, pos, s), (i2t + t2i) / 2)
+    # a duplicated caption marked positive is not pushed away from its image (i2t target spread over both)
+    dup = multi_positive_contrastive_loss(img, torch.cat([txt[:1], txt[:1]]), torch.ones(2, 2, dtype=torch.bool), s)
+    p = torch.softmax(torch.tensor([2.0, 0.0]), 0)
+    assert dup.item() == pytest.approx((np.log(2) - 0.5 * torch.log(p).sum().item()) / 2, abs=1e-6)
+    with pytest.raises(ValueError, match="at least one positive"):
+        multi_positive_contrastive_loss(img, txt, torch.tensor([[True, False], [False, False]]), s)
+
+
+def test_loss_has_gradients():
+    img = torch.randn(4, 6, requires_grad=True)
+    txt = torch.randn(3, 6, requires_grad=True)
+    pos = torch.tensor([[1, 0, 0], [1, 1, 0], [0, 0, 1], [0, 1, 1]], dtype=torch.bool)
+    multi_positive_contrastive_loss(img, txt, pos, torch.tensor(5.0)).backward()
+    assert img.grad.abs().sum() > 0 and txt.grad.abs().sum() > 0
+
+
+# --------------------------------------------------------------------------------------------------- captions
+def test_captions_positives_and_counterfactuals():
+    rng = np.random.default_rng(0)
+    states = rng.random((40, K)) < 0.5
+    for j in range(40):
+        c = scene_caption(states[j], rng, p_single=0.5)
+        assert caption_positives([c], states[j:j + 1], np.array([-1]))[0, 0]  # true of its own image
+        cf = counterfactual(c, rng)
+        assert cf is not None and not caption_positives([cf], states[j:j + 1], np.array([-1]))[0, 0]
+        assert sum(a != b for a, b in zip(c.clauses, cf.clauses)) == 1
+    single = Caption(state_caption(0, True), ((0, True),))
+    pos = caption_positives([single], states, np.full(40, -1))[:, 0]
+    np.testing.assert_array_equal(pos, states[:, 0])
+    assert counterfactual(single, rng).text == state_caption(0, False)
+    # region captions are about the masked object only; whole-image samples are not their positives
+    r = region_caption(2, True, np.random.default_rng(1))
+    regions = np.array([2, 2, 3, -1])
+    st = np.ones((4, K), bool)
+    st[1, 2] = False
+    expect = [True, r.clauses[0][1] is None, False, False]
+    assert caption_positives([r], st, regions)[:, 0].tolist() == expect
+
+
+def test_encode_text_fast_matches_encode_text():
+    enc = build_encoder("clip", weights=TINY)
+    tok = enc.tokenize(["the microwave is open", "a photo of a kitchen: the light is off and an open cabinet", "x"])
+    with torch.no_grad():
+        torch.testing.assert_close(encode_text_fast(enc.model, tok), enc.model.encode_text(tok), atol=1e-5, rtol=0)
+
+
+def test_clip_pair_stream_is_deterministic_and_has_distinct_instructions():
+    rng = np.random.default_rng(0)
+    n, t = 12, 8
+    rgb = rng.integers(0, 255, (n, t, 8, 8, 3), dtype=np.uint8)
+    rgb[:, :, 0, 0, 0] = np.arange(t)  # frame index readable from the pixels
+    clips = ClipSet(rgb, np.ones((n, t, 8, 8), np.uint8), np.arange(n) % len(ACTIONS))
+    stream = ClipPairStream(clips, steps=5, seed=3)
+    b1, b2 = list(stream), list(ClipPairStream(clips, steps=5, seed=3))
+    assert len(b1) == 5
+    for x, y in zip(b1, b2):
+        np.testing.assert_array_equal(x.rgb_t1, y.rgb_t1)
+        assert x.instructions == y.instructions
+    for b in b1:
+        assert len(set(b.instructions)) == len(b.instructions) == 2 * len(ACTIONS)
+        for i, instr in enumerate(b.instructions):
+            f1, f2 = int(b.rgb_t1[i, 0, 0, 0]), int(b.rgb_t2[i, 0, 0, 0])
+            forward = any(instr == a.forward for a in ACTIONS)
+            assert (f1 < f2) if forward else (f1 > f2)
+
+
+# ------------------------------------------------------------------------------------------ shipped format
+def _rounded_copy(enc):
+    """The encoder with its weights rounded to fp16 and back (what the shipped format stores)."""
+    import copy
+
+    out = copy.deepcopy(enc)
+    with torch.no_grad():
+        for t in out.state_dict().values():
+            if t.is_floating_point():
+                t.copy_(t.half().float())
+    return out
+
+
+def _trained_chain():
+    from rclip_policy.encoders import robotic_from_alpha
+    from rclip_policy.encoders.factory import make_encoder
+
+    clip = build_encoder("clip", weights=TINY, seed=3)
+    alpha = make_encoder("alpha", "alpha", _rounded_copy(clip).model, clip.backbone, clip.model_cfg)
+    with torch.no_grad():
+        g = torch.Generator().manual_seed(1)
+        for p in alpha.model.visual.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * 0.01)
+    alpha.freeze()
+    robotic = robotic_from_alpha(_rounded_copy(alpha), seed=5)
+    with torch.no_grad():
+        robotic.adapter.vit.proj.add_(0.05)
+    return clip, alpha, robotic
+
+
+def test_shipped_format_round_trip_and_dedup(tmp_path):
+    clip, alpha, robotic = _trained_chain()
+    c = save_encoder(clip, tmp_path / "clip-mini", storage_dtype=torch.float16)
+    a = save_encoder(alpha, tmp_path / "alpha-mini", base=c, storage_dtype=torch.float16)
+    r = save_encoder(robotic, tmp_path / "robotic-mini", base=a, storage_dtype=torch.float16)
+    from safetensors import safe_open
+
+    keys = {p.stem: list(safe_open(str(p), "pt").keys()) for p in (c, a, r)}
+    assert all(k.startswith("model.visual.") for k in keys["alpha-mini"]) and "model.visual.conv1_alpha.weight" in keys["alpha-mini"]
+    assert all(k.startswith("adapter.") for k in keys["robotic-mini"])
+    assert a.stat().st_size < c.stat().st_size / 2 and r.stat().st_size < c.stat().st_size / 2
+    cfg = json.loads(r.with_suffix(".json").read_text())
+    assert cfg["base"]["file"] == "alpha-mini.safetensors" and cfg["storage_dtype"] == "float16"
+    rgb = np.random.default_rng(0).integers(0, 255, (3, 40, 40, 3), dtype=np.uint8)
+    mask = np.zeros((3, 40, 40), np.uint8)
+    mask[:, 5:20, 10:30] = 1
+    texts = ["open microwave", "switch on light", "turn on stove"]
+    for name, src, path in (("clip", clip, c), ("alpha", alpha, a), ("robotic", robotic, r)):
+        ref = _rounded_copy(src)
+        loaded = build_encoder(name, weights=f"file:{path}")
+        assert loaded.dtype == torch.float32
+        torch.testing.assert_close(loaded.encode_image(rgb, mask), ref.encode_image(rgb, mask), rtol=0, atol=0)
+        torch.testing.assert_close(loaded.encode_text_with_frames(texts, rgb, mask, rgb[::-1].copy(), mask),
+                                   ref.encode_text_with_frames(texts, rgb, mask, rgb[::-1].copy(), mask),
+                                   rtol=0, atol=0)
+    full = read_full_state_dict(r)
+    assert set(full) == set(robotic.state_dict())
+
+
+def test_shipped_format_base_errors(tmp_path, monkeypatch):
+    clip, alpha, _ = _trained_chain()
+    c = save_encoder(clip, tmp_path / "clip-mini", storage_dtype=torch.float16)
+    a = save_encoder(alpha, tmp_path / "alpha-mini", base=c, storage_dtype=torch.float16)
+    monkeypatch.setattr(weights_mod, "WEIGHTS_DIR", tmp_path)
+    assert weights_mod.weights_available("shipped:alpha-mini")
+    assert build_encoder("alpha").kind == "alpha"  # through the registry's shipped: path
+    # a retrained base invalidates the file built on it
+    save_encoder(build_encoder("clip", weights=TINY, seed=9), c, storage_dtype=torch.float16)
+    with pytest.raises(CheckpointError, match="different clip-mini"):
+        load_encoder(a)
+    for p in (c, c.with_suffix(".json")):
+        p.unlink()
+    assert not weights_mod.weights_available("shipped:alpha-mini")
+    with pytest.raises(CheckpointError, match="missing beside it"):
+        load_encoder(a)
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    with pytest.raises(CheckpointError, match="same folder"):
+        save_encoder(alpha, other / "x", base=a)
+
+
+# ------------------------------------------------------------------------------------------------------ gates
+class FakeEncoder:
+    """Features by construction: image feature = one-hot of each object's state (or of the masked object)."""
+
+    text_depends_on_frames = False
+    uses_mask = True
+    embed_dim = 2 * K
+
+    def __init__(self, wrong_object: int | None = None):
+        self.wrong = wrong_object
+
+    def _text(self, t: str) -> torch.Tensor:
+        v = torch.zeros(self.embed_dim)
+        for k in range(K):
+            if t == state_caption(k, True):
+                v[2 * k] = 1
+            elif t == state_caption(k, False):
+                v[2 * k + 1] = 1
+            elif t == G.NAMING_PROMPT.format(OBJECTS[k].name):
+                v[2 * k] = 1
+        return v
+
+    def encode_text(self, texts):
+        return torch.stack([self._text(t) for t in texts])
+
+    def encode_image(self, rgb, mask=None):
+        # rgb[:, 0, k, 0] holds object k's state; the mask's first row marks which object it covers
+        out = torch.zeros(len(rgb), self.embed_dim)
+        for j in range(len(rgb)):
+            covered = np.flatnonzero(np.asarray(mask[j])[0, :K]) if mask is not None else np.arange(K)
+            if len(covered) == 1:
+                out[j, 2 * covered[0]] = 1
+                continue
+            for k in range(K):
+                on = bool(rgb[j, 0, k, 0])
+                if k == self.wrong:
+                    on = not on
+                out[j, 2 * k + (0 if on else 1)] = 1
+        return F.normalize(out, dim=-1)
+
+
+def _synthetic_scenes(n: int = 6) -> SceneSet:
+    rng = np.random.default_rng(0)
+    states = rng.random((n, K)) < 0.5
+    rgb = np.zeros((n, 16, 16, 3), np.uint8)
+    rgb[:, 0, :K, 0] = states
+    bits = np.zeros((n, 16, 16), np.uint8)
+    for k in range(K):
+        bits[:, :, k] |= np.uint8(1 << k)  # object k = column k (so the first row tells the fake which)
+    return SceneSet(rgb, bits, states)
+
+
+def test_zero_shot_and_naming_gates_on_synthetic_data():
+    scenes = _synthetic_scenes()
+    z = G.zero_shot_state_gate(FakeEncoder(), scenes)
+    assert z["mean"] == 1.0 and z["failing"] == []
+    z = G.zero_shot_state_gate(FakeEncoder(wrong_object=3), scenes)
+    assert z["per_object"][OBJECTS[3].name] == 0.0 and z["failing"] == [OBJECTS[3].name]
+    a = G.alpha_naming_gate(FakeEncoder(), scenes, min_pixels_at_128=1)
+    assert a["masked"] == 1.0 and a["n_items"] == len(scenes) * K
+    assert a["whole"] < 0.5  # a whole-image mask does not say which object is asked about
+    assert "naming the masked object" in G.gates_markdown({"alpha_naming": a})
+
+
+def test_spearman_rho():
+    assert G.spearman_rho(np.arange(5), np.arange(5) ** 2) == pytest.approx(1.0)
+    assert G.spearman_rho(np.arange(5), -np.arange(5.0)) == pytest.approx(-1.0)
+    assert np.isnan(G.spearman_rho(np.arange(5), np.ones(5)))
+
+
+def _synthetic_clips(n: int = 6, t: int = 4, size: int = 32) -> ClipSet:
+    rng = np.random.default_rng(1)
+    rgb = np.zeros((n, t, size, size, 3), np.uint8)
+    for i in range(t):
+        rgb[:, i] = rng.integers(0, 255, (n, 1, 1, 3)) if i == 0 else np.clip(rgb[:, i - 1].astype(int) + 40, 0, 255)
+    mask = np.zeros((n, t, size, size), np.uint8)
+    mask[:, :, 4:20, 4:20] = 1
+    return ClipSet(rgb, mask, np.arange(n) % len(ACTIONS))
+
+
+def test_robotic_gates_shapes_and_the_replacement_tie():
+    clips = _synthetic_clips()
+    enc = build_encoder("robotic", weights=TINY)
+    r = G.robotic_gates(enc, clips)
+    assert r["n_items"] == 2 * len(clips) and r["candidates"] == len(all_instructions())
+    assert len(r["curves"]["forward"]) == clips.rgb.shape[1]
+    # With the paper's replacement the forward and reverse instruction of an object become the same prompt
+    # (their action tokens are replaced by the same order-free mean), so every choice ties with its twin.
+    assert r["ties"] == r["n_items"] and r["choice"] <= 0.5
+    # The additive variant keeps the verb: no exact ties.
+    r_add = G.robotic_gates(as_additive(build_encoder("robotic", weights=TINY)), clips)
+    assert r_add["ties"] == 0
+    clip = build_encoder("clip", weights=TINY)
+    for mode in ("last", "delta"):
+        out = G.robotic_gates(clip, clips, image_mode=mode)
+        assert 0 <= out["choice"] <= 1 and -1 <= out["spearman"] <= 1
+    md = G.gates_markdown({"robotic": {"robotic": r, "clip": out}})
+    assert "12-way choice" in md
+
+
+# ------------------------------------------------------------------------------------------------ smoke build
+def test_smoke_build_end_to_end(tmp_path):
+    from rclip_policy.pretrain.build import BuildConfig, build_encoders, load_built
+
+    cfg = BuildConfig(smoke=True, out=tmp_path / "weights", work=tmp_path / "work", data_root=tmp_path / "data",
+                      threads=None)
+    result = build_encoders(cfg, progress=False)
+    paths = {k: Path(v) for k, v in result["paths"].items()}
+    assert set(paths) == {"clip", "alpha", "robotic", "robotic-notriplet"}
+    assert sum(result["sizes"].values()) < 40e6
+    for name, path in paths.items():
+        config = json.loads(path.with_suffix(".json").read_text())
+        prov = config["provenance"]
+        assert {"data", "seed", "commit", "stage_config", "train_seconds", "build_seconds"} <= set(prov)
+        enc = build_encoder(name, weights=f"file:{path}")
+        assert enc.kind == ("robotic" if name.startswith("robotic") else name) and not enc.training
+        assert enc.encode_image(np.zeros((2, 64, 64, 3), np.uint8)).shape == (2, 256)
+    assert "metrics" in json.loads(paths["clip"].with_suffix(".json").read_text())["provenance"]
+    g = result["gates"]
+    assert set(g["clip_zero_shot"]["per_object"]) == {o.name for o in OBJECTS}
+    assert 0 <= g["alpha_naming"]["masked"] <= 1
+    assert {"robotic", "robotic-notriplet", "clip (last)", "alpha (last-first)"} <= set(g["robotic"])
+    assert Path(g["similarity_plot"]).is_file()
+    # the stages' outputs chain: alpha on clip-mini, robotic on alpha-mini (stored as differences)
+    assert json.loads(paths["robotic"].with_suffix(".json").read_text())["base"]["file"] == "alpha-mini.safetensors"
+    # a finished build reruns without training
+    again = build_encoders(BuildConfig(smoke=True, out=tmp_path / "weights", work=tmp_path / "work",
+                                       data_root=tmp_path / "data", threads=None, gates=False), progress=False)
+    assert again["seconds"]["clip"] < 5 and again["seconds"]["robotic"] < 5
+    assert load_built(paths["robotic"]).kind == "robotic"
