@@ -19,7 +19,8 @@ produced from the same inputs and settings (its JSON's ``provenance.build_tag``)
 reruns in seconds. A stage whose input changed (e.g. ``clip-mini`` retrained) starts over.
 
 Gates (:mod:`.gates`) are measured after export, on the checkpoints as shipped, and stored in each JSON's
-``provenance.metrics`` and in ``<work>/gates.json`` (+ the similarity plot ``<results>/encoders_similarity.png``).
+``provenance.metrics`` and in ``<results>/gates.json`` with the similarity plot ``<results>/encoders_similarity.png``
+(``results`` defaults to ``results/`` for the shipped build, else to ``work``).
 """
 
 from __future__ import annotations
@@ -103,7 +104,8 @@ class BuildConfig:
             them). Such a build defaults ``out`` to ``<work>/exclude-<slugs>/weights`` (never the shipped
             weights) and reuses the shipped clip-mini / alpha-mini there (stages 1-2 do not see clips).
         gates: measure the quality gates after the build.
-        results: folder of the similarity plot (default: ``work``).
+        results: folder of ``gates.json`` and the similarity plot (default: ``results`` for a build into the
+            shipped weights, else ``work``).
         stage_configs: per-stage settings (default: FULL_STAGE_CONFIGS or SMOKE_STAGE_CONFIGS).
     """
 
@@ -133,8 +135,12 @@ class BuildConfig:
         configs = dict(SMOKE_STAGE_CONFIGS if self.smoke else FULL_STAGE_CONFIGS)
         configs.update(self.stage_configs or {})
         configs = {k: replace(v, seed=self.seed) for k, v in configs.items()}
+        if self.results is not None:
+            results = Path(self.results)
+        else:  # the shipped build reports into results/; any other build into its work folder
+            results = Path("results") if out.resolve() == WEIGHTS_DIR.resolve() else work
         return replace(self, out=out, work=work, data_root=Path(self.data_root), stage_configs=configs,
-                       results=Path(self.results) if self.results is not None else work)
+                       results=results)
 
 
 # --------------------------------------------------------------------------------------------------- helpers
@@ -350,7 +356,7 @@ def run_gates(out: Path, data: PretrainData, stages: set[str], results: Path | N
                 rob[k] = G.robotic_gates(load(k), clips)
         gates["robotic"] = rob
         if results is not None:
-            plot = {k: v for k, v in rob.items() if "last-first" not in k}
+            plot = {k.replace(" (last)", ""): v for k, v in rob.items() if "last-first" not in k}
             gates["similarity_plot"] = str(G.plot_similarity(plot, Path(results) / "encoders_similarity.png"))
     return gates
 
@@ -431,9 +437,11 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
         for name, summary in _gate_summary(gates).items():
             if name in paths:
                 _update_json(paths[name], metrics=summary)
-        prev = json.loads((cfg.work / "gates.json").read_text()) if (cfg.work / "gates.json").is_file() else {}
+        gates_file = cfg.results / "gates.json"
+        prev = json.loads(gates_file.read_text()) if gates_file.is_file() else {}
         prev.update(gates)
-        (cfg.work / "gates.json").write_text(json.dumps(prev, indent=1, default=str))
+        gates_file.parent.mkdir(parents=True, exist_ok=True)
+        gates_file.write_text(json.dumps(prev, indent=1, default=str))
     seconds["total"] = round(time.perf_counter() - t0, 1)
     timing = _timing(cfg.work)
     for name, path in paths.items():
