@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from rclip_policy.baselines._io import load_module, save_module
 from torch import nn
 
 __all__ = ["BCConfig", "BCDataset", "BCPolicy", "BCResult", "train_bc", "save_policy", "load_policy",
@@ -267,15 +269,9 @@ def save_policy(path: str | Path, policy: BCPolicy | BCResult, which: str = "bes
     """Save a policy's spec and weights (for a ``BCResult``, the ``which`` checkpoint)."""
     if isinstance(policy, BCResult):
         policy = policy.load(which)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"spec": policy.spec(), "state_dict": policy.state_dict()}, path)
-    return path
+    return save_module(path, policy)
 
 
 def load_policy(path: str | Path, device: torch.device | str) -> BCPolicy:
     """Rebuild a policy saved by ``save_policy`` on ``device``, in eval mode."""
-    blob = torch.load(Path(path), map_location=device, weights_only=True)
-    policy = BCPolicy(**blob["spec"]).to(device)
-    policy.load_state_dict(blob["state_dict"])
-    return policy.eval()
+    return load_module(path, BCPolicy, device)

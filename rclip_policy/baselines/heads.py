@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from rclip_policy.baselines._io import load_module, save_module
 import torch.nn.functional as F
 from torch import nn
 
@@ -211,16 +213,10 @@ def train_liv_head(
 
 def save_head(path: str | Path, head: LIVHead) -> Path:
     """Save the head's spec and weights (``torch.save``; loadable with ``weights_only=True``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"spec": head.spec(), "state_dict": head.state_dict()}, path)
-    return path
+    return save_module(path, head)
 
 
 def load_head(path: str | Path, device: torch.device | str) -> LIVHead:
     """Rebuild a head saved by ``save_head`` on ``device``, in eval mode."""
-    blob = torch.load(Path(path), map_location=device, weights_only=True)
-    head = LIVHead(**blob["spec"]).to(device)
-    head.load_state_dict(blob["state_dict"])
-    return head.eval()
+    return load_module(path, LIVHead, device)
 
