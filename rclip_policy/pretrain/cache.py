@@ -19,7 +19,7 @@ from tqdm.auto import tqdm
 
 __all__ = ["DATA_VERSION", "content_key", "build_shards", "load_shards"]
 
-DATA_VERSION = 2  # bump when the generators change what they render (2: no MSAA, no skybox)
+DATA_VERSION = 3  # bump when the generators change what they render (2: no MSAA/skybox; 3: material-colour fix)
 
 
 def content_key(recipe: dict[str, Any]) -> str:

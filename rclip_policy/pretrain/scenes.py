@@ -58,7 +58,12 @@ def randomize_appearance(model: mujoco.MjModel, originals: dict[str, np.ndarray]
     model.light_diffuse[:] = np.clip(originals["light"] * rng.uniform(*recipe.light_range) * colour, 0, 1)
     t = recipe.tint
     model.mat_rgba[:, :3] = np.clip(originals["mat"][:, :3] * rng.uniform(1 - t, 1 + t, (model.nmat, 3)), 0, 1)
-    model.geom_rgba[:, :3] = np.clip(originals["geom"][:, :3] * rng.uniform(1 - t, 1 + t, (model.ngeom, 3)), 0, 1)
+    # Only geoms that draw their own rgba: MuJoCo uses a geom's material colour only while the geom keeps the
+    # default rgba (0.5, 0.5, 0.5, 1), so tinting those geoms would replace their material colour (e.g. turn the
+    # black microwave grey) instead of tinting it; the material tint above covers them.
+    own = ~((model.geom_matid >= 0) & np.all(np.isclose(originals["geom"], [0.5, 0.5, 0.5, 1.0]), axis=1))
+    tint = rng.uniform(1 - t, 1 + t, (model.ngeom, 3))
+    model.geom_rgba[own, :3] = np.clip(originals["geom"][own, :3] * tint[own], 0, 1)
 
 
 class KitchenSceneSampler:
