@@ -417,10 +417,16 @@ def train_clip_stage(
             model.logit_scale.clamp_(0, max_log)
         return {"loss": loss.item(), "logit_scale": model.logit_scale.exp().item(), "captions": float(len(caps))}
 
+    return _run_stage("clip", encoder, model, opt, step_fn, cfg, state_path, progress, tag)
+
+
+def _run_stage(name: str, encoder: Any, model: Any, opt: Any, step_fn: Any, cfg: Any, state_path: Any,
+               progress: bool, tag: dict | None) -> Any:
+    """Run a stage's ``_train_loop`` with its config's schedule; the encoder is frozen again afterwards."""
     try:
-        return _train_loop("clip", model, opt, step_fn, steps=cfg.steps, warmup=cfg.warmup, state_path=state_path,
+        return _train_loop(name, model, opt, step_fn, steps=cfg.steps, warmup=cfg.warmup, state_path=state_path,
                            ckpt_every=cfg.ckpt_every, log_every=cfg.log_every, progress=progress,
-                           tag={"stage": "clip", "cfg": asdict(cfg), **(tag or {})})
+                           tag={"stage": name, "cfg": asdict(cfg), **(tag or {})})
     finally:
         encoder.freeze()
 
@@ -530,12 +536,7 @@ def train_alpha_stage(
         return {"loss": loss.item(), "regions": float((regions >= 0).mean()), "captions": float(len(caps)),
                 "alpha_norm": model.visual.conv1_alpha.weight.norm().item()}
 
-    try:
-        return _train_loop("alpha", model, opt, step_fn, steps=cfg.steps, warmup=cfg.warmup, state_path=state_path,
-                           ckpt_every=cfg.ckpt_every, log_every=cfg.log_every, progress=progress,
-                           tag={"stage": "alpha", "cfg": asdict(cfg), **(tag or {})})
-    finally:
-        encoder.freeze()
+    return _run_stage("alpha", encoder, model, opt, step_fn, cfg, state_path, progress, tag)
 
 
 # ------------------------------------------------------------------------------------- stage 3: Robotic-CLIP
