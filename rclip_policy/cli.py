@@ -149,6 +149,7 @@ def kitchen_cmd(
     data_dir: Annotated[Path, typer.Option(help="demonstration datasets")] = Path("data/demos"),
     cache_dir: Annotated[Path, typer.Option(help="encoded-feature cache")] = Path("cache"),
     video: Annotated[bool, typer.Option(help="save a rollout video of the first test episode")] = False,
+    threads: Annotated[int, typer.Option(min=1, help="torch threads (1: run two sweeps side by side on 2 cores)")] = 1,
 ) -> None:
     """Run the benchmark: demos -> frozen encoder -> LIV head -> BC -> evaluation; prints the success table."""
     from rclip_policy.encoders import CheckpointError, MissingWeightsError, WeightsUnavailableError  # noqa: PLC0415
@@ -160,7 +161,7 @@ def kitchen_cmd(
             encoder=encoder, tasks=tasks, multitask=task == "all", seeds=_parse_seeds(seeds), demos=demos,
             episodes=episodes, val_episodes=val_episodes, steps=steps, eval_every=eval_every, liv_steps=liv_steps,
             head=head, camera=camera, image_size=image_size, out=out, data_dir=data_dir, cache_dir=cache_dir,
-            weights=weights, video=video,
+            weights=weights, video=video, threads=threads,
         )
         records = run_kitchen(cfg)
     except UnknownNameError as err:

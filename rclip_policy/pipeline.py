@@ -106,6 +106,10 @@ class KitchenRunConfig:
             Rendering dominates a step, so batching saves only ~5% with the Mini encoders, while each env holds
             ~0.6 GB (MuJoCo kitchen + GL buffers): 1 by default.
         horizon: evaluation episode length override (None: the task's horizon; a budget knob for smoke tests).
+        threads: torch intra-op threads while the run lasts (restored afterwards). A run renders and encodes one
+            env step at a time, where a second thread gains little; and two processes that each spin two
+            OpenMP threads on 2 cores slowed robotic evaluation ~10x (88 s instead of ~8 s per episode). To use
+            both cores, run two sweeps side by side with 1 thread each. Not part of the run id.
     """
 
     encoder: str = "robotic"
@@ -130,6 +134,7 @@ class KitchenRunConfig:
     video: bool = False
     eval_envs: int = 1
     horizon: int | None = None
+    threads: int = 1
 
     def __post_init__(self) -> None:
         self.tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
@@ -172,7 +177,7 @@ def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
         raise UnknownNameError(f"unknown head {cfg.head!r}; valid heads: {', '.join(HEAD_KINDS)}")
     if not cfg.seeds:
         raise ValueError("seeds must not be empty")
-    for name in ("demos", "episodes", "steps", "eval_every", "image_size", "eval_envs"):
+    for name in ("demos", "episodes", "steps", "eval_every", "image_size", "eval_envs", "threads"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"{name} must be >= 1, got {getattr(cfg, name)}")
     for name in ("val_episodes", "liv_steps"):
@@ -201,9 +206,12 @@ def run_config(cfg: KitchenRunConfig, encoder: str, tasks: Sequence[str]) -> dic
           "bc": {k: list(v) if isinstance(v, tuple) else v for k, v in bc.items() if k != "seed"}}
     if encoder != FLOOR:
         from rclip_policy.encoders import resolve_encoder  # noqa: PLC0415
+        from rclip_policy.encoders.weights import weights_fingerprint  # noqa: PLC0415
 
         liv = asdict(LIVHeadConfig(kind=cfg.head, steps=cfg.liv_steps if cfg.head != "identity" else 0))
-        d |= {"weights": cfg.weights or resolve_encoder(encoder).weights, "head": cfg.head,
+        spec = cfg.weights or resolve_encoder(encoder).weights
+        # the shipped files' content, not just their name: a rebuilt encoder gets new run ids
+        d |= {"weights": spec, "weights_fingerprint": weights_fingerprint(spec), "head": cfg.head,
               "liv_steps": liv["steps"], "liv": {k: v for k, v in liv.items() if k != "seed"}}
     return d
 
@@ -459,6 +467,8 @@ def run_kitchen(cfg: KitchenRunConfig, progress: bool = True) -> list[RunRecord]
     done = _existing(records_dir, units)
     pending = [u for u in units if any(rid not in done for rid in u.run_ids.values())]
     if pending:
+        threads = torch.get_num_threads()
+        torch.set_num_threads(cfg.threads)
         session = _Session(cfg, progress)
         bar = tqdm(pending, desc=f"runs {encoder}", unit="run", disable=not progress)
         try:
@@ -471,6 +481,7 @@ def run_kitchen(cfg: KitchenRunConfig, progress: bool = True) -> list[RunRecord]
         finally:  # Ctrl-C included: finished records are on disk already; only the envs need closing
             bar.close()
             session.close()
+            torch.set_num_threads(threads)
     return [done[rid] for u in units for rid in u.run_ids.values()]
 
 

@@ -285,6 +285,38 @@ def test_config_changes_give_new_runs(tmp_path: Path) -> None:
     assert multi[0].run_ids["switch_on_light"] != base
 
 
+def test_rebuilt_shipped_weights_give_new_run_ids(tmp_path: Path, monkeypatch) -> None:
+    """Run ids hash the shipped files' sha256 chain, so records of older weights are never reused."""
+    import shutil
+
+    from rclip_policy.encoders import weights as W
+
+    for name in ("clip-mini", "alpha-mini", "robotic-mini"):
+        for suffix in (".json", ".safetensors"):
+            shutil.copy(W.WEIGHTS_DIR / f"{name}{suffix}", tmp_path / f"{name}{suffix}")
+    monkeypatch.setattr(W, "WEIGHTS_DIR", tmp_path)
+    fp = W.weights_fingerprint("shipped:robotic-mini")
+    assert fp is not None and fp != W.weights_fingerprint("shipped:clip-mini")
+    assert W.weights_fingerprint("random") is None
+    cfg = _tiny(tmp_path, encoder="robotic")
+    before = planned_runs(cfg)[0].run_ids["switch_on_light"]
+    meta = json.loads((tmp_path / "alpha-mini.json").read_text())
+    meta["sha256"] = "0" * 64  # a rebuilt base changes the fingerprint of everything on top of it
+    (tmp_path / "alpha-mini.json").write_text(json.dumps(meta))
+    assert W.weights_fingerprint("shipped:robotic-mini") != fp
+    assert planned_runs(cfg)[0].run_ids["switch_on_light"] != before
+
+
+def test_run_kitchen_restores_torch_threads(tmp_path: Path, fake_demos) -> None:
+    import torch
+
+    threads = torch.get_num_threads()
+    (rec,) = run_kitchen(_tiny(tmp_path, threads=1), progress=False)
+    assert torch.get_num_threads() == threads and len(rec.outcomes) == 2
+    with pytest.raises(ValueError, match="threads"):
+        run_kitchen(_tiny(tmp_path, threads=0), progress=False)
+
+
 def test_lockstep_evaluation_matches_sequential_and_writes_video(tmp_path: Path) -> None:
     """Episodes stepped in lock-step (batched agent calls, finishing at different steps) give the same outcomes."""
     seeds = eval_seeds(3)

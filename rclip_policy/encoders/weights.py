@@ -38,6 +38,7 @@ __all__ = [
     "parse_weights",
     "shipped_path",
     "shipped_chain_complete",
+    "weights_fingerprint",
     "weights_available",
     "network_available",
     "cached_openclip_file",
@@ -140,6 +141,31 @@ def shipped_chain_complete(path: Path) -> bool:
             return True
         path = path.parent / str(base)
     return False
+
+
+def weights_fingerprint(spec: str) -> str | None:
+    """A short content id of a ``shipped:`` checkpoint and its whole base chain (the sha256 values recorded in
+    their JSON sidecars), or None for other sources or a missing file.
+
+    Run records hash it into their ids, so a rebuilt shipped encoder never reuses results of the old weights."""
+    import hashlib
+    import json
+
+    parts = parse_weights(spec)
+    if parts[0].scheme != "shipped" or len(parts) > 1:
+        return None
+    path, digests = shipped_path(parts[0].target, must_exist=False), []
+    for _ in range(8):
+        try:
+            meta = json.loads(path.with_suffix(".json").read_text())
+        except (OSError, ValueError):
+            return None
+        digests.append(str(meta.get("sha256")))
+        base = (meta.get("base") or {}).get("file")
+        if not base:
+            return hashlib.sha256("|".join(digests).encode()).hexdigest()[:16]
+        path = path.parent / str(base)
+    return None
 
 
 def network_available(host: str = "huggingface.co", port: int = 443, timeout: float = 2.0) -> bool:
