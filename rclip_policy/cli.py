@@ -153,7 +153,7 @@ def kitchen_cmd(
 ) -> None:
     """Run the benchmark: demos -> frozen encoder -> LIV head -> BC -> evaluation; prints the success table."""
     from rclip_policy.encoders import CheckpointError, MissingWeightsError, WeightsUnavailableError  # noqa: PLC0415
-    from rclip_policy.pipeline import KitchenRunConfig, print_summary, run_kitchen  # noqa: PLC0415
+    from rclip_policy.pipeline import KitchenRunConfig, print_summary, run_kitchen, validate_config  # noqa: PLC0415
 
     try:
         tasks = tuple(expand_tasks(task))
@@ -163,6 +163,10 @@ def kitchen_cmd(
             head=head, camera=camera, image_size=image_size, out=out, data_dir=data_dir, cache_dir=cache_dir,
             weights=weights, video=video, threads=threads,
         )
+        try:
+            validate_config(cfg)
+        except ValueError as err:  # bad budgets or paths: the user's input, not a bug
+            _fail(str(err))
         records = run_kitchen(cfg)
     except UnknownNameError as err:
         _fail(str(err))

@@ -185,6 +185,10 @@ def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
             raise ValueError(f"{name} must be >= 0, got {getattr(cfg, name)}")
     if len(set(tasks)) != len(tasks):
         raise ValueError(f"duplicate tasks in {tasks}")
+    for name in ("out", "data_dir", "cache_dir"):
+        path = getattr(cfg, name)
+        if path.exists() and not path.is_dir():
+            raise ValueError(f"{name} {path} is a file, not a folder; pass a folder (it is created if missing)")
     return encoder, tasks
 
 

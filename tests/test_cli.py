@@ -44,3 +44,11 @@ def test_encoders_lists_the_registry():
 def test_table_without_records_says_what_to_do(tmp_path):
     res = runner.invoke(app, ["table", str(tmp_path)], env={"COLUMNS": "200"})
     assert res.exit_code == 1 and "rclip-bench kitchen" in res.output
+
+
+def test_kitchen_out_that_is_a_file_is_a_clear_error(tmp_path):
+    out = tmp_path / "runs"
+    out.write_text("not a folder")
+    res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--out", str(out)], env={"COLUMNS": "200"})
+    assert res.exit_code == 2, res.output
+    assert "is a file, not a folder" in res.output
