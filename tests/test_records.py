@@ -124,7 +124,10 @@ def test_tables_from_stored_records(tmp_path) -> None:
     for r in _table_records():
         write_record(record_path(tmp_path / "runs", r.run_id), r)
     paths = build_tables(load_records([tmp_path / "runs"]), tmp_path / "tables", n_resamples=999)
-    assert set(paths) == {"main_md", "main_csv", "ablation_md", "ablation_csv", "plot"}
+    assert set(paths) == {"main_md", "main_csv", "final_md", "final_csv", "ablation_md", "ablation_csv", "plot",
+                          "curve"}
+    assert paths["main_md"].read_text().startswith("Checkpoint: best on the validation seeds.")
+    assert paths["curve"].read_bytes()[:4] == b"\x89PNG"
     rows = _md_rows(paths["main_md"].read_text())
     assert rows["encoder"] == ["open_microwave", "slide_cabinet", "aggregate mean", "aggregate IQM"]
     # order: encoders sorted, then ceiling, then floor
@@ -163,3 +166,18 @@ def test_tables_without_optional_rows_and_duplicates(tmp_path) -> None:
     assert "ceiling" not in paths["main_md"].read_text()
     with pytest.raises(ValueError, match="two records for encoder=clip task=open_microwave seed=0"):
         build_tables(recs + [make("clip", "open_microwave", 0, [True])], tmp_path)
+
+
+def test_final_checkpoint_table_uses_final_outcomes(tmp_path) -> None:
+    """The best-checkpoint table reads ``outcomes``; the final one ``details.final_outcomes`` (expert rows as they are)."""
+    bc = make("clip", "open_microwave", 0, [True, True, False, False])
+    bc.config["details"] = {"final_outcomes": [False, False, False, True]}
+    expert = make("expert", "open_microwave", 0, [True, True, True, False])
+    paths = build_tables([bc, expert], tmp_path, n_resamples=99)
+    best, final = _md_rows(paths["main_md"].read_text()), _md_rows(paths["final_md"].read_text())
+    assert best["clip"][0].startswith("50.0 ± 0.0") and final["clip"][0].startswith("25.0 ± 0.0")
+    assert best["expert (ceiling)"][0] == final["expert (ceiling)"][0]
+    assert paths["final_md"].read_text().startswith("Checkpoint: final (last BC step).")
+    with paths["final_csv"].open() as fh:
+        assert {r["encoder"]: r["mean_pct"] for r in csv.DictReader(fh) if r["task"] == "open_microwave"} == {
+            "clip": "25.0", "expert": "75.0"}

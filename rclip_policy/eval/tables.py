@@ -5,6 +5,9 @@
   aggregate columns give the mean and the IQM over all (seed, task) runs with a task-stratified bootstrap CI.
   Records of encoder ``expert`` form the ceiling row and ``proprio`` (proprioception-only BC) the floor row.
 * Triplet ablation: ``robotic-notriplet`` (without) vs ``robotic`` (with) per task, when both exist.
+* Checkpoints: the main table shows the BEST checkpoint (selected on validation seeds, tested on the test seeds);
+  ``main_final.md`` / ``.csv`` the same table for the FINAL checkpoint (``details.final_outcomes``).
+* ``success_curve.png``: mean validation success over BC training per encoder (the records' ``eval_curve``).
 
 Nothing is recomputed from checkpoints: the tables depend only on the records' per-episode outcomes.
 """
@@ -14,7 +17,7 @@ from __future__ import annotations
 import csv
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +25,8 @@ import numpy as np
 from rclip_policy.eval.records import RunRecord
 from rclip_policy.eval.stats import AggregateStats, CellStats, aggregate_over_tasks, cell_stats
 
-__all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "build_tables"]
+__all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "final_checkpoint_records",
+           "build_tables"]
 
 CEILING = "expert"
 FLOOR = "proprio"
@@ -206,6 +210,41 @@ def _ablation(s: Summary) -> tuple[list[list[str]], list[dict[str, object]]]:
     return md, rows
 
 
+def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
+    """The records with ``outcomes`` of their FINAL checkpoint (``details.final_outcomes``); records without
+    one (the expert ceiling) are kept as they are."""
+    out = []
+    for r in records:
+        final = (r.config.get("details") or {}).get("final_outcomes")
+        out.append(r if final is None else replace(r, outcomes=[bool(o) for o in final], which_checkpoint="final"))
+    return out
+
+
+def _plot_curves(records: Sequence[RunRecord], path: Path) -> Path | None:
+    """Mean (over records) validation success against BC step, one line per encoder; None without curves."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    curves: dict[str, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for r in records:
+        for step, success in r.eval_curve:
+            curves[r.encoder][int(step)].append(float(success))
+    if not curves:
+        return None
+    fig = Figure(figsize=(6, 4))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for enc in sorted(curves):
+        steps = sorted(curves[enc])
+        ax.plot(steps, [100 * float(np.mean(curves[enc][k])) for k in steps], marker="o", label=_ROLE_LABEL.get(enc, enc))
+    ax.set_xlabel("BC step")
+    ax.set_ylabel("validation success (%)")
+    ax.set_ylim(-2, 102)
+    ax.legend(fontsize="small")
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    return path
+
+
 def _plot(s: Summary, path: Path) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -239,8 +278,9 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
     """Write the tables and the plot under ``out_dir``.
 
     Returns:
-        ``main_md``, ``main_csv``, ``plot`` and, when both ablation encoders have records, ``ablation_md``
-        and ``ablation_csv``: name -> written path.
+        ``main_md``, ``main_csv`` (best checkpoint), ``final_md``, ``final_csv`` (final checkpoint), ``plot``,
+        ``curve`` (when records have validation curves) and, when both ablation encoders have records,
+        ``ablation_md`` and ``ablation_csv``: name -> written path.
     """
     if not records:
         raise ValueError("no records to tabulate")
@@ -248,8 +288,15 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
     out.mkdir(parents=True, exist_ok=True)
     s = summarize(records, confidence, n_resamples, seed)
     paths = {"main_md": out / "main.md", "main_csv": out / "main.csv"}
-    paths["main_md"].write_text(_main_markdown(s), encoding="utf-8")
+    paths["main_md"].write_text("Checkpoint: best on the validation seeds.\n\n" + _main_markdown(s), encoding="utf-8")
     _write_csv(paths["main_csv"], _CSV_FIELDS, _main_csv_rows(s))
+    final = summarize(final_checkpoint_records(records), confidence, n_resamples, seed)
+    paths["final_md"], paths["final_csv"] = out / "main_final.md", out / "main_final.csv"
+    paths["final_md"].write_text("Checkpoint: final (last BC step).\n\n" + _main_markdown(final), encoding="utf-8")
+    _write_csv(paths["final_csv"], _CSV_FIELDS, _main_csv_rows(final))
+    curve = _plot_curves(records, out / "success_curve.png")
+    if curve is not None:
+        paths["curve"] = curve
     if all(e in s.aggregates for e in ABLATION):
         header = ["task", f"without triplet ({ABLATION[0]})", f"with triplet ({ABLATION[1]})", "Δ (pp)"]
         md_rows, csv_rows = _ablation(s)
