@@ -89,8 +89,9 @@ class KitchenRunConfig:
         episodes: test episodes per task and checkpoint (seeds 1_000_000 + i).
         val_episodes: validation episodes per task at each periodic evaluation (seeds 2_000_000 + i); they
             select the best checkpoint. 0: no periodic evaluation, the final checkpoint is the best.
-        steps: BC optimiser steps (R3M: 20k).
-        eval_every: validation every this many BC steps (and at the last step).
+        steps: BC optimiser steps (R3M: 20k; ~30 s on one CPU core at batch 32).
+        eval_every: validation every this many BC steps (and at the last step). R3M evaluates every 1000 steps;
+            every 5000 keeps validation rollouts (the cost of a run, ~8 s per failed episode) affordable.
         liv_steps: LIV-head optimiser steps (ignored by the identity head).
         head: LIV head kind: ``mlp``, ``linear`` or ``identity`` (raw encoder features).
         camera: camera name (see ``rclip_policy.envs.render.CAMERAS``).
@@ -119,8 +120,8 @@ class KitchenRunConfig:
     demos: int = 25
     episodes: int = 20
     val_episodes: int = 5
-    steps: int = 3000
-    eval_every: int = 1000
+    steps: int = 20_000
+    eval_every: int = 5000
     liv_steps: int = 500
     head: str = "mlp"
     camera: str = "default"
