@@ -52,3 +52,9 @@ def test_kitchen_out_that_is_a_file_is_a_clear_error(tmp_path):
     res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--out", str(out)], env={"COLUMNS": "200"})
     assert res.exit_code == 2, res.output
     assert "is a file, not a folder" in res.output
+
+
+def test_reward_unknown_encoder_lists_valid_ones(tmp_path):
+    res = runner.invoke(app, ["reward", "--encoders", "clip,dino", "--out", str(tmp_path)], env={"COLUMNS": "200"})
+    assert res.exit_code == 2, res.output
+    assert "dino" in res.output and "robotic" in res.output
