@@ -337,3 +337,10 @@ def test_smoke_build_end_to_end(tmp_path):
                                        data_root=tmp_path / "data", threads=None, gates=False), progress=False)
     assert again["seconds"]["clip"] < 5 and again["seconds"]["robotic"] < 5
     assert load_built(paths["robotic"]).kind == "robotic"
+    # the build rendered in 2 worker processes; one process finds the same content keys (nothing re-rendered)
+    from rclip_policy.pretrain.data import render_pretraining_data
+
+    before = sorted(p.name for p in (tmp_path / "data").iterdir())
+    data = render_pretraining_data(tmp_path / "data", "smoke", progress=False, workers=1)
+    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == before
+    assert data.scenes.name in before and data.heldout_clips.name in before

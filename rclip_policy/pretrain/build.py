@@ -100,6 +100,7 @@ class BuildConfig:
         seed: model-initialisation, batch-sampling and caption seed.
         device: torch device of the training.
         threads: torch CPU threads (None: leave the current setting).
+        render_workers: processes rendering the pretraining data (2: the four datasets on both cores).
         exclude: task slugs whose training clips stage 3 leaves out (zero-shot check; the held-out clips keep
             them). Such a build defaults ``out`` to ``<work>/exclude-<slugs>/weights`` (never the shipped
             weights) and reuses the shipped clip-mini / alpha-mini there (stages 1-2 do not see clips).
@@ -117,6 +118,7 @@ class BuildConfig:
     seed: int = 0
     device: str = "cpu"
     threads: int | None = 2
+    render_workers: int = 2
     exclude: tuple[str, ...] = ()
     gates: bool = True
     results: Path | None = None
@@ -411,7 +413,7 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
     cfg.out.mkdir(parents=True, exist_ok=True)
     size = "smoke" if cfg.smoke else "full"
     t0 = time.perf_counter()
-    data = render_pretraining_data(cfg.data_root, size, progress=progress)
+    data = render_pretraining_data(cfg.data_root, size, progress=progress, workers=cfg.render_workers)
     render_s = time.perf_counter() - t0
     if render_s > 5:
         _add_timing(cfg.work, "render_wall", render_s)

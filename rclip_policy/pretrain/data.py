@@ -8,8 +8,11 @@ for tests and CI.
 
 from __future__ import annotations
 
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from rclip_policy.pretrain.cache import build_shards
 from rclip_policy.pretrain.clips import CLIP_SEED_OFFSET, ClipRecipe, clip_shard_maker
@@ -58,20 +61,41 @@ class PretrainData:
     heldout_clips: Path
 
 
-def render_pretraining_data(root: Path | str, size: str = "full", exclude: tuple[str, ...] = (), progress: bool = True) -> PretrainData:
-    """Render (or reuse) the pretraining data; ``exclude`` leaves tasks' clips out (zero-shot check)."""
+def _render_job(kind: str, recipe: Any, meta: dict[str, Any], shards: int, per_shard: int, offset: int | None,
+                root: Path, progress: bool) -> Path:
+    """One dataset's ``build_shards`` (top level, so a worker process can run it from picklable arguments)."""
+    maker = (scene_shard_maker(recipe, per_shard) if offset is None else clip_shard_maker(recipe, per_shard, offset))
+    return build_shards(kind, {**asdict(recipe), **meta}, shards, maker, root, progress)
+
+
+def render_pretraining_data(root: Path | str, size: str = "full", exclude: tuple[str, ...] = (), progress: bool = True,
+                            workers: int = 1) -> PretrainData:
+    """Render (or reuse) the pretraining data; ``exclude`` leaves tasks' clips out (zero-shot check).
+
+    ``workers`` > 1 renders the four datasets in that many processes (each dataset's shards are seeded by
+    their index, so the result is the same): 2 workers took the full size from ~11 to ~6 min on 2 cores.
+    """
     s, root = SIZES[size], Path(root)
     scene = SceneRecipe(image_size=s.image_size)
     canon = replace(scene, canonical=True)
     clips = ClipRecipe(scene=replace(scene, arm_noise=0.0), exclude=tuple(sorted(exclude)))
     heldout_clips = replace(clips, exclude=())  # held-out clips cover every action, excluded ones included
-    return PretrainData(
-        scenes=build_shards("scenes", {**asdict(scene), "n": s.scenes_per_shard, "seed": 1}, s.scene_shards,
-                            scene_shard_maker(scene, s.scenes_per_shard), root, progress),
-        heldout_scenes=build_shards("scenes-heldout", {**asdict(canon), "n": s.heldout_scenes_per_shard, "seed": 2},
-                                    s.heldout_scene_shards, scene_shard_maker(canon, s.heldout_scenes_per_shard), root, progress),
-        clips=build_shards("clips", {**asdict(clips), "n": s.clips_per_shard, "seed": 3, "offset": CLIP_SEED_OFFSET},
-                           s.clip_shards, clip_shard_maker(clips, s.clips_per_shard, CLIP_SEED_OFFSET), root, progress),
-        heldout_clips=build_shards("clips-heldout", {**asdict(heldout_clips), "n": s.clips_per_shard, "seed": 4, "offset": HELDOUT_CLIP_SEED_OFFSET},
-                                   s.heldout_clip_shards, clip_shard_maker(heldout_clips, s.clips_per_shard, HELDOUT_CLIP_SEED_OFFSET), root, progress),
-    )
+    jobs = {  # field -> (kind, recipe, extra key fields, shards, items per shard, clip seed offset or None)
+        "heldout_scenes": ("scenes-heldout", canon, {"n": s.heldout_scenes_per_shard, "seed": 2},
+                           s.heldout_scene_shards, s.heldout_scenes_per_shard, None),
+        "scenes": ("scenes", scene, {"n": s.scenes_per_shard, "seed": 1}, s.scene_shards, s.scenes_per_shard, None),
+        "heldout_clips": ("clips-heldout", heldout_clips,
+                          {"n": s.clips_per_shard, "seed": 4, "offset": HELDOUT_CLIP_SEED_OFFSET},
+                          s.heldout_clip_shards, s.clips_per_shard, HELDOUT_CLIP_SEED_OFFSET),
+        "clips": ("clips", clips, {"n": s.clips_per_shard, "seed": 3, "offset": CLIP_SEED_OFFSET},
+                  s.clip_shards, s.clips_per_shard, CLIP_SEED_OFFSET),
+    }
+    if workers <= 1:
+        folders = {k: _render_job(*job, root, progress) for k, job in jobs.items()}
+    else:
+        # forkserver: GL contexts and torch threads must not be inherited through fork
+        ctx = multiprocessing.get_context("forkserver")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {k: pool.submit(_render_job, *job, root, progress) for k, job in jobs.items()}
+            folders = {k: f.result() for k, f in futures.items()}
+    return PretrainData(**folders)
