@@ -19,7 +19,7 @@ produced from the same inputs and settings (its JSON's ``provenance.build_tag``)
 reruns in seconds. A stage whose input changed (e.g. ``clip-mini`` retrained) starts over.
 
 Gates (:mod:`.gates`) are measured after export, on the checkpoints as shipped, and stored in each JSON's
-``provenance.metrics`` and in ``<results>/gates.json`` with the similarity plot ``<results>/encoders_similarity.png``
+``provenance.metrics`` and in ``<results>/encoders_gates.json`` with the similarity plot ``<results>/encoders_similarity.png``
 (``results`` defaults to ``results/`` for the shipped build, else to ``work``).
 """
 
@@ -105,7 +105,7 @@ class BuildConfig:
             them). Such a build defaults ``out`` to ``<work>/exclude-<slugs>/weights`` (never the shipped
             weights) and reuses the shipped clip-mini / alpha-mini there (stages 1-2 do not see clips).
         gates: measure the quality gates after the build.
-        results: folder of ``gates.json`` and the similarity plot (default: ``results`` for a build into the
+        results: folder of ``encoders_gates.json`` and the similarity plot (default: ``results`` for a build into the
             shipped weights, else ``work``).
         stage_configs: per-stage settings (default: FULL_STAGE_CONFIGS or SMOKE_STAGE_CONFIGS).
     """
@@ -439,7 +439,7 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
         for name, summary in _gate_summary(gates).items():
             if name in paths:
                 _update_json(paths[name], metrics=summary)
-        gates_file = cfg.results / "gates.json"
+        gates_file = cfg.results / "encoders_gates.json"
         prev = json.loads(gates_file.read_text()) if gates_file.is_file() else {}
         prev.update(gates)
         gates_file.parent.mkdir(parents=True, exist_ok=True)
