@@ -139,7 +139,7 @@ def kitchen_cmd(
     episodes: Annotated[int, typer.Option(min=1, help="test episodes per task and checkpoint")] = 20,
     val_episodes: Annotated[int, typer.Option(min=1, help="validation episodes per periodic evaluation")] = 5,
     steps: Annotated[int, typer.Option(min=1, help="BC gradient steps (R3M: 20k)")] = 20_000,
-    eval_every: Annotated[int, typer.Option(min=1, help="BC steps between validation evaluations")] = 5000,
+    eval_every: Annotated[int, typer.Option(min=1, help="BC steps between validation evaluations")] = 10_000,
     liv_steps: Annotated[int, typer.Option(min=0, help="LIV head steps (0 with --head identity)")] = 500,
     head: Annotated[str, typer.Option(help="LIV head: mlp, linear or identity (raw encoder features)")] = "mlp",
     camera: Annotated[str, typer.Option(help="camera name")] = "default",

@@ -91,7 +91,7 @@ class KitchenRunConfig:
             select the best checkpoint. 0: no periodic evaluation, the final checkpoint is the best.
         steps: BC optimiser steps (R3M: 20k; ~30 s on one CPU core at batch 32).
         eval_every: validation every this many BC steps (and at the last step). R3M evaluates every 1000 steps;
-            every 5000 keeps validation rollouts (the cost of a run, ~8 s per failed episode) affordable.
+            every 10000 (twice per run) keeps validation rollouts (~8 s per failed episode) affordable.
         liv_steps: LIV-head optimiser steps (ignored by the identity head).
         head: LIV head kind: ``mlp``, ``linear`` or ``identity`` (raw encoder features).
         camera: camera name (see ``rclip_policy.envs.render.CAMERAS``).
@@ -121,7 +121,7 @@ class KitchenRunConfig:
     episodes: int = 20
     val_episodes: int = 5
     steps: int = 20_000
-    eval_every: int = 5000
+    eval_every: int = 10_000
     liv_steps: int = 500
     head: str = "mlp"
     camera: str = "default"
