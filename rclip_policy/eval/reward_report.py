@@ -19,8 +19,6 @@ import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
-
 import numpy as np
 
 from rclip_policy.baselines.reward import reward_quality, similarity_curves
@@ -129,10 +127,6 @@ def write_report(report: RewardReport, out: str | Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = {"md": out / "reward_quality.md", "json": out / "reward_quality.json", "plot": out / "reward_similarity.png"}
     paths["md"].write_text(report_markdown(report), encoding="utf-8")
-    paths["json"].write_text(json.dumps(asdict(report), indent=1, default=_nan_safe), encoding="utf-8")
+    paths["json"].write_text(json.dumps(asdict(report), indent=1), encoding="utf-8")
     _plot(report, paths["plot"])
     return paths
-
-
-def _nan_safe(x: Any) -> Any:
-    return float(x)
