@@ -210,10 +210,10 @@ def reward_cmd(
 
 @app.command("table")
 def table_cmd(
-    run_dirs: Annotated[Optional[list[Path]], typer.Argument(help="run folders (default: runs)")] = None,
+    run_dirs: Annotated[Optional[list[Path]], typer.Argument(help="run folders, record files or records.jsonl bundles (default: runs)")] = None,
     out: Annotated[Path, typer.Option(help="where the tables go")] = Path("results"),
 ) -> None:
-    """Rebuild the success-rate tables (Markdown, CSV, bar plot) from stored run records."""
+    """Rebuild the success-rate tables (Markdown, CSV, bar plot, records.jsonl bundle) from stored run records."""
     from rclip_policy.eval.records import RecordError, load_records  # noqa: PLC0415
     from rclip_policy.eval.tables import build_tables  # noqa: PLC0415
 

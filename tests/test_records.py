@@ -15,9 +15,11 @@ from rclip_policy.eval.records import (
     config_hash,
     is_done,
     load_records,
+    read_bundle,
     read_record,
     record_path,
     run_id,
+    write_bundle,
     write_record,
 )
 from rclip_policy.eval.tables import build_tables
@@ -125,7 +127,7 @@ def test_tables_from_stored_records(tmp_path) -> None:
         write_record(record_path(tmp_path / "runs", r.run_id), r)
     paths = build_tables(load_records([tmp_path / "runs"]), tmp_path / "tables", n_resamples=999)
     assert set(paths) == {"main_md", "main_csv", "final_md", "final_csv", "ablation_md", "ablation_csv", "plot",
-                          "curve"}
+                          "curve", "records"}
     assert paths["main_md"].read_text().startswith("Checkpoint: best on the validation seeds.")
     assert paths["curve"].read_bytes()[:4] == b"\x89PNG"
     rows = _md_rows(paths["main_md"].read_text())
@@ -181,3 +183,31 @@ def test_final_checkpoint_table_uses_final_outcomes(tmp_path) -> None:
     with paths["final_csv"].open() as fh:
         assert {r["encoder"]: r["mean_pct"] for r in csv.DictReader(fh) if r["task"] == "open_microwave"} == {
             "clip": "25.0", "expert": "75.0"}
+
+
+def test_published_tables_rebuild_from_their_bundle(tmp_path) -> None:
+    """The table folder's ``records.jsonl`` alone rebuilds the same tables (run folders are not committed)."""
+    recs = _table_records()
+    for r in recs:
+        write_record(record_path(tmp_path / "runs", r.run_id), r)
+    first = build_tables(load_records([tmp_path / "runs"]), tmp_path / "published", n_resamples=999)
+    assert first["records"] == tmp_path / "published" / "records.jsonl"
+    assert len(first["records"].read_text().splitlines()) == len(recs)
+    again = load_records([tmp_path / "published"])  # a folder: found by name
+    assert again == load_records([tmp_path / "runs"]) == load_records([first["records"]])
+    second = build_tables(again, tmp_path / "rebuilt", n_resamples=999)
+    for name in ("main_md", "main_csv", "final_md", "ablation_md"):
+        assert second[name].read_text() == first[name].read_text(), name
+    # the bundle and the runs it came from: each run counted once, so no "two records" error
+    assert len(load_records([tmp_path / "runs", first["records"]])) == len(recs)
+
+
+def test_corrupt_bundle_names_file_and_line(tmp_path) -> None:
+    path = write_bundle(tmp_path / "records.jsonl", [make("clip", "open_microwave", 0, [True])])
+    assert [r.outcomes for r in read_bundle(path)] == [[True]]
+    path.write_text(path.read_text() + "{not json\n")
+    with pytest.raises(RecordError, match=r"records.jsonl:2: cannot read run record"):
+        load_records([path])
+    path.write_text(json.dumps({"encoder": "clip"}) + "\n")
+    with pytest.raises(RecordError, match=r"records.jsonl:1"):
+        load_records([tmp_path])

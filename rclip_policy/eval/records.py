@@ -3,6 +3,10 @@
 Layout: ``<out_dir>/<run_id>/record.json``. A record is written only once the run has finished (via a
 temporary file in the same directory and ``os.replace``, so a crash never leaves a half-written record), which
 makes "the record exists and parses" the definition of done.
+
+A *bundle* (``records.jsonl``, one record per line) carries a whole table's records in one small file: the
+table builder writes one next to the tables it publishes, so a committed table can be rebuilt, re-aggregated or
+extended without the run folders (which stay out of git).
 """
 
 from __future__ import annotations
@@ -20,10 +24,13 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-__all__ = ["RECORD_NAME", "RecordError", "RunRecord", "write_record", "read_record", "load_records", "run_id",
-           "config_hash", "record_path", "is_done", "collect_versions", "git_commit"]
+__all__ = ["RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
+           "write_bundle", "read_bundle", "load_records", "run_id", "config_hash", "record_path", "is_done",
+           "collect_versions", "git_commit"]
 
 RECORD_NAME = "record.json"
+BUNDLE_NAME = "records.jsonl"  # the bundle a published table folder holds
+BUNDLE_SUFFIX = ".jsonl"
 SCHEMA_VERSION = 1
 _REQUIRED = ("encoder", "task", "seed", "config", "commit", "versions", "outcomes")
 _VERSIONED = ("torch", "numpy", "scipy", "gymnasium", "gymnasium-robotics", "mujoco", "stable-baselines3",
@@ -113,9 +120,36 @@ def _check_types(kw: dict[str, Any], source: str) -> None:
 
 def write_record(path: str | Path, record: RunRecord) -> Path:
     """Write ``record`` as JSON at ``path`` atomically (temp file in the same dir, fsync, ``os.replace``)."""
+    return _write_atomic(Path(path), json.dumps(record.to_dict(), indent=2, sort_keys=True, allow_nan=True))
+
+
+def write_bundle(path: str | Path, records: Iterable[RunRecord]) -> Path:
+    """Write ``records`` as a bundle at ``path`` (JSON lines, sorted by run id), atomically."""
+    lines = [json.dumps(r.to_dict(), sort_keys=True, allow_nan=True) for r in sorted(records, key=lambda r: r.run_id)]
+    return _write_atomic(Path(path), "".join(line + "\n" for line in lines))
+
+
+def read_bundle(path: str | Path) -> list[RunRecord]:
+    """Read a bundle; ``RecordError`` naming the file and line when a line is unreadable or incomplete."""
     path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise RecordError(f"{path}: cannot read record bundle ({e})") from e
+    out = []
+    for i, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            data = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise RecordError(f"{path}:{i}: cannot read run record ({e})") from e
+        out.append(RunRecord.from_dict(data, source=f"{path}:{i}"))
+    return out
+
+
+def _write_atomic(path: Path, text: str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(record.to_dict(), indent=2, sort_keys=True, allow_nan=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
@@ -140,21 +174,28 @@ def read_record(path: str | Path) -> RunRecord:
 
 
 def load_records(run_dirs: Iterable[str | Path]) -> list[RunRecord]:
-    """Load records from record files, run directories (holding ``record.json``) or sweep directories
-    (searched recursively). Sorted by (encoder, task, seed, run_id); raises ``RecordError`` on a bad file."""
+    """Load records from record files, bundles (``*.jsonl``), run directories (holding ``record.json``) or sweep
+    directories (searched recursively for ``record.json`` and ``records.jsonl``). A run id met twice (say a
+    bundle and the run folder it came from) counts once, the record file winning. Sorted by (encoder, task,
+    seed, run_id); ``RecordError`` on a bad file."""
     files: set[Path] = set()
+    by_id: dict[str, RunRecord] = {}
     for entry in run_dirs:
         entry = Path(entry)
-        if entry.is_file():
+        if entry.is_file() and entry.suffix == BUNDLE_SUFFIX:
+            by_id.update((r.run_id, r) for r in read_bundle(entry))
+        elif entry.is_file():
             files.add(entry)
         elif (entry / RECORD_NAME).is_file():
             files.add(entry / RECORD_NAME)
         elif entry.is_dir():
             files.update(entry.rglob(RECORD_NAME))
+            for bundle in sorted(entry.rglob(BUNDLE_NAME)):
+                by_id.update((r.run_id, r) for r in read_bundle(bundle))
         else:
             raise RecordError(f"{entry}: no such record file or directory")
-    records = [read_record(f) for f in sorted(files)]
-    return sorted(records, key=lambda r: (r.encoder, r.task, r.seed, r.run_id))
+    by_id.update((r.run_id, r) for r in (read_record(f) for f in sorted(files)))
+    return sorted(by_id.values(), key=lambda r: (r.encoder, r.task, r.seed, r.run_id))
 
 
 def config_hash(config: dict[str, Any], length: int = 10) -> str:

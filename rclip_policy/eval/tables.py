@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rclip_policy.eval.records import RunRecord
+from rclip_policy.eval.records import BUNDLE_NAME, RunRecord, write_bundle
 from rclip_policy.eval.stats import AggregateStats, CellStats, aggregate_over_tasks, cell_stats
 
 __all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "final_checkpoint_records",
@@ -279,8 +279,9 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
 
     Returns:
         ``main_md``, ``main_csv`` (best checkpoint), ``final_md``, ``final_csv`` (final checkpoint), ``plot``,
-        ``curve`` (when records have validation curves) and, when both ablation encoders have records,
-        ``ablation_md`` and ``ablation_csv``: name -> written path.
+        ``curve`` (when records have validation curves), ``records`` (the bundle ``records.jsonl`` of every
+        record tabulated, so the published tables can be rebuilt from the output folder alone) and, when both
+        ablation encoders have records, ``ablation_md`` and ``ablation_csv``: name -> written path.
     """
     if not records:
         raise ValueError("no records to tabulate")
@@ -305,4 +306,5 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         paths["ablation_csv"] = out / "ablation_triplet.csv"
         _write_csv(paths["ablation_csv"], _ABLATION_FIELDS, csv_rows)
     paths["plot"] = _plot(s, out / "success_bars.png")
+    paths["records"] = write_bundle(out / BUNDLE_NAME, records)
     return paths
