@@ -29,10 +29,14 @@ def _fail(message: str, code: int = 2) -> None:
 
 
 def expand_tasks(task: str) -> list[str]:
-    """``all`` -> every task; otherwise one validated slug (unknown slugs list the valid ones)."""
-    if task == "all":
+    """``all`` / ``each`` -> every task; otherwise one validated slug (unknown slugs list the valid ones).
+    (For ``kitchen``, ``all`` trains one multi-task policy and ``each`` one policy per task.)"""
+    if task in ("all", "each"):
         return list(TASKS)
-    return [get_task(task).slug]
+    try:
+        return [get_task(task).slug]
+    except UnknownNameError as err:
+        raise UnknownNameError(f"{err}; or 'all' / 'each' for every task") from None
 
 
 @app.command("tasks")
@@ -133,7 +137,7 @@ def _parse_seeds(seeds: str) -> tuple[int, ...]:
 @app.command("kitchen")
 def kitchen_cmd(
     encoder: Annotated[str, typer.Option(help="encoder name (see `rclip-bench encoders`), or proprio / expert")] = "robotic",
-    task: Annotated[str, typer.Option(help="task slug, or 'all' for one multi-task policy over the five tasks")] = "open_microwave",
+    task: Annotated[str, typer.Option(help="task slug; 'all': one multi-task policy over the five tasks; 'each': one policy per task")] = "open_microwave",
     seeds: Annotated[str, typer.Option(help="policy seeds: '0,1,2' or '0-2'")] = "0",
     demos: Annotated[int, typer.Option(min=1, help="demonstrations per task")] = 25,
     episodes: Annotated[int, typer.Option(min=1, help="test episodes per task and checkpoint")] = 20,

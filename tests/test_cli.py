@@ -58,3 +58,25 @@ def test_reward_unknown_encoder_lists_valid_ones(tmp_path):
     res = runner.invoke(app, ["reward", "--encoders", "clip,dino", "--out", str(tmp_path)], env={"COLUMNS": "200"})
     assert res.exit_code == 2, res.output
     assert "dino" in res.output and "robotic" in res.output
+
+
+def test_kitchen_task_each_is_one_policy_per_task_with_the_per_task_run_ids(tmp_path, monkeypatch):
+    """``--task each`` = the five ``--task T`` runs (same run ids, so either resumes the other); ``all`` = one
+    multi-task policy."""
+    import dataclasses
+
+    from rclip_policy import pipeline
+
+    seen = []
+    monkeypatch.setattr(pipeline, "run_kitchen", lambda cfg: seen.append(cfg) or [])
+    monkeypatch.setattr(pipeline, "print_summary", lambda records: "")
+    for task in ("each", "all", "slide_cabinet"):
+        res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--task", task, "--out", str(tmp_path)])
+        assert res.exit_code == 0, res.output
+    each, multi, one = seen
+    assert not each.multitask and multi.multitask and len(each.tasks) == len(multi.tasks) == 5
+    each_units = pipeline.planned_runs(each)
+    assert [u.tasks for u in each_units] == [(t,) for t in each.tasks]
+    assert [u.tasks for u in pipeline.planned_runs(multi)] == [tuple(multi.tasks)]
+    per_task = {t: pipeline.planned_runs(dataclasses.replace(one, tasks=(t,)))[0].run_ids[t] for t in each.tasks}
+    assert {t: u.run_ids[t] for u in each_units for t in u.tasks} == per_task
