@@ -192,6 +192,7 @@ def test_published_tables_rebuild_from_their_bundle(tmp_path) -> None:
         write_record(record_path(tmp_path / "runs", r.run_id), r)
     first = build_tables(load_records([tmp_path / "runs"]), tmp_path / "published", n_resamples=999)
     assert first["records"] == tmp_path / "published" / "records.jsonl"
+    assert first["records"].stat().st_mode & 0o777 == 0o644  # readable by others (mkstemp's default is 0600)
     assert len(first["records"].read_text().splitlines()) == len(recs)
     again = load_records([tmp_path / "published"])  # a folder: found by name
     assert again == load_records([tmp_path / "runs"]) == load_records([first["records"]])

@@ -156,6 +156,7 @@ def _write_atomic(path: Path, text: str) -> Path:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only; records are results meant to be shared
         os.replace(tmp, path)
     except BaseException:  # leave no temp file behind, whatever interrupted us; then re-raise
         Path(tmp).unlink(missing_ok=True)
