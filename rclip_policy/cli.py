@@ -58,6 +58,7 @@ def demos_cmd(
     out: Annotated[Path, typer.Option(help="folder of the Minari datasets")] = Path("data/demos"),
     first_seed: Annotated[int, typer.Option(help="reset seed of the first attempt")] = 0,
     keep_failures: Annotated[bool, typer.Option(help="also keep unsuccessful episodes")] = False,
+    mount_shift: Annotated[float, typer.Option(min=0.0, help="reset shift of the robot's mount, +- metres")] = 0.04,
 ) -> None:
     """Collect scripted-expert demonstrations as local Minari datasets (resumable: rerun after Ctrl-C)."""
     from rclip_policy.data.demos import DatasetError, DemoConfig, collect_demos  # noqa: PLC0415
@@ -68,7 +69,8 @@ def demos_cmd(
         if camera not in camera_names():
             raise UnknownNameError(f"unknown camera {camera!r}; valid cameras: {', '.join(camera_names())}")
         for slug in slugs:
-            cfg = DemoConfig(slug, episodes, noise, image_size, camera, first_seed, keep_failures)
+            cfg = DemoConfig(slug, episodes, noise, image_size, camera, first_seed, keep_failures,
+                             mount_shift=mount_shift)
             console.print(f"{slug}: {collect_demos(cfg, out)}")
     except UnknownNameError as err:
         _fail(str(err))
@@ -148,6 +150,7 @@ def kitchen_cmd(
     head: Annotated[str, typer.Option(help="LIV head: mlp, linear or identity (raw encoder features)")] = "mlp",
     camera: Annotated[str, typer.Option(help="camera name")] = "default",
     image_size: Annotated[int, typer.Option(min=16, help="rendered frame size")] = 128,
+    mount_shift: Annotated[float, typer.Option(min=0.0, help="reset shift of the robot's mount, +- metres")] = 0.04,
     weights: Annotated[Optional[str], typer.Option(help="weight source overriding the encoder's default")] = None,
     out: Annotated[Path, typer.Option(help="run records and tables go here")] = Path("runs"),
     data_dir: Annotated[Path, typer.Option(help="demonstration datasets")] = Path("data/demos"),
@@ -164,8 +167,8 @@ def kitchen_cmd(
         cfg = KitchenRunConfig(
             encoder=encoder, tasks=tasks, multitask=task == "all", seeds=_parse_seeds(seeds), demos=demos,
             episodes=episodes, val_episodes=val_episodes, steps=steps, eval_every=eval_every, liv_steps=liv_steps,
-            head=head, camera=camera, image_size=image_size, out=out, data_dir=data_dir, cache_dir=cache_dir,
-            weights=weights, video=video, threads=threads,
+            head=head, camera=camera, image_size=image_size, mount_shift=mount_shift, out=out, data_dir=data_dir,
+            cache_dir=cache_dir, weights=weights, video=video, threads=threads,
         )
         try:
             validate_config(cfg)

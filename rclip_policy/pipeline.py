@@ -48,6 +48,7 @@ from tqdm.auto import tqdm
 from rclip_policy.baselines.bc import BCConfig, BCDataset, BCPolicy, BCResult, train_bc
 from rclip_policy.baselines.heads import HEAD_KINDS, LIVHead, LIVHeadConfig, train_liv_head
 from rclip_policy.data.demos import DemoConfig, collect_demos, load_demos
+from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT, ResetRandomization
 from rclip_policy.envs.tasks import UnknownNameError, get_task, task_names
 from rclip_policy.eval.feature_cache import EpisodeFeatures, cached_features, dataset_identity
 from rclip_policy.eval.records import (
@@ -97,6 +98,9 @@ class KitchenRunConfig:
         camera: camera name (see ``rclip_policy.envs.render.CAMERAS``).
         image_size: rendered frame size in pixels (demos and evaluation; the encoder resizes to its input).
         noise: std of the expert's Gaussian action noise in the demonstrations.
+        mount_shift: half-width (m) of the uniform x/y reset shift of the robot's mount, in demos, validation and
+            test alike (0.04 by default). A blind policy replays the demonstrated motion well at 0.04 (58% with one
+            policy per task); wider shifts make the policy look. Part of the run id when not the default.
         out: output folder; records go to ``out/records/<run_id>/record.json``, videos to ``out/videos/``.
         data_dir: where demo datasets are collected / found.
         cache_dir: where encoded demo features are cached.
@@ -127,6 +131,7 @@ class KitchenRunConfig:
     camera: str = "default"
     image_size: int = 128
     noise: float = 0.1
+    mount_shift: float = DEFAULT_MOUNT_SHIFT
     out: Path = Path("runs")
     data_dir: Path = Path("data/demos")
     cache_dir: Path = Path("cache")
@@ -184,6 +189,8 @@ def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
     for name in ("val_episodes", "liv_steps"):
         if getattr(cfg, name) < 0:
             raise ValueError(f"{name} must be >= 0, got {getattr(cfg, name)}")
+    if not cfg.mount_shift >= 0:
+        raise ValueError(f"mount_shift must be >= 0 m, got {cfg.mount_shift}")
     if len(set(tasks)) != len(tasks):
         raise ValueError(f"duplicate tasks in {tasks}")
     for name in ("out", "data_dir", "cache_dir"):
@@ -202,6 +209,8 @@ def run_config(cfg: KitchenRunConfig, encoder: str, tasks: Sequence[str]) -> dic
     """
     d: dict[str, Any] = {"protocol": PROTOCOL_VERSION, "encoder": encoder, "episodes": cfg.episodes,
                          "horizon": cfg.horizon, "test_seed_offset": eval_seeds(1)[0]}
+    if cfg.mount_shift != DEFAULT_MOUNT_SHIFT:  # the default keeps the run ids of earlier tables
+        d["mount_shift"] = cfg.mount_shift
     if encoder == CEILING:
         return d | {"expert_noise": 0.0}
     bc = asdict(BCConfig(steps=cfg.steps, eval_every=cfg.eval_every))
@@ -315,7 +324,8 @@ class _Session:
         self.encoder_name, self.tasks = validate_config(cfg)
         self.cfg, self.progress = cfg, progress
         self.records_dir = cfg.out / "records"
-        self.evaluator = KitchenEvaluator(cfg.image_size, cfg.camera, n_envs=cfg.eval_envs, horizon=cfg.horizon)
+        self.evaluator = KitchenEvaluator(cfg.image_size, cfg.camera, n_envs=cfg.eval_envs, horizon=cfg.horizon,
+                                          randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
         self.commit, self.versions = git_commit(_REPO_ROOT), collect_versions()
         self.encoder: Any = None
         self.timings: dict[str, float] = {}
@@ -344,7 +354,8 @@ class _Session:
             return self._feats[task]
         cfg = self.cfg
         t0 = time.perf_counter()
-        demo_cfg = DemoConfig(task, episodes=cfg.demos, noise=cfg.noise, image_size=cfg.image_size, camera=cfg.camera)
+        demo_cfg = DemoConfig(task, episodes=cfg.demos, noise=cfg.noise, image_size=cfg.image_size, camera=cfg.camera,
+                              mount_shift=cfg.mount_shift)
         ds_dir = collect_demos(demo_cfg, cfg.data_dir, progress=self.progress)
         t_demos, t0 = time.perf_counter() - t0, time.perf_counter()
         if self.encoder is None:  # proprio floor: no frames needed beyond proprio and actions

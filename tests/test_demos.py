@@ -89,3 +89,13 @@ def test_broken_dataset_errors(tmp_path, dataset):
     (broken / "data" / "main_data.hdf5").write_bytes(b"not hdf5")
     with pytest.raises(DatasetError, match="broken"):
         load_demos(broken)
+
+
+def test_mount_shift_is_named_only_when_not_the_default():
+    """Existing datasets keep their names; a wider shift gets its own dataset and env."""
+    assert CFG.name == "switch_on_light-default-32px-noise010-seed0-n2"
+    wide = DemoConfig("switch_on_light", episodes=2, image_size=32, mount_shift=0.1)
+    assert wide.name == CFG.name + "-mount100mm"
+    env = wide.env(render_observations=False)
+    assert env.randomization.mount_xy == 0.1 and CFG.env(render_observations=False).randomization.mount_xy == 0.04
+    env.close()

@@ -117,3 +117,19 @@ def test_mask_and_pixels_can_be_switched_off():
     obs, _ = env.reset(seed=0)
     assert obs["pixels"].max() == 0 and obs["mask"].max() == 0
     env.close()
+
+
+def test_wider_mount_shift_moves_the_robot_further():
+    """``ResetRandomization.with_mount_shift``: the mount stays within +-shift and uses the wider range."""
+    env = KitchenPixelEnv("slide_cabinet", image_size=16, render_observations=False,
+                          randomization=ResetRandomization.with_mount_shift(0.10))
+    offsets = []
+    for seed in range(12):
+        env.reset(seed=seed)
+        offsets.append(env.model.body_pos[1, :2] - env._mount_pos0[:2] - np.asarray(env.task.robot_offset))
+    env.close()
+    offsets = np.abs(np.asarray(offsets))
+    assert offsets.max() <= 0.10 + 1e-9 and offsets.max() > 0.04  # beyond the default range
+    assert ResetRandomization.with_mount_shift(0.10).joint_noise == ResetRandomization().joint_noise
+    with pytest.raises(ValueError, match="mount shift must be >= 0"):
+        ResetRandomization.with_mount_shift(-0.01)

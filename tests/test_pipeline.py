@@ -376,3 +376,20 @@ def test_print_summary_table() -> None:
     text = print_summary(records, echo=False, n_resamples=200)
     assert "| clip | 50.0 ± 0.0" in text and "proprio (floor)" in text and "turn_on_stove" in text
     assert "mean over tasks" in text and "n=4" in text
+
+
+def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path) -> None:
+    from rclip_policy.pipeline import _Session, run_config, validate_config
+
+    default, wide = _tiny(tmp_path), _tiny(tmp_path, mount_shift=0.1)
+    assert "mount_shift" not in run_config(default, "proprio", ["switch_on_light"])  # earlier run ids stay valid
+    assert run_config(wide, "proprio", ["switch_on_light"])["mount_shift"] == 0.1
+    assert planned_runs(wide)[0].run_ids != planned_runs(default)[0].run_ids
+    s = _Session(wide, progress=False)
+    assert s.evaluator.randomization.mount_xy == 0.1
+    assert len(s.features("switch_on_light")) == 2
+    s.close()
+    assert [d.name for d in (tmp_path / "demos" / "rclip").iterdir() if d.is_dir()] == [
+        "switch_on_light-default-32px-noise010-seed0-n2-mount100mm-v0"]
+    with pytest.raises(ValueError, match="mount_shift must be >= 0"):
+        validate_config(_tiny(tmp_path, mount_shift=-0.1))

@@ -23,7 +23,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from rclip_policy.data.episodes import Episode
-from rclip_policy.envs.kitchen import KitchenPixelEnv
+from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT, KitchenPixelEnv, ResetRandomization
 from rclip_policy.envs.tasks import get_task
 from rclip_policy.experts.scripted import make_expert
 
@@ -51,6 +51,8 @@ class DemoConfig:
         first_seed: reset seed of the first attempt; attempts use consecutive seeds.
         keep_failures: keep unsuccessful episodes too (default: successes only).
         max_attempts: give up after this many seeds (default: 2 x episodes + 10).
+        mount_shift: half-width (m) of the reset shift of the robot's mount (``ResetRandomization.mount_xy``);
+            named in the dataset name when it is not the default 0.04.
     """
 
     task: str
@@ -61,13 +63,22 @@ class DemoConfig:
     first_seed: int = 0
     keep_failures: bool = False
     max_attempts: int | None = None
+    mount_shift: float = DEFAULT_MOUNT_SHIFT
 
     @property
     def name(self) -> str:
         """Minari dataset name (without namespace and version)."""
-        # Minari names allow letters, digits, '_' and '-' only: the noise is written in hundredths.
+        # Minari names allow letters, digits, '_' and '-' only: noise in hundredths, mount shift in millimetres.
         noise = int(round(self.noise * 100))
-        return f"{self.task}-{self.camera}-{self.image_size}px-noise{noise:03d}-seed{self.first_seed}-n{self.episodes}"
+        name = f"{self.task}-{self.camera}-{self.image_size}px-noise{noise:03d}-seed{self.first_seed}-n{self.episodes}"
+        if self.mount_shift != DEFAULT_MOUNT_SHIFT:  # the default keeps the names of existing datasets
+            name += f"-mount{int(round(self.mount_shift * 1000)):03d}mm"
+        return name
+
+    def env(self, **kwargs) -> KitchenPixelEnv:
+        """The kitchen env these demos are collected in."""
+        return KitchenPixelEnv(self.task, image_size=self.image_size, camera=self.camera,
+                               randomization=ResetRandomization.with_mount_shift(self.mount_shift), **kwargs)
 
     @property
     def dataset_id(self) -> str:
@@ -139,7 +150,7 @@ def _stage(cfg: DemoConfig, staging: Path, progress: bool) -> list[Episode]:
             elif failed.exists() and not cfg.keep_failures:
                 continue
             else:
-                env = env or KitchenPixelEnv(cfg.task, image_size=cfg.image_size, camera=cfg.camera)
+                env = env or cfg.env()
                 ep = rollout_expert(env, seed, cfg.noise)
                 if ep.succeeded or cfg.keep_failures:
                     _save_staged(npz, ep)
@@ -161,7 +172,7 @@ def _write_minari(cfg: DemoConfig, episodes: list[Episode], out: Path, seconds: 
     import minari  # noqa: PLC0415 - heavy import, only needed here
     from minari.data_collector import EpisodeBuffer  # noqa: PLC0415
 
-    probe = KitchenPixelEnv(cfg.task, image_size=cfg.image_size, camera=cfg.camera, render_observations=False)
+    probe = cfg.env(render_observations=False)
     buffers = [
         EpisodeBuffer(
             id=i, seed=ep.seed, observations={"pixels": ep.rgb, "mask": ep.mask, "proprio": ep.proprio},

@@ -21,9 +21,10 @@ from gymnasium import spaces
 from rclip_policy.envs.render import FreeCamera, SceneRenderer, object_geom_ids
 from rclip_policy.envs.tasks import TaskSpec, get_task
 
-__all__ = ["ResetRandomization", "KitchenPixelEnv", "make_kitchen_env", "ROBOT_MOUNT_BODY"]
+__all__ = ["ResetRandomization", "KitchenPixelEnv", "make_kitchen_env", "ROBOT_MOUNT_BODY", "DEFAULT_MOUNT_SHIFT"]
 
 ROBOT_MOUNT_BODY = 1  # the unnamed body (pos 0, 0, 1.8) that carries panda0_link0
+DEFAULT_MOUNT_SHIFT = 0.04  # m; ResetRandomization's default, left out of dataset names and run ids
 
 
 @dataclass(frozen=True)
@@ -37,7 +38,14 @@ class ResetRandomization:
     """
 
     joint_noise: float = 0.1
-    mount_xy: float = 0.04
+    mount_xy: float = DEFAULT_MOUNT_SHIFT
+
+    @classmethod
+    def with_mount_shift(cls, mount_xy: float) -> "ResetRandomization":
+        """The default joint noise with a mount shift of +-``mount_xy`` m (``--mount-shift``)."""
+        if not mount_xy >= 0:
+            raise ValueError(f"mount shift must be >= 0 m, got {mount_xy}")
+        return cls(cls.joint_noise, float(mount_xy))
 
     @classmethod
     def off(cls) -> "ResetRandomization":

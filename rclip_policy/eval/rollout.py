@@ -29,7 +29,7 @@ import torch
 from tqdm.auto import tqdm
 
 from rclip_policy.data.demos import EVAL_SEED_OFFSET
-from rclip_policy.envs.kitchen import KitchenPixelEnv
+from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.eval.feature_cache import TEXT_FIRST_CURRENT, first_frame_state, frame_text, text_mode
 
 __all__ = ["VAL_SEED_OFFSET", "eval_seeds", "val_seeds", "Agent", "FeatureAgent", "ExpertAgent", "RolloutResult",
@@ -214,11 +214,13 @@ class KitchenEvaluator:
         camera: camera name.
         n_envs: envs stepped in lock-step per task (batched encoder passes); 1 = one episode at a time.
         horizon: episode length override (None: the task's horizon).
+        randomization: the envs' reset randomisation (must match the demos' for a fair test).
     """
 
     def __init__(self, image_size: int = 128, camera: str = "default", n_envs: int = 1,
-                 horizon: int | None = None) -> None:
+                 horizon: int | None = None, randomization: ResetRandomization = ResetRandomization()) -> None:
         self.image_size, self.camera, self.horizon = int(image_size), camera, horizon
+        self.randomization = randomization
         self.n_envs = max(1, int(n_envs))
         self._pools: dict[tuple[str, bool, bool], list[KitchenPixelEnv]] = {}
 
@@ -227,7 +229,8 @@ class KitchenEvaluator:
         pool = self._pools.setdefault((task, render, mask), [])
         while len(pool) < n:
             pool.append(KitchenPixelEnv(task, image_size=self.image_size, camera=self.camera, horizon=self.horizon,
-                                        render_observations=render, render_mask=mask))
+                                        randomization=self.randomization, render_observations=render,
+                                        render_mask=mask))
         return pool[:n]
 
     def evaluate(self, agent: Agent, task: str, seeds: Sequence[int], video: str | Path | None = None,
