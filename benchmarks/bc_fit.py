@@ -7,6 +7,7 @@ Demos and features come from (or go to) the same folders as the benchmark's, so 
     python benchmarks/bc_fit.py --encoder robotic --demos 50 --train 40 --steps 20000
     python benchmarks/bc_fit.py --encoder robotic --head identity
     python benchmarks/bc_fit.py --encoder robotic --steps 100000 --single-tasks 0
+    python benchmarks/bc_fit.py --encoder robotic --hidden 1024,1024 --mount-shift 0.1
 
 Figures (2026-12-15, 2 CPU cores, robotic, seed 0) are in ``results/kitchen/README.md``.
 """
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import TASKS
 from rclip_policy.pipeline import KitchenRunConfig, _bc_dataset, _Session, train_policy
 
@@ -42,6 +44,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20_000)
     ap.add_argument("--head", default="mlp", help="mlp, linear or identity")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--hidden", default="256,256", help="BC MLP hidden widths (the benchmark's --bc-hidden)")
+    ap.add_argument("--mount-shift", type=float, default=DEFAULT_MOUNT_SHIFT, help="which demo datasets (metres)")
     ap.add_argument("--single-tasks", type=int, default=2, help="also train one policy for the first N tasks")
     ap.add_argument("--data-dir", type=Path, default=Path("data/demos"))
     ap.add_argument("--cache-dir", type=Path, default=Path("cache"))
@@ -51,6 +55,7 @@ def main() -> None:
     tasks = list(TASKS)
     cfg = KitchenRunConfig(encoder=args.encoder, tasks=tuple(tasks), multitask=True, demos=args.demos,
                            steps=args.steps, head=args.head, liv_steps=0 if args.head == "identity" else 500,
+                           bc_hidden=tuple(int(w) for w in args.hidden.split(",")), mount_shift=args.mount_shift,
                            data_dir=args.data_dir, cache_dir=args.cache_dir, out=Path("runs/bc_fit"))
     session = _Session(cfg, progress=False)
     session.build_encoder()
@@ -65,7 +70,7 @@ def main() -> None:
         print(f"{name:28s} " + "  ".join(f"{t}: {c}" for t, c in zip(which, cells)), flush=True)
 
     print(f"action MSE, train ({args.train} demos/task) / held-out ({args.demos - args.train}); {args.encoder}, "
-          f"head {args.head}, {args.steps} steps, seed {args.seed}")
+          f"head {args.head}, BC {cfg.bc_hidden}, {args.steps} steps, seed {args.seed}, mount +-{cfg.mount_shift} m")
     t0 = time.perf_counter()
     report("multi-task", train_policy([f for t in tasks for f in train[t]], cfg, args.seed), tasks)
     single = dataclasses.replace(cfg, multitask=False)

@@ -136,6 +136,17 @@ def _parse_seeds(seeds: str) -> tuple[int, ...]:
         raise typer.BadParameter(f"seeds must look like '0,1,2' or '0-2', got {seeds!r}") from None
 
 
+def _parse_widths(widths: str) -> tuple[int, ...]:
+    """'256,256' -> (256, 256)."""
+    try:
+        out = tuple(int(x) for x in widths.split(",") if x.strip())
+    except ValueError:
+        out = ()
+    if not out or min(out) < 1:
+        raise typer.BadParameter(f"layer widths must look like '256,256' (each >= 1), got {widths!r}")
+    return out
+
+
 @app.command("kitchen")
 def kitchen_cmd(
     encoder: Annotated[str, typer.Option(help="encoder name (see `rclip-bench encoders`), or proprio / expert")] = "robotic",
@@ -151,6 +162,7 @@ def kitchen_cmd(
     camera: Annotated[str, typer.Option(help="camera name")] = "default",
     image_size: Annotated[int, typer.Option(min=16, help="rendered frame size")] = 128,
     mount_shift: Annotated[float, typer.Option(min=0.0, help="reset shift of the robot's mount, +- metres")] = 0.04,
+    bc_hidden: Annotated[str, typer.Option(help="BC MLP hidden widths, e.g. '1024,1024' (R3M / LIV: 256,256)")] = "256,256",
     weights: Annotated[Optional[str], typer.Option(help="weight source overriding the encoder's default")] = None,
     out: Annotated[Path, typer.Option(help="run records and tables go here")] = Path("runs"),
     data_dir: Annotated[Path, typer.Option(help="demonstration datasets")] = Path("data/demos"),
@@ -167,7 +179,8 @@ def kitchen_cmd(
         cfg = KitchenRunConfig(
             encoder=encoder, tasks=tasks, multitask=task == "all", seeds=_parse_seeds(seeds), demos=demos,
             episodes=episodes, val_episodes=val_episodes, steps=steps, eval_every=eval_every, liv_steps=liv_steps,
-            head=head, camera=camera, image_size=image_size, mount_shift=mount_shift, out=out, data_dir=data_dir,
+            head=head, camera=camera, image_size=image_size, mount_shift=mount_shift,
+            bc_hidden=_parse_widths(bc_hidden), out=out, data_dir=data_dir,
             cache_dir=cache_dir, weights=weights, video=video, threads=threads,
         )
         try:

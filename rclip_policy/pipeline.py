@@ -101,6 +101,8 @@ class KitchenRunConfig:
         mount_shift: half-width (m) of the uniform x/y reset shift of the robot's mount, in demos, validation and
             test alike (0.04 by default). A blind policy replays the demonstrated motion well at 0.04 (58% with one
             policy per task); wider shifts make the policy look. Part of the run id when not the default.
+        bc_hidden: hidden layer widths of the BC MLP (R3M / LIV: 256, 256), in the run id's ``bc`` settings. The
+            first thing to try when one multi-task policy under-fits the five tasks (``benchmarks/bc_fit.py``).
         out: output folder; records go to ``out/records/<run_id>/record.json``, videos to ``out/videos/``.
         data_dir: where demo datasets are collected / found.
         cache_dir: where encoded demo features are cached.
@@ -132,6 +134,7 @@ class KitchenRunConfig:
     image_size: int = 128
     noise: float = 0.1
     mount_shift: float = DEFAULT_MOUNT_SHIFT
+    bc_hidden: tuple[int, ...] = (256, 256)
     out: Path = Path("runs")
     data_dir: Path = Path("data/demos")
     cache_dir: Path = Path("cache")
@@ -145,6 +148,7 @@ class KitchenRunConfig:
     def __post_init__(self) -> None:
         self.tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
         self.seeds = tuple(int(s) for s in self.seeds)
+        self.bc_hidden = tuple(int(w) for w in self.bc_hidden)
         self.out, self.data_dir, self.cache_dir = Path(self.out), Path(self.data_dir), Path(self.cache_dir)
 
     def to_dict(self) -> dict[str, Any]:
@@ -191,6 +195,8 @@ def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
             raise ValueError(f"{name} must be >= 0, got {getattr(cfg, name)}")
     if not cfg.mount_shift >= 0:
         raise ValueError(f"mount_shift must be >= 0 m, got {cfg.mount_shift}")
+    if not cfg.bc_hidden or min(cfg.bc_hidden) < 1:
+        raise ValueError(f"bc_hidden must be one or more layer widths >= 1, got {cfg.bc_hidden}")
     if len(set(tasks)) != len(tasks):
         raise ValueError(f"duplicate tasks in {tasks}")
     for name in ("out", "data_dir", "cache_dir"):
@@ -213,7 +219,7 @@ def run_config(cfg: KitchenRunConfig, encoder: str, tasks: Sequence[str]) -> dic
         d["mount_shift"] = cfg.mount_shift
     if encoder == CEILING:
         return d | {"expert_noise": 0.0}
-    bc = asdict(BCConfig(steps=cfg.steps, eval_every=cfg.eval_every))
+    bc = asdict(BCConfig(steps=cfg.steps, eval_every=cfg.eval_every, hidden=cfg.bc_hidden))
     d |= {"camera": cfg.camera, "image_size": cfg.image_size, "demos": cfg.demos, "noise": cfg.noise,
           "val_episodes": cfg.val_episodes, "val_seed_offset": val_seeds(1)[0], "multitask": cfg.multitask,
           "train_tasks": list(tasks) if cfg.multitask else None, "device": cfg.device, "eval_envs": cfg.eval_envs,
@@ -310,7 +316,7 @@ def train_policy(feats: Sequence[EpisodeFeatures], cfg: KitchenRunConfig, seed: 
         return score
 
     t0 = time.perf_counter()
-    bc_cfg = BCConfig(steps=cfg.steps, eval_every=cfg.eval_every, seed=seed)
+    bc_cfg = BCConfig(steps=cfg.steps, eval_every=cfg.eval_every, seed=seed, hidden=cfg.bc_hidden)
     result = train_bc(dataset, bc_cfg, device, _evaluate if evaluate is not None else None)
     t_bc = time.perf_counter() - t0 - val_time[0]
     return TrainedPolicy(result, head, history, {"liv": t_liv, "bc": t_bc, "val_eval": val_time[0]})

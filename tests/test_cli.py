@@ -54,6 +54,13 @@ def test_kitchen_out_that_is_a_file_is_a_clear_error(tmp_path):
     assert "is a file, not a folder" in res.output
 
 
+def test_kitchen_bad_bc_widths_are_a_clear_error(tmp_path):
+    res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--bc-hidden", "256,x", "--out", str(tmp_path)],
+                        env={"COLUMNS": "200"})
+    assert res.exit_code == 2, res.output
+    assert "'256,256'" in res.output and not (tmp_path / "records").exists()
+
+
 def test_reward_unknown_encoder_lists_valid_ones(tmp_path):
     res = runner.invoke(app, ["reward", "--encoders", "clip,dino", "--out", str(tmp_path)], env={"COLUMNS": "200"})
     assert res.exit_code == 2, res.output

@@ -393,3 +393,32 @@ def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path)
         "switch_on_light-default-32px-noise010-seed0-n2-mount100mm-v0"]
     with pytest.raises(ValueError, match="mount_shift must be >= 0"):
         validate_config(_tiny(tmp_path, mount_shift=-0.1))
+
+
+def test_bc_hidden_reaches_the_policy_and_the_run_id(tmp_path: Path) -> None:
+    from rclip_policy.pipeline import run_config, validate_config
+
+    trained = train_policy(_features(), KitchenRunConfig(steps=3, eval_every=3, liv_steps=2, bc_hidden=(16, 8)), 0)
+    assert trained.result.policy.hidden == (16, 8)
+    assert [m.out_features for m in trained.result.policy.net if isinstance(m, torch.nn.Linear)] == [16, 8, 9]
+    assert run_config(_tiny(tmp_path), "proprio", ["switch_on_light"])["bc"]["hidden"] == [256, 256]
+    wide = _tiny(tmp_path, bc_hidden=(1024, 1024))
+    assert run_config(wide, "proprio", ["switch_on_light"])["bc"]["hidden"] == [1024, 1024]
+    assert planned_runs(wide)[0].run_ids != planned_runs(_tiny(tmp_path))[0].run_ids
+    for bad in ((), (256, 0)):
+        with pytest.raises(ValueError, match="bc_hidden must be"):
+            validate_config(_tiny(tmp_path, bc_hidden=bad))
+
+
+def test_published_floor_and_ceiling_run_ids_are_reproduced(tmp_path: Path) -> None:
+    """New settings must keep the run ids of published tables at their defaults (else resume and dedup break).
+
+    The proprio and expert rows do not depend on encoder weights, so their ids are fixed by the config schema.
+    """
+    bundle = Path(__file__).resolve().parents[1] / "results" / "kitchen-per-task" / "records.jsonl"
+    recs = [r for r in load_records([bundle]) if r.encoder in ("proprio", "expert")]
+    assert len(recs) == 30
+    for r in recs:
+        cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
+                    val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None)
+        assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
