@@ -126,7 +126,8 @@ def test_wider_mount_shift_moves_the_robot_further():
     offsets = []
     for seed in range(12):
         env.reset(seed=seed)
-        offsets.append(env.model.body_pos[1, :2] - env._mount_pos0[:2] - np.asarray(env.task.robot_offset))
+        offsets.append(env.mount_offset)
+        assert np.allclose(env.model.body_pos[1, :2] - env._mount_pos0[:2], env.mount_offset + env.task.robot_offset)
     env.close()
     offsets = np.abs(np.asarray(offsets))
     assert offsets.max() <= 0.10 + 1e-9 and offsets.max() > 0.04  # beyond the default range

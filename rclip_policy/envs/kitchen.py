@@ -137,6 +137,12 @@ class KitchenPixelEnv(gym.Env):
     def render(self) -> np.ndarray:
         return self.renderer.rgb(self.data)
 
+    @property
+    def mount_offset(self) -> np.ndarray:
+        """(2,) this episode's random x/y shift of the robot's mount (m), without the task's fixed offset."""
+        pos = self.model.body_pos[ROBOT_MOUNT_BODY, :2] - self._mount_pos0[:2] - np.asarray(self.task.robot_offset)
+        return pos.copy()
+
     def close(self) -> None:
         self.renderer.close()
         self._robot.close()
