@@ -127,7 +127,7 @@ def test_tables_from_stored_records(tmp_path) -> None:
         write_record(record_path(tmp_path / "runs", r.run_id), r)
     paths = build_tables(load_records([tmp_path / "runs"]), tmp_path / "tables", n_resamples=999)
     assert set(paths) == {"main_md", "main_csv", "final_md", "final_csv", "ablation_md", "ablation_csv", "plot",
-                          "curve", "records"}
+                          "curve", "records", "pairwise_md", "pairwise_csv"}
     assert paths["main_md"].read_text().startswith("Checkpoint: best on the validation seeds.")
     assert paths["curve"].read_bytes()[:4] == b"\x89PNG"
     rows = _md_rows(paths["main_md"].read_text())
@@ -164,7 +164,7 @@ def test_tables_from_stored_records(tmp_path) -> None:
 def test_tables_without_optional_rows_and_duplicates(tmp_path) -> None:
     recs = [make("clip", "open_microwave", 0, [True, False])]
     paths = build_tables(recs, tmp_path, n_resamples=99)
-    assert "ablation_md" not in paths
+    assert "ablation_md" not in paths and "pairwise_md" not in paths  # one row: nothing to compare
     assert "ceiling" not in paths["main_md"].read_text()
     with pytest.raises(ValueError, match="two records for encoder=clip task=open_microwave seed=0"):
         build_tables(recs + [make("clip", "open_microwave", 0, [True])], tmp_path)
@@ -212,3 +212,21 @@ def test_corrupt_bundle_names_file_and_line(tmp_path) -> None:
     path.write_text(json.dumps({"encoder": "clip"}) + "\n")
     with pytest.raises(RecordError, match=r"records.jsonl:1"):
         load_records([tmp_path])
+
+
+def test_pairwise_differences_name_the_separated_pairs(tmp_path) -> None:
+    """alpha always succeeds, clip never, the floor half the time: alpha - clip = +100 pp with a point CI."""
+    recs = [make("alpha", t, s, [True, True]) for t in ("open_microwave", "slide_cabinet") for s in (0, 1)]
+    recs += [make("clip", t, s, [False, False]) for t in ("open_microwave", "slide_cabinet") for s in (0, 1)]
+    recs += [make("proprio", "open_microwave", s, [s == 0, s == 0]) for s in (0, 1)]  # 100%, 0%: mean 50%
+    recs += [make("expert", "open_microwave", 0, [True, True])]
+    paths = build_tables(recs, tmp_path, n_resamples=999)
+    with paths["pairwise_csv"].open() as fh:
+        rows = {(r["a"], r["b"]): r for r in csv.DictReader(fh)}
+    assert set(rows) == {("alpha", "proprio"), ("alpha", "clip"), ("proprio", "clip")}  # no ceiling, higher first
+    assert (rows[("alpha", "clip")]["diff_pp"], rows[("alpha", "clip")]["ci_low_pp"]) == ("+100.0", "+100.0")
+    assert rows[("alpha", "clip")]["common_tasks"] == "2" and rows[("alpha", "clip")]["separated"] == "yes"
+    # the floor has one task: runs 1.0 and 0.0 -> resampled means 0, 0.5 or 1 -> alpha - floor CI [0, +100]
+    assert (rows[("alpha", "proprio")]["diff_pp"], rows[("alpha", "proprio")]["common_tasks"]) == ("+50.0", "1")
+    assert (rows[("alpha", "proprio")]["ci_low_pp"], rows[("alpha", "proprio")]["separated"]) == ("+0.0", "no")
+    assert "| proprio (floor) | clip |" in paths["pairwise_md"].read_text()

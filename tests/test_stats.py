@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from rclip_policy.eval.stats import aggregate_over_tasks, cell_stats, iqm, stratified_bootstrap_ci, success_rate
+from rclip_policy.eval.stats import (
+    aggregate_over_tasks,
+    cell_stats,
+    difference_of_means,
+    iqm,
+    stratified_bootstrap_ci,
+    success_rate,
+)
 
 
 def test_success_rate_and_iqm() -> None:
@@ -85,3 +92,18 @@ def test_errors() -> None:
         cell_stats([[1, 0], []])
     with pytest.raises(ValueError):
         aggregate_over_tasks({"a": []})
+
+
+def test_difference_of_means_by_hand() -> None:
+    # common tasks a, b (c only in B): A pools [0.5, 0.7, 0.1], B [0.1, 0.3, 0.1] -> 13/30 - 5/30 = 0.2667.
+    # Resampling task a of each encoder: A's sum 1.0 / 1.2 / 1.4, B's 0.2 / 0.4 / 0.6, each with p 1/4, 1/2, 1/4,
+    # so the difference (SA - SB) / 3 ranges over [0.4/3, 1.2/3]; each extreme has p 1/16 > 2.5%.
+    diff, (lo, hi) = difference_of_means({"a": [0.5, 0.7], "b": [0.1]}, {"a": [0.1, 0.3], "b": [0.1], "c": [1.0]},
+                                         n_resamples=1999)
+    assert diff == pytest.approx(0.8 / 3)
+    assert (lo, hi) == (pytest.approx(0.4 / 3), pytest.approx(1.2 / 3))
+    same = difference_of_means({"t": [0.2, 0.4, 0.6]}, {"t": [0.2, 0.4, 0.6]}, n_resamples=999)
+    assert same[0] == 0.0 and same[1][0] < 0 < same[1][1]
+    assert difference_of_means({"t": [1.0, 1.0]}, {"t": [0.0]}) == (1.0, (1.0, 1.0))  # nothing varies
+    with pytest.raises(ValueError, match="at least one task"):
+        difference_of_means({"t": [1.0]}, {"u": [1.0]})

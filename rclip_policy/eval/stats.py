@@ -23,6 +23,7 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["CellStats", "AggregateStats", "success_rate", "iqm", "stratified_bootstrap_ci", "cell_stats",
+           "difference_of_means",
            "aggregate_over_tasks"]
 
 
@@ -165,3 +166,31 @@ def aggregate_over_tasks(per_task_scores: Mapping[str, Sequence[float]], confide
         n_runs=int(pooled.size),
         n_tasks=len(strata),
     )
+
+
+def difference_of_means(scores_a: Mapping[str, Sequence[float]], scores_b: Mapping[str, Sequence[float]],
+                        confidence: float = 0.95, n_resamples: int = 9999, seed: int = 0) -> tuple[float, tuple[float, float]]:
+    """Mean over all runs of ``a`` minus that of ``b`` on their common tasks, with a bootstrap CI.
+
+    Each encoder's runs are resampled within each task, independently of the other encoder's (an unpaired,
+    task-stratified bootstrap: the same scheme as ``aggregate_over_tasks``, applied to the difference). Two
+    encoders are separated at this level when the interval excludes 0; overlapping marginal intervals do not
+    imply that they are not.
+
+    Args:
+        scores_a, scores_b: task -> per-run scores; only tasks in both count.
+    """
+    common = [t for t in scores_a if t in scores_b]
+    if not common:
+        raise ValueError("difference_of_means needs at least one task that both score")
+    strata = [np.asarray(m[t], dtype=np.float64).reshape(-1) for m in (scores_a, scores_b) for t in common]
+    if any(x.size == 0 for x in strata):
+        raise ValueError("difference_of_means needs one run per task and encoder at least")
+    k = len(common)
+    pooled_mean = _pooled(lambda x, axis: np.mean(x, axis=axis))
+
+    def diff(parts: Sequence[np.ndarray], axis: int) -> np.ndarray:
+        return pooled_mean(parts[:k], axis) - pooled_mean(parts[k:], axis)
+
+    point = float(np.concatenate(strata[:k]).mean() - np.concatenate(strata[k:]).mean())
+    return point, stratified_bootstrap_ci(strata, diff, confidence, n_resamples, seed)

@@ -5,6 +5,9 @@
   aggregate columns give the mean and the IQM over all (seed, task) runs with a task-stratified bootstrap CI.
   Records of encoder ``expert`` form the ceiling row and ``proprio`` (proprioception-only BC) the floor row.
 * Triplet ablation: ``robotic-notriplet`` (without) vs ``robotic`` (with) per task, when both exist.
+* Pairwise differences (``pairwise.md`` / ``.csv``): for every two rows but the ceiling, the difference of their
+  aggregate means on their common tasks with a bootstrap CI (``stats.difference_of_means``): the test of
+  whether the benchmark separates two encoders (or an encoder from the floor).
 * Checkpoints: the main table shows the BEST checkpoint (selected on validation seeds, tested on the test seeds);
   ``main_final.md`` / ``.csv`` the same table for the FINAL checkpoint (``details.final_outcomes``).
 * ``success_curve.png``: mean validation success over BC training per encoder (the records' ``eval_curve``).
@@ -23,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from rclip_policy.eval.records import BUNDLE_NAME, RunRecord, write_bundle
-from rclip_policy.eval.stats import AggregateStats, CellStats, aggregate_over_tasks, cell_stats
+from rclip_policy.eval.stats import AggregateStats, CellStats, aggregate_over_tasks, cell_stats, difference_of_means
 
 __all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "final_checkpoint_records",
            "build_tables"]
@@ -210,6 +213,39 @@ def _ablation(s: Summary) -> tuple[list[list[str]], list[dict[str, object]]]:
     return md, rows
 
 
+_PAIRWISE_FIELDS = ["a", "b", "common_tasks", "diff_pp", "ci_low_pp", "ci_high_pp", "separated"]
+
+
+def _signed_pp(x: float) -> str:
+    return f"{round(100.0 * x, 1) + 0.0:+.1f}"  # + 0.0 turns -0.0 into 0.0
+
+
+def _pairwise(s: Summary) -> list[dict[str, object]]:
+    """One row per pair of non-ceiling rows, the higher aggregate mean first."""
+    encs = sorted((e for e in s.encoders if e != CEILING), key=lambda e: -s.aggregates[e].mean)
+    rows: list[dict[str, object]] = []
+    for i, a in enumerate(encs):
+        for b in encs[i + 1:]:
+            ta = {t: s.runs[(a, t)] for t in s.tasks if (a, t) in s.runs}
+            tb = {t: s.runs[(b, t)] for t in s.tasks if (b, t) in s.runs}
+            if not set(ta) & set(tb):
+                continue
+            diff, (lo, hi) = difference_of_means(ta, tb, s.confidence, s.n_resamples, s.seed)
+            rows.append({"a": a, "b": b, "common_tasks": len(set(ta) & set(tb)), "diff_pp": _signed_pp(diff),
+                         "ci_low_pp": _signed_pp(lo), "ci_high_pp": _signed_pp(hi),
+                         "separated": "yes" if lo > 0 or hi < 0 else "no"})
+    return rows
+
+
+def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
+    head = ["A", "B", "tasks", "A - B (pp)", f"{100 * s.confidence:.0f}% CI (pp)", "CI excludes 0"]
+    md = [[_ROLE_LABEL.get(str(r["a"]), str(r["a"])), _ROLE_LABEL.get(str(r["b"]), str(r["b"])),
+           str(r["common_tasks"]), str(r["diff_pp"]), f"[{r['ci_low_pp']}, {r['ci_high_pp']}]", str(r["separated"])]
+          for r in rows]
+    return ("Difference of aggregate mean success over the common tasks; CI from a bootstrap that resamples each "
+            "row's runs within each task. No correction for the number of pairs.\n\n" + _md_table(head, md))
+
+
 def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
     """The records with ``outcomes`` of their FINAL checkpoint (``details.final_outcomes``); records without
     one (the expert ceiling) are kept as they are."""
@@ -281,7 +317,8 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         ``main_md``, ``main_csv`` (best checkpoint), ``final_md``, ``final_csv`` (final checkpoint), ``plot``,
         ``curve`` (when records have validation curves), ``records`` (the bundle ``records.jsonl`` of every
         record tabulated, so the published tables can be rebuilt from the output folder alone) and, when both
-        ablation encoders have records, ``ablation_md`` and ``ablation_csv``: name -> written path.
+        ablation encoders have records, ``ablation_md`` and ``ablation_csv``; with two or more non-ceiling rows,
+        ``pairwise_md`` and ``pairwise_csv``: name -> written path.
     """
     if not records:
         raise ValueError("no records to tabulate")
@@ -305,6 +342,12 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         paths["ablation_md"].write_text(_md_table(header, md_rows), encoding="utf-8")
         paths["ablation_csv"] = out / "ablation_triplet.csv"
         _write_csv(paths["ablation_csv"], _ABLATION_FIELDS, csv_rows)
+    pairs = _pairwise(s)
+    if pairs:
+        paths["pairwise_md"], paths["pairwise_csv"] = out / "pairwise.md", out / "pairwise.csv"
+        paths["pairwise_md"].write_text("Checkpoint: best on the validation seeds.\n\n" + _pairwise_markdown(s, pairs),
+                                        encoding="utf-8")
+        _write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS, pairs)
     paths["plot"] = _plot(s, out / "success_bars.png")
     paths["records"] = write_bundle(out / BUNDLE_NAME, records)
     return paths
