@@ -22,8 +22,9 @@ import numpy as np
 from scipy import stats
 
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT, KitchenPixelEnv, ResetRandomization
-from rclip_policy.eval.records import RunRecord, load_records
+from rclip_policy.eval.records import load_records
 from rclip_policy.eval.rollout import eval_seeds
+from rclip_policy.eval.tables import final_checkpoint_records
 
 
 def mount_offsets(task: str, mount_shift: float, n: int) -> np.ndarray:
@@ -40,13 +41,6 @@ def mount_offsets(task: str, mount_shift: float, n: int) -> np.ndarray:
         env.close()
 
 
-def outcomes(r: RunRecord, checkpoint: str) -> list[bool]:
-    """The test outcomes of the best (``r.outcomes``) or the final checkpoint."""
-    if checkpoint == "best" or r.encoder == "expert":
-        return list(r.outcomes)
-    return list(r.config["details"]["final_outcomes"])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("records", nargs="+", type=Path, help="run folders or records.jsonl bundles")
@@ -57,9 +51,10 @@ def main() -> None:
 
     cache: dict[tuple[str, float, int], np.ndarray] = {}
     by_enc: dict[str, list[tuple[float, bool]]] = defaultdict(list)
-    for r in load_records(args.records):
+    records = load_records(args.records)
+    for r in final_checkpoint_records(records) if args.checkpoint == "final" else records:
         shift = float(r.config.get("mount_shift", DEFAULT_MOUNT_SHIFT))
-        res = outcomes(r, args.checkpoint)
+        res = r.outcomes
         key = (r.task, shift, len(res))
         if key not in cache:
             cache[key] = mount_offsets(*key)

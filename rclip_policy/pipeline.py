@@ -101,8 +101,8 @@ class KitchenRunConfig:
         mount_shift: half-width (m) of the uniform x/y reset shift of the robot's mount, in demos, validation and
             test alike (0.04 by default). A blind policy replays the demonstrated motion well at 0.04 (58% with one
             policy per task); wider shifts make the policy look. Part of the run id when not the default.
-        bc_hidden: hidden layer widths of the BC MLP (R3M / LIV: 256, 256), in the run id's ``bc`` settings. The
-            first thing to try when one multi-task policy under-fits the five tasks (``benchmarks/bc_fit.py``).
+        bc_hidden: hidden layer widths of the BC MLP (R3M / LIV: 256, 256), in the run id's ``bc`` settings.
+            1024-1024 did not fit the five tasks better as one multi-task policy (``benchmarks/bc_fit.py``).
         out: output folder; records go to ``out/records/<run_id>/record.json``, videos to ``out/videos/``.
         data_dir: where demo datasets are collected / found.
         cache_dir: where encoded demo features are cached.

@@ -223,15 +223,15 @@ def _signed_pp(x: float) -> str:
 def _pairwise(s: Summary) -> list[dict[str, object]]:
     """One row per pair of non-ceiling rows, the higher aggregate mean first."""
     encs = sorted((e for e in s.encoders if e != CEILING), key=lambda e: -s.aggregates[e].mean)
+    scores = {e: {t: s.runs[(e, t)] for t in s.tasks if (e, t) in s.runs} for e in encs}
     rows: list[dict[str, object]] = []
     for i, a in enumerate(encs):
         for b in encs[i + 1:]:
-            ta = {t: s.runs[(a, t)] for t in s.tasks if (a, t) in s.runs}
-            tb = {t: s.runs[(b, t)] for t in s.tasks if (b, t) in s.runs}
-            if not set(ta) & set(tb):
+            common = len(scores[a].keys() & scores[b].keys())
+            if not common:
                 continue
-            diff, (lo, hi) = difference_of_means(ta, tb, s.confidence, s.n_resamples, s.seed)
-            rows.append({"a": a, "b": b, "common_tasks": len(set(ta) & set(tb)), "diff_pp": _signed_pp(diff),
+            diff, (lo, hi) = difference_of_means(scores[a], scores[b], s.confidence, s.n_resamples, s.seed)
+            rows.append({"a": a, "b": b, "common_tasks": common, "diff_pp": _signed_pp(diff),
                          "ci_low_pp": _signed_pp(lo), "ci_high_pp": _signed_pp(hi),
                          "separated": "yes" if lo > 0 or hi < 0 else "no"})
     return rows
