@@ -99,6 +99,41 @@ def test_captions_positives_and_counterfactuals():
     assert caption_positives([r], st, regions)[:, 0].tolist() == expect
 
 
+def test_scene_caption_object_weights():
+    states = np.random.default_rng(0).random((300, K)) < 0.5
+    named = lambda c: {k for k, _ in c.clauses}  # noqa: E731
+    # None: uniform, every object gets named
+    caps = [scene_caption(s, np.random.default_rng(i)) for i, s in enumerate(states)]
+    assert set().union(*map(named, caps)) == set(range(K))
+    # all weight on one object (light): every single-object caption is about it; zero weight: never named
+    w = [0.0] * K
+    w[4] = 1.0
+    for i, s in enumerate(states):
+        c = scene_caption(s, np.random.default_rng(i), p_single=1.0, object_weights=w)
+        assert named(c) == {4} and caption_positives([c], s[None], np.array([-1]))[0, 0]
+    w = [1.0] * K
+    w[0] = 0.0
+    caps = [scene_caption(s, np.random.default_rng(i), max_clauses=3, object_weights=w) for i, s in enumerate(states)]
+    assert 0 not in set().union(*map(named, caps))
+    # weight 4 on the light: it is named about 4/10 of the time in single captions (binomial, n = 300)
+    w = [1.0] * K
+    w[4] = 4.0
+    share = np.mean([named(scene_caption(s, np.random.default_rng(i), p_single=1.0, object_weights=w)) == {4}
+                     for i, s in enumerate(states)])
+    assert abs(share - 0.4) < 0.1
+
+
+def test_default_stage_configs_match_the_shipped_build_tags():
+    """Adding a stage option must not make the shipped checkpoints look stale to ``encoders build``."""
+    from rclip_policy.pretrain.build import _cfg_tag, _tag_json
+    from rclip_policy.pretrain.train import ClipStageConfig
+
+    shipped = json.loads((Path(weights_mod.__file__).parent.parent / "weights" / "clip-mini.json").read_text())
+    tag = shipped["provenance"]["build_tag"]["cfg"]
+    assert _tag_json(_cfg_tag(ClipStageConfig())) == _tag_json(tag)
+    assert _tag_json(_cfg_tag(ClipStageConfig(object_weights=(1.0,) * K))) != _tag_json(tag)
+
+
 def test_encode_text_fast_matches_encode_text():
     enc = build_encoder("clip", weights=TINY)
     tok = enc.tokenize(["the microwave is open", "a photo of a kitchen: the light is off and an open cabinet", "x"])

@@ -180,6 +180,16 @@ def _tag_json(tag: dict[str, Any]) -> str:
     return json.dumps(tag, sort_keys=True, default=str)
 
 
+# Options added after the shipped build: left out of a stage's tag while at their default, so that adding an
+# option does not make the shipped checkpoints look stale (their tags were written without it).
+_LATER_OPTIONS = {"object_weights": None}
+
+
+def _cfg_tag(stage_cfg: Any) -> dict[str, Any]:
+    """``asdict(stage_cfg)`` minus the later options that keep their default (see ``_LATER_OPTIONS``)."""
+    return {k: v for k, v in asdict(stage_cfg).items() if not (k in _LATER_OPTIONS and v == _LATER_OPTIONS[k])}
+
+
 def _up_to_date(path: Path, tag: dict[str, Any]) -> bool:
     """Whether the checkpoint at ``path`` exists, is intact and was built from ``tag``."""
     st, js = checkpoint_paths(path)
@@ -231,7 +241,7 @@ def _add_timing(work: Path, key: str, seconds: float) -> float:
 def _stage_clip(cfg: BuildConfig, data: PretrainData, recipe: dict, progress: bool) -> Path:
     scfg = cfg.stage_configs["clip"]
     out = cfg.out / SHIPPED_NAMES["clip"]
-    tag = {"stage": "clip", "data": data.scenes.name, "backbone": "RCLIP-Mini", "cfg": asdict(scfg)}
+    tag = {"stage": "clip", "data": data.scenes.name, "backbone": "RCLIP-Mini", "cfg": _cfg_tag(scfg)}
     if _up_to_date(out, tag):
         log.info("clip: %s is up to date", out)
         return checkpoint_paths(out)[0]

@@ -149,16 +149,24 @@ class Caption:
     region: int = -1
 
 
-def scene_caption(states: np.ndarray, rng: np.random.Generator, p_single: float = 0.5, max_clauses: int = 3) -> Caption:
+def scene_caption(states: np.ndarray, rng: np.random.Generator, p_single: float = 0.5, max_clauses: int = 3,
+                  object_weights: Sequence[float] | None = None) -> Caption:
     """A whole-image caption: with probability ``p_single`` one object's canonical state sentence
     (``state_caption``, the zero-shot prompt form), otherwise like ``scenes.caption_scene`` (1..max_clauses
-    clauses in random order and phrasing, with its random prefix)."""
+    clauses in random order and phrasing, with its random prefix).
+
+    ``object_weights`` (one per object, any positive scale) makes the caption talk about some objects more
+    often than others; None draws them uniformly, with the exact random stream of the shipped build."""
     n = len(states)
+    p = None if object_weights is None else np.asarray(object_weights, float) / np.sum(object_weights)
     if rng.random() < p_single:
-        k = int(rng.integers(n))
+        k = int(rng.integers(n)) if p is None else int(rng.choice(n, p=p))
         return Caption(state_caption(k, bool(states[k])), ((k, bool(states[k])),))
     m = int(rng.integers(1, max_clauses + 1))
-    picks = [int(i) for i in rng.permutation(n)[:m]]
+    if p is None:
+        picks = [int(i) for i in rng.permutation(n)[:m]]
+    else:
+        picks = [int(i) for i in rng.choice(n, min(m, int((p > 0).sum())), replace=False, p=p)]
     return _compose(picks, [bool(states[i]) for i in picks], rng)
 
 
@@ -354,6 +362,9 @@ class ClipStageConfig:
         lr / weight_decay / warmup: AdamW with linear warm-up then cosine decay to 10%.
         p_single: share of single-object state captions (the zero-shot prompt form) among the captions.
         counterfactuals: add every caption's one-clause-flipped twin to the batch's captions.
+        object_weights: how often captions name each object (``OBJECTS`` order, any positive scale); None =
+            uniform (the shipped build). ``benchmarks/stage1_continue.py`` measures what weighting the small
+            objects does.
         logit_scale_max: clamp of exp(logit_scale) (CLIP: 100).
         seed: batch sampling and caption seed (the model's init seed is the build's).
         ckpt_every / log_every: training-state / history period in steps.
@@ -366,6 +377,7 @@ class ClipStageConfig:
     warmup: int = 100
     p_single: float = 0.5
     counterfactuals: bool = True
+    object_weights: tuple[float, ...] | None = None
     logit_scale_max: float = 100.0
     seed: int = 0
     ckpt_every: int = 100
@@ -401,7 +413,7 @@ def train_clip_stage(
     def step_fn(step: int) -> dict[str, float]:
         rng = np.random.default_rng([cfg.seed, 1, step])
         idx = np.sort(rng.choice(n, bsz, replace=False))
-        caps = [scene_caption(states[i], rng, cfg.p_single) for i in idx]
+        caps = [scene_caption(states[i], rng, cfg.p_single, object_weights=cfg.object_weights) for i in idx]
         if cfg.counterfactuals:
             caps += [c for c in (counterfactual(c, rng) for c in caps) if c is not None]
         caps = unique_captions(caps)

@@ -1,0 +1,126 @@
+"""Is an object's state in the pixels, in the frozen image features, or neither? A linear-probe diagnostic.
+
+Gate 1 (``results/encoders.md``) finds CLIP-mini's zero-shot state recognition at chance for the light switch and
+the stove knob, and 100% for the five larger objects. Two explanations predict different things here:
+
+* the state is lost before the model sees it (the 128 px render is resized to the 96 px model input), so a
+  linear probe on the 96 px pixels fails too;
+* the state survives into the image features, but the image-text alignment never learnt it, so a linear probe
+  on the frozen image features succeeds where the zero-shot caption test fails.
+
+The probe is ridge regression on +-1 labels (dual form, standardised inputs), trained on freshly rendered scenes
+(``--train canonical``: the held-out kitchen's distribution, unseen seeds; ``random``: the encoders' training
+distribution) and tested on the gate's own held-out canonical scenes (same content key as the build's). Figures
+are accuracies on those held-out scenes, per object; chance is the majority state's share (~50%).
+
+    python benchmarks/state_probe.py                       # ~6 min on 2 cores (rendering ~4 of it)
+    python benchmarks/state_probe.py --train-scenes 300 --train canonical   # quicker, noisier
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from rclip_policy.encoders import build_encoder
+from rclip_policy.pretrain.cache import build_shards
+from rclip_policy.pretrain.data import SIZES
+from rclip_policy.pretrain.gates import encode_images
+from rclip_policy.pretrain.objects import OBJECTS
+from rclip_policy.pretrain.scenes import SceneRecipe, scene_shard_maker
+from rclip_policy.pretrain.train import SceneSet, object_masks
+
+PER_SHARD = 100
+
+
+def render(kind: str, recipe: SceneRecipe, seed: int, n: int, root: Path) -> SceneSet:
+    """Render (or reuse) ``n`` scenes; the held-out call uses the build's own recipe and key."""
+    shards = max(1, -(-n // PER_SHARD))
+    meta = {"n": PER_SHARD, "seed": seed}
+    folder = build_shards(kind, {**asdict(recipe), **meta}, shards, scene_shard_maker(recipe, PER_SHARD), root)
+    return SceneSet.load(folder)
+
+
+def ridge_probe(x_tr: np.ndarray, y_tr: np.ndarray, x_te: np.ndarray, lam: float) -> np.ndarray:
+    """Predicted {0,1} labels of ``x_te`` from ridge regression on +-1 targets (dual form: n x n system)."""
+    mu, sd = x_tr.mean(0), x_tr.std(0) + 1e-6
+    a, b = (x_tr - mu) / sd, (x_te - mu) / sd
+    t = 2.0 * y_tr.astype(np.float64) - 1.0
+    k = a @ a.T
+    alpha = np.linalg.solve(k + lam * a.shape[1] * np.eye(len(a)), t - t.mean())
+    return ((b @ a.T) @ alpha + t.mean()) > 0
+
+
+def pixels(rgb: np.ndarray, size: int) -> np.ndarray:
+    """Frames resized as the encoders do (bicubic, antialiased), flattened to float64."""
+    x = torch.from_numpy(rgb).permute(0, 3, 1, 2).float() / 255.0
+    if x.shape[-1] != size:
+        x = F.interpolate(x, size=(size, size), mode="bicubic", antialias=True, align_corners=False).clamp(0, 1)
+    return x.flatten(1).numpy().astype(np.float64)
+
+
+def probe_rows(train: SceneSet, test: SceneSet, lam: float) -> dict[str, dict[str, float]]:
+    """Per-object held-out accuracy for each input kind (pixels at two sizes, frozen encoder features)."""
+    rows: dict[str, dict[str, float]] = {}
+
+    def add(label: str, x_tr: np.ndarray, x_te: np.ndarray, k: int) -> None:
+        pred = ridge_probe(x_tr, train.states[:, k], x_te, lam)
+        rows.setdefault(label, {})[OBJECTS[k].name] = float((pred == test.states[:, k]).mean())
+
+    inputs = {"pixels 128 px (render)": (pixels(train.rgb, 128), pixels(test.rgb, 128)),
+              "pixels 96 px (model input)": (pixels(train.rgb, 96), pixels(test.rgb, 96))}
+    torch.manual_seed(0)
+    clip, alpha = build_encoder("clip"), build_encoder("alpha")
+    inputs["CLIP-mini features"] = (encode_images(clip, train.rgb).numpy(), encode_images(clip, test.rgb).numpy())
+    inputs["Alpha-CLIP-mini features, whole-image mask"] = (encode_images(alpha, train.rgb).numpy(),
+                                                            encode_images(alpha, test.rgb).numpy())
+    for label, (x_tr, x_te) in inputs.items():
+        for k in range(len(OBJECTS)):
+            add(label, x_tr.astype(np.float64), x_te.astype(np.float64), k)
+    for k in range(len(OBJECTS)):  # the object's own mask: what Alpha-CLIP's region input adds
+        f_tr = encode_images(alpha, train.rgb, object_masks(train.bits, k)).numpy()
+        f_te = encode_images(alpha, test.rgb, object_masks(test.bits, k)).numpy()
+        add("Alpha-CLIP-mini features, object mask", f_tr.astype(np.float64), f_te.astype(np.float64), k)
+    rows["majority state (chance)"] = {o.name: float(max(test.states[:, k].mean(), 1 - test.states[:, k].mean()))
+                                       for k, o in enumerate(OBJECTS)}
+    return rows
+
+
+def markdown(rows: dict[str, dict[str, float]], title: str) -> str:
+    names = [o.name for o in OBJECTS]
+    out = [f"| {title} | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    out += [f"| {label} | " + " | ".join(f"{100 * r[n]:.1f}" for n in names) + " |" for label, r in rows.items()]
+    return "\n".join(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--train-scenes", type=int, default=1000, help="probe training scenes (rendered, cached)")
+    ap.add_argument("--train", default="canonical,random", help="probe training distributions, comma-separated")
+    ap.add_argument("--lam", type=float, default=1e-2, help="ridge penalty per input dimension")
+    ap.add_argument("--root", type=Path, default=Path("cache/pretrain"), help="render cache folder (the build's, so its held-out scenes are reused)")
+    args = ap.parse_args()
+    s = SIZES["full"]
+    scene = SceneRecipe(image_size=s.image_size)
+    canon = replace(scene, canonical=True)
+    # The build's held-out scenes (rclip_policy.pretrain.data: kind, recipe and seed 2), so the key matches.
+    folder = build_shards("scenes-heldout", {**asdict(canon), "n": s.heldout_scenes_per_shard, "seed": 2},
+                          s.heldout_scene_shards, scene_shard_maker(canon, s.heldout_scenes_per_shard), args.root)
+    test = SceneSet.load(folder)
+    recipes = {"canonical": (canon, 21), "random": (scene, 22)}  # seeds unused by the build (1-4)
+    for name in args.train.split(","):
+        recipe, seed = recipes[name]
+        train = render(f"probe-{name}", recipe, seed, args.train_scenes, args.root)
+        rows = probe_rows(train, test, args.lam)
+        print(f"\nLinear probe trained on {len(train)} {name} scenes, tested on {len(test)} held-out canonical "
+              f"scenes (accuracy %, lam {args.lam:g}):\n")
+        print(markdown(rows, f"probe input (train: {name})"))
+
+
+if __name__ == "__main__":
+    main()
