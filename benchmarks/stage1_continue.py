@@ -1,0 +1,102 @@
+"""Does more stage-1 training, or captions that name the small objects more often, teach CLIP-mini the light
+switch and the stove knob? An experiment on top of the shipped CLIP-mini (nothing shipped changes).
+
+``benchmarks/state_probe.py`` showed that the two states survive the resize to the 96 px model input (a linear
+probe on those pixels reads them at 94% / 86%) but not the image tower (its features: chance). Gate 1 is at chance
+for both. This script continues stage 1 (``train_clip_stage``, same loss, counterfactual captions and data as
+the build) from the shipped weights, in two variants with the same steps and schedule:
+
+* ``uniform``: captions name objects uniformly, as in the build (the control: is it only a matter of steps?);
+* ``weighted``: ``ClipStageConfig.object_weights`` makes captions name the given objects more often.
+
+Each result is measured on the gate's held-out canonical scenes: zero-shot state recognition (Gate 1) and the
+linear probe on the image features (trained on ``state_probe``'s canonical probe scenes).
+
+    python benchmarks/stage1_continue.py --steps 400            # needs the build's 6,000 training scenes:
+                                                                # rendered into cache/pretrain when missing
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from state_probe import PER_SHARD, ridge_probe  # noqa: E402
+
+from rclip_policy.encoders import build_encoder  # noqa: E402
+from rclip_policy.pretrain.cache import build_shards  # noqa: E402
+from rclip_policy.pretrain.data import SIZES  # noqa: E402
+from rclip_policy.pretrain.gates import encode_images, zero_shot_state_gate  # noqa: E402
+from rclip_policy.pretrain.objects import OBJECTS  # noqa: E402
+from rclip_policy.pretrain.scenes import SceneRecipe, scene_shard_maker  # noqa: E402
+from rclip_policy.pretrain.train import ClipStageConfig, SceneSet, train_clip_stage  # noqa: E402
+
+
+def scenes(kind: str, recipe: SceneRecipe, per_shard: int, shards: int, seed: int, root: Path) -> SceneSet:
+    """Render (or reuse) a scene dataset under the build's key scheme."""
+    folder = build_shards(kind, {**asdict(recipe), "n": per_shard, "seed": seed}, shards,
+                          scene_shard_maker(recipe, per_shard), root)
+    return SceneSet.load(folder)
+
+
+def measure(enc, probe_train: SceneSet, test: SceneSet) -> dict[str, dict[str, float]]:
+    """Gate 1 per object and the feature probe per object, in %."""
+    zs = zero_shot_state_gate(enc, test)["per_object"]
+    f_tr, f_te = encode_images(enc, probe_train.rgb).numpy(), encode_images(enc, test.rgb).numpy()
+    probe = {o.name: float((ridge_probe(f_tr.astype(np.float64), probe_train.states[:, k], f_te.astype(np.float64),
+                                        1e-2) == test.states[:, k]).mean()) for k, o in enumerate(OBJECTS)}
+    return {"zero-shot": {k: 100 * v for k, v in zs.items()}, "probe": {k: 100 * v for k, v in probe.items()}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=400, help="extra stage-1 steps per variant")
+    ap.add_argument("--lr", type=float, default=2e-4, help="peak lr (warm-up, cosine to 10%%)")
+    ap.add_argument("--warmup", type=int, default=40)
+    ap.add_argument("--variants", default="weighted,uniform", help="comma-separated: weighted, uniform")
+    ap.add_argument("--weights", default="1,1,1,1,4,4,1", help="object_weights of 'weighted' (OBJECTS order: "
+                    + ", ".join(o.name for o in OBJECTS) + ")")
+    ap.add_argument("--root", type=Path, default=Path("cache/pretrain"), help="render cache (the build's)")
+    ap.add_argument("--work", type=Path, default=Path("cache/stage1_continue"), help="resumable training states")
+    args = ap.parse_args()
+    s = SIZES["full"]
+    recipe = SceneRecipe(image_size=s.image_size)
+    canon = replace(recipe, canonical=True)
+    train = scenes("scenes", recipe, s.scenes_per_shard, s.scene_shards, 1, args.root)  # the build's own
+    test = scenes("scenes-heldout", canon, s.heldout_scenes_per_shard, s.heldout_scene_shards, 2, args.root)
+    probe_train = scenes("probe-canonical", canon, PER_SHARD, 10, 21, args.root)  # state_probe.py's
+    weights = tuple(float(w) for w in args.weights.split(","))
+    if len(weights) != len(OBJECTS):
+        raise SystemExit(f"--weights needs {len(OBJECTS)} values, got {len(weights)}")
+    results = {"shipped CLIP-mini": measure(build_encoder("clip"), probe_train, test)}
+    for variant in args.variants.split(","):
+        if variant not in ("weighted", "uniform"):
+            raise SystemExit(f"unknown variant {variant!r}: weighted, uniform")
+        torch.manual_seed(0)
+        enc = build_encoder("clip")
+        cfg = ClipStageConfig(steps=args.steps, lr=args.lr, warmup=args.warmup, seed=1,
+                              object_weights=weights if variant == "weighted" else None)
+        t0 = time.perf_counter()
+        m = train_clip_stage(enc, train, cfg, state_path=args.work / f"{variant}.train.pt", progress=False)
+        label = f"+{args.steps} steps, {variant}" + (f" {args.weights}" if variant == "weighted" else "")
+        results[label] = measure(enc, probe_train, test)
+        print(f"{label}: {time.perf_counter() - t0:.0f} s, last loss {m['last'].get('loss')}", flush=True)
+    names = [o.name for o in OBJECTS]
+    for kind in ("zero-shot", "probe"):
+        title = "Gate 1 zero-shot state (%)" if kind == "zero-shot" else "linear probe on image features (%)"
+        print(f"\n| {title} | " + " | ".join(names) + " | mean |\n|---|" + "---|" * (len(names) + 1))
+        for label, r in results.items():
+            vals = [r[kind][n] for n in names]
+            print(f"| {label} | " + " | ".join(f"{v:.1f}" for v in vals) + f" | {np.mean(vals):.1f} |")
+    print(f"\nheld-out canonical scenes: {len(test)}; training scenes: {len(train)}; probe scenes: {len(probe_train)}")
+
+
+if __name__ == "__main__":
+    main()
