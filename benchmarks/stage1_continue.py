@@ -9,6 +9,9 @@ the build) from the shipped weights, in two variants with the same steps and sch
 * ``uniform``: captions name objects uniformly, as in the build (the control: is it only a matter of steps?);
 * ``weighted``: ``ClipStageConfig.object_weights`` makes captions name the given objects more often.
 
+``--camera-jitter 0`` trains on scenes rendered without camera jitter (the benchmark's camera is fixed; the
+build jitters it), everything else randomised as in the build.
+
 Each result is measured on the gate's held-out canonical scenes: zero-shot state recognition (Gate 1) and the
 linear probe on the image features (trained on ``state_probe``'s canonical probe scenes).
 
@@ -63,13 +66,16 @@ def main() -> None:
     ap.add_argument("--variants", default="weighted,uniform", help="comma-separated: weighted, uniform")
     ap.add_argument("--weights", default="1,1,1,1,4,4,1", help="object_weights of 'weighted' (OBJECTS order: "
                     + ", ".join(o.name for o in OBJECTS) + ")")
+    ap.add_argument("--camera-jitter", type=float, default=1.0,
+                    help="SceneRecipe.camera_jitter of the training scenes (1 = the build's; else rendered anew)")
     ap.add_argument("--root", type=Path, default=Path("cache/pretrain"), help="render cache (the build's)")
     ap.add_argument("--work", type=Path, default=Path("cache/stage1_continue"), help="resumable training states")
     args = ap.parse_args()
     s = SIZES["full"]
     recipe = SceneRecipe(image_size=s.image_size)
     canon = replace(recipe, canonical=True)
-    train = scenes("scenes", recipe, s.scenes_per_shard, s.scene_shards, 1, args.root)  # the build's own
+    train = scenes("scenes", replace(recipe, camera_jitter=args.camera_jitter), s.scenes_per_shard, s.scene_shards,
+                   1, args.root)  # the build's own at the default jitter
     test = scenes("scenes-heldout", canon, s.heldout_scenes_per_shard, s.heldout_scene_shards, 2, args.root)
     probe_train = scenes("probe-canonical", canon, PER_SHARD, 10, 21, args.root)  # state_probe.py's
     weights = tuple(float(w) for w in args.weights.split(","))
@@ -84,8 +90,10 @@ def main() -> None:
         cfg = ClipStageConfig(steps=args.steps, lr=args.lr, warmup=args.warmup, seed=1,
                               object_weights=weights if variant == "weighted" else None)
         t0 = time.perf_counter()
-        m = train_clip_stage(enc, train, cfg, state_path=args.work / f"{variant}.train.pt", progress=False)
-        label = f"+{args.steps} steps, {variant}" + (f" {args.weights}" if variant == "weighted" else "")
+        state = args.work / f"{variant}-jitter{args.camera_jitter:g}.train.pt"
+        m = train_clip_stage(enc, train, cfg, state_path=state, progress=False)
+        label = (f"+{args.steps} steps, {variant}" + (f" {args.weights}" if variant == "weighted" else "")
+                 + (f", camera jitter {args.camera_jitter:g}" if args.camera_jitter != 1.0 else ""))
         results[label] = measure(enc, probe_train, test)
         print(f"{label}: {time.perf_counter() - t0:.0f} s, last loss {m['last'].get('loss')}", flush=True)
     names = [o.name for o in OBJECTS]

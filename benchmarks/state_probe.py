@@ -8,12 +8,15 @@ the stove knob, and 100% for the five larger objects. Two explanations predict d
 * the state survives into the image features, but the image-text alignment never learnt it, so a linear probe
   on the frozen image features succeeds where the zero-shot caption test fails.
 
+A third row set locates the loss inside the tower: the same probe on CLIP-mini's patch tokens after each
+transformer block and on its class token (the pooled output before the projection).
+
 The probe is ridge regression on +-1 labels (dual form, standardised inputs), trained on freshly rendered scenes
 (``--train canonical``: the held-out kitchen's distribution, unseen seeds; ``random``: the encoders' training
 distribution) and tested on the gate's own held-out canonical scenes (same content key as the build's). Figures
 are accuracies on those held-out scenes, per object; chance is the majority state's share (~50%).
 
-    python benchmarks/state_probe.py                       # ~6 min on 2 cores (rendering ~4 of it)
+    python benchmarks/state_probe.py                       # ~8 min beside two sweeps (rendering ~4 of it)
     python benchmarks/state_probe.py --train-scenes 300 --train canonical   # quicker, noisier
 """
 
@@ -64,6 +67,28 @@ def pixels(rgb: np.ndarray, size: int) -> np.ndarray:
     return x.flatten(1).numpy().astype(np.float64)
 
 
+def vit_tokens(encoder, rgb: np.ndarray, batch: int = 100) -> dict[str, np.ndarray]:
+    """The image tower's tokens after each transformer block: (N, 64 patch tokens x width) flattened, and the
+    class token after the last block (before ``ln_post`` and the projection), via forward hooks."""
+    visual = encoder.model.visual
+    out: dict[int, list[torch.Tensor]] = {}
+    hooks = [blk.register_forward_hook(lambda m, i, o, j=j: out.setdefault(j, []).append(o.detach()))
+             for j, blk in enumerate(visual.transformer.resblocks)]
+    try:
+        encode_images(encoder, rgb, batch=batch)
+    finally:
+        for h in hooks:
+            h.remove()
+    rows: dict[str, np.ndarray] = {}
+    for j, parts in out.items():
+        x = torch.cat(parts if getattr(visual.transformer, "batch_first", True)
+                      else [p.transpose(0, 1) for p in parts])  # (N, 1 + patches, width)
+        rows[f"CLIP-mini patch tokens after block {j + 1}"] = x[:, 1:].flatten(1).numpy()
+        if j == len(out) - 1:
+            rows[f"CLIP-mini class token after block {j + 1}"] = x[:, 0].numpy()
+    return rows
+
+
 def probe_rows(train: SceneSet, test: SceneSet, lam: float) -> dict[str, dict[str, float]]:
     """Per-object held-out accuracy for each input kind (pixels at two sizes, frozen encoder features)."""
     rows: dict[str, dict[str, float]] = {}
@@ -76,6 +101,8 @@ def probe_rows(train: SceneSet, test: SceneSet, lam: float) -> dict[str, dict[st
               "pixels 96 px (model input)": (pixels(train.rgb, 96), pixels(test.rgb, 96))}
     torch.manual_seed(0)
     clip, alpha = build_encoder("clip"), build_encoder("alpha")
+    tok_tr, tok_te = vit_tokens(clip, train.rgb), vit_tokens(clip, test.rgb)
+    inputs.update({k: (tok_tr[k], tok_te[k]) for k in tok_tr})
     inputs["CLIP-mini features"] = (encode_images(clip, train.rgb).numpy(), encode_images(clip, test.rgb).numpy())
     inputs["Alpha-CLIP-mini features, whole-image mask"] = (encode_images(alpha, train.rgb).numpy(),
                                                             encode_images(alpha, test.rgb).numpy())
