@@ -8,6 +8,8 @@ the stove knob, and 100% for the five larger objects. Two explanations predict d
 * the state survives into the image features, but the image-text alignment never learnt it, so a linear probe
   on the frozen image features succeeds where the zero-shot caption test fails.
 
+It first prints the text tower's side: how far apart it puts an object's two state captions.
+
 A third row set locates the loss inside the tower: the same probe on CLIP-mini's patch tokens after each
 transformer block and on its class token (the pooled output before the projection).
 
@@ -35,7 +37,7 @@ from rclip_policy.pretrain.cache import build_shards
 from rclip_policy.pretrain.data import SIZES
 from rclip_policy.pretrain.gates import encode_images
 from rclip_policy.pretrain.objects import OBJECTS
-from rclip_policy.pretrain.scenes import SceneRecipe, scene_shard_maker
+from rclip_policy.pretrain.scenes import SceneRecipe, scene_shard_maker, state_caption
 from rclip_policy.pretrain.train import SceneSet, object_masks
 
 PER_SHARD = 100
@@ -125,6 +127,21 @@ def markdown(rows: dict[str, dict[str, float]], title: str) -> str:
     return "\n".join(out)
 
 
+def text_side(encoder) -> str:
+    """The text tower's half of the story: cos(true, false state caption) per object, and cos between the
+    objects' name prompts ("a photo of the X", Gate 2's) of the light, the stove and the microwave."""
+    rows = ["| text tower (CLIP-mini) | " + " | ".join(o.name for o in OBJECTS) + " |", "|---|" + "---|" * len(OBJECTS)]
+    cos = []
+    for k in range(len(OBJECTS)):
+        t = encoder.encode_text([state_caption(k, True), state_caption(k, False)])
+        cos.append(float(t[0] @ t[1]))
+    rows.append("| cos(state_caption(k, True), state_caption(k, False)) | " + " | ".join(f"{c:+.4f}" for c in cos) + " |")
+    names = ["light", "stove", "microwave"]
+    t = encoder.encode_text([f"a photo of the {n}" for n in names])
+    pairs = ", ".join(f"{names[i]}-{names[j]} {float(t[i] @ t[j]):+.4f}" for i in range(3) for j in range(i + 1, 3))
+    return "\n".join(rows) + f"\n\ncos between name prompts \"a photo of the X\": {pairs}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train-scenes", type=int, default=1000, help="probe training scenes (rendered, cached)")
@@ -132,6 +149,7 @@ def main() -> None:
     ap.add_argument("--lam", type=float, default=1e-2, help="ridge penalty per input dimension")
     ap.add_argument("--root", type=Path, default=Path("cache/pretrain"), help="render cache folder (the build's, so its held-out scenes are reused)")
     args = ap.parse_args()
+    print(text_side(build_encoder("clip")) + "\n")
     s = SIZES["full"]
     scene = SceneRecipe(image_size=s.image_size)
     canon = replace(scene, canonical=True)
