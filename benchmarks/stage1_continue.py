@@ -24,29 +24,21 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from state_probe import PER_SHARD, ridge_probe  # noqa: E402
+from state_probe import PER_SHARD, ridge_probe, scenes  # noqa: E402
 
 from rclip_policy.encoders import build_encoder  # noqa: E402
-from rclip_policy.pretrain.cache import build_shards  # noqa: E402
 from rclip_policy.pretrain.data import SIZES  # noqa: E402
 from rclip_policy.pretrain.gates import encode_images, zero_shot_state_gate  # noqa: E402
 from rclip_policy.pretrain.objects import OBJECTS  # noqa: E402
-from rclip_policy.pretrain.scenes import SceneRecipe, scene_shard_maker  # noqa: E402
+from rclip_policy.pretrain.scenes import SceneRecipe  # noqa: E402
 from rclip_policy.pretrain.train import ClipStageConfig, SceneSet, train_clip_stage  # noqa: E402
-
-
-def scenes(kind: str, recipe: SceneRecipe, per_shard: int, shards: int, seed: int, root: Path) -> SceneSet:
-    """Render (or reuse) a scene dataset under the build's key scheme."""
-    folder = build_shards(kind, {**asdict(recipe), "n": per_shard, "seed": seed}, shards,
-                          scene_shard_maker(recipe, per_shard), root)
-    return SceneSet.load(folder)
 
 
 def measure(enc, probe_train: SceneSet, test: SceneSet) -> dict[str, dict[str, float]]:

@@ -43,11 +43,11 @@ from rclip_policy.pretrain.train import SceneSet, object_masks
 PER_SHARD = 100
 
 
-def render(kind: str, recipe: SceneRecipe, seed: int, n: int, root: Path) -> SceneSet:
-    """Render (or reuse) ``n`` scenes; the held-out call uses the build's own recipe and key."""
-    shards = max(1, -(-n // PER_SHARD))
-    meta = {"n": PER_SHARD, "seed": seed}
-    folder = build_shards(kind, {**asdict(recipe), **meta}, shards, scene_shard_maker(recipe, PER_SHARD), root)
+def scenes(kind: str, recipe: SceneRecipe, per_shard: int, shards: int, seed: int, root: Path) -> SceneSet:
+    """Render (or reuse) a scene dataset under the build's key scheme (``rclip_policy.pretrain.data``), so the
+    build's own datasets are found by their kind, recipe and seed."""
+    folder = build_shards(kind, {**asdict(recipe), "n": per_shard, "seed": seed}, shards,
+                          scene_shard_maker(recipe, per_shard), root)
     return SceneSet.load(folder)
 
 
@@ -147,20 +147,19 @@ def main() -> None:
     ap.add_argument("--train-scenes", type=int, default=1000, help="probe training scenes (rendered, cached)")
     ap.add_argument("--train", default="canonical,random", help="probe training distributions, comma-separated")
     ap.add_argument("--lam", type=float, default=1e-2, help="ridge penalty per input dimension")
-    ap.add_argument("--root", type=Path, default=Path("cache/pretrain"), help="render cache folder (the build's, so its held-out scenes are reused)")
+    ap.add_argument("--root", type=Path, default=Path("cache/pretrain"),
+                    help="render cache folder (the build's, so its held-out scenes are reused)")
     args = ap.parse_args()
     print(text_side(build_encoder("clip")) + "\n")
     s = SIZES["full"]
     scene = SceneRecipe(image_size=s.image_size)
     canon = replace(scene, canonical=True)
-    # The build's held-out scenes (rclip_policy.pretrain.data: kind, recipe and seed 2), so the key matches.
-    folder = build_shards("scenes-heldout", {**asdict(canon), "n": s.heldout_scenes_per_shard, "seed": 2},
-                          s.heldout_scene_shards, scene_shard_maker(canon, s.heldout_scenes_per_shard), args.root)
-    test = SceneSet.load(folder)
+    test = scenes("scenes-heldout", canon, s.heldout_scenes_per_shard, s.heldout_scene_shards, 2, args.root)
     recipes = {"canonical": (canon, 21), "random": (scene, 22)}  # seeds unused by the build (1-4)
     for name in args.train.split(","):
         recipe, seed = recipes[name]
-        train = render(f"probe-{name}", recipe, seed, args.train_scenes, args.root)
+        train = scenes(f"probe-{name}", recipe, PER_SHARD, max(1, -(-args.train_scenes // PER_SHARD)), seed,
+                       args.root)
         rows = probe_rows(train, test, args.lam)
         print(f"\nLinear probe trained on {len(train)} {name} scenes, tested on {len(test)} held-out canonical "
               f"scenes (accuracy %, lam {args.lam:g}):\n")
