@@ -230,3 +230,10 @@ def test_pairwise_differences_name_the_separated_pairs(tmp_path) -> None:
     assert (rows[("alpha", "proprio")]["diff_pp"], rows[("alpha", "proprio")]["common_tasks"]) == ("+50.0", "1")
     assert (rows[("alpha", "proprio")]["ci_low_pp"], rows[("alpha", "proprio")]["separated"]) == ("+0.0", "no")
     assert "| proprio (floor) | clip |" in paths["pairwise_md"].read_text()
+    # Bonferroni over the 3 pairs: a 98.33% interval, never narrower than the plain one; the point CI stays
+    for r in rows.values():
+        assert float(r["bonferroni_ci_low_pp"]) <= float(r["ci_low_pp"])
+        assert float(r["bonferroni_ci_high_pp"]) >= float(r["ci_high_pp"])
+    assert rows[("alpha", "clip")]["separated_bonferroni"] == "yes"
+    assert rows[("alpha", "proprio")]["separated_bonferroni"] == "no"
+    assert "Bonferroni CI, 3 pairs" in paths["pairwise_md"].read_text() and "98.33%" in paths["pairwise_md"].read_text()

@@ -7,7 +7,8 @@
 * Triplet ablation: ``robotic-notriplet`` (without) vs ``robotic`` (with) per task, when both exist.
 * Pairwise differences (``pairwise.md`` / ``.csv``): for every two rows but the ceiling, the difference of their
   aggregate means on their common tasks with a bootstrap CI (``stats.difference_of_means``): the test of
-  whether the benchmark separates two encoders (or an encoder from the floor).
+  whether the benchmark separates two encoders (or an encoder from the floor); per pair, and Bonferroni-wide
+  for claims about all pairs at once.
 * Checkpoints: the main table shows the BEST checkpoint (selected on validation seeds, tested on the test seeds);
   ``main_final.md`` / ``.csv`` the same table for the FINAL checkpoint (``details.final_outcomes``).
 * ``success_curve.png``: mean validation success over BC training per encoder (the records' ``eval_curve``).
@@ -213,7 +214,8 @@ def _ablation(s: Summary) -> tuple[list[list[str]], list[dict[str, object]]]:
     return md, rows
 
 
-_PAIRWISE_FIELDS = ["a", "b", "common_tasks", "diff_pp", "ci_low_pp", "ci_high_pp", "separated"]
+_PAIRWISE_FIELDS = ["a", "b", "common_tasks", "diff_pp", "ci_low_pp", "ci_high_pp", "separated",
+                    "bonferroni_ci_low_pp", "bonferroni_ci_high_pp", "separated_bonferroni"]
 
 
 def _signed_pp(x: float) -> str:
@@ -221,29 +223,38 @@ def _signed_pp(x: float) -> str:
 
 
 def _pairwise(s: Summary) -> list[dict[str, object]]:
-    """One row per pair of non-ceiling rows, the higher aggregate mean first."""
+    """One row per pair of non-ceiling rows, the higher aggregate mean first.
+
+    Each row has the plain interval and a Bonferroni one (confidence 1 - alpha / m for m pairs), so a claim
+    about several pairs at once can be read off the table at family-wise level alpha."""
     encs = sorted((e for e in s.encoders if e != CEILING), key=lambda e: -s.aggregates[e].mean)
     scores = {e: {t: s.runs[(e, t)] for t in s.tasks if (e, t) in s.runs} for e in encs}
+    pairs = [(a, b) for i, a in enumerate(encs) for b in encs[i + 1:] if scores[a].keys() & scores[b].keys()]
+    family = 1 - (1 - s.confidence) / max(1, len(pairs))
     rows: list[dict[str, object]] = []
-    for i, a in enumerate(encs):
-        for b in encs[i + 1:]:
-            common = len(scores[a].keys() & scores[b].keys())
-            if not common:
-                continue
-            diff, (lo, hi) = difference_of_means(scores[a], scores[b], s.confidence, s.n_resamples, s.seed)
-            rows.append({"a": a, "b": b, "common_tasks": common, "diff_pp": _signed_pp(diff),
-                         "ci_low_pp": _signed_pp(lo), "ci_high_pp": _signed_pp(hi),
-                         "separated": "yes" if lo > 0 or hi < 0 else "no"})
+    for a, b in pairs:
+        diff, (lo, hi) = difference_of_means(scores[a], scores[b], s.confidence, s.n_resamples, s.seed)
+        _, (blo, bhi) = difference_of_means(scores[a], scores[b], family, s.n_resamples, s.seed)
+        rows.append({"a": a, "b": b, "common_tasks": len(scores[a].keys() & scores[b].keys()),
+                     "diff_pp": _signed_pp(diff), "ci_low_pp": _signed_pp(lo), "ci_high_pp": _signed_pp(hi),
+                     "separated": "yes" if lo > 0 or hi < 0 else "no",
+                     "bonferroni_ci_low_pp": _signed_pp(blo), "bonferroni_ci_high_pp": _signed_pp(bhi),
+                     "separated_bonferroni": "yes" if blo > 0 or bhi < 0 else "no"})
     return rows
 
 
 def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
-    head = ["A", "B", "tasks", "A - B (pp)", f"{100 * s.confidence:.0f}% CI (pp)", "CI excludes 0"]
+    m = len(rows)
+    head = ["A", "B", "tasks", "A - B (pp)", f"{100 * s.confidence:.0f}% CI (pp)", "CI excludes 0",
+            f"Bonferroni CI, {m} pairs (pp)", "excludes 0 (Bonferroni)"]
     md = [[_ROLE_LABEL.get(str(r["a"]), str(r["a"])), _ROLE_LABEL.get(str(r["b"]), str(r["b"])),
-           str(r["common_tasks"]), str(r["diff_pp"]), f"[{r['ci_low_pp']}, {r['ci_high_pp']}]", str(r["separated"])]
+           str(r["common_tasks"]), str(r["diff_pp"]), f"[{r['ci_low_pp']}, {r['ci_high_pp']}]", str(r["separated"]),
+           f"[{r['bonferroni_ci_low_pp']}, {r['bonferroni_ci_high_pp']}]", str(r["separated_bonferroni"])]
           for r in rows]
     return ("Difference of aggregate mean success over the common tasks; CI from a bootstrap that resamples each "
-            "row's runs within each task. No correction for the number of pairs.\n\n" + _md_table(head, md))
+            f"row's runs within each task. The plain CI is per pair (uncorrected); the Bonferroni CI is at "
+            f"{100 * (1 - (1 - s.confidence) / max(1, m)):.2f}% so that all {m} pairs hold together at "
+            f"{100 * s.confidence:.0f}%.\n\n" + _md_table(head, md))
 
 
 def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
