@@ -222,6 +222,11 @@ def _signed_pp(x: float) -> str:
     return f"{round(100.0 * x, 1) + 0.0:+.1f}"  # + 0.0 turns -0.0 into 0.0
 
 
+def _bonferroni(confidence: float, pairs: int) -> float:
+    """The per-pair confidence that makes ``pairs`` intervals hold together at ``confidence``."""
+    return 1 - (1 - confidence) / max(1, pairs)
+
+
 def _pairwise(s: Summary) -> list[dict[str, object]]:
     """One row per pair of non-ceiling rows, the higher aggregate mean first.
 
@@ -229,13 +234,14 @@ def _pairwise(s: Summary) -> list[dict[str, object]]:
     about several pairs at once can be read off the table at family-wise level alpha."""
     encs = sorted((e for e in s.encoders if e != CEILING), key=lambda e: -s.aggregates[e].mean)
     scores = {e: {t: s.runs[(e, t)] for t in s.tasks if (e, t) in s.runs} for e in encs}
-    pairs = [(a, b) for i, a in enumerate(encs) for b in encs[i + 1:] if scores[a].keys() & scores[b].keys()]
-    family = 1 - (1 - s.confidence) / max(1, len(pairs))
+    common = {(a, b): len(scores[a].keys() & scores[b].keys()) for i, a in enumerate(encs) for b in encs[i + 1:]}
+    pairs = [ab for ab, n in common.items() if n]
+    family = _bonferroni(s.confidence, len(pairs))
     rows: list[dict[str, object]] = []
     for a, b in pairs:
         diff, (lo, hi) = difference_of_means(scores[a], scores[b], s.confidence, s.n_resamples, s.seed)
         _, (blo, bhi) = difference_of_means(scores[a], scores[b], family, s.n_resamples, s.seed)
-        rows.append({"a": a, "b": b, "common_tasks": len(scores[a].keys() & scores[b].keys()),
+        rows.append({"a": a, "b": b, "common_tasks": common[(a, b)],
                      "diff_pp": _signed_pp(diff), "ci_low_pp": _signed_pp(lo), "ci_high_pp": _signed_pp(hi),
                      "separated": "yes" if lo > 0 or hi < 0 else "no",
                      "bonferroni_ci_low_pp": _signed_pp(blo), "bonferroni_ci_high_pp": _signed_pp(bhi),
@@ -253,7 +259,7 @@ def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
           for r in rows]
     return ("Difference of aggregate mean success over the common tasks; CI from a bootstrap that resamples each "
             f"row's runs within each task. The plain CI is per pair (uncorrected); the Bonferroni CI is at "
-            f"{100 * (1 - (1 - s.confidence) / max(1, m)):.2f}% so that all {m} pairs hold together at "
+            f"{100 * _bonferroni(s.confidence, m):.2f}% so that all {m} pairs hold together at "
             f"{100 * s.confidence:.0f}%.\n\n" + _md_table(head, md))
 
 
