@@ -10,7 +10,9 @@ the build) from the shipped weights, in two variants with the same steps and sch
 * ``weighted``: ``ClipStageConfig.object_weights`` makes captions name the given objects more often.
 
 ``--camera-jitter 0`` trains on scenes rendered without camera jitter (the benchmark's camera is fixed; the
-build jitters it), everything else randomised as in the build.
+build jitters it), everything else randomised as in the build. ``--crop-share 0.25`` replaces a quarter of each
+batch by object-centred crops captioned with the object's state (``ClipStageConfig.crop_share``), so the switch
+and the knob fill several patches. After each variant the text tower's cos(on, off) is printed as well.
 
 Each result is measured on the gate's held-out canonical scenes: zero-shot state recognition (Gate 1) and the
 linear probe on the image features (trained on ``state_probe``'s canonical probe scenes).
@@ -31,7 +33,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from state_probe import PER_SHARD, ridge_probe, scenes  # noqa: E402
+from state_probe import PER_SHARD, ridge_probe, scenes, text_side  # noqa: E402
 
 from rclip_policy.encoders import build_encoder  # noqa: E402
 from rclip_policy.pretrain.data import SIZES  # noqa: E402
@@ -60,6 +62,7 @@ def main() -> None:
                     + ", ".join(o.name for o in OBJECTS) + ")")
     ap.add_argument("--camera-jitter", type=float, default=1.0,
                     help="SceneRecipe.camera_jitter of the training scenes (1 = the build's; else rendered anew)")
+    ap.add_argument("--crop-share", type=float, default=0.0, help="ClipStageConfig.crop_share (0 = none)")
     ap.add_argument("--root", type=Path, default=Path("cache/pretrain"), help="render cache (the build's)")
     ap.add_argument("--work", type=Path, default=Path("cache/stage1_continue"), help="resumable training states")
     args = ap.parse_args()
@@ -79,15 +82,17 @@ def main() -> None:
             raise SystemExit(f"unknown variant {variant!r}: weighted, uniform")
         torch.manual_seed(0)
         enc = build_encoder("clip")
-        cfg = ClipStageConfig(steps=args.steps, lr=args.lr, warmup=args.warmup, seed=1,
+        cfg = ClipStageConfig(steps=args.steps, lr=args.lr, warmup=args.warmup, seed=1, crop_share=args.crop_share,
                               object_weights=weights if variant == "weighted" else None)
         t0 = time.perf_counter()
-        state = args.work / f"{variant}-jitter{args.camera_jitter:g}.train.pt"
+        state = args.work / f"{variant}-jitter{args.camera_jitter:g}-crops{args.crop_share:g}.train.pt"
         m = train_clip_stage(enc, train, cfg, state_path=state, progress=False)
         label = (f"+{args.steps} steps, {variant}" + (f" {args.weights}" if variant == "weighted" else "")
-                 + (f", camera jitter {args.camera_jitter:g}" if args.camera_jitter != 1.0 else ""))
+                 + (f", camera jitter {args.camera_jitter:g}" if args.camera_jitter != 1.0 else "")
+                 + (f", {args.crop_share:.0%} object crops" if args.crop_share else ""))
         results[label] = measure(enc, probe_train, test)
         print(f"{label}: {time.perf_counter() - t0:.0f} s, last loss {m['last'].get('loss')}", flush=True)
+        print(text_side(enc), flush=True)
     names = [o.name for o in OBJECTS]
     for kind in ("zero-shot", "probe"):
         title = "Gate 1 zero-shot state (%)" if kind == "zero-shot" else "linear probe on image features (%)"

@@ -25,14 +25,18 @@ from rclip_policy.pretrain.train import (
     Caption,
     ClipPairStream,
     ClipSet,
+    ClipStageConfig,
     SceneSet,
     as_additive,
     caption_positives,
     counterfactual,
+    crop_positives,
     encode_text_fast,
     multi_positive_contrastive_loss,
+    object_crop,
     region_caption,
     scene_caption,
+    train_clip_stage,
 )
 
 TINY = "random:RCLIP-Tiny"
@@ -121,6 +125,35 @@ def test_scene_caption_object_weights():
     share = np.mean([named(scene_caption(s, np.random.default_rng(i), p_single=1.0, object_weights=w)) == {4}
                      for i, s in enumerate(states)])
     assert abs(share - 0.4) < 0.1
+
+
+def test_object_crop_and_crop_positives():
+    rgb = np.zeros((128, 128, 3), np.uint8)
+    mask = np.zeros((128, 128), np.uint8)
+    mask[60:66, 50:56] = 1  # a 6x6 object: window max(32, 3*5+3) = 32 px, upsampled to the model size
+    rgb[60:66, 50:56] = 255
+    view = object_crop(rgb, mask, np.random.default_rng(0), 96)
+    assert view.shape == (96, 96, 3) and view.dtype == np.uint8
+    assert 0.02 < (view > 128).mean() < 0.06  # the 6x6 white patch is (6/32)^2 = 3.5% of the window
+    assert object_crop(rgb, np.zeros_like(mask), np.random.default_rng(0), 96) is None
+    states = np.zeros((2, K), bool)
+    states[0, 4] = True
+    caps = [Caption(state_caption(4, True), ((4, True),)), Caption(state_caption(4, False), ((4, False),)),
+            Caption("the light is on and the microwave is open", ((4, True), (0, True))),
+            Caption("the light", ((4, None),))]
+    pos = crop_positives(caps, [4, 4], states)
+    # only single-object, stated, true captions about the cropped object are positives
+    assert pos.tolist() == [[True, False, False, False], [False, True, False, False]]
+
+
+def test_clip_stage_trains_with_crops():
+    enc = build_encoder("clip", weights=TINY)
+    rng = np.random.default_rng(0)
+    scenes = SceneSet(rng.integers(0, 255, (12, 64, 64, 3), dtype=np.uint8),
+                      np.full((12, 64, 64), 0b1111111, np.uint8), rng.random((12, K)) < 0.5)
+    out = train_clip_stage(enc, scenes, ClipStageConfig(steps=2, batch_size=8, warmup=1, crop_share=0.25,
+                                                        log_every=1), progress=False)
+    assert out["steps"] == 2 and np.isfinite(out["last"]["loss"])
 
 
 def test_default_stage_configs_match_the_shipped_build_tags():

@@ -222,6 +222,34 @@ def caption_positives(captions: Sequence[Caption], states: np.ndarray, regions: 
     return pos
 
 
+def object_crop(rgb: np.ndarray, mask: np.ndarray, rng: np.random.Generator, size: int,
+                min_pixels: int = 8) -> np.ndarray | None:
+    """A square window around ``mask``'s box (3x its size, >= 32 px, centre jittered by +-1/8 of the window),
+    resized to ``size`` (bicubic, antialiased) as (size, size, 3) uint8; None when the mask is nearly empty."""
+    ys, xs = np.nonzero(mask)
+    if len(ys) < min_pixels:
+        return None
+    side = int(min(rgb.shape[0], rgb.shape[1], max(32, 3 * max(np.ptp(ys), np.ptp(xs)) + 3)))
+    cy = (ys.min() + ys.max()) / 2 + rng.uniform(-side / 8, side / 8)
+    cx = (xs.min() + xs.max()) / 2 + rng.uniform(-side / 8, side / 8)
+    y0 = int(np.clip(round(cy - side / 2), 0, rgb.shape[0] - side))
+    x0 = int(np.clip(round(cx - side / 2), 0, rgb.shape[1] - side))
+    x = torch.from_numpy(np.ascontiguousarray(rgb[y0:y0 + side, x0:x0 + side])).permute(2, 0, 1)[None].float()
+    x = F.interpolate(x, size=(size, size), mode="bicubic", antialias=True, align_corners=False).clamp(0, 255)
+    return x[0].permute(1, 2, 0).round().byte().numpy()
+
+
+def crop_positives(captions: Sequence[Caption], objects: Sequence[int], states: np.ndarray) -> np.ndarray:
+    """(n_crops, U) bool: a crop of object ``objects[j]`` (scene states ``states[j]``) satisfies caption i iff
+    every clause of i is about that object and true of it (a crop shows nothing else for sure)."""
+    pos = np.zeros((len(objects), len(captions)), bool)
+    for i, c in enumerate(captions):
+        for j, k in enumerate(objects):
+            pos[j, i] = bool(c.clauses) and all(o == k and s is not None and bool(states[j, k]) == s
+                                                for o, s in c.clauses)
+    return pos
+
+
 def unique_captions(captions: Sequence[Caption]) -> list[Caption]:
     """Captions with duplicate strings removed (first kept); equal strings always have equal clauses here."""
     seen: dict[str, Caption] = {}
@@ -365,6 +393,8 @@ class ClipStageConfig:
         object_weights: how often captions name each object (``OBJECTS`` order, any positive scale); None =
             uniform (the shipped build). ``benchmarks/stage1_continue.py`` measures what weighting the small
             objects does.
+        crop_share: share of each batch replaced by object-centred crops (``object_crop``, a uniformly drawn
+            object), each captioned with its state sentence; 0 = none (the shipped build, same random stream).
         logit_scale_max: clamp of exp(logit_scale) (CLIP: 100).
         seed: batch sampling and caption seed (the model's init seed is the build's).
         ckpt_every / log_every: training-state / history period in steps.
@@ -378,6 +408,7 @@ class ClipStageConfig:
     p_single: float = 0.5
     counterfactuals: bool = True
     object_weights: tuple[float, ...] | None = None
+    crop_share: float = 0.0
     logit_scale_max: float = 100.0
     seed: int = 0
     ckpt_every: int = 100
@@ -410,15 +441,34 @@ def train_clip_stage(
                             betas=(0.9, 0.98), eps=1e-6)
     max_log = math.log(cfg.logit_scale_max)
 
+    n_crop = int(round(bsz * cfg.crop_share))
+
+    def crops(rng: np.random.Generator) -> tuple[list[np.ndarray], list[int], np.ndarray, list[Caption]]:
+        views, objs, scene_states = [], [], []
+        while len(views) < n_crop:
+            j, k = int(rng.integers(n)), int(rng.integers(len(OBJECTS)))
+            view = object_crop(scenes.rgb[j], object_masks(scenes.bits[j], k), rng, encoder.image_size)
+            if view is not None:
+                views.append(view), objs.append(k), scene_states.append(states[j])
+        caps = [Caption(state_caption(k, bool(st[k])), ((k, bool(st[k])),)) for k, st in zip(objs, scene_states)]
+        return views, objs, np.asarray(scene_states).reshape(-1, states.shape[1]), caps
+
     def step_fn(step: int) -> dict[str, float]:
         rng = np.random.default_rng([cfg.seed, 1, step])
-        idx = np.sort(rng.choice(n, bsz, replace=False))
+        idx = np.sort(rng.choice(n, bsz - n_crop, replace=False))
         caps = [scene_caption(states[i], rng, cfg.p_single, object_weights=cfg.object_weights) for i in idx]
+        views, objs, crop_states, crop_caps = crops(rng)
+        caps += crop_caps
         if cfg.counterfactuals:
             caps += [c for c in (counterfactual(c, rng) for c in caps) if c is not None]
         caps = unique_captions(caps)
-        pos = torch.from_numpy(caption_positives(caps, states[idx], np.full(bsz, -1))).to(device)
-        img = model.encode_image(pixels[idx].to(device, torch.float32))
+        pos = caption_positives(caps, states[idx], np.full(len(idx), -1))
+        img_in = pixels[idx].to(device, torch.float32)
+        if n_crop:
+            pos = np.concatenate([pos, crop_positives(caps, objs, crop_states)])
+            img_in = torch.cat([img_in, encoder.preprocess_rgb(np.stack(views)).float()])
+        pos = torch.from_numpy(pos).to(device)
+        img = model.encode_image(img_in)
         txt = encode_text_fast(model, _tokenize(encoder, [c.text for c in caps]))
         loss = multi_positive_contrastive_loss(img, txt, pos, model.logit_scale.exp())
         opt.zero_grad(set_to_none=True)
