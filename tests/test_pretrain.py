@@ -35,6 +35,7 @@ from rclip_policy.pretrain.train import (
     multi_positive_contrastive_loss,
     object_crop,
     region_caption,
+    sample_object_crops,
     scene_caption,
     train_clip_stage,
 )
@@ -135,6 +136,8 @@ def test_object_crop_and_crop_positives():
     view = object_crop(rgb, mask, np.random.default_rng(0), 96)
     assert view.shape == (96, 96, 3) and view.dtype == np.uint8
     assert 0.02 < (view > 128).mean() < 0.06  # the 6x6 white patch is (6/32)^2 = 3.5% of the window
+    tight = object_crop(rgb, mask, np.random.default_rng(0), 96, min_side=16)  # window max(16, 18) = 18 px
+    assert 0.08 < (tight > 128).mean() < 0.14  # (6/18)^2 = 11%
     assert object_crop(rgb, np.zeros_like(mask), np.random.default_rng(0), 96) is None
     states = np.zeros((2, K), bool)
     states[0, 4] = True
@@ -154,6 +157,21 @@ def test_clip_stage_trains_with_crops():
     out = train_clip_stage(enc, scenes, ClipStageConfig(steps=2, batch_size=8, warmup=1, crop_share=0.25,
                                                         log_every=1), progress=False)
     assert out["steps"] == 2 and np.isfinite(out["last"]["loss"])
+    cfg = ClipStageConfig(steps=1, batch_size=8, warmup=1, crop_share=0.5, crop_weights=(0,) * 4 + (1,) + (0,) * (K - 5),
+                          crop_min_side=16, log_every=1)
+    assert np.isfinite(train_clip_stage(enc, scenes, cfg, progress=False)["last"]["loss"])
+
+
+def test_sample_object_crops_follows_the_weights():
+    rng = np.random.default_rng(0)
+    scenes = SceneSet(rng.integers(0, 255, (6, 64, 64, 3), dtype=np.uint8),
+                      np.full((6, 64, 64), 0b1111111, np.uint8), rng.random((6, K)) < 0.5)
+    only_light = (0,) * 4 + (1,) + (0,) * (K - 5)
+    views, objs, rows, caps = sample_object_crops(scenes, 5, np.random.default_rng(1), 32, only_light, 16)
+    assert objs == [4] * 5 and len(views) == 5 and views[0].shape == (32, 32, 3) and rows.shape == (5, K)
+    assert [c.text for c in caps] == [state_caption(4, bool(r[4])) for r in rows]
+    _, uniform, _, _ = sample_object_crops(scenes, 40, np.random.default_rng(1), 32)
+    assert len(set(uniform)) == K
 
 
 def test_default_stage_configs_match_the_shipped_build_tags():

@@ -182,7 +182,7 @@ def _tag_json(tag: dict[str, Any]) -> str:
 
 # Options added after the shipped build: left out of a stage's tag while at their default, so that adding an
 # option does not make the shipped checkpoints look stale (their tags were written without it).
-_LATER_OPTIONS = {"object_weights": None, "crop_share": 0.0}
+_LATER_OPTIONS = {"object_weights": None, "crop_share": 0.0, "crop_weights": None, "crop_min_side": 32}
 
 
 def _cfg_tag(stage_cfg: Any) -> dict[str, Any]:

@@ -60,6 +60,9 @@ __all__ = [
     "region_caption",
     "counterfactual",
     "caption_positives",
+    "object_crop",
+    "crop_positives",
+    "sample_object_crops",
     "multi_positive_contrastive_loss",
     "encode_text_fast",
     "ClipStageConfig",
@@ -223,13 +226,14 @@ def caption_positives(captions: Sequence[Caption], states: np.ndarray, regions: 
 
 
 def object_crop(rgb: np.ndarray, mask: np.ndarray, rng: np.random.Generator, size: int,
-                min_pixels: int = 8) -> np.ndarray | None:
-    """A square window around ``mask``'s box (3x its size, >= 32 px, centre jittered by +-1/8 of the window),
-    resized to ``size`` (bicubic, antialiased) as (size, size, 3) uint8; None when the mask is nearly empty."""
+                min_pixels: int = 8, min_side: int = 32) -> np.ndarray | None:
+    """A square window around ``mask``'s box (3x its size, >= ``min_side`` px, centre jittered by +-1/8 of the
+    window), resized to ``size`` (bicubic, antialiased) as (size, size, 3) uint8; None when the mask is nearly
+    empty."""
     ys, xs = np.nonzero(mask)
     if len(ys) < min_pixels:
         return None
-    side = int(min(rgb.shape[0], rgb.shape[1], max(32, 3 * max(np.ptp(ys), np.ptp(xs)) + 3)))
+    side = int(min(rgb.shape[0], rgb.shape[1], max(min_side, 3 * max(np.ptp(ys), np.ptp(xs)) + 3)))
     cy = (ys.min() + ys.max()) / 2 + rng.uniform(-side / 8, side / 8)
     cx = (xs.min() + xs.max()) / 2 + rng.uniform(-side / 8, side / 8)
     y0 = int(np.clip(round(cy - side / 2), 0, rgb.shape[0] - side))
@@ -248,6 +252,26 @@ def crop_positives(captions: Sequence[Caption], objects: Sequence[int], states: 
             pos[j, i] = bool(c.clauses) and all(o == k and s is not None and bool(states[j, k]) == s
                                                 for o, s in c.clauses)
     return pos
+
+
+def sample_object_crops(
+    scenes: SceneSet, n_crops: int, rng: np.random.Generator, size: int, weights: Sequence[float] | None = None,
+    min_side: int = 32,
+) -> tuple[list[np.ndarray], list[int], np.ndarray, list[Caption]]:
+    """``n_crops`` object-centred views (``object_crop``) of random scenes, each of an object drawn with
+    ``weights`` (``OBJECTS`` order; None = uniform) and captioned with its state sentence.
+
+    Returns the (size, size, 3) views, their object indices, their scenes' state rows and their captions."""
+    p = None if weights is None else np.asarray(weights, float) / np.sum(weights)
+    views, objs, rows = [], [], []
+    while len(views) < n_crops:
+        j = int(rng.integers(len(scenes)))
+        k = int(rng.integers(len(OBJECTS))) if p is None else int(rng.choice(len(OBJECTS), p=p))
+        view = object_crop(scenes.rgb[j], object_masks(scenes.bits[j], k), rng, size, min_side=min_side)
+        if view is not None:
+            views.append(view), objs.append(k), rows.append(scenes.states[j])
+    caps = [Caption(state_caption(k, bool(st[k])), ((k, bool(st[k])),)) for k, st in zip(objs, rows)]
+    return views, objs, np.asarray(rows).reshape(-1, scenes.states.shape[1]), caps
 
 
 def unique_captions(captions: Sequence[Caption]) -> list[Caption]:
@@ -395,6 +419,8 @@ class ClipStageConfig:
             objects does.
         crop_share: share of each batch replaced by object-centred crops (``object_crop``, a uniformly drawn
             object), each captioned with its state sentence; 0 = none (the shipped build, same random stream).
+        crop_weights: how often the crops show each object (``OBJECTS`` order); None = uniform.
+        crop_min_side: smallest crop window in render pixels (``object_crop``'s ``min_side``).
         logit_scale_max: clamp of exp(logit_scale) (CLIP: 100).
         seed: batch sampling and caption seed (the model's init seed is the build's).
         ckpt_every / log_every: training-state / history period in steps.
@@ -409,6 +435,8 @@ class ClipStageConfig:
     counterfactuals: bool = True
     object_weights: tuple[float, ...] | None = None
     crop_share: float = 0.0
+    crop_weights: tuple[float, ...] | None = None
+    crop_min_side: int = 32
     logit_scale_max: float = 100.0
     seed: int = 0
     ckpt_every: int = 100
@@ -443,21 +471,12 @@ def train_clip_stage(
 
     n_crop = int(round(bsz * cfg.crop_share))
 
-    def crops(rng: np.random.Generator) -> tuple[list[np.ndarray], list[int], np.ndarray, list[Caption]]:
-        views, objs, scene_states = [], [], []
-        while len(views) < n_crop:
-            j, k = int(rng.integers(n)), int(rng.integers(len(OBJECTS)))
-            view = object_crop(scenes.rgb[j], object_masks(scenes.bits[j], k), rng, encoder.image_size)
-            if view is not None:
-                views.append(view), objs.append(k), scene_states.append(states[j])
-        caps = [Caption(state_caption(k, bool(st[k])), ((k, bool(st[k])),)) for k, st in zip(objs, scene_states)]
-        return views, objs, np.asarray(scene_states).reshape(-1, states.shape[1]), caps
-
     def step_fn(step: int) -> dict[str, float]:
         rng = np.random.default_rng([cfg.seed, 1, step])
         idx = np.sort(rng.choice(n, bsz - n_crop, replace=False))
         caps = [scene_caption(states[i], rng, cfg.p_single, object_weights=cfg.object_weights) for i in idx]
-        views, objs, crop_states, crop_caps = crops(rng)
+        views, objs, crop_states, crop_caps = sample_object_crops(scenes, n_crop, rng, encoder.image_size,
+                                                                  cfg.crop_weights, cfg.crop_min_side)
         caps += crop_caps
         if cfg.counterfactuals:
             caps += [c for c in (counterfactual(c, rng) for c in caps) if c is not None]
