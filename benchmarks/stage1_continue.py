@@ -1,6 +1,10 @@
 """Does more stage-1 training, or captions that name the small objects more often, teach CLIP-mini the light
 switch and the stove knob? An experiment on top of the shipped CLIP-mini (nothing shipped changes).
 
+The figures in ``results/encoders.md`` (Gate 1, "More training does not fix it") were measured on the session-2
+build (weights of commit a2822d1, trained at camera jitter 1 without crops); the build shipped since then is
+trained at jitter 0 with crops and already separates both states.
+
 ``benchmarks/state_probe.py`` showed that the two states survive the resize to the 96 px model input (a linear
 probe on those pixels reads them at 94% / 86%) but not the image tower (its features: chance). Gate 1 is at chance
 for both. This script continues stage 1 (``train_clip_stage``, same loss, counterfactual captions and data as
@@ -10,7 +14,7 @@ the build) from the shipped weights, in two variants with the same steps and sch
 * ``weighted``: ``ClipStageConfig.object_weights`` makes captions name the given objects more often.
 
 ``--camera-jitter 0`` trains on scenes rendered without camera jitter (the benchmark's camera is fixed; the
-build jitters it), everything else randomised as in the build. ``--crop-share 0.25`` replaces a quarter of each
+session-2 build jittered it), everything else randomised as in the build. ``--crop-share 0.25`` replaces a quarter of each
 batch by object-centred crops captioned with the object's state (``ClipStageConfig.crop_share``), so the switch
 and the knob fill several patches. After each variant the text tower's cos(on, off) is printed as well.
 
@@ -61,7 +65,7 @@ def main() -> None:
     ap.add_argument("--weights", default="1,1,1,1,4,4,1", help="object_weights of 'weighted' (OBJECTS order: "
                     + ", ".join(o.name for o in OBJECTS) + ")")
     ap.add_argument("--camera-jitter", type=float, default=1.0,
-                    help="SceneRecipe.camera_jitter of the training scenes (1 = the build's; else rendered anew)")
+                    help="SceneRecipe.camera_jitter of the training scenes (1 = the session-2 build's)")
     ap.add_argument("--crop-share", type=float, default=0.0, help="ClipStageConfig.crop_share (0 = none)")
     ap.add_argument("--root", type=Path, default=Path("cache/pretrain"), help="render cache (the build's)")
     ap.add_argument("--work", type=Path, default=Path("cache/stage1_continue"), help="resumable training states")
@@ -70,7 +74,7 @@ def main() -> None:
     recipe = SceneRecipe(image_size=s.image_size)
     canon = replace(recipe, canonical=True)
     train = scenes("scenes", replace(recipe, camera_jitter=args.camera_jitter), s.scenes_per_shard, s.scene_shards,
-                   1, args.root)  # the build's own at the default jitter
+                   1, args.root)  # the build's key scheme: found when rendered before
     test = scenes("scenes-heldout", canon, s.heldout_scenes_per_shard, s.heldout_scene_shards, 2, args.root)
     probe_train = scenes("probe-canonical", canon, PER_SHARD, 10, 21, args.root)  # state_probe.py's
     weights = tuple(float(w) for w in args.weights.split(","))

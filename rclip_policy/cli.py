@@ -106,6 +106,7 @@ def encoders_build_cmd(
     data_root: Annotated[Path, typer.Option(help="rendered pretraining data (content-keyed cache)")] = Path("cache/pretrain"),
     exclude: Annotated[Optional[list[str]], typer.Option(help="leave this task's action clips out (zero-shot check)")] = None,
     gates: Annotated[bool, typer.Option(help="measure the quality gates afterwards")] = True,
+    camera_jitter: Annotated[float, typer.Option(help="camera jitter of the training renders (0 = the fixed benchmark camera, as shipped)")] = 0.0,
 ) -> None:
     """Render the pretraining data and train CLIP-mini -> Alpha-CLIP-mini -> Robotic-CLIP-mini (resumable)."""
     from rclip_policy.pretrain.build import BuildConfig, build_encoders  # noqa: PLC0415
@@ -116,7 +117,8 @@ def encoders_build_cmd(
         for slug in exclude or ():
             get_task(slug)
         result = build_encoders(BuildConfig(stage=stage, out=out, work=work, data_root=data_root, smoke=smoke,
-                                            exclude=tuple(exclude or ()), gates=gates))
+                                            exclude=tuple(exclude or ()), gates=gates,
+                                            camera_jitter=camera_jitter))
     except UnknownNameError as err:
         _fail(str(err))
     except KeyboardInterrupt:

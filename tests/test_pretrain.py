@@ -7,6 +7,7 @@ smoke data into a tmp dir and runs every stage for a few steps (~1-2 minutes on 
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,8 @@ from rclip_policy.encoders.checkpoint import read_full_state_dict
 from rclip_policy.pretrain import gates as G
 from rclip_policy.pretrain.clips import ACTIONS, all_instructions
 from rclip_policy.pretrain.objects import OBJECTS
-from rclip_policy.pretrain.scenes import state_caption
+from rclip_policy.pretrain.cache import content_key
+from rclip_policy.pretrain.scenes import SceneRecipe, state_caption
 from rclip_policy.pretrain.train import (
     Caption,
     ClipPairStream,
@@ -176,13 +178,16 @@ def test_sample_object_crops_follows_the_weights():
 
 def test_default_stage_configs_match_the_shipped_build_tags():
     """Adding a stage option must not make the shipped checkpoints look stale to ``encoders build``."""
-    from rclip_policy.pretrain.build import _cfg_tag, _tag_json
-    from rclip_policy.pretrain.train import ClipStageConfig
+    from dataclasses import replace
+
+    from rclip_policy.pretrain.build import FULL_STAGE_CONFIGS, _cfg_tag, _tag_json
 
     shipped = json.loads((Path(weights_mod.__file__).parent.parent / "weights" / "clip-mini.json").read_text())
     tag = shipped["provenance"]["build_tag"]["cfg"]
-    assert _tag_json(_cfg_tag(ClipStageConfig())) == _tag_json(tag)
-    assert _tag_json(_cfg_tag(ClipStageConfig(object_weights=(1.0,) * K))) != _tag_json(tag)
+    full = FULL_STAGE_CONFIGS["clip"]
+    assert _tag_json(_cfg_tag(full)) == _tag_json(tag)
+    assert _tag_json(_cfg_tag(replace(full, object_weights=(1.0,) * K))) != _tag_json(tag)
+    assert _tag_json(_cfg_tag(ClipStageConfig())) != _tag_json(tag)  # the shipped build uses the crops
 
 
 def test_encode_text_fast_matches_encode_text():
@@ -430,3 +435,13 @@ def test_smoke_build_end_to_end(tmp_path):
     data = render_pretraining_data(tmp_path / "data", "smoke", progress=False, workers=1)
     assert sorted(p.name for p in (tmp_path / "data").iterdir()) == before
     assert data.scenes.name in before and data.heldout_clips.name in before
+    # the build's camera jitter (default 0, the fixed benchmark camera) reaches the training scenes and clips;
+    # the canonical held-out scenes keep the key of the default recipe whatever the jitter
+    recipe = {k: json.loads((Path(f) / "manifest.json").read_text())["recipe"] for k, f in vars(data).items()}
+    assert recipe["scenes"]["camera_jitter"] == 0.0 == cfg.camera_jitter
+    assert recipe["clips"]["scene"]["camera_jitter"] == 0.0 == recipe["heldout_clips"]["scene"]["camera_jitter"]
+    jittered = content_key({**asdict(SceneRecipe(image_size=64)), "n": 12, "seed": 1})
+    assert not data.scenes.name.endswith(jittered)
+    canonical = SceneRecipe(image_size=64, canonical=True)
+    assert data.heldout_scenes.name.endswith(content_key({**asdict(canonical), "n": 8, "seed": 2}))
+

@@ -73,7 +73,10 @@ STORAGE_DTYPE = torch.float16
 # ~1.3 s/step at batch 128, stage 2 ~1.2 s/step, stage 3 ~0.35 s/step (12 pairs, per adapter) -> about an hour
 # of training after ~20-30 min of rendering.
 FULL_STAGE_CONFIGS: dict[str, Any] = {
-    "clip": ClipStageConfig(steps=1500, batch_size=128, lr=5e-4, warmup=100),
+    # A quarter of each batch is tight crops around one object, mostly the light switch and the stove knob (6x as
+    # often as each other object): without them those two states were never learnt (results/encoders.md, Gate 1).
+    "clip": ClipStageConfig(steps=1500, batch_size=128, lr=5e-4, warmup=100, crop_share=0.25,
+                            crop_weights=(1.0, 1.0, 1.0, 1.0, 6.0, 6.0, 1.0), crop_min_side=16),
     "alpha": AlphaStageConfig(steps=600, batch_size=128, lr=5e-4, rest_scale=0.1, warmup=50),
     "robotic": RoboticStageConfig(steps=1500, lr=3e-4),
 }
@@ -101,6 +104,9 @@ class BuildConfig:
         device: torch device of the training.
         threads: torch CPU threads (None: leave the current setting).
         render_workers: processes rendering the pretraining data (2: the four datasets on both cores).
+        camera_jitter: camera jitter scale of the training renders (``SceneRecipe.camera_jitter``). 0 (the shipped
+            build) = the benchmark's fixed camera: under jitter 1 the light switch and the stove knob were never
+            learnt (results/encoders.md, Gate 1).
         exclude: task slugs whose training clips stage 3 leaves out (zero-shot check; the held-out clips keep
             them). Such a build defaults ``out`` to ``<work>/exclude-<slugs>/weights`` (never the shipped
             weights) and reuses the shipped clip-mini / alpha-mini there (stages 1-2 do not see clips).
@@ -119,6 +125,7 @@ class BuildConfig:
     device: str = "cpu"
     threads: int | None = 2
     render_workers: int = 2
+    camera_jitter: float = 0.0
     exclude: tuple[str, ...] = ()
     gates: bool = True
     results: Path | None = None
@@ -423,7 +430,8 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
     cfg.out.mkdir(parents=True, exist_ok=True)
     size = "smoke" if cfg.smoke else "full"
     t0 = time.perf_counter()
-    data = render_pretraining_data(cfg.data_root, size, progress=progress, workers=cfg.render_workers)
+    data = render_pretraining_data(cfg.data_root, size, progress=progress, workers=cfg.render_workers,
+                                  camera_jitter=cfg.camera_jitter)
     render_s = time.perf_counter() - t0
     if render_s > 5:
         _add_timing(cfg.work, "render_wall", render_s)

@@ -69,15 +69,18 @@ def _render_job(kind: str, recipe: Any, meta: dict[str, Any], shards: int, per_s
 
 
 def render_pretraining_data(root: Path | str, size: str = "full", exclude: tuple[str, ...] = (), progress: bool = True,
-                            workers: int = 1) -> PretrainData:
-    """Render (or reuse) the pretraining data; ``exclude`` leaves tasks' clips out (zero-shot check).
+                            workers: int = 1, camera_jitter: float = 0.0) -> PretrainData:
+    """Render (or reuse) the pretraining data; ``exclude`` leaves tasks' clips out (zero-shot check);
+    ``camera_jitter`` is ``SceneRecipe.camera_jitter`` of the training scenes and clips; the shipped build's is 0
+    (the benchmark's fixed camera; ``BuildConfig.camera_jitter`` says why). The held-out scenes are canonical
+    whatever it is.
 
     ``workers`` > 1 renders the four datasets in that many processes (each dataset's shards are seeded by
     their index, so the result is the same): 2 workers took the full size from ~11 to ~6 min on 2 cores.
     """
     s, root = SIZES[size], Path(root)
-    scene = SceneRecipe(image_size=s.image_size)
-    canon = replace(scene, canonical=True)
+    scene = SceneRecipe(image_size=s.image_size, camera_jitter=camera_jitter)
+    canon = SceneRecipe(image_size=s.image_size, canonical=True)  # jitter unused: one held-out set for all
     clips = ClipRecipe(scene=replace(scene, arm_noise=0.0), exclude=tuple(sorted(exclude)))
     heldout_clips = replace(clips, exclude=())  # held-out clips cover every action, excluded ones included
     jobs = {  # field -> (kind, recipe, extra key fields, shards, items per shard, clip seed offset or None)
