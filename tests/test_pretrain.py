@@ -34,12 +34,14 @@ from rclip_policy.pretrain.train import (
     counterfactual,
     crop_positives,
     encode_text_fast,
+    merge_caption_columns,
     multi_positive_contrastive_loss,
     object_crop,
     region_caption,
     sample_object_crops,
     scene_caption,
     train_clip_stage,
+    unique_captions,
 )
 
 TINY = "random:RCLIP-Tiny"
@@ -150,6 +152,20 @@ def test_object_crop_and_crop_positives():
     # only single-object, stated, true captions about the cropped object are positives
     assert pos.tolist() == [[True, False, False, False], [False, True, False, False]]
 
+
+
+def test_same_text_as_whole_image_and_region_caption_keeps_both_positives():
+    """Stage 2 can draw "the light is on" as a scene's caption and as the light region's: one text column,
+    positive for both images (keeping only one meaning left the other image without a positive)."""
+    whole = Caption(state_caption(4, True), ((4, True),))
+    region = Caption(state_caption(4, True), ((4, True),), 4)
+    caps = unique_captions([whole, region, Caption(state_caption(4, False), ((4, False),), 4), whole])
+    assert len(caps) == 3
+    states = np.zeros((2, K), bool)
+    states[:, 4] = True
+    texts, pos = merge_caption_columns(caps, caption_positives(caps, states, np.array([-1, 4])))
+    assert texts == [state_caption(4, True), state_caption(4, False)]
+    assert pos.tolist() == [[True, False], [True, False]]
 
 def test_clip_stage_trains_with_crops():
     enc = build_encoder("clip", weights=TINY)

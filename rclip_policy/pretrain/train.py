@@ -60,6 +60,8 @@ __all__ = [
     "region_caption",
     "counterfactual",
     "caption_positives",
+    "unique_captions",
+    "merge_caption_columns",
     "object_crop",
     "crop_positives",
     "sample_object_crops",
@@ -275,11 +277,25 @@ def sample_object_crops(
 
 
 def unique_captions(captions: Sequence[Caption]) -> list[Caption]:
-    """Captions with duplicate strings removed (first kept); equal strings always have equal clauses here."""
-    seen: dict[str, Caption] = {}
+    """Captions with duplicate (text, region) pairs removed, first kept (equal pairs have equal clauses here).
+
+    The same text can remain twice, once as a whole-image and once as a region caption ("the light is on");
+    ``merge_caption_columns`` then joins their positives, so the loss sees each string once."""
+    seen: dict[tuple[str, int], Caption] = {}
     for c in captions:
-        seen.setdefault(c.text, c)
+        seen.setdefault((c.text, c.region), c)
     return list(seen.values())
+
+
+def merge_caption_columns(captions: Sequence[Caption], positives: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """Unique texts (first-seen order) and their positives: an image is a positive of a text when it satisfies
+    any caption with that text."""
+    texts = list(dict.fromkeys(c.text for c in captions))
+    col = {t: i for i, t in enumerate(texts)}
+    merged = np.zeros((positives.shape[0], len(texts)), bool)
+    for i, c in enumerate(captions):
+        merged[:, col[c.text]] |= positives[:, i]
+    return texts, merged
 
 
 # --------------------------------------------------------------------------------------------------- losses
@@ -602,14 +618,15 @@ def train_alpha_stage(
         if cfg.counterfactuals:
             caps += [c for c in (counterfactual(c, rng) for c in caps) if c is not None]
         caps = unique_captions(caps)
-        pos = torch.from_numpy(caption_positives(caps, st, regions)).to(device)
+        texts, pos_np = merge_caption_columns(caps, caption_positives(caps, st, regions))
+        pos = torch.from_numpy(pos_np).to(device)
         masks = np.ones((bsz, size, size), np.uint8)
         for j, r in enumerate(regions):
             if r >= 0:
                 masks[j] = object_masks(scenes.bits[idx[j]], int(r))
         alpha = encoder.preprocess_mask(masks, bsz).float()
         img = model.visual(pixels[idx].to(device, torch.float32), alpha)
-        loss = multi_positive_contrastive_loss(img, text([c.text for c in caps]), pos, scale)
+        loss = multi_positive_contrastive_loss(img, text(texts), pos, scale)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_([p for g in groups for p in g["params"]], 1.0)
