@@ -433,8 +433,8 @@ class ClipStageConfig:
         object_weights: how often captions name each object (``OBJECTS`` order, any positive scale); None =
             uniform (the shipped build). ``benchmarks/stage1_continue.py`` measures what weighting the small
             objects does.
-        crop_share: share of each batch replaced by object-centred crops (``object_crop``, a uniformly drawn
-            object), each captioned with its state sentence; 0 = none (the shipped build, same random stream).
+        crop_share: share of each batch replaced by object-centred crops (``sample_object_crops``), each
+            captioned with its object's state sentence; 0 = none (same random stream as without the option).
         crop_weights: how often the crops show each object (``OBJECTS`` order); None = uniform.
         crop_min_side: smallest crop window in render pixels (``object_crop``'s ``min_side``).
         logit_scale_max: clamp of exp(logit_scale) (CLIP: 100).
