@@ -1,0 +1,50 @@
+"""Leave-one-task-out check of Robotic-CLIP-mini: Gate 3 on the held-out clips of the left-out task vs the rest.
+
+Compares the shipped adapter with one built without a task's training clips (``rclip-bench encoders build
+--exclude TASK``, output in ``<work>/exclude-TASK/weights``), on the build's held-out clips split into that
+task's clips and all others. The 12-way choice is capped at 50% by the token replacement (``results/encoders.md``,
+Gate 3), so the object-only choice is the informative figure.
+
+    rclip-bench encoders build --exclude open_microwave
+    python benchmarks/zero_shot_clips.py --task open_microwave --weights cache/build/exclude-open_microwave/weights
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from rclip_policy.encoders import build_encoder
+from rclip_policy.pretrain.build import load_built
+from rclip_policy.pretrain.clips import ACTIONS
+from rclip_policy.pretrain.data import render_pretraining_data
+from rclip_policy.pretrain.gates import robotic_gates
+from rclip_policy.pretrain.train import ClipSet
+
+
+def subset(clips: ClipSet, keep: np.ndarray) -> ClipSet:
+    return ClipSet(clips.rgb[keep], clips.mask[keep], clips.action[keep], None)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="open_microwave", help="the left-out task slug")
+    ap.add_argument("--weights", type=Path, required=True, help="folder of the exclude build's checkpoints")
+    ap.add_argument("--root", type=Path, default=Path("cache/pretrain"))
+    args = ap.parse_args()
+    held = ClipSet.load(render_pretraining_data(args.root, "full", progress=False).heldout_clips)
+    mine = np.isin(held.action, [i for i, a in enumerate(ACTIONS) if a.task.slug == args.task])
+    encoders = {"shipped robotic": build_encoder("robotic"),
+                f"robotic without {args.task}": load_built(args.weights / "robotic-mini.safetensors")}
+    print("| adapter | clips | items | 12-way | object only | later closer |\n|---|---|---|---|---|---|")
+    for name, enc in encoders.items():
+        for label, keep in ((args.task, mine), ("other tasks", ~mine)):
+            g = robotic_gates(enc, subset(held, keep))
+            print(f"| {name} | {label} | {g['n_items']} | {100 * g['choice']:.1f}% | {100 * g['object_choice']:.1f}% "
+                  f"| {100 * g['later_closer']:.1f}% |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
