@@ -14,18 +14,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from rclip_policy.encoders import build_encoder
 from rclip_policy.pretrain.build import load_built
-from rclip_policy.pretrain.clips import ACTIONS
 from rclip_policy.pretrain.data import render_pretraining_data
 from rclip_policy.pretrain.gates import robotic_gates
 from rclip_policy.pretrain.train import ClipSet
-
-
-def subset(clips: ClipSet, keep: np.ndarray) -> ClipSet:
-    return ClipSet(clips.rgb[keep], clips.mask[keep], clips.action[keep], None)
 
 
 def main() -> None:
@@ -35,13 +28,13 @@ def main() -> None:
     ap.add_argument("--root", type=Path, default=Path("cache/pretrain"))
     args = ap.parse_args()
     held = ClipSet.load(render_pretraining_data(args.root, "full", progress=False).heldout_clips)
-    mine = np.isin(held.action, [i for i, a in enumerate(ACTIONS) if a.task.slug == args.task])
+    mine = held.of_tasks([args.task])
     encoders = {"shipped robotic": build_encoder("robotic"),
                 f"robotic without {args.task}": load_built(args.weights / "robotic-mini.safetensors")}
     print("| adapter | clips | items | 12-way | object only | later closer |\n|---|---|---|---|---|---|")
     for name, enc in encoders.items():
         for label, keep in ((args.task, mine), ("other tasks", ~mine)):
-            g = robotic_gates(enc, subset(held, keep))
+            g = robotic_gates(enc, held.select(keep))
             print(f"| {name} | {label} | {g['n_items']} | {100 * g['choice']:.1f}% | {100 * g['object_choice']:.1f}% "
                   f"| {100 * g['later_closer']:.1f}% |", flush=True)
 

@@ -461,3 +461,15 @@ def test_smoke_build_end_to_end(tmp_path):
     canonical = SceneRecipe(image_size=64, canonical=True)
     assert data.heldout_scenes.name.endswith(content_key({**asdict(canonical), "n": 8, "seed": 2}))
 
+
+
+def test_clipset_of_tasks_and_select():
+    """``ClipSet.load(exclude=...)`` drops a task's clips through these two."""
+    actions = np.arange(len(ACTIONS))
+    clips = ClipSet(np.zeros((len(actions), 2, 4, 4, 3), np.uint8), np.zeros((len(actions), 2, 4, 4), np.uint8),
+                    actions, actions * 10)
+    slug = ACTIONS[0].task.slug
+    mine = clips.of_tasks([slug])
+    assert mine.tolist() == [a.task.slug == slug for a in ACTIONS] and mine.any() and not mine.all()
+    rest = clips.select(~mine)
+    assert len(rest) == int((~mine).sum()) and rest.seed.tolist() == (actions[~mine] * 10).tolist()

@@ -119,10 +119,16 @@ class ClipSet:
         d = load_shards(Path(folder))
         out = cls(d["rgb"], d["mask"], d["action"].astype(np.int64), d.get("seed"))
         if exclude:
-            bad = [i for i, a in enumerate(ACTIONS) if a.task.slug in set(exclude)]
-            keep = ~np.isin(out.action, bad)
-            out = cls(out.rgb[keep], out.mask[keep], out.action[keep], None if out.seed is None else out.seed[keep])
+            out = out.select(~out.of_tasks(exclude))
         return out
+
+    def of_tasks(self, slugs: Sequence[str]) -> np.ndarray:
+        """(N,) bool: the clips whose action belongs to one of the task slugs."""
+        return np.isin(self.action, [i for i, a in enumerate(ACTIONS) if a.task.slug in set(slugs)])
+
+    def select(self, keep: np.ndarray) -> "ClipSet":
+        """The clips where ``keep`` (bool mask or indices) holds."""
+        return ClipSet(self.rgb[keep], self.mask[keep], self.action[keep], None if self.seed is None else self.seed[keep])
 
     def __len__(self) -> int:
         return len(self.rgb)
