@@ -75,7 +75,8 @@ STORAGE_DTYPE = torch.float16
 FULL_STAGE_CONFIGS: dict[str, Any] = {
     # A quarter of each batch is tight crops around one object, mostly the light switch and the stove knob (6x as
     # often as each other object): without them those two states were never learnt (results/encoders.md, Gate 1).
-    "clip": ClipStageConfig(steps=1500, batch_size=128, lr=5e-4, warmup=100, crop_share=0.25,
+    # 2500 steps: at 1500 the stove knob was still being learnt (88.2% zero-shot, +3 pp per 100 steps).
+    "clip": ClipStageConfig(steps=2500, batch_size=128, lr=5e-4, warmup=100, crop_share=0.25,
                             crop_weights=(1.0, 1.0, 1.0, 1.0, 6.0, 6.0, 1.0), crop_min_side=16),
     "alpha": AlphaStageConfig(steps=600, batch_size=128, lr=5e-4, rest_scale=0.1, warmup=50),
     "robotic": RoboticStageConfig(steps=1500, lr=3e-4),
