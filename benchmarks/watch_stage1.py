@@ -24,6 +24,7 @@ from state_probe import scenes, text_side  # noqa: E402
 
 from rclip_policy.encoders import build_encoder  # noqa: E402
 from rclip_policy.pretrain.data import SIZES  # noqa: E402
+from rclip_policy.pretrain.build import FULL_STAGE_CONFIGS  # noqa: E402
 from rclip_policy.pretrain.gates import zero_shot_state_gate  # noqa: E402
 from rclip_policy.pretrain.scenes import SceneRecipe  # noqa: E402
 
@@ -31,7 +32,8 @@ from rclip_policy.pretrain.scenes import SceneRecipe  # noqa: E402
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("state", type=Path, help="the stage-1 training state (<work>/clip.train.pt)")
-    ap.add_argument("--until", type=int, default=1500, help="stop after the state of this step")
+    ap.add_argument("--until", type=int, default=FULL_STAGE_CONFIGS["clip"].steps,
+                    help="stop after the state of this step (default: the build's stage-1 steps)")
     ap.add_argument("--poll", type=float, default=30.0, help="seconds between looks")
     ap.add_argument("--root", type=Path, default=Path("cache/pretrain"), help="render cache (held-out scenes)")
     args = ap.parse_args()
