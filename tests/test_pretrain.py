@@ -473,3 +473,24 @@ def test_clipset_of_tasks_and_select():
     assert mine.tolist() == [a.task.slug == slug for a in ACTIONS] and mine.any() and not mine.all()
     rest = clips.select(~mine)
     assert len(rest) == int((~mine).sum()) and rest.seed.tolist() == (actions[~mine] * 10).tolist()
+
+
+def test_provenance_dirty_flag_ignores_the_weights_folder(tmp_path):
+    """A build writes the shipped weights itself; only other tracked changes mark its provenance dirty."""
+    import subprocess
+
+    from rclip_policy.pretrain.build import _git_commit
+
+    git = lambda *a: subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)  # noqa: E731
+    (tmp_path / "weights").mkdir()
+    (tmp_path / "weights" / "w.json").write_text("{}")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    clean = _git_commit(tmp_path, tmp_path / "weights")
+    assert len(clean["commit"]) == 40 and clean["dirty"] is False
+    (tmp_path / "weights" / "w.json").write_text('{"new": 1}')
+    assert _git_commit(tmp_path, tmp_path / "weights")["dirty"] is False
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert _git_commit(tmp_path, tmp_path / "weights")["dirty"] is True

@@ -154,12 +154,17 @@ class BuildConfig:
 
 
 # --------------------------------------------------------------------------------------------------- helpers
-def _git_commit() -> dict[str, Any]:
-    root = Path(__file__).resolve().parents[2]
+def _git_commit(root: Path | None = None, weights: Path | None = None) -> dict[str, Any]:
+    """HEAD of the checkout ``root`` (default: this package's) and whether tracked files differ from it. The
+    shipped weights folder ``weights`` is left out of the check: a build into it changes those files itself, and
+    that alone must not mark the later stages' code as dirty."""
+    root = (root or Path(__file__).resolve().parents[2]).resolve()
+    weights = (weights or WEIGHTS_DIR).resolve()
+    exclude = [f":(exclude){weights.relative_to(root)}"] if weights.is_relative_to(root) else []
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *exclude],
+                               cwd=root, capture_output=True, text=True, timeout=10)
         if head.returncode == 0:
             return {"commit": head.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
     except (OSError, subprocess.SubprocessError):
