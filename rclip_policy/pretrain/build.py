@@ -70,8 +70,8 @@ SHIPPED_NAMES = {"clip": "clip-mini", "alpha": "alpha-mini", "robotic": "robotic
 STORAGE_DTYPE = torch.float16
 
 # Step counts are chosen from step times measured on the 2 shared CPU cores (results/encoders.md): stage 1
-# ~0.9-1.3 s/step at batch 128, stage 2 ~0.7-1.2 s/step, stage 3 ~0.2-0.35 s/step (12 pairs, per adapter) ->
-# 35-60 min of training after ~15 min of rendering.
+# ~0.85-1.3 s/step at batch 128, stage 2 ~0.6-1.2 s/step, stage 3 ~0.16-0.35 s/step (12 pairs, per adapter) ->
+# 50-85 min of training (50 min on a quiet machine) after ~14 min of rendering.
 FULL_STAGE_CONFIGS: dict[str, Any] = {
     # A quarter of each batch is tight crops around one object, mostly the light switch and the stove knob (6x as
     # often as each other object): without them those two states were never learnt (results/encoders.md, Gate 1).
