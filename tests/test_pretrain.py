@@ -403,6 +403,9 @@ def test_robotic_gates_shapes_and_the_replacement_tie():
     # With the paper's replacement the forward and reverse instruction of an object become the same prompt
     # (their action tokens are replaced by the same order-free mean), so every choice ties with its twin.
     assert r["ties"] == r["n_items"] and r["choice"] <= 0.5
+    # ... and a clip and its reverse get the same prompt, so exactly one of the two has its later frame closer.
+    fwd, rev = r["by_direction"]["forward"]["later"], r["by_direction"]["reverse"]["later"]
+    assert fwd + rev == pytest.approx(1.0) and r["later_closer"] == pytest.approx(0.5)
     # The additive variant keeps the verb: no exact ties.
     r_add = G.robotic_gates(as_additive(build_encoder("robotic", weights=TINY)), clips)
     assert r_add["ties"] == 0
