@@ -50,6 +50,7 @@ from rclip_policy.pretrain.train import (
     AlphaStageConfig,
     ClipSet,
     ClipStageConfig,
+    SUBSTITUTIONS,
     RoboticStageConfig,
     SceneSet,
     as_additive,
@@ -490,8 +491,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--results", type=Path, default=None)
     parser.add_argument("--no-gates", action="store_true")
     parser.add_argument("--no-progress", action="store_true")
-    parser.add_argument("--substitution", choices=("auto", "replace", "add"), default="auto",
-                        help="Robotic-CLIP prompt substitution (see RoboticStageConfig)")
+    parser.add_argument("--substitution", choices=SUBSTITUTIONS, default="replace",
+                        help="Robotic-CLIP prompt substitution: replace (the paper, shipped) or add (experiment)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     base = SMOKE_STAGE_CONFIGS if args.smoke else FULL_STAGE_CONFIGS

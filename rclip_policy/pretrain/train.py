@@ -654,9 +654,9 @@ class RoboticStageConfig:
         use_triplet: False trains the ablation without the triplet term.
         p_first: probability that a pair's earlier frame is the clip's first one (the deployment-time choice:
             the episode's first frame and the current one).
-        substitution: how the adapter output enters the prompt: "replace" (the paper: e' = e (1 - m) + e_a m),
-            "add" (e' = e + e_a m: the verb's own embedding stays, so "open X" and "close X" remain different
-            prompts), or "auto" ("add" where ``AdapterConfig`` has a ``substitution`` field, else "replace").
+        substitution: how the adapter output enters the prompt: "replace" (the paper, shipped:
+            e' = e (1 - m) + e_a m) or "add" (experiment: e' = e + e_a m, the verb's own embedding stays, so "open
+            X" and "close X" remain different prompts; results/encoders.md, Gate 3).
         seed: stream and adapter-init seed.
     """
 
@@ -669,7 +669,7 @@ class RoboticStageConfig:
     grad_clip: float | None = 1.0
     use_triplet: bool = True
     p_first: float = 0.5
-    substitution: str = "auto"
+    substitution: str = "replace"
     seed: int = 0
     ckpt_every: int = 250
     log_every: int = 10
@@ -751,10 +751,9 @@ def substitution_supported() -> bool:
 
 
 def resolve_substitution(mode: str) -> str:
-    if mode == "auto":
-        return "add" if substitution_supported() else "replace"
+    """``mode`` if it is a known substitution, else a ValueError naming the valid ones."""
     if mode not in SUBSTITUTIONS:
-        raise ValueError(f"substitution must be 'auto', 'replace' or 'add', got {mode!r}")
+        raise ValueError(f"substitution must be one of {', '.join(SUBSTITUTIONS)}, got {mode!r}")
     return mode
 
 
