@@ -2,8 +2,9 @@
 
 Compares the shipped adapter with one built without a task's training clips (``rclip-bench encoders build
 --exclude TASK``, output in ``<work>/exclude-TASK/weights``), on the build's held-out clips split into that
-task's clips and all others. The 12-way choice is capped at 50% by the token replacement (``results/encoders.md``,
-Gate 3), so the object-only choice is the informative figure.
+task's clips and all others. With the paper's token replacement the 12-way choice is capped at 50% and
+later-closer is exactly 50% (``results/encoders.md``, Gate 3), so only the object-only choice can move; the
+additive variant (``--substitution add`` for both builds, ``--baseline`` naming the all-task one) is not capped.
 
     rclip-bench encoders build --exclude open_microwave
     python benchmarks/zero_shot_clips.py --task open_microwave --weights cache/build/exclude-open_microwave/weights
@@ -25,11 +26,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", default="open_microwave", help="the left-out task slug")
     ap.add_argument("--weights", type=Path, required=True, help="folder of the exclude build's checkpoints")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="robotic-mini checkpoint trained on every task's clips, built like the exclude build "
+                         "(e.g. the same --substitution); default: the shipped robotic")
     ap.add_argument("--root", type=Path, default=Path("cache/pretrain"))
     args = ap.parse_args()
     held = ClipSet.load(render_pretraining_data(args.root, "full", progress=False).heldout_clips)
     mine = held.of_tasks([args.task])
-    encoders = {"shipped robotic": build_encoder("robotic"),
+    baseline = build_encoder("robotic") if args.baseline is None else load_built(args.baseline)
+    encoders = {"shipped robotic" if args.baseline is None else f"robotic ({args.baseline})": baseline,
                 f"robotic without {args.task}": load_built(args.weights / "robotic-mini.safetensors")}
     print("| adapter | clips | items | 12-way | object only | later closer |\n|---|---|---|---|---|---|")
     for name, enc in encoders.items():
