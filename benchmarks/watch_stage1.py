@@ -23,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from state_probe import scenes, text_side  # noqa: E402
 
 from rclip_policy.encoders import build_encoder  # noqa: E402
-from rclip_policy.pretrain.data import SIZES  # noqa: E402
 from rclip_policy.pretrain.build import FULL_STAGE_CONFIGS  # noqa: E402
+from rclip_policy.pretrain.data import SIZES  # noqa: E402
 from rclip_policy.pretrain.gates import zero_shot_state_gate  # noqa: E402
 from rclip_policy.pretrain.scenes import SceneRecipe  # noqa: E402
 
