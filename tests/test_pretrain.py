@@ -442,10 +442,12 @@ def test_smoke_build_end_to_end(tmp_path):
     assert Path(g["similarity_plot"]).is_file()
     # the stages' outputs chain: alpha on clip-mini, robotic on alpha-mini (stored as differences)
     assert json.loads(paths["robotic"].with_suffix(".json").read_text())["base"]["file"] == "alpha-mini.safetensors"
-    # a finished build reruns without training
+    # a finished build reruns without training, and without rewriting the checkpoints' JSON
+    jsons = {name: path.with_suffix(".json").read_bytes() for name, path in paths.items()}
     again = build_encoders(BuildConfig(smoke=True, out=tmp_path / "weights", work=tmp_path / "work",
                                        data_root=tmp_path / "data", threads=None, gates=False), progress=False)
     assert again["seconds"]["clip"] < 5 and again["seconds"]["robotic"] < 5
+    assert {name: path.with_suffix(".json").read_bytes() for name, path in paths.items()} == jsons
     assert load_built(paths["robotic"]).kind == "robotic"
     # the build rendered in 2 worker processes; one process finds the same content keys (nothing re-rendered)
     from rclip_policy.pretrain.data import render_pretraining_data

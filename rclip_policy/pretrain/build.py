@@ -238,6 +238,12 @@ def _provenance(cfg: BuildConfig, stage: str, stage_cfg: Any, data_recipe: dict[
     }
 
 
+def _mtime(checkpoint: Path) -> int | None:
+    """Modification time (ns) of a checkpoint's safetensors file, None when there is none."""
+    st = checkpoint_paths(checkpoint)[0]
+    return st.stat().st_mtime_ns if st.is_file() else None
+
+
 def _timing(work: Path) -> dict[str, float]:
     path = work / "timing.json"
     return json.loads(path.read_text()) if path.is_file() else {}
@@ -446,16 +452,21 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
     stages = _stages_to_run(cfg)
     paths: dict[str, Path] = {}
     seconds: dict[str, float] = {"render": round(render_s, 1)}
+    rebuilt: set[str] = set()  # the checkpoints this run wrote (an up-to-date stage leaves its file alone)
     for stage, fn in (("clip", _stage_clip), ("alpha", _stage_alpha)):
         if stage in stages:
-            t = time.perf_counter()
+            t, before = time.perf_counter(), _mtime(cfg.out / SHIPPED_NAMES[stage])
             paths[stage] = fn(cfg, data, recipe, progress)
             seconds[stage] = round(time.perf_counter() - t, 1)
+            if _mtime(cfg.out / SHIPPED_NAMES[stage]) != before:
+                rebuilt.add(stage)
     if "robotic" in stages:
         for name in ("robotic", "robotic-notriplet"):
-            t = time.perf_counter()
+            t, before = time.perf_counter(), _mtime(cfg.out / SHIPPED_NAMES[name])
             paths[name] = _stage_robotic(cfg, data, recipe, progress, name)
             seconds[name] = round(time.perf_counter() - t, 1)
+            if _mtime(cfg.out / SHIPPED_NAMES[name]) != before:
+                rebuilt.add(name)
     gates: dict[str, Any] = {}
     if cfg.gates:
         t = time.perf_counter()
@@ -471,8 +482,8 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
         gates_file.write_text(json.dumps(prev, indent=1, default=str))
     seconds["total"] = round(time.perf_counter() - t0, 1)
     timing = _timing(cfg.work)
-    for name, path in paths.items():
-        _update_json(path, build_seconds={"this_run": seconds, "cumulative_wall": timing})
+    for name in rebuilt:  # a rerun that trained nothing must not rewrite the shipped files' provenance
+        _update_json(paths[name], build_seconds={"this_run": seconds, "cumulative_wall": timing})
     sizes = {k: p.stat().st_size for k, p in paths.items()}
     return {"paths": {k: str(v) for k, v in paths.items()}, "gates": gates, "seconds": seconds,
             "cumulative_seconds": timing, "sizes": sizes, "out": str(cfg.out), "work": str(cfg.work)}
