@@ -3,7 +3,7 @@ switch and the stove knob? An experiment on top of the shipped CLIP-mini (nothin
 
 The figures in ``results/encoders.md`` (Gate 1, "More training does not fix it") were measured on the session-2
 build (weights of commit a2822d1, trained at camera jitter 1 without crops); the build shipped since then is
-trained at jitter 0 with crops and reads both states (Gate 1: light 95.5%, stove 88.2%).
+trained at jitter 0 with crops and reads both states (Gate 1 of the session-7 build: light 97.8%, stove 93.5%).
 
 ``benchmarks/state_probe.py`` showed that the two states survive the resize to the 96 px model input (a linear
 probe on those pixels reads them at 94% / 86%) but not the image tower (its features: chance). Gate 1 is at chance

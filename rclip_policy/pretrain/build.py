@@ -34,6 +34,7 @@ import platform
 import subprocess
 import time
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -317,7 +318,6 @@ def _stage_robotic(cfg: BuildConfig, data: PretrainData, recipe: dict, progress:
     if name == "robotic-notriplet":
         scfg = replace(scfg, use_triplet=False)
     mode = resolve_substitution(scfg.substitution)
-    scfg = replace(scfg, substitution=mode)
     experimental = mode == "add" and not substitution_supported()
     base_st = checkpoint_paths(cfg.out / SHIPPED_NAMES["alpha"])[0]
     out = cfg.out / SHIPPED_NAMES[name]
@@ -452,21 +452,16 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
     stages = _stages_to_run(cfg)
     paths: dict[str, Path] = {}
     seconds: dict[str, float] = {"render": round(render_s, 1)}
-    rebuilt: set[str] = set()  # the checkpoints this run wrote (an up-to-date stage leaves its file alone)
-    for stage, fn in (("clip", _stage_clip), ("alpha", _stage_alpha)):
-        if stage in stages:
-            t, before = time.perf_counter(), _mtime(cfg.out / SHIPPED_NAMES[stage])
-            paths[stage] = fn(cfg, data, recipe, progress)
-            seconds[stage] = round(time.perf_counter() - t, 1)
-            if _mtime(cfg.out / SHIPPED_NAMES[stage]) != before:
-                rebuilt.add(stage)
+    runs: list[tuple[str, Any]] = [(s, fn) for s, fn in (("clip", _stage_clip), ("alpha", _stage_alpha)) if s in stages]
     if "robotic" in stages:
-        for name in ("robotic", "robotic-notriplet"):
-            t, before = time.perf_counter(), _mtime(cfg.out / SHIPPED_NAMES[name])
-            paths[name] = _stage_robotic(cfg, data, recipe, progress, name)
-            seconds[name] = round(time.perf_counter() - t, 1)
-            if _mtime(cfg.out / SHIPPED_NAMES[name]) != before:
-                rebuilt.add(name)
+        runs += [(n, partial(_stage_robotic, name=n)) for n in ("robotic", "robotic-notriplet")]
+    rebuilt: set[str] = set()  # the checkpoints this run wrote (an up-to-date stage leaves its file alone)
+    for name, run in runs:
+        t, before = time.perf_counter(), _mtime(cfg.out / SHIPPED_NAMES[name])
+        paths[name] = run(cfg, data, recipe, progress)
+        seconds[name] = round(time.perf_counter() - t, 1)
+        if _mtime(cfg.out / SHIPPED_NAMES[name]) != before:
+            rebuilt.add(name)
     gates: dict[str, Any] = {}
     if cfg.gates:
         t = time.perf_counter()
