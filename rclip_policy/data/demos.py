@@ -22,6 +22,7 @@ from typing import Iterator
 import numpy as np
 from tqdm.auto import tqdm
 
+from rclip_policy.common.seeds import EVAL_SEED_OFFSET  # noqa: F401 - re-exported
 from rclip_policy.data.episodes import Episode
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT, KitchenPixelEnv, ResetRandomization
 from rclip_policy.envs.tasks import get_task
@@ -30,7 +31,6 @@ from rclip_policy.experts.scripted import make_expert
 __all__ = ["DemoConfig", "DatasetError", "collect_demos", "load_demos", "rollout_expert", "dataset_dir", "EVAL_SEED_OFFSET"]
 
 # Evaluation episodes use seeds from here on, so they never share a reset with a demonstration.
-EVAL_SEED_OFFSET = 1_000_000
 META_FILE = "rclip.json"
 
 

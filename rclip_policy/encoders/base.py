@@ -1,5 +1,6 @@
-"""The one frozen-encoder interface every other part of rclip-bench uses.
+"""The shipped encoders' base class: an open_clip CLIP with its preprocessing, implementing the encoder contract.
 
+The contract itself (what the benchmark calls) is :mod:`.contract`; plug-in encoders need not subclass this.
 A :class:`FrozenEncoder` wraps an open_clip ``CLIP`` model (``self.model``) together with its preprocessing (resize,
 CLIP mean/std normalisation, the CLIP BPE tokenizer), so callers hand it raw frames and strings::
 
@@ -15,6 +16,9 @@ never read from global state. Subclasses override :meth:`_image_features` (Alpha
 
 from __future__ import annotations
 
+import hashlib
+import json
+import weakref
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any, Sequence
 
@@ -29,13 +33,34 @@ from .configs import CLIP_MEAN, CLIP_STD, MASK_MEAN, MASK_STD
 if TYPE_CHECKING:
     from open_clip.model import CLIP
 
-__all__ = ["FrozenEncoder", "build_encoder", "list_encoders", "get_tokenizer"]
+__all__ = ["FrozenEncoder", "get_tokenizer", "state_digest"]
 
 
 @lru_cache(maxsize=8)
 def get_tokenizer(context_length: int) -> SimpleTokenizer:
     """open_clip's CLIP BPE tokenizer for a context length (cached: reading the BPE merges takes ~0.3 s)."""
     return SimpleTokenizer(context_length=context_length)
+
+
+_DIGESTS: "weakref.WeakKeyDictionary[nn.Module, str]" = weakref.WeakKeyDictionary()
+
+
+def state_digest(module: nn.Module) -> str:
+    """SHA-1 over a module's ``state_dict`` (names, dtypes, shapes, bytes); memoised per module object.
+
+    Frozen encoders never change after building, so memoising on the object is safe (and saves ~0.2 s of
+    hashing ~70 MB per look-up).
+    """
+    if module in _DIGESTS:
+        return _DIGESTS[module]
+    h = hashlib.sha1()
+    for name, tensor in sorted(module.state_dict().items()):
+        t = tensor.detach().to("cpu").contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        # view as bytes: numpy has no bfloat16, and the raw bytes are what we want to compare anyway
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    _DIGESTS[module] = h.hexdigest()
+    return _DIGESTS[module]
 
 
 def _as_tensor(x: Any, device: torch.device) -> torch.Tensor:
@@ -50,10 +75,12 @@ class FrozenEncoder(nn.Module):
     Attributes:
         name: the registry name it was built under (``clip``, ``alpha``, ``robotic``, ``random``, ...).
         kind: the model family, ``"clip"``, ``"alpha"`` or ``"robotic"`` (what a checkpoint records).
-        embed_dim: output feature size D of ``encode_image`` / ``encode_text``.
+        embed_dim: output feature size D of ``encode_image`` / ``encode_text`` (``text_dim`` == ``embed_dim``).
         image_size: the model's input resolution (frames of any size are resized to it).
         uses_mask: whether ``encode_image`` looks at the mask (Alpha-CLIP and Robotic-CLIP).
+        has_text: always True (a CLIP text tower).
         text_depends_on_frames: whether text features depend on frames (Robotic-CLIP).
+        fingerprint: stable id of the weights and preprocessing (the encoder contract's).
         backbone: the open_clip model config name (``RCLIP-Mini``, ``ViT-B-16``, ...).
         model_cfg: the open_clip model config dict the model was built from (saved in checkpoints).
         weights: the weight source it was built from (``shipped:clip-mini``, ``random``, ...).
@@ -62,6 +89,7 @@ class FrozenEncoder(nn.Module):
 
     kind: str = "clip"
     uses_mask: bool = False
+    has_text: bool = True
     text_depends_on_frames: bool = False
 
     def __init__(self, name: str, model: "CLIP", backbone: str, model_cfg: dict[str, Any]) -> None:
@@ -96,6 +124,18 @@ class FrozenEncoder(nn.Module):
     @property
     def dtype(self) -> torch.dtype:
         return next(self.model.parameters()).dtype
+
+    @property
+    def text_dim(self) -> int:
+        """Text features live in the image features' space (CLIP's joint embedding)."""
+        return self.embed_dim
+
+    @property
+    def fingerprint(self) -> str:
+        """Stable id of weights + preprocessing (+ the adapter's config): what the feature cache keys on."""
+        parts = {"kind": self.kind, "state": state_digest(self), "preprocess": self.preprocess_config(),
+                 "adapter": getattr(getattr(self, "adapter_cfg", None), "to_dict", dict)()}
+        return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     @property
     def tokenizer(self) -> SimpleTokenizer:
@@ -185,23 +225,3 @@ class FrozenEncoder(nn.Module):
     def extra_repr(self) -> str:
         return f"name={self.name!r}, backbone={self.backbone!r}, embed_dim={self.embed_dim}, weights={self.weights!r}"
 
-
-def build_encoder(
-    name: str,
-    *,
-    weights: str | None = None,
-    device: str | torch.device = "cpu",
-    dtype: torch.dtype = torch.float32,
-    seed: int = 0,
-) -> FrozenEncoder:
-    """Build a frozen encoder by registry name; see :func:`rclip_policy.encoders.registry.build_encoder`."""
-    from .registry import build_encoder as _build
-
-    return _build(name, weights=weights, device=device, dtype=dtype, seed=seed)
-
-
-def list_encoders() -> list[dict]:
-    """Rows for ``rclip-bench encoders``; see :func:`rclip_policy.encoders.registry.list_encoders`."""
-    from .registry import list_encoders as _list
-
-    return _list()

@@ -223,6 +223,21 @@ def read_full_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
     return sd
 
 
+def _adapter_config(config: dict[str, Any]) -> AdapterConfig | None:
+    """The saved adapter config. Files written before ``AdapterConfig.substitution`` existed kept the mode in
+    their provenance (``substitution`` / ``experimental_substitution``): honour it rather than silently replace."""
+    if not config.get("adapter"):
+        return None
+    fields = dict(config["adapter"])
+    prov = config.get("provenance") or {}
+    if "substitution" not in fields:
+        fields["substitution"] = prov.get("experimental_substitution") or prov.get("substitution") or "replace"
+    try:
+        return AdapterConfig(**fields)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"checkpoint {config.get('name')!r}: bad adapter config {fields} ({e})") from e
+
+
 def load_encoder(
     path: str | Path, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32, *,
     kind: str | None = None, name: str | None = None,
@@ -239,7 +254,7 @@ def load_encoder(
         raise CheckpointError(f"{st} holds a {config['kind']!r} encoder, but a {kind!r} encoder was asked for")
     backbone = _registered_backbone(config["backbone"], config["model_cfg"])
     model, model_cfg = create_clip_model(backbone, quick_gelu=bool(config["model_cfg"].get("quick_gelu")))
-    adapter = AdapterConfig(**config["adapter"]) if config.get("adapter") else None
+    adapter = _adapter_config(config)
     encoder = make_encoder(config["kind"], name or config["name"], model, config["backbone"], model_cfg,
                            adapter_cfg=adapter)
     sd = read_full_state_dict(st)

@@ -32,6 +32,7 @@ __all__ = [
     "MASK_MEAN",
     "MASK_STD",
     "AdapterConfig",
+    "SUBSTITUTIONS",
     "PAPER_ADAPTER",
     "default_adapter_config",
     "register_model_configs",
@@ -92,6 +93,10 @@ def list_backbones() -> list[str]:
     return open_clip.list_models()
 
 
+# How Robotic-CLIP's adapter output enters the prompt (see AdapterConfig.substitution).
+SUBSTITUTIONS = ("replace", "add")
+
+
 @dataclass(frozen=True)
 class AdapterConfig:
     """The Robotic-CLIP adapter: a ViT over RGBA frames whose output lives in the text-token embedding space.
@@ -103,6 +108,9 @@ class AdapterConfig:
         layers: transformer depth (the paper uses 12; the mini default is much smaller to train on a CPU).
         heads: attention heads (``width`` must be divisible by it).
         mlp_ratio: MLP hidden size / width.
+        substitution: how the adapter output ``e_a`` enters the prompt's action tokens (mask ``m``):
+            ``"replace"`` (the paper, shipped): ``e' = e (1 - m) + e_a m``; ``"add"`` (experiment, keeps the verb):
+            ``e' = e + e_a m``. Saved in the checkpoint JSON with the other fields and honoured on load.
     The output size is not a field: it is always the text tower's width (token-embedding dimension).
     """
 
@@ -112,6 +120,11 @@ class AdapterConfig:
     layers: int = 4
     heads: int = 4
     mlp_ratio: float = 4.0
+    substitution: str = "replace"
+
+    def __post_init__(self) -> None:
+        if self.substitution not in SUBSTITUTIONS:
+            raise ValueError(f"substitution must be one of {', '.join(SUBSTITUTIONS)}, got {self.substitution!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -1,19 +1,12 @@
-"""Errors raised by the encoder family (kept in one module so that every other module can import them)."""
+"""The encoder family's errors: re-exported from :mod:`rclip_policy.common.errors` (the one errors module)."""
 
-from __future__ import annotations
+from rclip_policy.common.errors import (
+    CheckpointError,
+    EncoderContractError,
+    MissingWeightsError,
+    UnknownNameError,
+    WeightsUnavailableError,
+)
 
-from rclip_policy.envs.tasks import UnknownNameError
-
-__all__ = ["UnknownNameError", "MissingWeightsError", "WeightsUnavailableError", "CheckpointError"]
-
-
-class MissingWeightsError(FileNotFoundError):
-    """A ``shipped:`` (or ``file:``) checkpoint that is not on disk."""
-
-
-class WeightsUnavailableError(RuntimeError):
-    """Weights that would have to be downloaded while offline (``openclip:`` tags)."""
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be loaded as asked: wrong kind, corrupt, incomplete or mismatched keys."""
+__all__ = ["UnknownNameError", "MissingWeightsError", "WeightsUnavailableError", "CheckpointError",
+           "EncoderContractError"]

@@ -4,7 +4,7 @@ The adapter ``s`` is a ViT over RGBA frames (open_clip's ``VisionTransformer`` w
 channels = CLIP-normalised RGB + the Alpha-CLIP-normalised mask) whose output lives in the text-token embedding
 space (dimension = text width). For two frames t1 < t2 of one episode ``e_action = (s(I_t1) + s(I_t2)) / 2``
 replaces the token embeddings of the action words: ``e' = e * (1 - m) + e_action * m`` (m marks the action tokens,
-:mod:`.query`), and the text tower runs on ``e'`` (:func:`text_features_from_embeddings`, open_clip's
+:mod:`.query`; ``AdapterConfig.substitution="add"``, an experiment, keeps the verb: ``e' = e + e_action * m``), and the text tower runs on ``e'`` (:func:`text_features_from_embeddings`, open_clip's
 ``CLIP.encode_text`` from the embedding step on, with the model's own modules). A prompt with no action word
 is left unchanged. Image features are Alpha-CLIP's.
 """
@@ -59,10 +59,19 @@ class RGBAAdapter(nn.Module):
         return self.vit(rgba)
 
 
-def substitute_action_tokens(embeds: torch.Tensor, e_action: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """``e' = e * (1 - m) + e_action * m``: embeds (B,L,W), e_action (B,W), mask (B,L) in {0,1}."""
+def substitute_action_tokens(embeds: torch.Tensor, e_action: torch.Tensor, mask: torch.Tensor,
+                             mode: str = "replace") -> torch.Tensor:
+    """embeds (B,L,W), e_action (B,W), mask (B,L) in {0,1} -> the prompt's token embeddings with the action in.
+
+    ``mode="replace"`` (the paper): ``e' = e * (1 - m) + e_action * m``; ``mode="add"``: ``e' = e + e_action * m``.
+    """
     m = mask.to(embeds.dtype).unsqueeze(-1)
-    return embeds * (1 - m) + e_action.to(embeds.dtype).unsqueeze(1) * m
+    e_a = e_action.to(embeds.dtype).unsqueeze(1)
+    if mode == "replace":
+        return embeds * (1 - m) + e_a * m
+    if mode == "add":
+        return embeds + e_a * m
+    raise ValueError(f"unknown substitution mode {mode!r}; valid modes: replace, add")
 
 
 def text_features_from_embeddings(model: CLIP, embeds: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
@@ -116,10 +125,11 @@ class RoboticCLIP(AlphaCLIPEncoder):
     def text_features_from_frame_embeddings(
         self, texts: Sequence[str], s_a: torch.Tensor, s_b: torch.Tensor
     ) -> torch.Tensor:
-        """L2-normalised text features with the action tokens replaced by (s_a + s_b) / 2; differentiable."""
+        """L2-normalised text features with (s_a + s_b) / 2 in the action tokens (``adapter_cfg.substitution``);
+        differentiable."""
         tokens, mask = self.tokenize_with_actions(texts)
         embeds = self.model.token_embedding(tokens)
-        embeds = substitute_action_tokens(embeds, (s_a + s_b) / 2, mask)
+        embeds = substitute_action_tokens(embeds, (s_a + s_b) / 2, mask, self.adapter_cfg.substitution)
         return F.normalize(text_features_from_embeddings(self.model, embeds, tokens).float(), dim=-1)
 
     def training_forward(

@@ -11,14 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rclip_policy.common.errors import UnknownNameError
+
 __all__ = ["TaskSpec", "TASKS", "get_task", "task_names", "UnknownNameError", "OBJECT_BODIES"]
-
-
-class UnknownNameError(KeyError):
-    """An unknown registry name; the message lists the valid ones."""
-
-    def __str__(self) -> str:  # KeyError would quote the whole message
-        return str(self.args[0])
 
 
 @dataclass(frozen=True)

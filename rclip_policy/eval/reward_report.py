@@ -22,12 +22,13 @@ from pathlib import Path
 import numpy as np
 
 from rclip_policy.baselines.reward import reward_quality, similarity_curves
+from rclip_policy.common.seeds import HELDOUT_DEMO_SEED_OFFSET
 from rclip_policy.data.demos import DemoConfig, collect_demos, load_demos
 from rclip_policy.eval.feature_cache import cached_features, dataset_identity
 
 __all__ = ["HELDOUT_DEMO_SEED", "RewardReport", "reward_report", "report_markdown"]
 
-HELDOUT_DEMO_SEED = 5_000_000
+HELDOUT_DEMO_SEED = HELDOUT_DEMO_SEED_OFFSET
 
 
 @dataclass

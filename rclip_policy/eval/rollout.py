@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from rclip_policy.data.demos import EVAL_SEED_OFFSET
+from rclip_policy.common.seeds import VAL_SEED_OFFSET, eval_seeds, val_seeds
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.eval.feature_cache import TEXT_FIRST_CURRENT, first_frame_state, frame_text, text_mode
 
@@ -36,20 +36,6 @@ __all__ = ["VAL_SEED_OFFSET", "eval_seeds", "val_seeds", "Agent", "FeatureAgent"
            "KitchenEvaluator", "write_video"]
 
 Obs = dict[str, np.ndarray]  # one kitchen observation: pixels, mask, proprio
-
-# Validation resets (best-checkpoint selection) start here: disjoint from the test seeds (EVAL_SEED_OFFSET + i).
-VAL_SEED_OFFSET = 2_000_000
-
-
-def eval_seeds(n: int) -> list[int]:
-    """Reset seeds of the ``n`` test episodes of a task."""
-    return [EVAL_SEED_OFFSET + i for i in range(n)]
-
-
-def val_seeds(n: int) -> list[int]:
-    """Reset seeds of the ``n`` validation episodes used for checkpoint selection during training."""
-    return [VAL_SEED_OFFSET + i for i in range(n)]
-
 
 class Agent(Protocol):
     """What :meth:`KitchenEvaluator.evaluate` drives: per-slot episode state, batched actions."""

@@ -21,6 +21,7 @@ from rclip_policy import gl  # noqa: F401
 import mujoco
 import numpy as np
 
+from rclip_policy.common.seeds import CLIP_SEED_OFFSET
 from rclip_policy.envs.kitchen import KitchenPixelEnv
 from rclip_policy.envs.render import CAMERAS, SceneRenderer, object_geom_ids
 from rclip_policy.envs.tasks import TASKS, TaskSpec
@@ -29,7 +30,6 @@ from rclip_policy.pretrain.scenes import SceneRecipe, randomize_appearance
 
 __all__ = ["ActionSpec", "ACTIONS", "ClipRecipe", "CLIP_SEED_OFFSET", "clip_shard_maker", "all_instructions"]
 
-CLIP_SEED_OFFSET = 3_000_000
 
 RIGHT_DOOR = TaskSpec(
     slug="open_right_door", instruction="open right door", env_key="hinge cabinet", object_name="right door",

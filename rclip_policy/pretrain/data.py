@@ -14,13 +14,13 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from rclip_policy.common.seeds import CLIP_SEED_OFFSET, HELDOUT_CLIP_SEED_OFFSET
 from rclip_policy.pretrain.cache import build_shards
-from rclip_policy.pretrain.clips import CLIP_SEED_OFFSET, ClipRecipe, clip_shard_maker
+from rclip_policy.pretrain.clips import ClipRecipe, clip_shard_maker
 from rclip_policy.pretrain.scenes import SceneRecipe, scene_shard_maker
 
 __all__ = ["DataSize", "SIZES", "PretrainData", "render_pretraining_data"]
 
-HELDOUT_CLIP_SEED_OFFSET = 3_500_000
 
 
 @dataclass(frozen=True)
