@@ -75,12 +75,14 @@ def test_aliases_resolve():
 
 def test_list_encoders_rows():
     rows = {r["name"]: r for r in list_encoders()}
-    assert set(rows) == {"clip", "alpha", "robotic", "robotic-notriplet", "random"}
+    builtin = {n for n, r in rows.items() if r["source"] == "built-in"}
+    assert builtin == {"clip", "alpha", "robotic", "robotic-notriplet", "random"}
+    assert "timm:<model>" in rows and "timm" in rows["timm:<model>"]["source"]
     assert rows["random"]["available"] is True
     assert rows["alpha"]["aliases"] == ["alpha-clip"] and rows["robotic"]["aliases"] == ["robotic-clip"]
     for row in rows.values():
-        assert {"name", "aliases", "backbone", "weights", "available", "kind"} <= set(row)
-        assert row["backbone"] == "RCLIP-Mini"
+        assert {"name", "aliases", "backbone", "weights", "available", "kind", "source"} <= set(row)
+    assert all(rows[n]["backbone"] == "RCLIP-Mini" for n in builtin)
 
 
 def test_missing_shipped_weights_says_how_to_build(monkeypatch, tmp_path):

@@ -168,7 +168,7 @@ def test_vector_wrapper_one_forward_per_batch(kind, monkeypatch):
     assert obs.shape == (4, 2 * enc.embed_dim + 9) and obs.dtype == np.float32
     assert images.calls == 1 and images.batch_sizes == [4]
     if kind == "robotic":
-        adapters = Counter(monkeypatch, enc, "encode_frame_embedding")
+        adapters = Counter(monkeypatch, enc, "frame_embedding")  # one adapter pass per call
     for step in range(1, 6):
         obs, *_ = venv.step(venv.action_space.sample())
         assert images.calls == step + 1 and images.batch_sizes[-1] == 4

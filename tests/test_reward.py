@@ -64,7 +64,7 @@ def angle(rgb: np.ndarray) -> np.ndarray:
 class FakeEncoder:
     """phi(image) = (cos a, sin a); psi(text) = (0, 1): similarity to the text is sin a."""
 
-    embed_dim = 2
+    name, embed_dim, uses_mask, has_text = "fake", 2, True, True
     text_depends_on_frames = False
 
     def __init__(self) -> None:

@@ -23,6 +23,8 @@ import torch
 from scipy import stats
 
 from rclip_policy.baselines.liv import liv_similarity
+from rclip_policy.encoders.featurize import StepFeaturizer
+from rclip_policy.encoders.text import text_in_image_space, text_label
 
 __all__ = [
     "liv_reward",
@@ -63,10 +65,14 @@ class LIVReward(gym.Wrapper):
         super().__init__(env)
         if text_mode not in ("current", "reset"):
             raise ValueError(f"text_mode must be 'current' or 'reset', got {text_mode!r}")
+        if not text_in_image_space(encoder):
+            raise ValueError(
+                f"the LIV reward cos(image, instruction) needs text features in the image features' space; encoder "
+                f"{getattr(encoder, 'name', encoder)!r} has text from {text_label(encoder)!r} (one-hot codes or "
+                "another model's text tower have no image-text similarity)")
         self.encoder, self.head, self.device = encoder, head, torch.device(device)
         self.gamma, self.use_mask, self.text_mode, self.scale = gamma, use_mask, text_mode, scale
-        self._text_cache: dict[str, torch.Tensor] = {}
-        self._first: tuple[np.ndarray, np.ndarray | None] | None = None
+        self._feat = StepFeaturizer(encoder, 1)
         self._prev: torch.Tensor | None = None
         self._text: torch.Tensor | None = None
 
@@ -75,31 +81,17 @@ class LIVReward(gym.Wrapper):
         mask = np.asarray(obs["mask"])[None] if self.use_mask and "mask" in obs else None
         return rgb, mask
 
-    def _image(self, rgb: np.ndarray, mask: np.ndarray | None) -> torch.Tensor:
-        feat = torch.as_tensor(self.encoder.encode_image(rgb, mask)).float().to(self.device)
-        return self.head.image(feat) if self.head is not None else feat
-
-    def _text_from(self, rgb_b: np.ndarray, mask_b: np.ndarray | None) -> torch.Tensor:
-        instruction = self.env.unwrapped.instruction
-        if getattr(self.encoder, "text_depends_on_frames", False):
-            rgb_a, mask_a = self._first
-            feat = self.encoder.encode_text_with_frames([instruction], rgb_a, mask_a, rgb_b, mask_b)
-        elif instruction in self._text_cache:  # frame-free text: encode each instruction once
-            return self._text_cache[instruction]
-        else:
-            feat = self.encoder.encode_text([instruction])
-        feat = torch.as_tensor(feat).float().to(self.device)
-        out = self.head.text(feat) if self.head is not None else feat
-        if not getattr(self.encoder, "text_depends_on_frames", False):
-            self._text_cache[instruction] = out
-        return out
+    def _headed(self, feat: torch.Tensor, which: str) -> torch.Tensor:
+        feat = feat.float().to(self.device)
+        return getattr(self.head, which)(feat) if self.head is not None else feat
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict]:
         obs, info = self.env.reset(**kwargs)
         with torch.inference_mode():
-            self._first = self._frames(obs)
-            self._prev = self._image(*self._first)
-            self._text = self._text_from(*self._first)
+            frames = self._frames(obs)
+            self._feat.start([0], [self.env.unwrapped.instruction], *frames)
+            image, text = self._feat.features([0], *frames)
+            self._prev, self._text = self._headed(image, "image"), self._headed(text, "text")
             info["liv_potential"] = float(liv_similarity(self._prev, self._text, self.gamma)[0])
         return obs, info
 
@@ -109,9 +101,9 @@ class LIVReward(gym.Wrapper):
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         with torch.inference_mode():
             frames = self._frames(obs)
-            cur = self._image(*frames)
+            cur = self._headed(self._feat.image(*frames), "image")
             if self.text_mode == "current":
-                self._text = self._text_from(*frames)
+                self._text = self._headed(self._feat.text([0], *frames), "text")
             r = float(liv_reward(self._prev, cur, self._text, self.gamma)[0])
             info["liv_potential"] = float(liv_similarity(cur, self._text, self.gamma)[0])
         self._prev = cur

@@ -91,6 +91,7 @@ class FrozenEncoder(nn.Module):
     uses_mask: bool = False
     has_text: bool = True
     text_depends_on_frames: bool = False
+    normalized: bool = True  # encode_image / encode_text return unit vectors
 
     def __init__(self, name: str, model: "CLIP", backbone: str, model_cfg: dict[str, Any]) -> None:
         super().__init__()

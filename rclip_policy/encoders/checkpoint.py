@@ -40,7 +40,7 @@ from .base import FrozenEncoder
 from .clip import arch_from_config, create_clip_model, load_state_dict_strict
 from .configs import AdapterConfig, config_registry, register_config
 from .errors import CheckpointError, MissingWeightsError
-from .factory import KINDS, make_encoder
+from .kinds import KINDS, make_encoder
 
 __all__ = [
     "FORMAT",

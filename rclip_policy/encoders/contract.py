@@ -31,7 +31,8 @@ Optional speed-up for frame-dependent encoders (Robotic-CLIP caches its adapter 
     first_frame_state(rgb, mask) -> tensor (B, ...)          # computed once per episode
     encode_text_from_state(texts, state, rgb, mask) -> (B, D')
 
-Outputs need not be normalised; the shipped encoders return unit vectors. :func:`check_encoder` probes a
+Outputs need not be normalised; an encoder whose outputs are unit vectors says so with ``normalized = True``
+(the shipped ones do; gymnasium wrappers then declare [-1, 1] bounds). :func:`check_encoder` probes a
 candidate on a small batch before any work and raises :class:`EncoderContractError` naming what is wrong.
 """
 
@@ -94,7 +95,8 @@ def has_text(encoder: Any) -> bool:
 
 def text_dim(encoder: Any) -> int:
     """Size of the encoder's text features (``text_dim``, else ``embed_dim``)."""
-    return int(getattr(encoder, "text_dim", getattr(encoder, "embed_dim")))
+    dim = getattr(encoder, "text_dim", None)
+    return int(dim if dim is not None else encoder.embed_dim)
 
 
 def probe_batch(batch: int = 2, size: int = 64, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""The encoder registry: names -> (kind, backbone, default weights), and ``build_encoder`` (cf. open_clip factory).
+"""The built-in encoder registry: names -> (kind, backbone, default weights); :mod:`.factory` builds them.
 
 =====================  ========  ==========  ===============================  ===============================
 name                   kind      backbone    default weights                  aliases
@@ -12,25 +12,17 @@ random                 clip      RCLIP-Mini  random (seeded; always there)
 
 ``weights=`` overrides the default with any spec of :mod:`.weights`, e.g. ``build_encoder("clip",
 weights="openclip:ViT-B-32/openai")`` or ``build_encoder("alpha", weights="random:ViT-B-16")``.
+
+Other names (plug-ins, ``timm:<model>``, ``package.module:factory``) are resolved by :mod:`.factory`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
-import torch
-from open_clip.model import CLIP
+from rclip_policy.common.errors import UnknownNameError
 
-from .alpha import is_official_alpha_visual, load_official_alpha_visual
-from .base import FrozenEncoder
-from .checkpoint import is_encoder_checkpoint, load_encoder
-from .clip import clip_model_from_state_dict, create_clip_model, read_state_dict
-from .errors import CheckpointError, UnknownNameError
-from .factory import make_encoder
-from .weights import WeightSource, parse_weights, resolve_openclip, shipped_path, weights_available
-
-__all__ = ["EncoderSpec", "ENCODERS", "resolve_encoder", "encoder_names", "build_encoder", "list_encoders"]
+__all__ = ["EncoderSpec", "ENCODERS", "resolve_encoder", "encoder_names"]
 
 
 @dataclass(frozen=True)
@@ -119,53 +111,3 @@ def _apply_overlay(encoder: FrozenEncoder, source: WeightSource) -> None:
         raise CheckpointError(f"overlay {source.target} holds Alpha-CLIP weights; a {encoder.kind!r} encoder "
                               "has no mask channel (use 'alpha' or 'robotic')")
     load_official_alpha_visual(encoder.model, sd, what=source.target)
-
-
-def build_encoder(
-    name: str, *, weights: str | None = None, device: str | torch.device = "cpu",
-    dtype: torch.dtype = torch.float32, seed: int = 0,
-) -> FrozenEncoder:
-    """Build a frozen encoder by registry name.
-
-    Args:
-        name: a registry name or alias (see the table above).
-        weights: a weight spec overriding the entry's default (see :mod:`.weights`).
-        device, dtype: where and in which dtype the encoder runs.
-        seed: seeds random initialisation (``random`` weights, a fresh Robotic-CLIP adapter).
-    """
-    spec = resolve_encoder(name)
-    weights = weights or spec.weights
-    base, *overlays = parse_weights(weights)
-    if base.scheme == "shipped" or (base.scheme == "file" and is_encoder_checkpoint(base.target)):
-        path = shipped_path(base.target) if base.scheme == "shipped" else base.target
-        encoder = load_encoder(path, kind=spec.kind, name=spec.name)
-    else:
-        model, backbone, cfg, leftovers = _base_model(base, spec, seed)
-        encoder = make_encoder(spec.kind, spec.name, model, backbone, cfg, seed=seed)
-        if leftovers and spec.kind == "clip":
-            raise CheckpointError(f"{base.target} holds Alpha-CLIP weights (conv1_alpha); build 'alpha' from it")
-        if leftovers:
-            encoder.model.visual.conv1_alpha.weight.data.copy_(leftovers["visual.conv1_alpha.weight"])
-    for overlay in overlays:
-        _apply_overlay(encoder, overlay)
-    encoder.weights = weights
-    return encoder.to(device=device, dtype=dtype).freeze()
-
-
-def list_encoders() -> list[dict[str, Any]]:
-    """One row per encoder for ``rclip-bench encoders``: name, aliases, kind, backbone, weights, available, ..."""
-    rows = []
-    for spec in ENCODERS.values():
-        rows.append({
-            "name": spec.name,
-            "aliases": list(spec.aliases),
-            "kind": spec.kind,
-            "backbone": spec.backbone,
-            "weights": spec.weights,
-            "available": weights_available(spec.weights),
-            "uses_mask": spec.kind in ("alpha", "robotic"),
-            "text_depends_on_frames": spec.kind == "robotic",
-            "description": spec.description,
-        })
-    return rows
-

@@ -159,6 +159,16 @@ class RoboticCLIP(AlphaCLIPEncoder):
         with torch.inference_mode():
             return self.text_features_from_frame_embeddings(texts, s_a, s_b)
 
+    # The encoder contract's optional speed-up: the first frame's adapter output, computed once per episode.
+    def first_frame_state(self, rgb: Any, mask: Any) -> torch.Tensor:
+        """(B, text_width) adapter output of the episodes' first frames."""
+        return self.encode_frame_embedding(rgb, mask)
+
+    def encode_text_from_state(self, texts: Sequence[str], state: torch.Tensor, rgb: Any, mask: Any) -> torch.Tensor:
+        """Text features from the first frames' adapter output (``first_frame_state``) and the current frames."""
+        with torch.inference_mode():
+            return self.text_features_from_frame_embeddings(texts, state, self.frame_embedding(rgb, mask))
+
     def encode_text_with_frames(
         self, texts: Sequence[str], rgb_a: Any, mask_a: Any, rgb_b: Any, mask_b: Any
     ) -> torch.Tensor:

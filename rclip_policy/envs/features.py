@@ -1,14 +1,16 @@
 """Observation wrappers that turn kitchen pixels into frozen-encoder features (for SB3 / BC policies).
 
 The wrapped env's observation must be ``Dict(pixels=Box(0,255,(H,W,3),uint8), mask=Box(0,1,(H,W),uint8),
-proprio=Box(-inf,inf,(P,),float32))`` and its instruction ``env.unwrapped.instruction`` (a str). The new observation
-is a flat ``Box(float32)`` (features in [-1, 1], proprio with the env's bounds)::
+proprio=Box(-inf,inf,(P,),float32))`` (``mask`` only for encoders that need masks) and its instruction
+``env.unwrapped.instruction`` (a str). The new observation is a flat ``Box(float32)`` (unit features in [-1, 1],
+unbounded for encoders whose features are not unit vectors; proprio with the env's bounds)::
 
-    concat[ image features (D) , proprio (P, optional) , text features (D, optional) ]
+    concat[ image features (D) , proprio (P, optional) , text features (D', optional) ]
 
-Text features are computed once per episode (at reset; cached per instruction string), except for encoders whose
-text depends on frames (Robotic-CLIP): their text is recomputed every step from the episode's **first** frame (t1)
-and the **current** frame (t2) with their masks; the first frame's adapter output is cached at reset.
+The features come from :class:`rclip_policy.encoders.featurize.StepFeaturizer`, the one frame-to-feature rule
+that the feature cache, the evaluation agent and the LIV reward use too: text once per episode (cached per
+instruction), or for frame-dependent text (Robotic-CLIP) every step from the episode's first frame and the
+current frame.
 
 :class:`EncoderVectorObservation` is the vector-env version: it encodes the whole batch of sub-env observations
 in one forward pass per step (and handles gymnasium's NEXT_STEP autoreset: a sub-env that ended is reset inside
@@ -26,18 +28,21 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorObservationWrapper
 from gymnasium.vector.utils import batch_space
 
-from rclip_policy.encoders.base import FrozenEncoder
+from rclip_policy.encoders.contract import Encoder, text_dim
+from rclip_policy.encoders.featurize import StepFeaturizer
 
 __all__ = ["EncoderObservation", "EncoderVectorObservation", "feature_space", "check_kitchen_space"]
 
 
-def _encoder(encoder: FrozenEncoder | str) -> FrozenEncoder:
+def _encoder(encoder: Any) -> Any:
+    """A contract-following encoder, or a registry / plug-in name built with defaults."""
     if isinstance(encoder, str):
         from rclip_policy.encoders import build_encoder
 
         return build_encoder(encoder)
-    if not isinstance(encoder, FrozenEncoder):
-        raise TypeError(f"encoder must be a FrozenEncoder or a registry name, got {type(encoder).__name__}")
+    if not isinstance(encoder, Encoder):
+        raise TypeError(f"encoder must follow the encoder contract (rclip_policy.encoders.contract.Encoder) or be "
+                        f"a registry name, got {type(encoder).__name__}")
     return encoder
 
 
@@ -61,69 +66,46 @@ def check_kitchen_space(space: spaces.Space, *, need_mask: bool, need_proprio: b
     return proprio
 
 
-def feature_space(encoder: FrozenEncoder, proprio: spaces.Box | None, include_text: bool) -> spaces.Box:
-    """Box of ``concat[image features, proprio?, text features?]``; features are unit vectors, so in [-1, 1]."""
-    unit = np.ones(encoder.embed_dim, np.float32)
-    low, high = [-unit], [unit]
+def feature_space(encoder: Any, proprio: spaces.Box | None, include_text: bool) -> spaces.Box:
+    """Box of ``concat[image features (D), proprio?, text features (D')?]``: [-1, 1] for encoders that return
+    unit vectors (``normalized``, as the shipped ones do), unbounded otherwise."""
+    def part(dim: int, unit: bool) -> tuple[np.ndarray, np.ndarray]:
+        bound = np.float32(1.0 if unit else np.inf)
+        return np.full(dim, -bound, np.float32), np.full(dim, bound, np.float32)
+
+    parts = [part(int(encoder.embed_dim), _unit(encoder, "image"))]
     if proprio is not None:
-        low.append(proprio.low.astype(np.float32))
-        high.append(proprio.high.astype(np.float32))
+        parts.append((proprio.low.astype(np.float32), proprio.high.astype(np.float32)))
     if include_text:
-        low.append(-unit)
-        high.append(unit)
-    return spaces.Box(np.concatenate(low), np.concatenate(high), dtype=np.float32)
+        parts.append(part(text_dim(encoder), _unit(encoder, "text")))
+    return spaces.Box(np.concatenate([lo for lo, _ in parts]), np.concatenate([hi for _, hi in parts]),
+                      dtype=np.float32)
 
 
-def _assemble(image: torch.Tensor, proprio: Any, text: torch.Tensor | None) -> np.ndarray:
-    """(N, D) image, (N, P) proprio or None, (N, D) text or None -> (N, size) float32 array."""
-    parts = [image.clamp(-1.0, 1.0)]  # unit vectors; the clamp only absorbs float rounding (|x| = 1 + 1e-7)
+def _unit(encoder: Any, which: str) -> bool:
+    """Whether the encoder's image / text features are unit vectors (so they lie in [-1, 1])."""
+    flag = getattr(encoder, f"{which}_normalized", None)
+    return bool(flag if flag is not None else getattr(encoder, "normalized", False))
+
+
+def _assemble(image: torch.Tensor, proprio: Any, text: torch.Tensor | None, space: spaces.Box) -> np.ndarray:
+    """(N, D) image, (N, P) proprio or None, (N, D') text or None -> (N, size) float32 array inside ``space``."""
+    parts = [image]
     if proprio is not None:
         parts.append(torch.as_tensor(np.asarray(proprio, np.float32), device=image.device).reshape(len(image), -1))
     if text is not None:
-        parts.append(text.clamp(-1.0, 1.0))
-    return torch.cat(parts, dim=1).cpu().numpy().astype(np.float32)
+        parts.append(text.to(image.device))
+    out = torch.cat(parts, dim=1).cpu().numpy().astype(np.float32)
+    # unit vectors may exceed 1 by float rounding (|x| = 1 + 1e-7): keep them inside the declared Box
+    return np.clip(out, space.low, space.high)
 
 
-class _TextFeatures:
-    """Per-episode text features of a batch of slots (one slot per env), shared by both wrappers."""
-
-    def __init__(self, encoder: FrozenEncoder, n: int) -> None:
-        self.encoder = encoder
-        self.instructions: list[str] = [""] * n
-        self.cache: dict[str, torch.Tensor] = {}
-        self.first_embed: torch.Tensor | None = None  # Robotic-CLIP: adapter output of each slot's first frame
-        # Any other frame-dependent encoder: keep the first frames and call encode_text_with_frames.
-        self.cached_adapter = hasattr(encoder, "encode_frame_embedding")
-        self.first_frames: list[tuple[np.ndarray, np.ndarray | None]] = [(None, None)] * n  # type: ignore[list-item]
-
-    def start(self, idx: Sequence[int], instructions: Sequence[str], pixels: np.ndarray, mask: np.ndarray | None):
-        """New episodes in slots ``idx`` whose first observation is ``pixels``/``mask`` (rows = idx)."""
-        for i, text in zip(idx, instructions):
-            self.instructions[i] = text
-        if self.encoder.text_depends_on_frames and not self.cached_adapter:
-            for row, i in enumerate(idx):
-                self.first_frames[i] = (pixels[row].copy(), None if mask is None else mask[row].copy())
-        elif self.encoder.text_depends_on_frames:
-            s = self.encoder.encode_frame_embedding(pixels, mask)
-            if self.first_embed is None:
-                self.first_embed = torch.zeros(len(self.instructions), s.shape[1], dtype=s.dtype, device=s.device)
-            self.first_embed[list(idx)] = s
-        else:
-            missing = sorted({t for t in instructions if t not in self.cache})
-            if missing:
-                for t, f in zip(missing, self.encoder.encode_text(missing)):
-                    self.cache[t] = f
-
-    def features(self, pixels: np.ndarray, mask: np.ndarray | None) -> torch.Tensor:
-        """(N, D) text features for the current observations of all slots."""
-        if self.encoder.text_depends_on_frames and not self.cached_adapter:
-            first_rgb = np.stack([f[0] for f in self.first_frames])
-            first_mask = None if mask is None else np.stack([f[1] for f in self.first_frames])
-            return self.encoder.encode_text_with_frames(self.instructions, first_rgb, first_mask, pixels, mask)
-        if self.encoder.text_depends_on_frames:
-            current = self.encoder.encode_frame_embedding(pixels, mask)
-            return self.encoder.encode_text_with_frame_embeddings(self.instructions, self.first_embed, current)
-        return torch.stack([self.cache[t] for t in self.instructions])
+def _frames(obs: dict[str, np.ndarray], batched: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    """(pixels, mask or None) of an observation, with a batch axis."""
+    rgb, mask = obs["pixels"], obs.get("mask")
+    if not batched:
+        rgb, mask = rgb[None], None if mask is None else mask[None]
+    return rgb, mask
 
 
 def _instruction_of(env: gym.Env, override: str | None) -> str:
@@ -140,13 +122,13 @@ class EncoderObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
 
     Args:
         env: the kitchen env (see the module docstring for its observation space).
-        encoder: a FrozenEncoder or a registry name (built with defaults).
+        encoder: a contract-following encoder (``rclip_policy.encoders.contract``) or a registry / plug-in name.
         include_proprio: append the proprioception vector.
         include_text: append the instruction's text features.
         instruction: overrides ``env.unwrapped.instruction``.
     """
 
-    def __init__(self, env: gym.Env, encoder: FrozenEncoder | str, *, include_proprio: bool = True,
+    def __init__(self, env: gym.Env, encoder: Any, *, include_proprio: bool = True,
                  include_text: bool = True, instruction: str | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, encoder=encoder if isinstance(encoder, str) else encoder.name,
                                                  include_proprio=include_proprio, include_text=include_text,
@@ -154,22 +136,20 @@ class EncoderObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         gym.ObservationWrapper.__init__(self, env)
         self.encoder = _encoder(encoder)
         self.include_text, self.include_proprio, self._instruction = include_text, include_proprio, instruction
-        proprio = check_kitchen_space(env.observation_space, need_mask=True, need_proprio=include_proprio)
+        self._feat = StepFeaturizer(self.encoder, 1, include_text)
+        proprio = check_kitchen_space(env.observation_space, need_mask=self._feat.needs_mask,
+                                      need_proprio=include_proprio)
         self.observation_space = feature_space(self.encoder, proprio, include_text)
-        self._text = _TextFeatures(self.encoder, 1)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        if self.include_text:
-            self._text.start([0], [_instruction_of(self.env, self._instruction)], obs["pixels"][None],
-                             obs["mask"][None])
+        self._feat.start([0], [_instruction_of(self.env, self._instruction)], *_frames(obs))
         return self.observation(obs), info
 
     def observation(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        pixels, mask = observation["pixels"][None], observation["mask"][None]
-        text = self._text.features(pixels, mask) if self.include_text else None
+        image, text = self._feat.features([0], *_frames(observation))
         proprio = observation["proprio"] if self.include_proprio else None
-        return _assemble(self.encoder.encode_image(pixels, mask), proprio, text)[0]
+        return _assemble(image, proprio, text, self.observation_space)[0]
 
 
 class EncoderVectorObservation(VectorObservationWrapper):
@@ -179,16 +159,17 @@ class EncoderVectorObservation(VectorObservationWrapper):
     ``instructions`` (one string, or one per sub-env).
     """
 
-    def __init__(self, env: VectorEnv, encoder: FrozenEncoder | str, *, include_proprio: bool = True,
+    def __init__(self, env: VectorEnv, encoder: Any, *, include_proprio: bool = True,
                  include_text: bool = True, instructions: str | Sequence[str] | None = None) -> None:
         super().__init__(env)
         self.encoder = _encoder(encoder)
         self.include_text, self.include_proprio = include_text, include_proprio
         self._override = [instructions] * env.num_envs if isinstance(instructions, str) else instructions
-        proprio = check_kitchen_space(env.single_observation_space, need_mask=True, need_proprio=include_proprio)
+        self._feat = StepFeaturizer(self.encoder, env.num_envs, include_text)
+        proprio = check_kitchen_space(env.single_observation_space, need_mask=self._feat.needs_mask,
+                                      need_proprio=include_proprio)
         self.single_observation_space = feature_space(self.encoder, proprio, include_text)
         self.observation_space = batch_space(self.single_observation_space, env.num_envs)
-        self._text = _TextFeatures(self.encoder, env.num_envs)
         self._ended = np.zeros(env.num_envs, dtype=bool)
 
     def _instructions(self, idx: Sequence[int]) -> list[str]:
@@ -198,8 +179,9 @@ class EncoderVectorObservation(VectorObservationWrapper):
         return [texts[i] for i in idx]
 
     def _start(self, idx: np.ndarray, obs: dict[str, np.ndarray]) -> None:
-        if self.include_text and len(idx):
-            self._text.start(list(idx), self._instructions(list(idx)), obs["pixels"][idx], obs["mask"][idx])
+        if len(idx):
+            rgb, mask = _frames(obs, batched=True)
+            self._feat.start(list(idx), self._instructions(list(idx)), rgb[idx], None if mask is None else mask[idx])
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -217,7 +199,6 @@ class EncoderVectorObservation(VectorObservationWrapper):
         return self.observations(obs), rewards, terminations, truncations, infos
 
     def observations(self, observations: dict[str, np.ndarray]) -> np.ndarray:
-        pixels, mask = observations["pixels"], observations["mask"]
-        text = self._text.features(pixels, mask) if self.include_text else None
+        image, text = self._feat.features(range(self.num_envs), *_frames(observations, batched=True))
         proprio = observations["proprio"] if self.include_proprio else None
-        return _assemble(self.encoder.encode_image(pixels, mask), proprio, text)
+        return _assemble(image, proprio, text, self.single_observation_space)

@@ -4,26 +4,23 @@ Encoding every frame of every demo is the most expensive offline step of a run (
 Robotic-CLIP an adapter + text-tower pass per frame), and it does not depend on the training seed, the LIV head
 or BC. So it is done once per (encoder, dataset) and reused by every later run.
 
-Cache key: a SHA-1 over (cache format, encoder name, weight source, a digest of the encoder's ``state_dict``,
-the dataset's identity (its ``rclip.json`` content), the encoder's preprocessing (input size, mean/std, ...),
-the dataset's image size and the text mode). Any change of weights or data gives a new file; stale files are
+Cache key: a SHA-1 over (cache format, encoder name, weight source, the encoder's ``fingerprint`` (weights +
+preprocessing, from the encoder contract), the dataset's identity (its ``rclip.json`` content), the encoder's
+preprocessing (input size, mean/std, ...), the dataset's image size and the text mode). Any change of weights or data gives a new file; stale files are
 never read. A corrupt file is recomputed with a warning.
 
 Per episode (:class:`EpisodeFeatures`): image features (T+1, D); text features (T+1, D) for frame-dependent
-encoders (row t from the episode's first frame and frame t, see :func:`frame_text`) else (1, D) (the
-instruction alone); proprioception (T+1, 9); actions (T, 9). Features are the encoder's raw (L2-normalised)
-outputs; the LIV head is applied later, so one cache serves every head.
+encoders (row t from the episode's first frame and frame t) else (1, D) (the instruction alone);
+proprioception (T+1, 9); actions (T, 9). Rows come from :func:`rclip_policy.encoders.featurize.encode_episode`,
+the rule the gymnasium wrappers, the evaluation agent and the LIV reward apply online. Features are the encoder's
+raw outputs; the LIV head is applied later, so one cache serves every head.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import tempfile
 import time
 import warnings
-import weakref
 import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -34,15 +31,20 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from rclip_policy.common.hashing import config_hash
+from rclip_policy.common.io import atomic_path
 from rclip_policy.data.episodes import Episode
+from rclip_policy.encoders.base import state_digest
+from rclip_policy.encoders.featurize import TEXT_FIRST_CURRENT, TEXT_INSTRUCTION, encode_episode, text_mode
+from rclip_policy.encoders.text import needs_mask
 
 __all__ = ["CACHE_FORMAT", "EpisodeFeatures", "CacheResult", "text_mode", "encoder_digest", "dataset_identity",
-           "cache_key", "encode_episodes", "cached_features", "cached_dataset_features", "first_frame_state",
-           "frame_text", "CacheWarning"]
+           "cache_key", "encode_episodes", "cached_features", "cached_dataset_features", "CacheWarning",
+           "TEXT_INSTRUCTION", "TEXT_FIRST_CURRENT"]
 
-CACHE_FORMAT = 1  # bump when the stored layout or the way features are computed changes
-TEXT_INSTRUCTION = "instruction"  # text features from the instruction alone, (1, D) per episode
-TEXT_FIRST_CURRENT = "frames:first,current"  # frame-dependent text from (first frame, frame t), (T+1, D)
+# Bump when the stored layout or the way features are computed changes. 2: keyed on the encoder contract's
+# fingerprint (weights + preprocessing) instead of a state-dict digest.
+CACHE_FORMAT = 2
 
 
 class CacheWarning(UserWarning):
@@ -96,30 +98,15 @@ class CacheResult:
 
 
 # ------------------------------------------------------------------------------------------------ cache key
-_DIGESTS: "weakref.WeakKeyDictionary[torch.nn.Module, str]" = weakref.WeakKeyDictionary()
-
-
-def text_mode(encoder: Any) -> str:
-    """How the encoder's text features are computed (part of the cache key and of the stored layout)."""
-    return TEXT_FIRST_CURRENT if getattr(encoder, "text_depends_on_frames", False) else TEXT_INSTRUCTION
-
-
-def encoder_digest(encoder: torch.nn.Module) -> str:
-    """SHA-1 over the encoder's ``state_dict`` (names, dtypes, shapes, bytes); computed once per encoder object.
-
-    Frozen encoders never change after building, so memoising on the object is safe (and saves ~0.2 s of
-    hashing ~70 MB per lookup).
-    """
-    if encoder in _DIGESTS:
-        return _DIGESTS[encoder]
-    h = hashlib.sha1()
-    for name, tensor in sorted(encoder.state_dict().items()):
-        t = tensor.detach().to("cpu").contiguous()
-        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
-        # view as bytes: numpy has no bfloat16, and the raw bytes are what we want to compare anyway
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-    _DIGESTS[encoder] = h.hexdigest()
-    return _DIGESTS[encoder]
+def encoder_digest(encoder: Any) -> str:
+    """The encoder's contract ``fingerprint`` (weights + preprocessing); ``state_digest`` for modules without one."""
+    fingerprint = getattr(encoder, "fingerprint", None)
+    if fingerprint:
+        return str(fingerprint)
+    if isinstance(encoder, torch.nn.Module):
+        return state_digest(encoder)
+    raise ValueError(f"encoder {getattr(encoder, 'name', encoder)!r} has no fingerprint; the feature cache needs one "
+                     "(see rclip_policy.encoders.contract)")
 
 
 def dataset_identity(dataset_dir: str | Path) -> str:
@@ -136,7 +123,7 @@ def _preprocess_config(encoder: Any) -> dict[str, Any]:
     return fn() if callable(fn) else {"image_size": getattr(encoder, "image_size", None)}
 
 
-def cache_key(encoder: torch.nn.Module, dataset_id: str, image_size: int | None = None) -> str:
+def cache_key(encoder: Any, dataset_id: str, image_size: int | None = None) -> str:
     """Content hash of everything the cached features depend on (see the module docstring)."""
     parts = {
         "format": CACHE_FORMAT,
@@ -148,58 +135,14 @@ def cache_key(encoder: torch.nn.Module, dataset_id: str, image_size: int | None 
         "image_size": image_size,
         "text_mode": text_mode(encoder),
     }
-    return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+    return config_hash(parts, length=None, algorithm="sha1")
 
 
 # ------------------------------------------------------------------------------------------------- encoding
-def _to_numpy(x: Any) -> np.ndarray:
-    return x.detach().float().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x, np.float32)
-
-
-def first_frame_state(encoder: Any, rgb: np.ndarray, mask: np.ndarray) -> Any:
-    """What a frame-dependent encoder needs of the episodes' first frames ((B,H,W,3), (B,H,W)).
-
-    Robotic-CLIP exposes the adapter output (``encode_frame_embedding``): computing it once per episode halves
-    the adapter passes. Other frame-dependent encoders keep the frames themselves.
-    """
-    if hasattr(encoder, "encode_frame_embedding"):
-        return encoder.encode_frame_embedding(rgb, mask)
-    return (np.asarray(rgb), np.asarray(mask))
-
-
-def frame_text(encoder: Any, texts: Sequence[str], first: Any, rgb: np.ndarray, mask: np.ndarray) -> torch.Tensor:
-    """(B, D) text features of ``texts`` from each row's first-frame state (``first_frame_state``) and the
-    current frames. Used both to cache demo features and in rollouts, so training and evaluation agree."""
-    if hasattr(encoder, "encode_frame_embedding"):
-        current = encoder.encode_frame_embedding(rgb, mask)
-        return encoder.encode_text_with_frame_embeddings(list(texts), first, current)
-    rgb_a, mask_a = first
-    return encoder.encode_text_with_frames(list(texts), rgb_a, mask_a, rgb, mask)
-
-
-def _rows(state: Any, n: int) -> Any:
-    """The first-frame state of ONE episode repeated for ``n`` rows."""
-    if isinstance(state, torch.Tensor):
-        return state.expand(n, -1)
-    rgb, mask = state
-    return np.repeat(rgb, n, axis=0), np.repeat(mask, n, axis=0)
-
-
 def _encode_one(encoder: Any, ep: Episode, batch_size: int, text_cache: dict[str, np.ndarray]) -> EpisodeFeatures:
-    images, texts = [], []
-    frame_dependent = text_mode(encoder) == TEXT_FIRST_CURRENT
-    first = first_frame_state(encoder, ep.rgb[:1], ep.mask[:1]) if frame_dependent else None
-    for lo in range(0, len(ep.rgb), batch_size):
-        rgb, mask = ep.rgb[lo:lo + batch_size], ep.mask[lo:lo + batch_size]
-        images.append(_to_numpy(encoder.encode_image(rgb, mask)))
-        if frame_dependent:
-            texts.append(_to_numpy(frame_text(encoder, [ep.instruction] * len(rgb), _rows(first, len(rgb)), rgb, mask)))
-    if not frame_dependent:
-        if ep.instruction not in text_cache:  # frame-free text: one pass per distinct instruction
-            text_cache[ep.instruction] = _to_numpy(encoder.encode_text([ep.instruction]))
-        texts = [text_cache[ep.instruction]]
-    return EpisodeFeatures(ep.task, ep.instruction, int(ep.seed), np.concatenate(images).astype(np.float32),
-                           np.concatenate(texts).astype(np.float32), np.asarray(ep.proprio, np.float32),
+    image, text = encode_episode(encoder, ep.instruction, ep.rgb, ep.mask if needs_mask(encoder) else None,
+                                 batch_size, text_cache)
+    return EpisodeFeatures(ep.task, ep.instruction, int(ep.seed), image, text, np.asarray(ep.proprio, np.float32),
                            np.asarray(ep.actions, np.float32))
 
 
@@ -225,15 +168,8 @@ def _save(path: Path, feats: Sequence[EpisodeFeatures], key: str) -> None:
         "lengths": np.array([f.length for f in feats], np.int64),
         "meta": np.array(json.dumps(meta)),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.npz")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".npz") as tmp:  # np.savez appends .npz to names without it
         np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:  # no half-written temp file left behind, whatever interrupted us
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _split(arr: np.ndarray, sizes: np.ndarray) -> list[np.ndarray]:

@@ -4,10 +4,10 @@ Seeds: test episodes reset with ``EVAL_SEED_OFFSET + i`` (1_000_000 + i), the pe
 training with ``VAL_SEED_OFFSET + i`` (2_000_000 + i), demonstrations with 0, 1, ... So best-checkpoint
 selection never sees a test reset, and neither sees a demonstration's.
 
-Features at test time are built exactly as for training (``rclip_policy.eval.feature_cache``): image =
-``head.image(encoder.encode_image(pixels, mask))``; text = ``head.text(...)`` of the instruction once per
-episode, or per step from (first frame, current frame) for frame-dependent encoders (Robotic-CLIP); then
-proprioception; the policy acts deterministically (``BCPolicy.act``: the mean action, clipped to [-1, 1]).
+Features at test time are built exactly as for training: both go through
+``rclip_policy.encoders.featurize`` (image features of the frame + mask; text of the instruction once per
+episode, or per step from (first frame, current frame) for frame-dependent encoders (Robotic-CLIP)); then
+``head.image`` / ``head.text`` and proprioception; the policy acts deterministically (``BCPolicy.act``: the mean action, clipped to [-1, 1]).
 
 Speed: rendering (RGB ~60%, segmentation mask ~35%) costs 0.07-0.16 s per step on a small shared CPU and
 dominates; physics is ~3 ms and a Mini encoder pass ~16 ms. :class:`KitchenEvaluator` therefore builds each
@@ -30,7 +30,8 @@ from tqdm.auto import tqdm
 
 from rclip_policy.common.seeds import VAL_SEED_OFFSET, eval_seeds, val_seeds
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
-from rclip_policy.eval.feature_cache import TEXT_FIRST_CURRENT, first_frame_state, frame_text, text_mode
+from rclip_policy.encoders.featurize import StepFeaturizer
+from rclip_policy.encoders.text import needs_mask
 
 __all__ = ["VAL_SEED_OFFSET", "eval_seeds", "val_seeds", "Agent", "FeatureAgent", "ExpertAgent", "RolloutResult",
            "KitchenEvaluator", "write_video"]
@@ -64,38 +65,20 @@ class FeatureAgent:
                  device: torch.device | str = "cpu") -> None:
         self.policy, self.encoder, self.head, self.device = policy, encoder, head, torch.device(device)
         self.uses_pixels = encoder is not None
-        self.uses_mask = bool(getattr(encoder, "uses_mask", False))
-        self._frame_text = encoder is not None and text_mode(encoder) == TEXT_FIRST_CURRENT
-        self._text_cache: dict[str, torch.Tensor] = {}
-        self._instructions: list[str] = []
-        self._text: torch.Tensor | None = None  # (k, D) per-slot text features (frame-free encoders)
-        self._first: Any = None  # per-slot first-frame state (frame-dependent encoders)
+        self.uses_mask = encoder is not None and needs_mask(encoder)
+        self._feat: StepFeaturizer | None = None
 
     def _head(self, x: torch.Tensor, which: str) -> torch.Tensor:
         x = x.float().to(self.device)
         return getattr(self.head, which)(x) if self.head is not None else x
 
-    def _instruction_text(self, instruction: str) -> torch.Tensor:
-        if instruction not in self._text_cache:
-            self._text_cache[instruction] = self._head(self.encoder.encode_text([instruction]), "text")[0]
-        return self._text_cache[instruction]
-
     @torch.no_grad()
     def reset(self, envs: Sequence[KitchenPixelEnv], obs: Sequence[Obs], seeds: Sequence[int]) -> None:
-        self._instructions = [env.instruction for env in envs]
         if self.encoder is None:
             return
-        if self._frame_text:
-            rgb, mask = _stack(obs, "pixels"), _stack(obs, "mask")
-            self._first = first_frame_state(self.encoder, rgb, mask)
-        else:
-            self._text = torch.stack([self._instruction_text(t) for t in self._instructions])
-
-    def _slot_first(self, slots: Sequence[int]) -> Any:
-        if isinstance(self._first, torch.Tensor):
-            return self._first[list(slots)]
-        rgb, mask = self._first
-        return rgb[list(slots)], mask[list(slots)]
+        if self._feat is None or self._feat.n_slots < len(envs):  # kept across episodes: text cache stays warm
+            self._feat = StepFeaturizer(self.encoder, len(envs))
+        self._feat.start(range(len(envs)), [env.instruction for env in envs], *_frames(obs, self.uses_mask))
 
     @torch.no_grad()
     def features(self, slots: Sequence[int], obs: Sequence[Obs]) -> np.ndarray:
@@ -103,13 +86,8 @@ class FeatureAgent:
         proprio = _stack(obs, "proprio").astype(np.float32)
         if self.encoder is None:
             return proprio
-        rgb, mask = _stack(obs, "pixels"), _stack(obs, "mask")
-        image = self._head(self.encoder.encode_image(rgb, mask), "image")
-        if self._frame_text:
-            texts = [self._instructions[s] for s in slots]
-            text = self._head(frame_text(self.encoder, texts, self._slot_first(slots), rgb, mask), "text")
-        else:
-            text = self._text[list(slots)]
+        image, text = self._feat.features(slots, *_frames(obs, self.uses_mask))
+        image, text = self._head(image, "image"), self._head(text, "text")
         return np.concatenate([image.cpu().numpy(), text.cpu().numpy(), proprio], axis=1).astype(np.float32)
 
     def act(self, slots: Sequence[int], obs: Sequence[Obs]) -> np.ndarray:
@@ -137,6 +115,10 @@ class ExpertAgent:
 
 def _stack(obs: Sequence[Obs], key: str) -> np.ndarray:
     return np.stack([o[key] for o in obs])
+
+
+def _frames(obs: Sequence[Obs], with_mask: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    return _stack(obs, "pixels"), (_stack(obs, "mask") if with_mask else None)
 
 
 @dataclass
