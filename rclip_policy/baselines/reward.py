@@ -62,7 +62,6 @@ class LIVReward(gym.Wrapper):
     def __init__(self, env: gym.Env, encoder: Any, head: torch.nn.Module | None = None,
                  device: torch.device | str = "cpu", gamma: float = 0.98, use_mask: bool = True,
                  text_mode: str = "current", scale: float = 1.0) -> None:
-        super().__init__(env)
         if text_mode not in ("current", "reset"):
             raise ValueError(f"text_mode must be 'current' or 'reset', got {text_mode!r}")
         if not text_in_image_space(encoder):
@@ -70,6 +69,7 @@ class LIVReward(gym.Wrapper):
                 f"the LIV reward cos(image, instruction) needs text features in the image features' space; encoder "
                 f"{getattr(encoder, 'name', encoder)!r} has text from {text_label(encoder)!r} (one-hot codes or "
                 "another model's text tower have no image-text similarity)")
+        super().__init__(env)
         self.encoder, self.head, self.device = encoder, head, torch.device(device)
         self.gamma, self.use_mask, self.text_mode, self.scale = gamma, use_mask, text_mode, scale
         self._feat = StepFeaturizer(encoder, 1)
