@@ -91,19 +91,22 @@ class ResidualProjection(nn.Module):
 
 
 class LIVHead(nn.Module):
-    """Image and text heads over frozen features; ``image(x)`` and ``text(x)`` map (B, D) -> (B, D)."""
+    """Image and text heads over frozen features; ``image(x)`` maps (B, D) -> (B, D), ``text(x)`` (B, D') -> (B, D')
+    (``text_dim`` D' = D unless the text comes from another source than the image encoder)."""
 
-    def __init__(self, kind: str, dim: int, hidden: int = 512, normalize: bool = True) -> None:
+    def __init__(self, kind: str, dim: int, hidden: int = 512, normalize: bool = True,
+                 text_dim: int | None = None) -> None:
         super().__init__()
         if kind not in HEAD_KINDS:
             raise ValueError(f"unknown head kind {kind!r}; expected one of {', '.join(HEAD_KINDS)}")
         self.kind, self.dim, self.hidden, self.normalize = kind, dim, hidden, normalize
+        self.text_dim = dim if text_dim is None else int(text_dim)
         if kind == "identity":
             self.img_proj: nn.Module = nn.Identity()
             self.txt_proj: nn.Module = nn.Identity()
         else:
             self.img_proj = ResidualProjection(dim, kind, hidden)
-            self.txt_proj = ResidualProjection(dim, kind, hidden)
+            self.txt_proj = ResidualProjection(self.text_dim, kind, hidden)
 
     def _out(self, y: torch.Tensor) -> torch.Tensor:
         return F.normalize(y, dim=-1) if self.normalize else y
@@ -118,7 +121,8 @@ class LIVHead(nn.Module):
 
     def spec(self) -> dict:
         """Constructor arguments, to rebuild the head before ``load_state_dict``."""
-        return {"kind": self.kind, "dim": self.dim, "hidden": self.hidden, "normalize": self.normalize}
+        spec = {"kind": self.kind, "dim": self.dim, "hidden": self.hidden, "normalize": self.normalize}
+        return spec | ({"text_dim": self.text_dim} if self.text_dim != self.dim else {})
 
 
 class _FeatureBank:
@@ -170,8 +174,10 @@ def train_liv_head(
     text_feats: np.ndarray | Sequence[np.ndarray],
     cfg: LIVHeadConfig,
     device: torch.device | str,
+    text_terms: bool = True,
 ) -> tuple[LIVHead, list[dict[str, float]]]:
-    """Train a LIV head on frozen features.
+    """Train a LIV head on frozen features (``text_terms=False``: image-only VIP; the text head stays the
+    identity, see :func:`~rclip_policy.baselines.liv.liv_loss`).
 
     Args:
         img_feats: per-episode (T+1, D) image features.
@@ -188,7 +194,7 @@ def train_liv_head(
     bank = _FeatureBank(img_feats, text_feats, device)
     with torch.random.fork_rng(devices=[]):  # seeded init without touching the caller's global RNG
         torch.manual_seed(cfg.seed)
-        head = LIVHead(cfg.kind, bank.img.shape[1], cfg.hidden, cfg.normalize).to(device)
+        head = LIVHead(cfg.kind, bank.img.shape[1], cfg.hidden, cfg.normalize, text_dim=bank.text.shape[1]).to(device)
     history: list[dict[str, float]] = []
     if cfg.kind == "identity" or cfg.steps <= 0:
         return head.eval(), history
@@ -202,7 +208,7 @@ def train_liv_head(
         if cfg.dedupe_clip:
             clip_index = torch.as_tensor(_first_per_id(bank.text_ids[ep]), device=device)
         terms = liv_loss(head.image(e0), head.image(et), head.image(et1), head.image(eg), head.text(el),
-                         cfg.loss, generator=gen, clip_index=clip_index)
+                         cfg.loss, generator=gen, clip_index=clip_index, text_terms=text_terms)
         opt.zero_grad(set_to_none=True)
         terms["total"].backward()
         opt.step()

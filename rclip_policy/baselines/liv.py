@@ -150,8 +150,9 @@ def liv_loss(
     cfg: LIVLossConfig | None = None,
     generator: torch.Generator | None = None,
     clip_index: torch.Tensor | None = None,
+    text_terms: bool = True,
 ) -> dict[str, torch.Tensor]:
-    """The full LIV objective on one batch.
+    """The full LIV objective on one batch (``text_terms=False``: its image-only VIP term alone).
 
     Args:
         e0, et, et1, eg: (B, D) image embeddings of o_0, o_t, o_t+1 and the goal frame.
@@ -160,6 +161,9 @@ def liv_loss(
         generator: CPU generator for the negative shuffles (both VIP terms draw from it, vision first).
         clip_index: optional indices of the samples the InfoNCE term uses (e.g. one per distinct
             instruction, so that duplicates of the same text are not treated as negatives of each other).
+        text_terms: False drops the two terms that compare images with text (InfoNCE and the language-goal
+            VIP term): for text features that do not live in the image space (one-hot codes, another model's
+            text tower), whose similarity to an image means nothing. ``el`` is then unused.
 
     Returns:
         dict with the unweighted terms ``clip``, ``vip_vision``, ``vip_lang`` and the weighted ``total``.
@@ -167,6 +171,10 @@ def liv_loss(
     cfg = cfg or LIVLossConfig()
     vip_kw = dict(gamma=cfg.gamma, reward=cfg.reward, num_negatives=cfg.num_negatives, generator=generator,
                   eps=cfg.eps)
+    if not text_terms:
+        terms = {"vip_vision": vip_loss(e0, et, et1, eg, **vip_kw)}
+        terms["total"] = cfg.vision_w * terms["vip_vision"]
+        return terms
     g_img, g_txt = (eg, el) if clip_index is None else (eg[clip_index], el[clip_index])
     terms = {
         "clip": clip_loss(g_img, g_txt),
