@@ -422,3 +422,42 @@ def test_published_floor_and_ceiling_run_ids_are_reproduced(tmp_path: Path) -> N
         cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
                     val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None)
         assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
+
+
+def test_run_id_of_a_fixed_config_is_pinned() -> None:
+    """The run id (and the settings it hashes) of one fixed config, as computed before pipeline.py became a
+    package: a refactor that changes either orphans every stored record (resume and dedup break)."""
+    from rclip_policy.pipeline import run_config, validate_config
+
+    cfg = KitchenRunConfig(encoder="random", tasks=("slide_cabinet", "switch_on_light"), multitask=True, seeds=(0, 1),
+                           demos=10, episodes=4, val_episodes=0, steps=1000, eval_every=500, liv_steps=100,
+                           head="linear", image_size=64, noise=0.05, mount_shift=0.1, bc_hidden=(512,), horizon=50,
+                           out=Path("elsewhere"), video=True, threads=2)  # paths, video, threads: not hashed
+    encoder, tasks = validate_config(cfg)
+    settings = run_config(cfg, encoder, tasks)
+    assert settings["bc"] == {"batch_size": 32, "eval_every": 500, "hidden": [512], "log_every": 100, "lr": 0.001,
+                              "min_std": 0.001, "steps": 1000}
+    assert settings["train_tasks"] == ["slide_cabinet", "switch_on_light"] and settings["weights_fingerprint"] is None
+    assert [u.run_ids for u in planned_runs(cfg)] == [
+        {"slide_cabinet": "random__slide_cabinet__s0__f5bff8f7b0",
+         "switch_on_light": "random__switch_on_light__s0__f5bff8f7b0"},
+        {"slide_cabinet": "random__slide_cabinet__s1__f5bff8f7b0",
+         "switch_on_light": "random__switch_on_light__s1__f5bff8f7b0"}]
+    assert planned_runs(KitchenRunConfig(encoder="proprio"))[0].run_ids == {
+        "open_microwave": "proprio__open_microwave__s0__1d23e22f76"}
+    assert planned_runs(KitchenRunConfig(encoder="expert"))[0].run_ids == {
+        "open_microwave": "expert__open_microwave__s0__e491bdf066"}
+
+
+def test_published_records_of_the_shipped_encoders_keep_their_run_ids(tmp_path: Path) -> None:
+    """Every record of the latest published table (all six rows, made with the shipped weights) is found again
+    by a config with its settings: ``rclip-bench kitchen`` resumes from it instead of redoing it."""
+    bundle = Path(__file__).resolve().parents[1] / "results" / "kitchen-per-task-mount10-jitter0" / "records.jsonl"
+    recs = load_records([bundle])
+    assert len(recs) == 60 and len({r.encoder for r in recs}) == 6
+    for r in recs:
+        c = r.config
+        cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
+                    val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None,
+                    mount_shift=c["mount_shift"], weights=c.get("weights"))
+        assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
