@@ -25,12 +25,12 @@ import torch
 
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import TASKS
-from rclip_policy.pipeline import KitchenRunConfig, _bc_dataset, _Session, train_policy
+from rclip_policy.pipeline import KitchenRunConfig, Session, bc_dataset, train_policy
 
 
 def action_mse(policy: torch.nn.Module, head: torch.nn.Module | None, feats: Sequence) -> float:
     """Mean squared action error of ``policy`` over every step of ``feats``."""
-    ds = _bc_dataset(feats, head, torch.device("cpu"))
+    ds = bc_dataset(feats, head, torch.device("cpu"))
     with torch.no_grad():
         pred = policy(torch.as_tensor(ds.inputs())).numpy()
     return float(np.mean((pred - ds.actions) ** 2))
@@ -57,7 +57,7 @@ def main() -> None:
                            steps=args.steps, head=args.head, liv_steps=0 if args.head == "identity" else 500,
                            bc_hidden=tuple(int(w) for w in args.hidden.split(",")), mount_shift=args.mount_shift,
                            data_dir=args.data_dir, cache_dir=args.cache_dir, out=Path("runs/bc_fit"))
-    session = _Session(cfg, progress=False)
+    session = Session(cfg, progress=False)
     session.build_encoder()
     feats = {t: session.features(t) for t in tasks}
     train = {t: f[: args.train] for t, f in feats.items()}

@@ -20,7 +20,7 @@ import torch
 
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import TASKS
-from rclip_policy.pipeline import KitchenRunConfig, _Session
+from rclip_policy.pipeline import KitchenRunConfig, Session
 
 
 def _rows(x: np.ndarray) -> np.ndarray:
@@ -52,7 +52,7 @@ def main() -> None:
         cfg = KitchenRunConfig(encoder=enc, tasks=tuple(tasks), multitask=True, demos=args.demos,
                                mount_shift=args.mount_shift, data_dir=args.data_dir, cache_dir=args.cache_dir,
                                out=Path("runs/task_separation"))
-        session = _Session(cfg, progress=False)
+        session = Session(cfg, progress=False)
         try:
             session.build_encoder()
             cos, between, within = separation({t: session.features(t) for t in tasks})

@@ -17,6 +17,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from rclip_policy import pipeline
+from rclip_policy.pipeline import run as run_mod
+from rclip_policy.pipeline import session as session_mod
 from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.data.episodes import Episode
 from rclip_policy.envs.tasks import UnknownNameError
@@ -149,7 +151,7 @@ def test_rollout_features_match_training_features(tmp_path: Path) -> None:
         head = LIVHead("mlp", D, hidden=16).eval()
         for p in head.parameters():  # zero-initialised residuals would make the head the identity
             p.data.normal_(0, 0.3)
-    train = pipeline._bc_dataset(feats, head, torch.device("cpu")).inputs()
+    train = pipeline.bc_dataset(feats, head, torch.device("cpu")).inputs()
     agent = FeatureAgent(policy=None, encoder=enc, head=head)
     agent.reset([_Env(), _Env()], [_obs(eps[0], 0), _obs(eps[1], 0)], [0, 1])
     for t in (0, 2, 4):
@@ -209,8 +211,8 @@ def fake_demos(monkeypatch):
         meta = json.loads((Path(path) / "rclip.json").read_text())
         return [_episode(s, t=6, size=meta["config"]["image_size"], task=meta["task"]) for s in meta["seeds"]]
 
-    monkeypatch.setattr(pipeline, "collect_demos", collect)
-    monkeypatch.setattr(pipeline, "load_demos", load)
+    monkeypatch.setattr(session_mod, "collect_demos", collect)
+    monkeypatch.setattr(session_mod, "load_demos", load)
     return calls
 
 
@@ -251,11 +253,11 @@ def test_resume_skips_finished_runs(tmp_path: Path, fake_demos, monkeypatch) -> 
     def boom(*a, **k):
         raise AssertionError("a finished run was redone")
 
-    session = pipeline._Session
-    monkeypatch.setattr(pipeline, "_Session", boom)  # nothing may even be set up
+    session = run_mod.Session
+    monkeypatch.setattr(run_mod, "Session", boom)  # nothing may even be set up
     again = run_kitchen(cfg, progress=False)
     assert [r.to_dict() for r in again] == [r.to_dict() for r in first]
-    monkeypatch.setattr(pipeline, "_Session", session)
+    monkeypatch.setattr(run_mod, "Session", session)
 
     paths[1].unlink()  # seed 1 lost: only it is redone, identically
     redo = run_kitchen(cfg, progress=False)
@@ -379,13 +381,13 @@ def test_print_summary_table() -> None:
 
 
 def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path) -> None:
-    from rclip_policy.pipeline import _Session, run_config, validate_config
+    from rclip_policy.pipeline import Session, run_config, validate_config
 
     default, wide = _tiny(tmp_path), _tiny(tmp_path, mount_shift=0.1)
     assert "mount_shift" not in run_config(default, "proprio", ["switch_on_light"])  # earlier run ids stay valid
     assert run_config(wide, "proprio", ["switch_on_light"])["mount_shift"] == 0.1
     assert planned_runs(wide)[0].run_ids != planned_runs(default)[0].run_ids
-    s = _Session(wide, progress=False)
+    s = Session(wide, progress=False)
     assert s.evaluator.randomization.mount_xy == 0.1
     assert len(s.features("switch_on_light")) == 2
     s.close()

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from rclip_policy.baselines._io import load_module, save_module
 from torch import nn
@@ -223,12 +224,12 @@ def _state_copy(module: nn.Module) -> dict[str, torch.Tensor]:
 
 
 def train_bc(dataset: BCDataset, cfg: BCConfig, device: torch.device | str,
-             evaluate: Callable[[BCPolicy, int], float] | None = None) -> BCResult:
+             evaluate: Callable[[BCPolicy, int], float] | None = None, progress: bool = False) -> BCResult:
     """Train a BC policy, evaluating it every ``cfg.eval_every`` steps and at the last step.
 
     ``evaluate(policy, step)`` gets the live policy in eval mode and returns a success rate; training resumes
     afterwards. The result keeps both the best-evaluated and the final weights. Deterministic on CPU for a
-    given seed (the caller's global torch RNG is left untouched).
+    given seed (the caller's global torch RNG is left untouched). ``progress``: a bar over the steps with the loss.
     """
     device = torch.device(device)
     di, dt, dp = dataset.dims
@@ -245,7 +246,8 @@ def train_bc(dataset: BCDataset, cfg: BCConfig, device: torch.device | str,
     eval_curve: list[tuple[int, float]] = []
     loss_curve: list[tuple[int, float]] = []
     best_state, best_step, best_success = None, cfg.steps, float("nan")
-    for step in range(1, cfg.steps + 1):
+    bar = tqdm(range(1, cfg.steps + 1), desc="BC", unit="step", disable=not progress, leave=False, mininterval=0.5)
+    for step in bar:
         policy.train()
         idx = torch.randint(0, len(x), (cfg.batch_size,), generator=gen).to(device)
         loss = torch.mean((policy(x[idx]) - y[idx]) ** 2)
@@ -254,11 +256,13 @@ def train_bc(dataset: BCDataset, cfg: BCConfig, device: torch.device | str,
         opt.step()
         if step % cfg.log_every == 0 or step == cfg.steps:
             loss_curve.append((step, float(loss.detach())))
+            bar.set_postfix(loss=f"{loss_curve[-1][1]:.4f}", refresh=False)
         if evaluate is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
             success = float(evaluate(policy.eval(), step))
             eval_curve.append((step, success))
             if best_state is None or success > best_success:  # strict: earliest best on ties
                 best_state, best_step, best_success = _state_copy(policy), step, success
+    bar.close()
     final_state = _state_copy(policy)
     final_success = eval_curve[-1][1] if eval_curve else float("nan")
     return BCResult(policy.eval(), final_state, best_state if best_state is not None else final_state,

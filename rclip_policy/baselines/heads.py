@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm.auto import tqdm
 
 from rclip_policy.baselines._io import load_module, save_module
 import torch.nn.functional as F
@@ -170,6 +171,7 @@ def train_liv_head(
     text_feats: np.ndarray | Sequence[np.ndarray],
     cfg: LIVHeadConfig,
     device: torch.device | str,
+    progress: bool = False,
 ) -> tuple[LIVHead, list[dict[str, float]]]:
     """Train a LIV head on frozen features.
 
@@ -179,6 +181,7 @@ def train_liv_head(
             features (the goal-frame row is used) or a (D,) vector.
         cfg: training configuration.
         device: where to train.
+        progress: show a bar over the steps with the loss.
 
     Returns:
         (head in eval mode, history): history holds ``{"step", "clip", "vip_vision", "vip_lang", "total"}``
@@ -196,7 +199,9 @@ def train_liv_head(
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     head.train()
-    for step in range(1, cfg.steps + 1):
+    bar = tqdm(range(1, cfg.steps + 1), desc="LIV head", unit="step", disable=not progress, leave=False,
+               mininterval=0.5)
+    for step in bar:
         e0, et, et1, eg, el, ep = bank.sample(cfg.batch_size, rng)
         clip_index = None
         if cfg.dedupe_clip:
@@ -208,6 +213,8 @@ def train_liv_head(
         opt.step()
         if step % cfg.log_every == 0 or step == cfg.steps:
             history.append({"step": step, **{k: float(v.detach()) for k, v in terms.items()}})
+            bar.set_postfix(loss=f"{history[-1]['total']:.4f}", refresh=False)
+    bar.close()
     return head.eval(), history
 
 

@@ -111,11 +111,12 @@ def _pct(x: float) -> str:
     return f"{100.0 * x:.1f}"
 
 
-def format_cell(c: CellStats | None) -> str:
-    """``mean ± std [lo, hi] n=N`` in percent; ``–`` for a missing cell."""
+def format_cell(c: CellStats | None, *, std: bool = True) -> str:
+    """``mean ± std [lo, hi] n=N`` in percent (``mean [lo, hi] n=N`` without ``std``); ``–`` for a missing cell."""
     if c is None:
         return "–"
-    return f"{_pct(c.mean)} ± {_pct(c.std)} [{_pct(c.ci_low)}, {_pct(c.ci_high)}] n={c.n_episodes}"
+    spread = f" ± {_pct(c.std)}" if std else ""
+    return f"{_pct(c.mean)}{spread} [{_pct(c.ci_low)}, {_pct(c.ci_high)}] n={c.n_episodes}"
 
 
 def _format_agg(a: AggregateStats, n_tasks: int, which: str) -> str:

@@ -1,0 +1,78 @@
+"""The end-to-end kitchen benchmark: demos -> frozen features -> LIV head -> BC -> closed-loop evaluation -> records.
+
+``run_kitchen(KitchenRunConfig(encoder="robotic", tasks=("open_microwave",)))`` runs, per seed:
+
+1. collect (or reuse) ``demos`` scripted-expert demonstrations per task (``collect_demos``, resumable);
+2. encode every demo frame once with the frozen encoder (``eval.feature_cache``, on-disk cache);
+3. train a LIV head on those features (``baselines.heads``; ``head="identity"`` keeps the raw features);
+4. train language-conditioned BC (``baselines.bc``; LIV Table 5 / R3M settings) and evaluate it every
+   ``eval_every`` steps on ``val_episodes`` VALIDATION resets (seeds 2_000_000 + i) to pick the best checkpoint;
+5. evaluate the best AND the final checkpoint on ``episodes`` TEST resets (seeds 1_000_000 + i) per task;
+6. write one ``RunRecord`` per (encoder, task, seed) under ``out/records/`` (atomically).
+
+Records hold the BEST checkpoint's test outcomes (``which_checkpoint="best"``, as LIV and R3M report the best
+checkpoint; ours is selected on validation seeds, theirs on the evaluation episodes themselves). The final
+checkpoint's test outcomes, the loss curve and other details are in ``record.config["details"]``
+(``best_step``, ``final_step``, ``best_test_success``, ``final_test_success``, ``final_outcomes``,
+``test_seeds``, ``episode_lengths``, ``final_episode_lengths``, ``loss_curve``, ``liv_final_loss``, ``video``,
+``feature_cache_hit``); ``record.config`` minus ``details``, ``task`` and ``seed`` is what the run id hashes.
+``best_success`` / ``final_success`` are validation success rates (``BCResult``'s); ``eval_curve`` is the
+validation curve. ``timings`` (seconds): ``demos`` (collecting or loading the demos in this call),
+``encoder_build``, ``encode`` (features, cached or not), ``liv``, ``bc`` (optimisation only), ``val_eval``,
+``test_eval`` (best + final checkpoint), ``total``. In a multitask unit the shared phases are the unit's.
+
+Special rows: ``encoder="proprio"`` is BC on proprioception alone (the floor; no encoder, no rendering) and
+``encoder="expert"`` the scripted expert itself on the same test seeds (the ceiling; noise 0).
+
+``multitask=True`` trains ONE policy over all ``tasks`` conditioned on the instruction (LIV's protocol, used for
+``--task all``); its validation score is the mean over tasks, and it yields one record per task.
+
+Resumable: a run whose record exists (same encoder, task, seed and config hash) is skipped, before any demo
+is collected or encoder built; an interrupted sweep keeps every record it finished. Deterministic: the same
+config, seed and CPU give the same records (outcomes, curves and losses; timings aside).
+
+Modules, one concern each: ``config`` (``KitchenRunConfig`` and its checks), ``identity`` (run settings, run
+ids, units), ``training`` (LIV head + BC on features), ``session`` (envs, encoder, demos, features, records),
+``units`` (the expert and BC units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints).
+
+The names below are imported on first use, so ``rclip_policy.pipeline.config`` (the CLI's argument checks)
+loads without torch or an encoder.
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+_EXPORTS = {
+    "KitchenRunConfig": "config", "SPECIAL_ENCODERS": "config", "ALL_TASKS": "config", "validate_config": "config",
+    "check_settings": "config", "resolve_tasks": "config", "settings": "config",
+    "PROTOCOL_VERSION": "identity", "run_config": "identity", "planned_runs": "identity", "RunUnit": "identity",
+    "TrainedPolicy": "training", "train_policy": "training", "bc_dataset": "training",
+    "Session": "session", "demo_config": "session",
+    "run_kitchen": "run", "finished_runs": "run",
+    "print_summary": "summary", "summary_text": "summary", "describe_outputs": "summary",
+}
+__all__ = list(_EXPORTS)
+
+if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports on first use
+    from rclip_policy.pipeline.config import (ALL_TASKS, SPECIAL_ENCODERS, KitchenRunConfig, check_settings,
+                                              resolve_tasks, settings, validate_config)
+    from rclip_policy.pipeline.identity import PROTOCOL_VERSION, RunUnit, planned_runs, run_config
+    from rclip_policy.pipeline.run import finished_runs, run_kitchen
+    from rclip_policy.pipeline.session import Session, demo_config
+    from rclip_policy.pipeline.summary import describe_outputs, print_summary, summary_text
+    from rclip_policy.pipeline.training import TrainedPolicy, bc_dataset, train_policy
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

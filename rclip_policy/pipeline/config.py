@@ -1,0 +1,231 @@
+"""``KitchenRunConfig``: the settings of one benchmark invocation, each declared once, and their checks.
+
+Every field is declared with ``setting(default, help, ...)``: its help text, lower bound and command-line form
+live next to it, and ``rclip-bench kitchen`` builds its options from them (``settings()``), so adding a field is
+one edit here (the CLI, the bounds check and the class docstring follow).
+
+Two checks, cheapest first: ``check_settings`` (bounds, seeds, task names, folders; imports neither torch nor an
+encoder) and ``validate_config`` (those, then the head and encoder names, which need torch / the registry).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import MISSING, asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from rclip_policy.common.errors import UnknownNameError
+from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
+from rclip_policy.envs.tasks import get_task, task_names
+
+__all__ = ["KitchenRunConfig", "Setting", "setting", "settings", "SPECIAL_ENCODERS", "ALL_TASKS", "CEILING",
+           "FLOOR", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
+           "resolve_tasks"]
+
+CEILING = "expert"  # the scripted expert's row (the ceiling)
+FLOOR = "proprio"  # BC on proprioception alone (the floor)
+SPECIAL_ENCODERS = (CEILING, FLOOR)
+ALL_TASKS = "all"
+
+
+@dataclass(frozen=True)
+class Setting:
+    """How one ``KitchenRunConfig`` field is documented, bounded and given on the command line.
+
+    Attributes:
+        help: what the field means (the ``--help`` text of its option).
+        note: background for the docstring only (why this default, what it costs).
+        min: smallest allowed value (None: unbounded); None values of optional fields are always allowed.
+        cli: whether ``rclip-bench kitchen`` has an option for it (False: the CLI sets it another way).
+        parse: command-line text -> value, for fields that are not a plain str / int / float / bool / Path.
+        show: value -> command-line text (the inverse of ``parse``; the option's default).
+    """
+
+    help: str
+    note: str = ""
+    min: float | None = None
+    cli: bool = True
+    parse: Callable[[str], Any] | None = None
+    show: Callable[[Any], str] | None = None
+
+
+def setting(default: Any, help: str, **kw: Any) -> Any:  # noqa: A002 - the word users see
+    """A dataclass field with its ``Setting`` (keywords as in ``Setting``)."""
+    return field(default=default, metadata={"setting": Setting(help, **kw)})
+
+
+def format_ints(values: Sequence[int]) -> str:
+    """(0, 1, 2) -> '0,1,2'."""
+    return ",".join(str(v) for v in values)
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """'0,1,2' or '0-2' -> (0, 1, 2); ValueError saying what is wrong otherwise."""
+    text = text.strip()
+    try:
+        if "-" in text.lstrip("-"):
+            lo, hi = (int(x) for x in text.split("-"))
+            if lo > hi:
+                raise ValueError(f"seed range {text!r} is reversed; write '{hi}-{lo}'")
+            return tuple(range(lo, hi + 1))
+        seeds = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError as err:
+        if "reversed" in str(err):
+            raise
+        raise ValueError(f"seeds must look like '0,1,2' or '0-2', got {text!r}") from None
+    if not seeds:
+        raise ValueError(f"no seeds in {text!r}; give e.g. '0' or '0-2'")
+    return seeds
+
+
+def parse_widths(text: str) -> tuple[int, ...]:
+    """'256,256' -> (256, 256); ValueError unless one or more widths >= 1."""
+    try:
+        out = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        out = ()
+    if not out or min(out) < 1:
+        raise ValueError(f"layer widths must look like '256,256' (each >= 1), got {text!r}")
+    return out
+
+
+@dataclass
+class KitchenRunConfig:
+    """One benchmark invocation (one encoder; several tasks and seeds); the attributes below are generated
+    from the fields' ``setting`` declarations."""
+
+    encoder: str = setting("robotic", "encoder name (see `rclip-bench encoders`), or proprio / expert",
+                           note="``proprio``: BC on proprioception only (the floor row); ``expert``: the scripted "
+                                "expert (the ceiling).")
+    tasks: tuple[str, ...] = setting(("open_microwave",), "task slugs; ('all',) means every task of the registry",
+                                     cli=False)  # the CLI's --task sets tasks and multitask together
+    multitask: bool = setting(False, "train ONE instruction-conditioned policy over all tasks (LIV's protocol)",
+                              note="instead of one policy per task.", cli=False)
+    seeds: tuple[int, ...] = setting((0,), "policy seeds: '0,1,2' or '0-2' (one record per task and seed)",
+                                     note="BC and LIV-head initialisation and sampling.", parse=parse_seeds,
+                                     show=format_ints)
+    demos: int = setting(25, "expert demonstrations per task", note="R3M: 25 per view; LIV: 50.", min=1)
+    episodes: int = setting(20, "test episodes per task and checkpoint", note="seeds 1_000_000 + i.", min=1)
+    val_episodes: int = setting(5, "validation episodes per periodic evaluation (0: none; the final checkpoint "
+                                   "is the best)", note="seeds 2_000_000 + i; they select the best checkpoint.",
+                                min=0)
+    steps: int = setting(20_000, "BC gradient steps (R3M: 20k)", note="~30 s on one CPU core at batch 32.", min=1)
+    eval_every: int = setting(10_000, "BC steps between validation evaluations (and at the last step)",
+                              note="R3M evaluates every 1000 steps; every 10000 (twice per run) keeps validation "
+                                   "rollouts (~8 s per failed episode) affordable.", min=1)
+    liv_steps: int = setting(500, "LIV-head optimiser steps (ignored by --head identity)", min=0)
+    head: str = setting("mlp", "LIV head: mlp, linear or identity (raw encoder features)")
+    camera: str = setting("default", "camera name", note="see ``rclip_policy.envs.render.CAMERAS``.")
+    image_size: int = setting(128, "rendered frame size in pixels (the encoder resizes to its input)", min=16)
+    noise: float = setting(0.1, "std of the expert's Gaussian action noise in the demonstrations", min=0.0)
+    mount_shift: float = setting(DEFAULT_MOUNT_SHIFT, "reset shift of the robot's mount, +- metres (demos, "
+                                 "validation and test alike)",
+                                 note="A blind policy replays the demonstrated motion well at 0.04 (58% with one "
+                                      "policy per task); wider shifts make the policy look. Part of the run id "
+                                      "when not the default.", min=0.0)
+    bc_hidden: tuple[int, ...] = setting((256, 256), "BC MLP hidden widths, e.g. '1024,1024' (R3M / LIV: 256,256)",
+                                         note="1024-1024 did not fit the five tasks better as one multi-task "
+                                              "policy (``benchmarks/bc_fit.py``).", parse=parse_widths,
+                                         show=format_ints)
+    out: Path = setting(Path("runs"), "output folder: records in OUT/records/<run_id>/record.json, videos in "
+                                      "OUT/videos/")
+    data_dir: Path = setting(Path("data/demos"), "where demonstration datasets are collected / found")
+    cache_dir: Path = setting(Path("cache"), "where encoded demonstration features are cached")
+    weights: str | None = setting(None, "encoder weight source overriding the encoder's default",
+                                  note="see ``rclip_policy.encoders.weights``.")
+    device: str = setting("cpu", "torch device of the encoder, head and policy")
+    video: bool = setting(False, "save a video of the first test episode of the best checkpoint",
+                          note="mp4, GIF without ffmpeg.")
+    eval_envs: int = setting(1, "envs per task stepped in lock-step during evaluation",
+                             note="Rendering dominates a step, so batching saves only ~5% with the Mini encoders, "
+                                  "while each env holds ~0.6 GB (MuJoCo kitchen + GL buffers).", min=1)
+    horizon: int | None = setting(None, "evaluation episode length override (default: the task's horizon)",
+                                  note="a budget knob for smoke tests.", min=1)
+    threads: int = setting(1, "torch threads while the run lasts (1: run two sweeps side by side on 2 cores)",
+                           note="A run renders and encodes one env step at a time, where a second thread gains "
+                                "little; two processes that each spin two OpenMP threads on 2 cores slowed "
+                                "evaluation ~10x. Not part of the run id.", min=1)
+
+    def __post_init__(self) -> None:
+        self.tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
+        self.seeds = tuple(int(s) for s in self.seeds)
+        self.bc_hidden = tuple(int(w) for w in self.bc_hidden)
+        self.out, self.data_dir, self.cache_dir = Path(self.out), Path(self.data_dir), Path(self.cache_dir)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able copy (paths as strings, tuples as lists)."""
+        d = asdict(self)
+        return {k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def settings(cls: type = KitchenRunConfig) -> dict[str, tuple[Any, Setting]]:
+    """Field name -> (default, ``Setting``) of a dataclass declared with ``setting``, in declaration order."""
+    out = {}
+    for f in fields(cls):
+        if "setting" in f.metadata:
+            default = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
+            out[f.name] = (default, f.metadata["setting"])
+    return out
+
+
+def _document(cls: type) -> None:
+    """Append the generated ``Attributes:`` section (help + note of every setting) to ``cls.__doc__``."""
+    lines = [f"        {name}: {s.help}." + (f" {s.note}" if s.note else "") for name, (_, s) in settings(cls).items()]
+    cls.__doc__ = (cls.__doc__ or "") + "\n\n    Attributes:\n" + "\n".join(lines) + "\n"
+
+
+_document(KitchenRunConfig)
+
+
+# ------------------------------------------------------------------------------------------------ checks
+def resolve_tasks(tasks: Sequence[str]) -> list[str]:
+    """Task slugs in order, ``all`` expanded; an unknown slug raises ``UnknownNameError`` listing the valid ones."""
+    if list(tasks) == [ALL_TASKS]:
+        return task_names()
+    if not tasks:
+        raise ValueError(f"no tasks given; valid tasks: {', '.join(task_names())} (or '{ALL_TASKS}')")
+    return [get_task(t).slug for t in tasks]
+
+
+def check_settings(cfg: KitchenRunConfig) -> list[str]:
+    """The checks that need neither torch nor an encoder: task names, seeds, bounds, folders. Returns the task
+    slugs; raises ``UnknownNameError`` (bad task) or ``ValueError`` saying what to change."""
+    tasks = resolve_tasks(cfg.tasks)
+    if len(set(tasks)) != len(tasks):
+        raise ValueError(f"duplicate tasks in {tasks}")
+    if not cfg.seeds:
+        raise ValueError("seeds must not be empty")
+    for name, (_, s) in settings(type(cfg)).items():
+        value = getattr(cfg, name)
+        if s.min is not None and value is not None and not value >= s.min:  # `not >=` also refuses NaN
+            raise ValueError(f"{name} must be >= {s.min:g}, got {value}")
+    if not cfg.bc_hidden or min(cfg.bc_hidden) < 1:
+        raise ValueError(f"bc_hidden must be one or more layer widths >= 1, got {cfg.bc_hidden}")
+    for name in ("out", "data_dir", "cache_dir"):
+        path = getattr(cfg, name)
+        if path.exists() and not path.is_dir():
+            raise ValueError(f"{name} {path} is a file, not a folder; pass a folder (it is created if missing)")
+    return tasks
+
+
+def _resolve_encoder_name(name: str) -> str:
+    key = name.strip().lower()
+    if key in SPECIAL_ENCODERS:
+        return key
+    from rclip_policy.encoders import resolve_encoder  # noqa: PLC0415 - open_clip import, only when needed
+
+    try:
+        return resolve_encoder(key).name
+    except UnknownNameError as err:
+        raise UnknownNameError(f"{err}, or the baselines {', '.join(SPECIAL_ENCODERS)}") from None
+
+
+def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
+    """Check names and budgets before any work; returns (canonical encoder name, task slugs)."""
+    tasks = check_settings(cfg)
+    from rclip_policy.baselines.heads import HEAD_KINDS  # noqa: PLC0415 - torch, after the cheap checks
+
+    if cfg.head not in HEAD_KINDS:
+        raise UnknownNameError(f"unknown head {cfg.head!r}; valid heads: {', '.join(HEAD_KINDS)}")
+    return _resolve_encoder_name(cfg.encoder), tasks

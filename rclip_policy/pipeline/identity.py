@@ -1,0 +1,77 @@
+"""Run identity: the settings a record's results depend on (``run_config``), hashed into its run id, and the
+training units of a config with the run id of every record they produce (``planned_runs``).
+
+Run ids name stored records: a change here that alters ``run_config`` for an unchanged config orphans every
+record (a sweep redoes them); ``tests/test_pipeline.py::test_run_id_of_a_fixed_config_is_pinned`` guards it.
+Bump ``PROTOCOL_VERSION`` instead when results change on purpose.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from rclip_policy.baselines.bc import BCConfig
+from rclip_policy.baselines.heads import LIVHeadConfig
+from rclip_policy.common.hashing import config_hash
+from rclip_policy.common.seeds import EVAL_SEED_OFFSET, VAL_SEED_OFFSET
+from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
+from rclip_policy.eval.records import run_id
+from rclip_policy.pipeline.config import CEILING, FLOOR, KitchenRunConfig, validate_config
+
+__all__ = ["PROTOCOL_VERSION", "run_config", "RunUnit", "planned_runs"]
+
+# Bump when a change of the pipeline changes results for an unchanged config (invalidates old records).
+PROTOCOL_VERSION = 1
+
+
+def run_config(cfg: KitchenRunConfig, encoder: str, tasks: Sequence[str]) -> dict[str, Any]:
+    """The JSON-able settings a record's results depend on: hashed into its run id, stored in its config.
+
+    Paths, ``video`` and unused settings are left out, so e.g. the proprio floor or the expert ceiling rows
+    are shared by sweeps that differ only in encoder settings.
+    """
+    d: dict[str, Any] = {"protocol": PROTOCOL_VERSION, "encoder": encoder, "episodes": cfg.episodes,
+                         "horizon": cfg.horizon, "test_seed_offset": EVAL_SEED_OFFSET}
+    if cfg.mount_shift != DEFAULT_MOUNT_SHIFT:  # the default keeps the run ids of earlier tables
+        d["mount_shift"] = cfg.mount_shift
+    if encoder == CEILING:
+        return d | {"expert_noise": 0.0}
+    bc = asdict(BCConfig(steps=cfg.steps, eval_every=cfg.eval_every, hidden=cfg.bc_hidden))
+    d |= {"camera": cfg.camera, "image_size": cfg.image_size, "demos": cfg.demos, "noise": cfg.noise,
+          "val_episodes": cfg.val_episodes, "val_seed_offset": VAL_SEED_OFFSET, "multitask": cfg.multitask,
+          "train_tasks": list(tasks) if cfg.multitask else None, "device": cfg.device, "eval_envs": cfg.eval_envs,
+          "bc": {k: list(v) if isinstance(v, tuple) else v for k, v in bc.items() if k != "seed"}}
+    if encoder != FLOOR:
+        d |= _encoder_settings(cfg, encoder)
+    return d
+
+
+def _encoder_settings(cfg: KitchenRunConfig, encoder: str) -> dict[str, Any]:
+    from rclip_policy.encoders import resolve_encoder  # noqa: PLC0415 - open_clip import, only when needed
+    from rclip_policy.encoders.weights import weights_fingerprint  # noqa: PLC0415
+
+    liv = asdict(LIVHeadConfig(kind=cfg.head, steps=cfg.liv_steps if cfg.head != "identity" else 0))
+    spec = cfg.weights or resolve_encoder(encoder).weights
+    # the shipped files' content, not just their name: a rebuilt encoder gets new run ids
+    return {"weights": spec, "weights_fingerprint": weights_fingerprint(spec), "head": cfg.head,
+            "liv_steps": liv["steps"], "liv": {k: v for k, v in liv.items() if k != "seed"}}
+
+
+@dataclass(frozen=True)
+class RunUnit:
+    """One training unit: a policy trained on ``tasks`` with ``seed``; ``run_ids[task]`` names its records."""
+
+    tasks: tuple[str, ...]
+    seed: int
+    run_ids: dict[str, str] = field(hash=False)
+
+
+def planned_runs(cfg: KitchenRunConfig) -> list[RunUnit]:
+    """The training units of ``cfg`` (validated), with the run id of every record they produce."""
+    encoder, tasks = validate_config(cfg)
+    chash = config_hash(run_config(cfg, encoder, tasks))
+    groups = [tuple(tasks)] if cfg.multitask and encoder != CEILING else [(t,) for t in tasks]
+    # Seed-major order: an interrupted multi-seed sweep has complete seeds for every task it reached.
+    return [RunUnit(g, seed, {t: run_id(encoder, t, seed, chash) for t in g}) for seed in cfg.seeds for g in groups]

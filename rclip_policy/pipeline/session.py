@@ -1,0 +1,131 @@
+"""``Session``: what the units of one ``run_kitchen`` call share: the evaluation envs, the frozen encoder, the
+demos and their features (collected / encoded once per task), and the record writer."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rclip_policy.baselines.bc import BCPolicy
+from rclip_policy.baselines.heads import LIVHead
+from rclip_policy.common.seeds import eval_seeds, val_seeds
+from rclip_policy.data.demos import DemoConfig, collect_demos, load_demos
+from rclip_policy.envs.kitchen import ResetRandomization
+from rclip_policy.eval.feature_cache import EpisodeFeatures, cached_features, dataset_identity
+from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, record_path, write_record
+from rclip_policy.eval.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator, RolloutResult
+from rclip_policy.pipeline.config import SPECIAL_ENCODERS, KitchenRunConfig, validate_config
+from rclip_policy.pipeline.identity import RunUnit, run_config
+from rclip_policy.pipeline.training import TrainedPolicy
+
+__all__ = ["Session", "demo_config"]
+
+_REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def demo_config(cfg: KitchenRunConfig, task: str) -> DemoConfig:
+    """The demonstrations ``cfg`` trains on for ``task``."""
+    return DemoConfig(task, episodes=cfg.demos, noise=cfg.noise, image_size=cfg.image_size, camera=cfg.camera,
+                      mount_shift=cfg.mount_shift)
+
+
+class Session:
+    """State shared by the units of one ``run_kitchen`` call: envs, the encoder, demos and features.
+
+    ``progress`` shows bars for demo collection, encoding, validation and test episodes.
+    """
+
+    def __init__(self, cfg: KitchenRunConfig, progress: bool) -> None:
+        self.encoder_name, self.tasks = validate_config(cfg)
+        self.cfg, self.progress = cfg, progress
+        self.records_dir = cfg.out / "records"
+        self.evaluator = KitchenEvaluator(cfg.image_size, cfg.camera, n_envs=cfg.eval_envs, horizon=cfg.horizon,
+                                          randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
+        self.commit, self.versions = git_commit(_REPO_ROOT), collect_versions()
+        self.encoder: Any = None
+        self.timings: dict[str, float] = {}
+        self._feats: dict[str, list[EpisodeFeatures]] = {}
+        self.task_timings: dict[str, dict[str, float]] = {}  # task -> demos / encode seconds
+        self.cache_hits: dict[str, bool] = {}  # task -> were its features read from the cache
+        self._expert: dict[str, list[bool]] = {}
+
+    def close(self) -> None:
+        self.evaluator.close()
+
+    # -- inputs ----------------------------------------------------------------------------------------
+    def build_encoder(self) -> None:
+        """Build the frozen encoder (first, so missing weights fail before minutes of demo collection)."""
+        if self.encoder_name in SPECIAL_ENCODERS or self.encoder is not None:
+            return
+        from rclip_policy.encoders import build_encoder  # noqa: PLC0415
+
+        t0 = time.perf_counter()
+        self.encoder = build_encoder(self.encoder_name, weights=self.cfg.weights, device=self.cfg.device, seed=0)
+        self.timings["encoder_build"] = time.perf_counter() - t0
+
+    def features(self, task: str) -> list[EpisodeFeatures]:
+        """The task's demo features (demos collected if needed; raw proprio/actions for the proprio row)."""
+        if task in self._feats:
+            return self._feats[task]
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        ds_dir = collect_demos(demo_config(cfg, task), cfg.data_dir, progress=self.progress)
+        t_demos, t0 = time.perf_counter() - t0, time.perf_counter()
+        if self.encoder is None:  # proprio floor: no frames needed beyond proprio and actions
+            feats = [EpisodeFeatures(e.task, e.instruction, e.seed, np.zeros((e.length + 1, 0), np.float32),
+                                     np.zeros((1, 0), np.float32), e.proprio, e.actions) for e in load_demos(ds_dir)]
+        else:
+            res = cached_features(self.encoder, lambda: load_demos(ds_dir), cfg.cache_dir, dataset_identity(ds_dir),
+                                  image_size=cfg.image_size, progress=self.progress, label=ds_dir.name)
+            feats, self.cache_hits[task] = res.features, res.hit
+        self.task_timings[task] = {"demos": t_demos, "encode": time.perf_counter() - t0}
+        self._feats[task] = feats
+        return feats
+
+    # -- evaluation ------------------------------------------------------------------------------------
+    def _agent(self, policy: BCPolicy, head: LIVHead | None) -> FeatureAgent:
+        return FeatureAgent(policy, self.encoder, head, self.cfg.device)
+
+    def validate(self, tasks: Sequence[str], policy: BCPolicy, head: LIVHead | None, step: int | None = None) -> float:
+        """Mean validation success over ``tasks`` (checkpoint selection; never the test seeds)."""
+        seeds = val_seeds(self.cfg.val_episodes)
+        at = f" step {step}" if step is not None else ""
+        return float(np.mean([self.evaluator.evaluate(self._agent(policy, head), t, seeds, progress=self.progress,
+                                                      desc=f"validation {t}{at}").success_rate for t in tasks]))
+
+    def test(self, task: str, policy: BCPolicy, head: LIVHead | None, video: Path | None = None,
+             which: str = "best") -> RolloutResult:
+        """Test episodes of ``task``; ``which`` (best / final checkpoint) labels the progress bar."""
+        seeds = eval_seeds(self.cfg.episodes)
+        return self.evaluator.evaluate(self._agent(policy, head), task, seeds, video=video, progress=self.progress,
+                                       desc=f"test {which} checkpoint {self.encoder_name} {task}")
+
+    def expert_outcomes(self, task: str) -> tuple[list[bool], float]:
+        """The expert's test outcomes on ``task`` (computed once: they do not depend on the seed)."""
+        t0 = time.perf_counter()
+        if task not in self._expert:
+            res = self.evaluator.evaluate(ExpertAgent(noise=0.0), task, eval_seeds(self.cfg.episodes),
+                                          progress=self.progress, desc=f"expert {task}")
+            self._expert[task] = res.successes
+        return self._expert[task], time.perf_counter() - t0
+
+    # -- records ---------------------------------------------------------------------------------------
+    def record(self, unit: RunUnit, task: str, outcomes: list[bool], timings: dict[str, float],
+               details: dict[str, Any], trained: TrainedPolicy | None) -> RunRecord:
+        encoder = self.encoder_name
+        config = run_config(self.cfg, encoder, self.tasks) | {"task": task, "seed": unit.seed, "details": details}
+        res = trained.result if trained is not None else None
+        rec = RunRecord(
+            encoder=encoder, task=task, seed=unit.seed, config=config, commit=self.commit, versions=self.versions,
+            outcomes=[bool(o) for o in outcomes], eval_curve=list(res.eval_curve) if res else [],
+            timings={k: float(v) for k, v in timings.items()},
+            best_success=res.best_success if res else float("nan"),
+            final_success=res.final_success if res else float("nan"),
+            which_checkpoint="best", run_id=unit.run_ids[task],
+        )
+        write_record(record_path(self.records_dir, rec.run_id), rec)
+        return rec
