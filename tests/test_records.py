@@ -237,3 +237,24 @@ def test_pairwise_differences_name_the_separated_pairs(tmp_path) -> None:
     assert rows[("alpha", "clip")]["separated_bonferroni"] == "yes"
     assert rows[("alpha", "proprio")]["separated_bonferroni"] == "no"
     assert "Bonferroni CI, 3 pairs" in paths["pairwise_md"].read_text() and "98.33%" in paths["pairwise_md"].read_text()
+
+
+def test_success_bars_show_the_tables_intervals_and_the_checkpoint() -> None:
+    """One seed has no std over seeds (0): the error bars are the bootstrap CI of the table, not that std."""
+    from rclip_policy.eval.plots import bar_values, success_bars_figure
+    from rclip_policy.eval.tables import summarize
+
+    T, F = True, False
+    s = summarize([make("clip", "open_microwave", 0, [T, F, T, F, T, F]), make("clip", "slide_cabinet", 0, [T] * 6)],
+                  n_resamples=999)
+    cell = s.cells[("clip", "open_microwave")]
+    assert cell.std == 0.0 and cell.ci_high > cell.ci_low
+    means, below, above = bar_values(s, "clip")
+    assert means[0] == pytest.approx(50.0)
+    assert below[0] == pytest.approx(100 * (cell.mean - cell.ci_low)) and below[0] > 0
+    assert above[0] == pytest.approx(100 * (cell.ci_high - cell.mean)) and above[0] > 0
+    assert (below[1], above[1]) == (0.0, 0.0)  # all successes: nothing to resample
+    agg = s.aggregates["clip"]
+    assert below[2] == pytest.approx(100 * (agg.mean - agg.mean_ci[0]))
+    title = success_bars_figure(s, "final checkpoint").axes[0].get_title()
+    assert "final checkpoint" in title and "95% bootstrap CI" in title

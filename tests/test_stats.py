@@ -9,8 +9,10 @@ import pytest
 
 from rclip_policy.eval.stats import (
     aggregate_over_tasks,
+    bonferroni,
     cell_stats,
     difference_of_means,
+    pairwise_differences,
     iqm,
     stratified_bootstrap_ci,
     success_rate,
@@ -107,3 +109,20 @@ def test_difference_of_means_by_hand() -> None:
     assert difference_of_means({"t": [1.0, 1.0]}, {"t": [0.0]}) == (1.0, (1.0, 1.0))  # nothing varies
     with pytest.raises(ValueError, match="at least one task"):
         difference_of_means({"t": [1.0]}, {"u": [1.0]})
+
+
+def test_pairwise_differences_cover_every_pair_with_a_common_task() -> None:
+    scores = {"a": {"t1": [1.0, 1.0, 0.9], "t2": [0.9, 1.0, 1.0]},
+              "b": {"t1": [0.0, 0.1, 0.0], "t2": [0.1, 0.0, 0.0]},
+              "c": {"t1": [0.1, 0.0, 0.1]},
+              "d": {"t3": [0.5]}}  # no task in common with anyone: no pair
+    pairs = pairwise_differences(scores, n_resamples=999)
+    assert [(p.a, p.b, p.common_tasks) for p in pairs] == [("a", "b", 2), ("a", "c", 1), ("b", "c", 1)]
+    ab = pairs[0]
+    assert ab.diff == pytest.approx(np.mean([1, 1, .9, .9, 1, 1]) - np.mean([0, .1, 0, .1, 0, 0]))
+    assert ab.separated and ab.separated_family
+    assert ab.family_confidence == pytest.approx(bonferroni(0.95, 3)) == pytest.approx(1 - 0.05 / 3)
+    for p in pairs:  # the family-wise interval is the wider one
+        assert p.family_ci[0] <= p.ci[0] <= p.diff <= p.ci[1] <= p.family_ci[1]
+    assert pairs[0].ci == difference_of_means(scores["a"], scores["b"], n_resamples=999)[1]
+    assert bonferroni(0.95, 0) == 0.95

@@ -24,10 +24,12 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-__all__ = ["RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
+__all__ = ["CEILING", "FLOOR", "RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
            "write_bundle", "read_bundle", "load_records", "run_id", "config_hash", "record_path", "is_done",
            "collect_versions", "git_commit"]
 
+CEILING = "expert"  # encoder name of the scripted expert's records (the ceiling row)
+FLOOR = "proprio"  # encoder name of proprioception-only BC records (the floor row)
 RECORD_NAME = "record.json"
 BUNDLE_NAME = "records.jsonl"  # the bundle a published table folder holds
 BUNDLE_SUFFIX = ".jsonl"

@@ -6,6 +6,8 @@ Pure functions on arrays of per-episode outcomes (bools or 0/1) and per-run succ
 * A *cell* is one (encoder, task): several seeds, each with its evaluation episodes. Its mean is the mean of
   the per-seed success rates (the "mean +- std over seeds" the papers report); its CI resamples episodes
   within each seed (a stratified bootstrap, ``scipy.stats.bootstrap`` with one sample per seed).
+* *Pairwise differences* (``pairwise_differences``): for every two rows, the difference of their aggregate means
+  on their common tasks with a task-stratified bootstrap CI, per pair and Bonferroni-wide (all pairs at once).
 * The *aggregate* over tasks follows rliable's recipe: per-run scores (a run = one seed on one task), mean and
   interquartile mean (``trim_mean(x, 0.25)``) over all runs, with a bootstrap that resamples runs within each
   task (stratified by task).
@@ -22,9 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-__all__ = ["CellStats", "AggregateStats", "success_rate", "iqm", "stratified_bootstrap_ci", "cell_stats",
-           "difference_of_means",
-           "aggregate_over_tasks"]
+__all__ = ["CellStats", "AggregateStats", "PairDifference", "success_rate", "iqm", "stratified_bootstrap_ci",
+           "cell_stats", "aggregate_over_tasks", "difference_of_means", "bonferroni", "pairwise_differences"]
 
 
 @dataclass(frozen=True)
@@ -194,3 +195,62 @@ def difference_of_means(scores_a: Mapping[str, Sequence[float]], scores_b: Mappi
 
     point = float(np.concatenate(strata[:k]).mean() - np.concatenate(strata[k:]).mean())
     return point, stratified_bootstrap_ci(strata, diff, confidence, n_resamples, seed)
+
+
+def bonferroni(confidence: float, pairs: int) -> float:
+    """The per-pair confidence that makes ``pairs`` intervals hold together at ``confidence``."""
+    return 1 - (1 - confidence) / max(1, pairs)
+
+
+@dataclass(frozen=True)
+class PairDifference:
+    """Aggregate mean of ``a`` minus that of ``b`` on their common tasks, as fractions.
+
+    Attributes:
+        a, b: the two rows (encoder names).
+        common_tasks: number of tasks both have runs on.
+        diff: the point difference.
+        ci: its bootstrap CI at the requested confidence (per pair, uncorrected).
+        family_ci: its CI at the Bonferroni confidence of all the pairs compared together.
+        family_confidence: that confidence.
+    """
+
+    a: str
+    b: str
+    common_tasks: int
+    diff: float
+    ci: tuple[float, float]
+    family_ci: tuple[float, float]
+    family_confidence: float
+
+    @property
+    def separated(self) -> bool:
+        """The per-pair CI excludes 0."""
+        return self.ci[0] > 0 or self.ci[1] < 0
+
+    @property
+    def separated_family(self) -> bool:
+        """The Bonferroni CI excludes 0."""
+        return self.family_ci[0] > 0 or self.family_ci[1] < 0
+
+
+def pairwise_differences(scores: Mapping[str, Mapping[str, Sequence[float]]], confidence: float = 0.95,
+                         n_resamples: int = 9999, seed: int = 0) -> list[PairDifference]:
+    """``difference_of_means`` for every pair of rows (in the order of ``scores``: a before b) with a common task.
+
+    Each pair also gets a Bonferroni interval (confidence 1 - alpha / m for m pairs), so that a claim about
+    several pairs at once can be read off at family-wise level alpha.
+
+    Args:
+        scores: row (encoder) -> task -> per-run scores.
+    """
+    rows = list(scores)
+    common = {(a, b): len(scores[a].keys() & scores[b].keys()) for i, a in enumerate(rows) for b in rows[i + 1:]}
+    pairs = [ab for ab, n in common.items() if n]
+    family = bonferroni(confidence, len(pairs))
+    out = []
+    for a, b in pairs:
+        diff, ci = difference_of_means(scores[a], scores[b], confidence, n_resamples, seed)
+        _, family_ci = difference_of_means(scores[a], scores[b], family, n_resamples, seed)
+        out.append(PairDifference(a, b, common[(a, b)], diff, ci, family_ci, family))
+    return out

@@ -1,4 +1,4 @@
-"""Rebuild the result tables from stored run records: Markdown, CSV and a bar plot.
+"""Rebuild the result tables from stored run records: Markdown, CSV, and the plots of ``eval.plots``.
 
 * Main table: encoders x tasks. Cell ``mean ± std [CI low, CI high] n=<episodes>`` in percent: mean and std
   over seeds of the per-seed success rates, the 95% CI from a bootstrap over episodes (within seeds). The
@@ -6,12 +6,13 @@
   Records of encoder ``expert`` form the ceiling row and ``proprio`` (proprioception-only BC) the floor row.
 * Triplet ablation: ``robotic-notriplet`` (without) vs ``robotic`` (with) per task, when both exist.
 * Pairwise differences (``pairwise.md`` / ``.csv``): for every two rows but the ceiling, the difference of their
-  aggregate means on their common tasks with a bootstrap CI (``stats.difference_of_means``): the test of
+  aggregate means on their common tasks with a bootstrap CI (``stats.pairwise_differences``): the test of
   whether the benchmark separates two encoders (or an encoder from the floor); per pair, and Bonferroni-wide
   for claims about all pairs at once.
 * Checkpoints: the main table shows the BEST checkpoint (selected on validation seeds, tested on the test seeds);
   ``main_final.md`` / ``.csv`` the same table for the FINAL checkpoint (``details.final_outcomes``).
-* ``success_curve.png``: mean validation success over BC training per encoder (the records' ``eval_curve``).
+* Plots (``eval.plots``): ``success_bars.png`` (best checkpoint, error bars = the tables' CIs) and
+  ``success_curve.png`` (mean validation success over BC training per encoder, from the records' ``eval_curve``).
 
 Nothing is recomputed from checkpoints: the tables depend only on the records' per-episode outcomes.
 """
@@ -24,18 +25,26 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
-
-from rclip_policy.eval.records import BUNDLE_NAME, RunRecord, write_bundle
-from rclip_policy.eval.stats import AggregateStats, CellStats, aggregate_over_tasks, cell_stats, difference_of_means
+from rclip_policy.eval.plots import plot_curves, plot_success_bars
+from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, RunRecord, write_bundle
+from rclip_policy.eval.stats import (
+    AggregateStats,
+    CellStats,
+    aggregate_over_tasks,
+    bonferroni,
+    cell_stats,
+    pairwise_differences,
+)
 
 __all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "final_checkpoint_records",
            "build_tables"]
 
-CEILING = "expert"
-FLOOR = "proprio"
 ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
 _ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)"}
+
+
+def _label(encoder: str) -> str:
+    return _ROLE_LABEL.get(encoder, encoder)
 
 
 @dataclass
@@ -223,31 +232,16 @@ def _signed_pp(x: float) -> str:
     return f"{round(100.0 * x, 1) + 0.0:+.1f}"  # + 0.0 turns -0.0 into 0.0
 
 
-def _bonferroni(confidence: float, pairs: int) -> float:
-    """The per-pair confidence that makes ``pairs`` intervals hold together at ``confidence``."""
-    return 1 - (1 - confidence) / max(1, pairs)
-
-
 def _pairwise(s: Summary) -> list[dict[str, object]]:
-    """One row per pair of non-ceiling rows, the higher aggregate mean first.
-
-    Each row has the plain interval and a Bonferroni one (confidence 1 - alpha / m for m pairs), so a claim
-    about several pairs at once can be read off the table at family-wise level alpha."""
+    """CSV rows of ``stats.pairwise_differences`` for every pair of non-ceiling rows, higher aggregate first."""
     encs = sorted((e for e in s.encoders if e != CEILING), key=lambda e: -s.aggregates[e].mean)
     scores = {e: {t: s.runs[(e, t)] for t in s.tasks if (e, t) in s.runs} for e in encs}
-    common = {(a, b): len(scores[a].keys() & scores[b].keys()) for i, a in enumerate(encs) for b in encs[i + 1:]}
-    pairs = [ab for ab, n in common.items() if n]
-    family = _bonferroni(s.confidence, len(pairs))
-    rows: list[dict[str, object]] = []
-    for a, b in pairs:
-        diff, (lo, hi) = difference_of_means(scores[a], scores[b], s.confidence, s.n_resamples, s.seed)
-        _, (blo, bhi) = difference_of_means(scores[a], scores[b], family, s.n_resamples, s.seed)
-        rows.append({"a": a, "b": b, "common_tasks": common[(a, b)],
-                     "diff_pp": _signed_pp(diff), "ci_low_pp": _signed_pp(lo), "ci_high_pp": _signed_pp(hi),
-                     "separated": "yes" if lo > 0 or hi < 0 else "no",
-                     "bonferroni_ci_low_pp": _signed_pp(blo), "bonferroni_ci_high_pp": _signed_pp(bhi),
-                     "separated_bonferroni": "yes" if blo > 0 or bhi < 0 else "no"})
-    return rows
+    yes_no = {True: "yes", False: "no"}
+    return [{"a": p.a, "b": p.b, "common_tasks": p.common_tasks, "diff_pp": _signed_pp(p.diff),
+             "ci_low_pp": _signed_pp(p.ci[0]), "ci_high_pp": _signed_pp(p.ci[1]), "separated": yes_no[p.separated],
+             "bonferroni_ci_low_pp": _signed_pp(p.family_ci[0]), "bonferroni_ci_high_pp": _signed_pp(p.family_ci[1]),
+             "separated_bonferroni": yes_no[p.separated_family]}
+            for p in pairwise_differences(scores, s.confidence, s.n_resamples, s.seed)]
 
 
 def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
@@ -260,7 +254,7 @@ def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
           for r in rows]
     return ("Difference of aggregate mean success over the common tasks; CI from a bootstrap that resamples each "
             f"row's runs within each task. The plain CI is per pair (uncorrected); the Bonferroni CI is at "
-            f"{100 * _bonferroni(s.confidence, m):.2f}% so that all {m} pairs hold together at "
+            f"{100 * bonferroni(s.confidence, m):.2f}% so that all {m} pairs hold together at "
             f"{100 * s.confidence:.0f}%.\n\n" + _md_table(head, md))
 
 
@@ -272,59 +266,6 @@ def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
         final = (r.config.get("details") or {}).get("final_outcomes")
         out.append(r if final is None else replace(r, outcomes=[bool(o) for o in final], which_checkpoint="final"))
     return out
-
-
-def _plot_curves(records: Sequence[RunRecord], path: Path) -> Path | None:
-    """Mean (over records) validation success against BC step, one line per encoder; None without curves."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    curves: dict[str, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
-    for r in records:
-        for step, success in r.eval_curve:
-            curves[r.encoder][int(step)].append(float(success))
-    if not curves:
-        return None
-    fig = Figure(figsize=(6, 4))
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    for enc in sorted(curves):
-        steps = sorted(curves[enc])
-        ax.plot(steps, [100 * float(np.mean(curves[enc][k])) for k in steps], marker="o", label=_ROLE_LABEL.get(enc, enc))
-    ax.set_xlabel("BC step")
-    ax.set_ylabel("validation success (%)")
-    ax.set_ylim(-2, 102)
-    ax.legend(fontsize="small")
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    return path
-
-
-def _plot(s: Summary, path: Path) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    cols = [*s.tasks, "aggregate"]
-    fig = Figure(figsize=(max(6.0, 1.6 * len(cols)), 4))
-    FigureCanvasAgg(fig)  # Agg without pyplot: no global backend switch
-    ax = fig.add_subplot()
-    width = 0.8 / max(1, len(s.encoders))
-    x = np.arange(len(cols))
-    for i, e in enumerate(s.encoders):
-        means, errs = [], []
-        for t in s.tasks:
-            c = s.cells.get((e, t))
-            means.append(np.nan if c is None else 100 * c.mean)
-            errs.append(0.0 if c is None else 100 * c.std)
-        a = s.aggregates[e]
-        means.append(100 * a.mean)
-        errs.append(100 * (a.mean_ci[1] - a.mean_ci[0]) / 2)
-        ax.bar(x + (i - (len(s.encoders) - 1) / 2) * width, means, width, yerr=errs, capsize=2,
-               label=_ROLE_LABEL.get(e, e))
-    ax.set_xticks(x, [c.replace("_", "\n") for c in cols], fontsize="small")
-    ax.set_ylabel("success rate (%)")
-    ax.legend(fontsize="small")
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    return path
 
 
 def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: float = 0.95,
@@ -350,7 +291,7 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
     paths["final_md"], paths["final_csv"] = out / "main_final.md", out / "main_final.csv"
     paths["final_md"].write_text("Checkpoint: final (last BC step).\n\n" + _main_markdown(final), encoding="utf-8")
     _write_csv(paths["final_csv"], _CSV_FIELDS, _main_csv_rows(final))
-    curve = _plot_curves(records, out / "success_curve.png")
+    curve = plot_curves(records, out / "success_curve.png", _label)
     if curve is not None:
         paths["curve"] = curve
     if all(e in s.aggregates for e in ABLATION):
@@ -366,6 +307,7 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         paths["pairwise_md"].write_text("Checkpoint: best on the validation seeds.\n\n" + _pairwise_markdown(s, pairs),
                                         encoding="utf-8")
         _write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS, pairs)
-    paths["plot"] = _plot(s, out / "success_bars.png")
+    paths["plot"] = plot_success_bars(s, out / "success_bars.png", "best checkpoint (selected on validation seeds)",
+                                      _label)
     paths["records"] = write_bundle(out / BUNDLE_NAME, records)
     return paths

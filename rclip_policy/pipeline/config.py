@@ -18,13 +18,12 @@ from typing import Any
 from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import get_task, task_names
+from rclip_policy.eval.records import CEILING, FLOOR
 
 __all__ = ["KitchenRunConfig", "Setting", "setting", "settings", "SPECIAL_ENCODERS", "ALL_TASKS", "CEILING",
            "FLOOR", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
            "resolve_tasks"]
 
-CEILING = "expert"  # the scripted expert's row (the ceiling)
-FLOOR = "proprio"  # BC on proprioception alone (the floor)
 SPECIAL_ENCODERS = (CEILING, FLOOR)
 ALL_TASKS = "all"
 
