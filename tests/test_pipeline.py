@@ -17,6 +17,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from rclip_policy import pipeline
+from rclip_policy.pipeline import run as run_mod
+from rclip_policy.pipeline import session as session_mod
 from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.data.episodes import Episode
 from rclip_policy.envs.tasks import UnknownNameError
@@ -149,7 +151,7 @@ def test_rollout_features_match_training_features(tmp_path: Path) -> None:
         head = LIVHead("mlp", D, hidden=16).eval()
         for p in head.parameters():  # zero-initialised residuals would make the head the identity
             p.data.normal_(0, 0.3)
-    train = pipeline._bc_dataset(feats, head, torch.device("cpu")).inputs()
+    train = pipeline.bc_dataset(feats, head, torch.device("cpu")).inputs()
     agent = FeatureAgent(policy=None, encoder=enc, head=head)
     agent.reset([_Env(), _Env()], [_obs(eps[0], 0), _obs(eps[1], 0)], [0, 1])
     for t in (0, 2, 4):
@@ -209,8 +211,8 @@ def fake_demos(monkeypatch):
         meta = json.loads((Path(path) / "rclip.json").read_text())
         return [_episode(s, t=6, size=meta["config"]["image_size"], task=meta["task"]) for s in meta["seeds"]]
 
-    monkeypatch.setattr(pipeline, "collect_demos", collect)
-    monkeypatch.setattr(pipeline, "load_demos", load)
+    monkeypatch.setattr(session_mod, "collect_demos", collect)
+    monkeypatch.setattr(session_mod, "load_demos", load)
     return calls
 
 
@@ -251,11 +253,11 @@ def test_resume_skips_finished_runs(tmp_path: Path, fake_demos, monkeypatch) -> 
     def boom(*a, **k):
         raise AssertionError("a finished run was redone")
 
-    session = pipeline._Session
-    monkeypatch.setattr(pipeline, "_Session", boom)  # nothing may even be set up
+    session = run_mod.Session
+    monkeypatch.setattr(run_mod, "Session", boom)  # nothing may even be set up
     again = run_kitchen(cfg, progress=False)
     assert [r.to_dict() for r in again] == [r.to_dict() for r in first]
-    monkeypatch.setattr(pipeline, "_Session", session)
+    monkeypatch.setattr(run_mod, "Session", session)
 
     paths[1].unlink()  # seed 1 lost: only it is redone, identically
     redo = run_kitchen(cfg, progress=False)
@@ -379,13 +381,13 @@ def test_print_summary_table() -> None:
 
 
 def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path) -> None:
-    from rclip_policy.pipeline import _Session, run_config, validate_config
+    from rclip_policy.pipeline import Session, run_config, validate_config
 
     default, wide = _tiny(tmp_path), _tiny(tmp_path, mount_shift=0.1)
     assert "mount_shift" not in run_config(default, "proprio", ["switch_on_light"])  # earlier run ids stay valid
     assert run_config(wide, "proprio", ["switch_on_light"])["mount_shift"] == 0.1
     assert planned_runs(wide)[0].run_ids != planned_runs(default)[0].run_ids
-    s = _Session(wide, progress=False)
+    s = Session(wide, progress=False)
     assert s.evaluator.randomization.mount_xy == 0.1
     assert len(s.features("switch_on_light")) == 2
     s.close()
@@ -421,4 +423,43 @@ def test_published_floor_and_ceiling_run_ids_are_reproduced(tmp_path: Path) -> N
     for r in recs:
         cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
                     val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None)
+        assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
+
+
+def test_run_id_of_a_fixed_config_is_pinned() -> None:
+    """The run id (and the settings it hashes) of one fixed config, as computed before pipeline.py became a
+    package: a refactor that changes either orphans every stored record (resume and dedup break)."""
+    from rclip_policy.pipeline import run_config, validate_config
+
+    cfg = KitchenRunConfig(encoder="random", tasks=("slide_cabinet", "switch_on_light"), multitask=True, seeds=(0, 1),
+                           demos=10, episodes=4, val_episodes=0, steps=1000, eval_every=500, liv_steps=100,
+                           head="linear", image_size=64, noise=0.05, mount_shift=0.1, bc_hidden=(512,), horizon=50,
+                           out=Path("elsewhere"), video=True, threads=2)  # paths, video, threads: not hashed
+    encoder, tasks = validate_config(cfg)
+    settings = run_config(cfg, encoder, tasks)
+    assert settings["bc"] == {"batch_size": 32, "eval_every": 500, "hidden": [512], "log_every": 100, "lr": 0.001,
+                              "min_std": 0.001, "steps": 1000}
+    assert settings["train_tasks"] == ["slide_cabinet", "switch_on_light"] and settings["weights_fingerprint"] is None
+    assert [u.run_ids for u in planned_runs(cfg)] == [
+        {"slide_cabinet": "random__slide_cabinet__s0__f5bff8f7b0",
+         "switch_on_light": "random__switch_on_light__s0__f5bff8f7b0"},
+        {"slide_cabinet": "random__slide_cabinet__s1__f5bff8f7b0",
+         "switch_on_light": "random__switch_on_light__s1__f5bff8f7b0"}]
+    assert planned_runs(KitchenRunConfig(encoder="proprio"))[0].run_ids == {
+        "open_microwave": "proprio__open_microwave__s0__1d23e22f76"}
+    assert planned_runs(KitchenRunConfig(encoder="expert"))[0].run_ids == {
+        "open_microwave": "expert__open_microwave__s0__e491bdf066"}
+
+
+def test_published_records_of_the_shipped_encoders_keep_their_run_ids(tmp_path: Path) -> None:
+    """Every record of the latest published table (all six rows, made with the shipped weights) is found again
+    by a config with its settings: ``rclip-bench kitchen`` resumes from it instead of redoing it."""
+    bundle = Path(__file__).resolve().parents[1] / "results" / "kitchen-per-task-mount10-jitter0" / "records.jsonl"
+    recs = load_records([bundle])
+    assert len(recs) == 60 and len({r.encoder for r in recs}) == 6
+    for r in recs:
+        c = r.config
+        cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
+                    val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None,
+                    mount_shift=c["mount_shift"], weights=c.get("weights"))
         assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
