@@ -11,7 +11,7 @@ encoder) and ``validate_config`` (those, then the head and encoder names, which 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.eval.records import CEILING, FLOOR
+from rclip_policy.pipeline.encoder_source import encoder_label
 
 __all__ = ["KitchenRunConfig", "Setting", "setting", "settings", "SPECIAL_ENCODERS", "ALL_TASKS", "CEILING",
            "FLOOR", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
@@ -94,9 +95,19 @@ class KitchenRunConfig:
     """One benchmark invocation (one encoder; several tasks and seeds); the attributes below are generated
     from the fields' ``setting`` declarations."""
 
-    encoder: str = setting("robotic", "encoder name (see `rclip-bench encoders`), or proprio / expert",
+    encoder: str = setting("robotic", "encoder: a name (see `rclip-bench encoders`), timm:<model>[@size], "
+                                      "package.module:factory, or proprio / expert",
                            note="``proprio``: BC on proprioception only (the floor row); ``expert``: the scripted "
-                                "expert (the ceiling).")
+                                "expert (the ceiling). The Python API also takes an encoder object (anything that "
+                                "follows ``rclip_policy.encoders.contract``).")
+    text_encoder: str | None = setting(None, "take the instruction features from this encoder's text tower "
+                                             "(for image-only encoders, e.g. --text-encoder clip)",
+                                       note="part of the run id and of the encoder's label in the tables "
+                                            "(``<encoder>+text:<name>``).")
+    text: str = setting("encoder", "instruction features: 'encoder' (the encoder's own text tower, or "
+                                   "--text-encoder's) or 'onehot' (a one-hot task code, LIV's Table 5 row)",
+                        note="one-hot codes and another model's text have no similarity to the image features, so "
+                             "LIV's image-text terms are off for them (the record says so).")
     tasks: tuple[str, ...] = setting(("open_microwave",), "task slugs; ('all',) means every task of the registry",
                                      cli=False)  # the CLI's --task sets tasks and multitask together
     multitask: bool = setting(False, "train ONE instruction-conditioned policy over all tasks (LIV's protocol)",
@@ -154,8 +165,12 @@ class KitchenRunConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able copy (paths as strings, tuples as lists)."""
-        d = asdict(self)
+        d = asdict(replace(self, encoder=self.encoder_name_or_label()))  # an encoder object: by its name
         return {k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+    def encoder_name_or_label(self) -> str:
+        """``encoder`` as text: the name given, or an encoder object's ``name``."""
+        return self.encoder if isinstance(self.encoder, str) else str(getattr(self.encoder, "name", "encoder"))
 
 
 def settings(cls: type = KitchenRunConfig) -> dict[str, tuple[Any, Setting]]:
@@ -208,23 +223,13 @@ def check_settings(cfg: KitchenRunConfig) -> list[str]:
     return tasks
 
 
-def _resolve_encoder_name(name: str) -> str:
-    key = name.strip().lower()
-    if key in SPECIAL_ENCODERS:
-        return key
-    from rclip_policy.encoders import resolve_encoder  # noqa: PLC0415 - open_clip import, only when needed
-
-    try:
-        return resolve_encoder(key).name
-    except UnknownNameError as err:
-        raise UnknownNameError(f"{err}, or the baselines {', '.join(SPECIAL_ENCODERS)}") from None
-
-
 def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
-    """Check names and budgets before any work; returns (canonical encoder name, task slugs)."""
+    """Check names and budgets before any work; returns (the encoder's label, task slugs).
+
+    The label is the canonical encoder name, plus ``+text:<source>`` with a text source (``encoder_source``)."""
     tasks = check_settings(cfg)
     from rclip_policy.baselines.heads import HEAD_KINDS  # noqa: PLC0415 - torch, after the cheap checks
 
     if cfg.head not in HEAD_KINDS:
         raise UnknownNameError(f"unknown head {cfg.head!r}; valid heads: {', '.join(HEAD_KINDS)}")
-    return _resolve_encoder_name(cfg.encoder), tasks
+    return encoder_label(cfg), tasks

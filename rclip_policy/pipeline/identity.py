@@ -19,6 +19,7 @@ from rclip_policy.common.seeds import EVAL_SEED_OFFSET, VAL_SEED_OFFSET
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.eval.records import run_id
 from rclip_policy.pipeline.config import CEILING, FLOOR, KitchenRunConfig, validate_config
+from rclip_policy.pipeline.encoder_source import encoder_identity
 
 __all__ = ["PROTOCOL_VERSION", "run_config", "RunUnit", "planned_runs"]
 
@@ -44,19 +45,14 @@ def run_config(cfg: KitchenRunConfig, encoder: str, tasks: Sequence[str]) -> dic
           "train_tasks": list(tasks) if cfg.multitask else None, "device": cfg.device, "eval_envs": cfg.eval_envs,
           "bc": {k: list(v) if isinstance(v, tuple) else v for k, v in bc.items() if k != "seed"}}
     if encoder != FLOOR:
-        d |= _encoder_settings(cfg, encoder)
+        d |= _encoder_settings(cfg)
     return d
 
 
-def _encoder_settings(cfg: KitchenRunConfig, encoder: str) -> dict[str, Any]:
-    from rclip_policy.encoders import resolve_encoder  # noqa: PLC0415 - open_clip import, only when needed
-    from rclip_policy.encoders.weights import weights_fingerprint  # noqa: PLC0415
-
+def _encoder_settings(cfg: KitchenRunConfig) -> dict[str, Any]:
     liv = asdict(LIVHeadConfig(kind=cfg.head, steps=cfg.liv_steps if cfg.head != "identity" else 0))
-    spec = cfg.weights or resolve_encoder(encoder).weights
-    # the shipped files' content, not just their name: a rebuilt encoder gets new run ids
-    return {"weights": spec, "weights_fingerprint": weights_fingerprint(spec), "head": cfg.head,
-            "liv_steps": liv["steps"], "liv": {k: v for k, v in liv.items() if k != "seed"}}
+    return encoder_identity(cfg) | {"head": cfg.head, "liv_steps": liv["steps"],
+                                    "liv": {k: v for k, v in liv.items() if k != "seed"}}
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ from rclip_policy.eval.feature_cache import EpisodeFeatures, cached_features, da
 from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, record_path, write_record
 from rclip_policy.eval.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator, RolloutResult
 from rclip_policy.pipeline.config import SPECIAL_ENCODERS, KitchenRunConfig, validate_config
+from rclip_policy.pipeline.encoder_source import build_run_encoder
 from rclip_policy.pipeline.identity import RunUnit, run_config
 from rclip_policy.pipeline.training import TrainedPolicy
 
@@ -58,13 +59,12 @@ class Session:
 
     # -- inputs ----------------------------------------------------------------------------------------
     def build_encoder(self) -> None:
-        """Build the frozen encoder (first, so missing weights fail before minutes of demo collection)."""
+        """Build the frozen encoder with its text source and probe it (first, so missing weights or a broken
+        plug-in fail before minutes of demo collection, and write no cache entry or record)."""
         if self.encoder_name in SPECIAL_ENCODERS or self.encoder is not None:
             return
-        from rclip_policy.encoders import build_encoder  # noqa: PLC0415
-
         t0 = time.perf_counter()
-        self.encoder = build_encoder(self.encoder_name, weights=self.cfg.weights, device=self.cfg.device, seed=0)
+        self.encoder = build_run_encoder(self.cfg)
         self.timings["encoder_build"] = time.perf_counter() - t0
 
     def features(self, task: str) -> list[EpisodeFeatures]:

@@ -59,10 +59,11 @@ def bc_dataset(feats: Sequence[EpisodeFeatures], head: LIVHead | None, device: t
 
 def train_policy(feats: Sequence[EpisodeFeatures], cfg: KitchenRunConfig, seed: int, *, use_features: bool = True,
                  evaluate: Callable[[BCPolicy, LIVHead | None, int], float] | None = None,
-                 progress: bool = False) -> TrainedPolicy:
+                 progress: bool = False, text_terms: bool = True) -> TrainedPolicy:
     """LIV head (when ``use_features``) + BC on cached features; ``evaluate(policy, head, step)`` -> success rate.
 
-    ``progress`` shows a bar for the LIV-head and the BC steps (with the loss).
+    ``progress`` shows a bar for the LIV-head and the BC steps (with the loss). ``text_terms=False`` trains the
+    head without LIV's image-text terms (text features outside the image space: one-hot, another model's).
     """
     _seed_everything(seed)
     device = torch.device(cfg.device)
@@ -70,7 +71,7 @@ def train_policy(feats: Sequence[EpisodeFeatures], cfg: KitchenRunConfig, seed: 
     if use_features:
         head_cfg = LIVHeadConfig(kind=cfg.head, steps=cfg.liv_steps, seed=seed)
         head, history = train_liv_head([f.image for f in feats], [f.text for f in feats], head_cfg, device,
-                                       progress=progress)
+                                       progress=progress, text_terms=text_terms)
     t_liv = time.perf_counter() - t0
     dataset = bc_dataset(feats, head, device)
     val_time = [0.0]

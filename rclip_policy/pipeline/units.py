@@ -11,6 +11,7 @@ from rclip_policy.baselines.bc import BCPolicy
 from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.common.seeds import eval_seeds
 from rclip_policy.eval.records import RunRecord
+from rclip_policy.pipeline.encoder_source import text_terms_note
 from rclip_policy.pipeline.identity import RunUnit
 from rclip_policy.pipeline.session import Session
 from rclip_policy.pipeline.training import TrainedPolicy, train_policy
@@ -68,7 +69,8 @@ def run_bc_unit(s: Session, unit: RunUnit, todo: Sequence[str],
     t_start = time.perf_counter()
     feats = [f for t in unit.tasks for f in s.features(t)]
     trained = train_policy(feats, s.cfg, unit.seed, use_features=s.encoder is not None,
-                           evaluate=_validation(s, unit, on_score), progress=s.progress)
+                           evaluate=_validation(s, unit, on_score), progress=s.progress,
+                           text_terms=s.encoder is not None and text_terms_note(s.encoder) == "on")
     shared: dict[str, Any] = {k: sum(s.task_timings[t][k] for t in unit.tasks) for k in ("demos", "encode")}
     shared |= trained.timings | s.timings
     hits = {t: s.cache_hits.get(t) for t in unit.tasks}
@@ -77,5 +79,7 @@ def run_bc_unit(s: Session, unit: RunUnit, todo: Sequence[str],
         outcomes, details = evaluate_checkpoints(s, unit, task, trained)
         timings = shared | {"test_eval": details.pop("test_seconds")}
         details |= {"feature_cache_hit": hits}
+        if s.encoder is not None:
+            details["liv_text_terms"] = text_terms_note(s.encoder)
         out.append(s.record(unit, task, outcomes, timings | {"total": time.perf_counter() - t_start}, details, trained))
     return out

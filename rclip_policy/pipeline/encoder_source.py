@@ -1,0 +1,126 @@
+"""Which frozen encoder a run uses: its label (records, tables), its identity (run ids) and how it is built.
+
+``KitchenRunConfig.encoder`` is a built-in name or alias, a plug-in name, ``timm:<model>[@size]``,
+``package.module:factory`` or an encoder object (the encoder contract); ``text_encoder`` / ``text`` choose where the
+instruction features come from for image-only encoders (``rclip_policy.encoders.text``). The label is the
+canonical name plus ``+text:<source>`` when a text source is set, e.g. ``timm:vit_small_patch14_dinov2+text:clip``,
+so the text source shows in the tables and is part of the run id.
+
+Built-in encoders keep the identity they always had (weight spec + the shipped files' content), so the run ids
+of published tables are unchanged; text-source and plug-in keys are added only when used.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rclip_policy.common.errors import UnknownNameError
+
+__all__ = ["SPECIAL_ENCODERS", "encoder_label", "encoder_identity", "build_run_encoder", "text_terms_note"]
+
+SPECIAL_ENCODERS = ("expert", "proprio")  # the ceiling and floor rows (eval.records.CEILING / FLOOR)
+
+
+def _canonical(name: str) -> str:
+    """The canonical form of an encoder name (built-in aliases resolved; others as given, validated)."""
+    from rclip_policy.encoders import resolve_any  # noqa: PLC0415 - open_clip import, after the cheap checks
+    from rclip_policy.encoders.registry import EncoderSpec  # noqa: PLC0415
+
+    target = resolve_any(name)
+    if isinstance(target, EncoderSpec):
+        return target.name
+    return name.strip() if ":" in name else name.strip().lower()
+
+
+def _base_label(encoder: Any) -> str:
+    if not isinstance(encoder, str):
+        return str(getattr(encoder, "name", type(encoder).__name__))
+    key = encoder.strip().lower()
+    if key in SPECIAL_ENCODERS:
+        return key
+    try:
+        return _canonical(encoder)
+    except UnknownNameError as err:
+        raise UnknownNameError(f"{err}; or the baselines {', '.join(SPECIAL_ENCODERS)}") from None
+
+
+def encoder_label(cfg: Any) -> str:
+    """The run's encoder label (validated): ``clip``, ``timm:resnet50+text:onehot``, ``proprio``, ..."""
+    from rclip_policy.encoders.text import TEXT_SOURCES  # noqa: PLC0415
+
+    base = _base_label(cfg.encoder)
+    if cfg.text not in TEXT_SOURCES:
+        raise UnknownNameError(f"unknown text source {cfg.text!r}; valid: {', '.join(TEXT_SOURCES)} "
+                               "(or --text-encoder NAME for another encoder's text tower)")
+    if cfg.text_encoder is None and cfg.text == "encoder":
+        return base
+    if base in SPECIAL_ENCODERS:
+        raise ValueError(f"--text-encoder / --text apply to encoders, not to the {base!r} baseline")
+    if cfg.text_encoder is not None and cfg.text == "onehot":
+        raise ValueError("give either --text onehot or --text-encoder NAME, not both")
+    if cfg.text == "onehot":
+        return f"{base}+text:onehot"
+    text = _base_label(cfg.text_encoder)
+    if text in SPECIAL_ENCODERS:
+        raise ValueError(f"--text-encoder must name an encoder with a text tower, not {text!r}")
+    return f"{base}+text:{text}"
+
+
+def _weights_identity(name: str, weights: str | None) -> dict[str, Any]:
+    from rclip_policy.encoders import resolve_any  # noqa: PLC0415
+    from rclip_policy.encoders.registry import EncoderSpec  # noqa: PLC0415
+    from rclip_policy.encoders.weights import weights_fingerprint  # noqa: PLC0415
+
+    target = resolve_any(name)
+    if isinstance(target, EncoderSpec):
+        spec = weights or target.weights
+        # the shipped files' content, not just their name: a rebuilt encoder gets new run ids
+        return {"weights": spec, "weights_fingerprint": weights_fingerprint(spec)}
+    return {"weights": weights, "weights_fingerprint": None}
+
+
+def encoder_identity(cfg: Any) -> dict[str, Any]:
+    """The encoder's part of the run settings (hashed into the run id)."""
+    if isinstance(cfg.encoder, str):
+        out = _weights_identity(cfg.encoder, cfg.weights)
+    else:  # an object: its contract fingerprint (weights + preprocessing) is what identifies it
+        out = {"weights": cfg.weights, "weights_fingerprint": None, "encoder_fingerprint": cfg.encoder.fingerprint}
+    if cfg.text == "onehot":
+        out["text"] = "onehot"
+    elif cfg.text_encoder is not None:
+        text = _weights_identity(cfg.text_encoder, None)
+        out |= {"text_encoder": _base_label(cfg.text_encoder), "text_weights": text["weights"],
+                "text_weights_fingerprint": text["weights_fingerprint"]}
+    return out
+
+
+def build_run_encoder(cfg: Any) -> Any:
+    """Build (or take) the run's encoder, pair it with its text source and probe it on a small batch.
+
+    Raises ``EncoderContractError`` naming the encoder and the fault (it raised; wrong shape, dtype or size;
+    NaN), ``MissingWeightsError`` / ``WeightsUnavailableError`` / ``CheckpointError`` for weights, all before
+    any demo is encoded or record written.
+    """
+    from rclip_policy.encoders import build_encoder, check_encoder, with_text_source  # noqa: PLC0415
+
+    if isinstance(cfg.encoder, str):
+        image = build_encoder(cfg.encoder, weights=cfg.weights, device=cfg.device, seed=0)
+    else:
+        image = cfg.encoder
+    text_encoder = None
+    if cfg.text_encoder is not None:
+        text_encoder = build_encoder(cfg.text_encoder, device=cfg.device, seed=0)
+    encoder = with_text_source(image, text_encoder=text_encoder, text=cfg.text,
+                               text_encoder_name=_base_label(cfg.text_encoder) if cfg.text_encoder else None)
+    check_encoder(encoder, need_text=True)
+    return encoder
+
+
+def text_terms_note(encoder: Any) -> str:
+    """What the record says about LIV's image-text terms (InfoNCE, language-goal VIP) for this encoder."""
+    from rclip_policy.encoders.text import text_in_image_space, text_label  # noqa: PLC0415
+
+    if text_in_image_space(encoder):
+        return "on"
+    return (f"off: the instruction features come from {text_label(encoder)!r}, not from the image encoder's own "
+            "text tower, so they have no similarity to the image features (image-only VIP term kept)")
