@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from rclip_policy import pipeline
@@ -25,43 +24,9 @@ from rclip_policy.eval.records import RecordError, RunRecord, load_records, reco
 from rclip_policy.eval.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator, eval_seeds, val_seeds
 from rclip_policy.pipeline import KitchenRunConfig, planned_runs, print_summary, run_kitchen, train_policy
 
+from fakes import FakeEncoder
+
 D = 8
-
-
-
-
-class FakeEncoder(nn.Module):
-    """Deterministic stand-in for a ``FrozenEncoder``: per-frame colour/mask means through a seeded linear map."""
-
-    name, weights, embed_dim, uses_mask = "fake", "test", D, True
-
-    def __init__(self, frame_text: bool = False, seed: int = 0) -> None:
-        super().__init__()
-        self.text_depends_on_frames = frame_text
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            self.lin = nn.Linear(4, D)
-        self.image_calls = 0
-
-    def preprocess_config(self) -> dict:
-        return {"image_size": 16}
-
-    @torch.no_grad()
-    def encode_image(self, rgb, mask=None) -> torch.Tensor:
-        self.image_calls += len(rgb)
-        x = torch.as_tensor(np.asarray(rgb), dtype=torch.float32).mean(dim=(1, 2)) / 255.0
-        m = torch.as_tensor(np.asarray(mask), dtype=torch.float32).mean(dim=(1, 2))[:, None]
-        return F.normalize(torch.tanh(self.lin(torch.cat([x, m], 1) * 4 - 2)), dim=-1)
-
-    def encode_text(self, texts) -> torch.Tensor:
-        g = [torch.Generator().manual_seed(sum(map(ord, t))) for t in texts]
-        return F.normalize(torch.stack([torch.randn(D, generator=gi) for gi in g]), dim=-1)
-
-    def encode_text_with_frames(self, texts, rgb_a, mask_a, rgb_b, mask_b) -> torch.Tensor:
-        if not self.text_depends_on_frames:
-            return self.encode_text(texts)
-        delta = self.encode_image(rgb_b, mask_b) - self.encode_image(rgb_a, mask_a)
-        return F.normalize(self.encode_text(texts) + 0.5 * delta, dim=-1)
 
 
 def _episode(seed: int, t: int = 5, size: int = 16, task: str = "switch_on_light") -> Episode:

@@ -10,11 +10,15 @@ from __future__ import annotations
 import json
 import time
 
+import pytest
 from typer.testing import CliRunner
 
 from rclip_policy.cli import app
 from rclip_policy.encoders import weights_available
 from rclip_policy.eval.records import load_records
+
+# Deselected by default; CI runs it on its own (.ci/run: pytest -m heavy tests/test_pipeline_smoke.py).
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 
 ENCODER = "robotic" if weights_available("shipped:robotic-mini") else "random"
 

@@ -44,6 +44,8 @@ from rclip_policy.pretrain.train import (
     unique_captions,
 )
 
+from fakes import SceneStateEncoder as FakeEncoder  # the shared fake (tests/fakes.py)
+
 TINY = "random:RCLIP-Tiny"
 K = len(OBJECTS)
 
@@ -315,46 +317,6 @@ def test_shipped_format_base_errors(tmp_path, monkeypatch):
 
 
 # ------------------------------------------------------------------------------------------------------ gates
-class FakeEncoder:
-    """Features by construction: image feature = one-hot of each object's state (or of the masked object)."""
-
-    text_depends_on_frames = False
-    uses_mask = True
-    embed_dim = 2 * K
-
-    def __init__(self, wrong_object: int | None = None):
-        self.wrong = wrong_object
-
-    def _text(self, t: str) -> torch.Tensor:
-        v = torch.zeros(self.embed_dim)
-        for k in range(K):
-            if t == state_caption(k, True):
-                v[2 * k] = 1
-            elif t == state_caption(k, False):
-                v[2 * k + 1] = 1
-            elif t == G.NAMING_PROMPT.format(OBJECTS[k].name):
-                v[2 * k] = 1
-        return v
-
-    def encode_text(self, texts):
-        return torch.stack([self._text(t) for t in texts])
-
-    def encode_image(self, rgb, mask=None):
-        # rgb[:, 0, k, 0] holds object k's state; the mask's first row marks which object it covers
-        out = torch.zeros(len(rgb), self.embed_dim)
-        for j in range(len(rgb)):
-            covered = np.flatnonzero(np.asarray(mask[j])[0, :K]) if mask is not None else np.arange(K)
-            if len(covered) == 1:
-                out[j, 2 * covered[0]] = 1
-                continue
-            for k in range(K):
-                on = bool(rgb[j, 0, k, 0])
-                if k == self.wrong:
-                    on = not on
-                out[j, 2 * k + (0 if on else 1)] = 1
-        return F.normalize(out, dim=-1)
-
-
 def _synthetic_scenes(n: int = 6) -> SceneSet:
     rng = np.random.default_rng(0)
     states = rng.random((n, K)) < 0.5

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import math
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 from rclip_policy.baselines.reward import (
@@ -19,74 +17,31 @@ from rclip_policy.baselines.reward import (
     similarity_curves,
 )
 
-
-
-
-class FakePixelEnv(gym.Env):
-    """A 1-d 'progress' x in [0, 1] rendered as a uniform grey image of level round(255 x)."""
-
-    metadata = {"render_modes": []}
-
-    def __init__(self, size: int = 6, horizon: int = 4) -> None:
-        self.instruction = "open microwave"
-        self.size, self.horizon = size, horizon
-        self.observation_space = spaces.Dict(
-            pixels=spaces.Box(0, 255, (size, size, 3), np.uint8),
-            mask=spaces.Box(0, 1, (size, size), np.uint8),
-            proprio=spaces.Box(-10.0, 10.0, (9,), np.float32),
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, (9,), np.float32)
-        self.x, self.t = 0.0, 0
-
-    def _obs(self) -> dict:
-        level = np.uint8(round(255 * self.x))
-        mask = np.zeros((self.size, self.size), np.uint8)
-        mask[:, : self.size // 2] = 1
-        return {"pixels": np.full((self.size, self.size, 3), level, np.uint8), "mask": mask,
-                "proprio": np.full(9, self.x, np.float32)}
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        self.x, self.t = float(self.np_random.uniform(0.0, 0.3)), 0
-        return self._obs(), {}
-
-    def step(self, action):
-        self.x = float(np.clip(self.x + 0.1 * float(np.mean(action)), 0.0, 1.0))
-        self.t += 1
-        return self._obs(), self.x, False, self.t >= self.horizon, {}
+from fakes import FakeEncoder, FakePixelEnv
 
 
 def angle(rgb: np.ndarray) -> np.ndarray:
-    """The fake encoders' image angle: mean grey level in [0, 1] mapped to [0, pi/2]."""
+    """The angle encoder's image angle: mean grey level in [0, 1] mapped to [0, pi/2]."""
     return np.asarray(rgb, np.float64).mean(axis=(1, 2, 3)) / 255.0 * (math.pi / 2)
 
 
-class FakeEncoder:
-    """phi(image) = (cos a, sin a); psi(text) = (0, 1): similarity to the text is sin a."""
+class AngleEncoder(FakeEncoder):
+    """phi(image) = (cos a, sin a); psi(text) = (0, 1): similarity to the text is sin a.
 
-    embed_dim = 2
-    text_depends_on_frames = False
+    ``frame_text=True``: psi = phi(frame b) rotated by +90 deg, so S(phi(a), psi(b)) ~ sin(a - b).
+    """
 
-    def __init__(self) -> None:
-        self.masks: list = []
-        self.text_calls = 0
+    def __init__(self, frame_text: bool = False) -> None:
+        super().__init__(frame_text=frame_text, embed_dim=2)
 
-    def encode_image(self, rgb, mask=None) -> torch.Tensor:
-        self.masks.append(mask)
+    def image_features(self, rgb, mask) -> torch.Tensor:
         a = angle(rgb)
         return torch.tensor(np.stack([np.cos(a), np.sin(a)], axis=1), dtype=torch.float32)
 
-    def encode_text(self, texts) -> torch.Tensor:
-        self.text_calls += 1
+    def text_features(self, texts) -> torch.Tensor:
         return torch.tensor([[0.0, 1.0]] * len(texts))
 
-
-class FrameTextEncoder(FakeEncoder):
-    """Frame-dependent text: psi = phi(frame b) rotated by +90 deg, so S(phi(a), psi(b)) ~ sin(a - b)."""
-
-    text_depends_on_frames = True
-
-    def encode_text_with_frames(self, texts, rgb_a, mask_a, rgb_b, mask_b) -> torch.Tensor:
+    def frame_text_features(self, texts, rgb_a, mask_a, rgb_b, mask_b) -> torch.Tensor:
         b = angle(rgb_b)
         return torch.tensor(np.stack([-np.sin(b), np.cos(b)], axis=1), dtype=torch.float32)
 
@@ -124,7 +79,7 @@ def rollout(env: LIVReward, steps: int = 3):
 
 
 def test_wrapper_replaces_reward() -> None:
-    enc = FakeEncoder()
+    enc = AngleEncoder()
     env = LIVReward(FakePixelEnv(), enc, gamma=0.98, scale=2.0)
     a, rewards, infos = rollout(env)
     expected = (np.sin(a[1:]) - np.sin(a[:-1])) / 0.02
@@ -138,33 +93,33 @@ def test_wrapper_replaces_reward() -> None:
 
 
 def test_wrapper_applies_head_and_can_drop_mask() -> None:
-    enc = FakeEncoder()
+    enc = AngleEncoder()
     a, rewards, _ = rollout(LIVReward(FakePixelEnv(), enc, head=SwapHead(), gamma=0.5, use_mask=False))
     assert np.allclose(rewards, (np.cos(a[1:]) - np.cos(a[:-1])) / 0.5, rtol=1e-5)
     assert all(m is None for m in enc.masks)
 
 
 def test_wrapper_frame_dependent_text_modes() -> None:
-    a, cur, _ = rollout(LIVReward(FakePixelEnv(), FrameTextEncoder(), gamma=0.5, text_mode="current"))
+    a, cur, _ = rollout(LIVReward(FakePixelEnv(), AngleEncoder(frame_text=True), gamma=0.5, text_mode="current"))
     # text from (o_0, o_t+1) scores both frames: sin(a1 - a1) - sin(a0 - a1) = sin(a1 - a0)
     assert np.allclose(cur, 2 * np.sin(a[1:] - a[:-1]), atol=1e-5)
-    a, rst, _ = rollout(LIVReward(FakePixelEnv(), FrameTextEncoder(), gamma=0.5, text_mode="reset"))
+    a, rst, _ = rollout(LIVReward(FakePixelEnv(), AngleEncoder(frame_text=True), gamma=0.5, text_mode="reset"))
     # text fixed from (o_0, o_0): sin(a1 - a_first) - sin(a0 - a_first)
     assert np.allclose(rst, 2 * (np.sin(a[1:] - a[0]) - np.sin(a[:-1] - a[0])), atol=1e-5)
     assert not np.allclose(cur[1:], rst[1:])
 
 
 def test_wrapper_guards() -> None:
-    env = LIVReward(FakePixelEnv(), FakeEncoder())
+    env = LIVReward(FakePixelEnv(), AngleEncoder())
     with pytest.raises(RuntimeError, match="before reset"):
         env.step(np.zeros(9, np.float32))
     with pytest.raises(ValueError, match="text_mode"):
-        LIVReward(FakePixelEnv(), FakeEncoder(), text_mode="goal")
+        LIVReward(FakePixelEnv(), AngleEncoder(), text_mode="goal")
 
 
 @pytest.mark.filterwarnings("ignore:.*different from the unwrapped version")  # wrapping is the point here
 def test_wrapped_env_passes_check_env() -> None:
-    check_env(LIVReward(FakePixelEnv(), FakeEncoder()), skip_render_check=True)
+    check_env(LIVReward(FakePixelEnv(), AngleEncoder()), skip_render_check=True)
 
 
 def _arc(sims: list[float]) -> np.ndarray:
