@@ -74,10 +74,11 @@ def backend() -> str:
 
 def check_gl() -> str:
     """Create and free a tiny offscreen context; return the backend name or raise GLBackendError."""
-    import mujoco  # noqa: PLC0415 - imported after the environment variable is set
-
     name = backend()
     try:
+        # Imported after the environment variable is set; an invalid MUJOCO_GL already fails at this import.
+        import mujoco  # noqa: PLC0415
+
         model = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
         renderer = mujoco.Renderer(model, 8, 8)
         renderer.close()
