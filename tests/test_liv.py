@@ -115,10 +115,22 @@ def test_liv_loss_total_and_terms() -> None:
     assert liv_loss(E0, ET, ET1, G, EL, cfg, clip_index=torch.tensor([0]))["clip"].item() == pytest.approx(0.0)
 
 
-def test_loss_config_defaults() -> None:
-    cfg = LIVLossConfig()
-    assert (cfg.gamma, cfg.clip_w, cfg.vision_w, cfg.lang_w, cfg.num_negatives, cfg.reward) == (
-        0.98, 1.0, 1.0, 1.0, 0, -1.0)
+def test_default_objective_hand_values() -> None:
+    # No config: gamma 0.98 (S = 50 cos), reward -1, eps 1e-8, weights 1, no negatives.
+    # vision: S(o_0, G) = [50, 0] -> 0.02 * -25 = -0.5; S(o_t, G) = [0, 0]; S(o_t+1, G) = [50, 50/sqrt2]
+    #   -TD = 1 + S(o_t) - 0.98 S(o_t+1) = [-48, 1 - 49/sqrt2]: both exps are below eps, so eps sets the value
+    vision = -0.5 + math.log(1e-8 + (math.exp(-48.0) + math.exp(1 - 49 / R2)) / 2)
+    # lang: S(o_0, EL) = [0, 50] -> -0.5; S(o_t, EL) = [50, 50]; S(o_t+1, EL) = [0, 50/sqrt2]
+    #   -TD = [51, 51 - 49/sqrt2]
+    lang = -0.5 + math.log(1e-8 + (math.exp(51.0) + math.exp(51 - 49 / R2)) / 2)
+    clip = math.log(1 + math.e)  # as in test_liv_loss_total_and_terms: no gamma in the InfoNCE term
+    terms = liv_loss(E0, ET, ET1, G, EL)
+    assert terms["vip_vision"].item() == pytest.approx(vision, rel=1e-12)
+    assert terms["vip_lang"].item() == pytest.approx(lang, rel=1e-12)
+    assert terms["total"].item() == pytest.approx(clip + vision + lang, rel=1e-12)
+    # the constant reward enters every TD error: r = 0 scales each exp by e^-1
+    r0 = liv_loss(E0, ET, ET1, G, EL, LIVLossConfig(reward=0.0))["vip_lang"].item()
+    assert r0 == pytest.approx(-0.5 + math.log(1e-8 + (math.exp(50.0) + math.exp(50 - 49 / R2)) / 2), rel=1e-12)
 
 
 # ---------------------------------------------------------------- heads

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+import types
+
 import pytest
 
 from rclip_policy.encoders.base import get_tokenizer
@@ -50,8 +53,34 @@ def test_no_verb_no_action():
     assert extract_query("", tagger="rules").action_words == ()
 
 
-def test_tagger_detection_is_one_of_the_known():
-    assert available_tagger() in ("spacy", "nltk", "rules")
+@pytest.fixture
+def fresh_tagger_detection():
+    """available_tagger() caches its answer: detect afresh here, and again after the fakes are gone."""
+    available_tagger.cache_clear()
+    yield
+    available_tagger.cache_clear()
+
+
+def _fake_nltk(pos_tag) -> types.ModuleType:
+    mod = types.ModuleType("nltk")
+    mod.pos_tag = pos_tag
+    return mod
+
+
+def _no_tagger_data(words):
+    raise LookupError("Resource averaged_perceptron_tagger not found")
+
+
+@pytest.mark.parametrize(("nltk", "expected"), [
+    (None, "rules"),  # neither spacy nor nltk importable
+    (_fake_nltk(_no_tagger_data), "rules"),  # nltk without its tagger data
+    (_fake_nltk(lambda words: [(w, "VB") for w in words]), "nltk"),
+])
+def test_tagger_detection_falls_back_in_order(fresh_tagger_detection, monkeypatch, nltk, expected):
+    monkeypatch.setitem(sys.modules, "spacy", None)  # None in sys.modules: the import raises ImportError
+    monkeypatch.setitem(sys.modules, "nltk", nltk)
+    assert available_tagger() == expected
+    assert extract_query("open microwave").tagger == expected  # "auto" uses the detected tagger
 
 
 @pytest.mark.parametrize("instruction", list(CASES))
