@@ -53,25 +53,30 @@ def test_second_call_reuses_the_dataset(dataset, monkeypatch):
     assert collect_demos(CFG, out, progress=False) == path
 
 
-def test_resume_after_interrupt(tmp_path, monkeypatch):
+def test_resume_after_interrupt(tmp_path, monkeypatch, dataset):
+    # The "rollouts" replay the module dataset's episodes (same config, same seeds): this tests staging and
+    # resuming, without three more expert episodes (the dataset fixture already ran the real expert).
+    stored = {e.seed: e for e in load_demos(dataset[1])}
     calls = []
-    real = demos.rollout_expert
 
     def flaky(env, seed, noise):
         calls.append(seed)
         if len(calls) == 2:
             raise KeyboardInterrupt
-        return real(env, seed, noise)
+        return stored[seed]
 
     monkeypatch.setattr(demos, "rollout_expert", flaky)
     with pytest.raises(KeyboardInterrupt):
         collect_demos(CFG, tmp_path, progress=False)
     staged = sorted(p.name for p in (tmp_path / ".staging" / CFG.name).glob("*.npz"))
     assert staged == ["seed_0000000.npz"]
-    monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise: (calls.append(seed), real(env, seed, noise))[1])
+    monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise: (calls.append(seed), stored[seed])[1])
     path = collect_demos(CFG, tmp_path, progress=False)
     assert calls == [0, 1, 1]  # seed 0 came from the staging file, not a new rollout
-    assert [e.seed for e in load_demos(path)] == [0, 1]
+    resumed = load_demos(path)
+    assert [e.seed for e in resumed] == [0, 1]
+    for e in resumed:  # the staged episode survived its round trip through the staging file intact
+        assert np.array_equal(e.rgb, stored[e.seed].rgb) and np.array_equal(e.actions, stored[e.seed].actions)
 
 
 def test_unknown_task_fails_before_any_work(tmp_path):
