@@ -11,40 +11,9 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from rclip_policy.encoders import build_encoder
 from rclip_policy.envs.features import EncoderObservation, EncoderVectorObservation
 
+from fakes import FakeKitchenEnv
+
 TINY = "random:RCLIP-Tiny"
-
-
-class FakeKitchenEnv(gym.Env):
-    """The kitchen env's interface: Dict(pixels, mask, proprio), an `instruction`, seeded, short episodes."""
-
-    metadata = {"render_modes": []}
-
-    def __init__(self, size: int = 24, horizon: int = 5, instruction: str = "open microwave") -> None:
-        self.size, self.horizon, self.instruction = size, horizon, instruction
-        self.observation_space = spaces.Dict({
-            "pixels": spaces.Box(0, 255, (size, size, 3), np.uint8),
-            "mask": spaces.Box(0, 1, (size, size), np.uint8),
-            "proprio": spaces.Box(-np.inf, np.inf, (9,), np.float32),
-        })
-        self.action_space = spaces.Box(-1.0, 1.0, (9,), np.float32)
-        self._t = 0
-
-    def _obs(self) -> dict[str, np.ndarray]:
-        pixels = self.np_random.integers(0, 256, (self.size, self.size, 3), dtype=np.uint8)
-        mask = np.zeros((self.size, self.size), np.uint8)
-        y, x = self.np_random.integers(0, self.size // 2, 2)
-        mask[y:y + self.size // 3, x:x + self.size // 3] = 1
-        proprio = self.np_random.normal(size=9).astype(np.float32)
-        return {"pixels": pixels, "mask": mask, "proprio": proprio}
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self._t = 0
-        return self._obs(), {}
-
-    def step(self, action):
-        self._t += 1
-        return self._obs(), 0.0, False, self._t >= self.horizon, {}
 
 
 @pytest.fixture(scope="module")
@@ -202,18 +171,33 @@ def test_vector_matches_single_env_and_autoresets(encoders):
                                        atol=1e-5)
 
 
-def test_real_kitchen_env(encoders):
-    from rclip_policy import envs
-
-    if not hasattr(envs, "make_kitchen_env"):
-        pytest.skip("make_kitchen_env not available yet")
-    try:
-        base = envs.make_kitchen_env("open_microwave", image_size=64)
-    except Exception as e:  # noqa: BLE001 - no GL backend etc.: skip, the env's own tests cover it
-        pytest.skip(f"kitchen env cannot be built here: {type(e).__name__}: {e}")
-    env = EncoderObservation(base, encoders["robotic"])
+def test_real_kitchen_env(encoders, microwave_env):
+    """The wrapper on the real rendered kitchen (no skip: rendering is part of the product, a missing GL
+    backend must fail here with rclip_policy.gl's message)."""
+    env = EncoderObservation(microwave_env, encoders["robotic"])
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
     obs, *_ = env.step(env.action_space.sample())
     assert obs.shape == (2 * encoders["robotic"].embed_dim + 9,) and np.isfinite(obs).all()
-    env.close()
+
+
+def test_image_only_encoder_with_onehot_text_needs_no_mask():
+    """An image-only module with one-hot instructions: no mask in the observation needed, its own sizes (D=6,
+    one-hot 5), and unbounded image features when they are not unit vectors."""
+    import torch
+    from torch import nn
+
+    from rclip_policy.encoders import ImagePreprocess, ModuleEncoder, with_text_source
+
+    torch.manual_seed(0)
+    module = ModuleEncoder(nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Linear(3, 6)),
+                           ImagePreprocess(size=16), name="tiny", normalize=False)
+    enc = with_text_source(module, text="onehot")
+    base = FakeKitchenEnv()
+    no_mask = gym.wrappers.FilterObservation(base, ["pixels", "proprio"])
+    env = EncoderObservation(no_mask, enc)
+    assert env.observation_space.shape == (6 + 9 + 5,)
+    assert np.isinf(env.observation_space.high[:6]).all() and (env.observation_space.high[-5:] == 1).all()
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(obs[-5:], [1, 0, 0, 0, 0])  # "open microwave" is the first task's code
+    gym_check_env(env, skip_render_check=True)
