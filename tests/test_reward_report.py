@@ -13,20 +13,22 @@ import rclip_policy.encoders as encoders
 from rclip_policy.data.episodes import Episode
 from rclip_policy.eval import reward_report as rr
 
+from fakes import FakeEncoder
 
-class BrightnessEncoder(torch.nn.Module):
+
+class BrightnessEncoder(FakeEncoder):
     """Image feature [b, 1 - b] from the frame's mean brightness b; text feature [1, 0]: cos rises with b."""
 
-    name, weights, embed_dim, uses_mask, text_depends_on_frames = "bright", "test", 2, False, False
+    name, uses_mask = "bright", False
 
-    def preprocess_config(self) -> dict:
-        return {"image_size": 8}
+    def __init__(self) -> None:
+        super().__init__(embed_dim=2)
 
-    def encode_image(self, rgb, mask=None) -> torch.Tensor:
+    def image_features(self, rgb, mask) -> torch.Tensor:
         b = torch.as_tensor(np.asarray(rgb), dtype=torch.float32).mean(dim=(1, 2, 3)) / 255.0
         return torch.stack([b, 1 - b], 1)
 
-    def encode_text(self, texts) -> torch.Tensor:
+    def text_features(self, texts) -> torch.Tensor:
         return torch.tensor([[1.0, 0.0]]).repeat(len(texts), 1)
 
 
