@@ -1,15 +1,19 @@
-"""``rclip-bench``: a thin typer shell over the package's functions (each command is importable and tested).
+"""``rclip-bench``, the command line: each command is a thin shell over an importable function, tested
+in-process (``tests/test_cli.py``).
 
-Commands: ``tasks`` (the task registry), ``demos`` (scripted demonstrations -> Minari datasets), ``encoders``
-(registered encoders and their weights; ``encoders build`` trains the offline defaults), ``kitchen`` (the
-benchmark: demos -> frozen encoder -> LIV -> BC -> evaluation -> records + table), ``table`` (rebuild tables
-from stored run records).
+``kitchen``'s options are generated from ``KitchenRunConfig``'s field settings (``pipeline.config.settings``), so
+the CLI cannot drift from the config: a new field is a new option with the same default, bound and help. Argument
+checks that need no torch run first, so a typo is refused in a second or two, not after the heavy imports.
 """
 
 from __future__ import annotations
 
+import inspect
+import types
+import typing
+from collections.abc import Collection, Sequence
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 from rich.console import Console
@@ -17,7 +21,17 @@ from rich.table import Table
 
 from rclip_policy.envs.tasks import TASKS, UnknownNameError, get_task
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
+APP_HELP = (
+    "Which frozen vision-language encoder gives the best robot policies? rclip-bench benchmarks CLIP, Alpha-CLIP "
+    "and Robotic-CLIP (and your own encoders) as the eyes of language-conditioned policies on five MuJoCo "
+    "FrankaKitchen tasks.\n\n"
+    "Start with `rclip-bench tasks` and `rclip-bench encoders` (what can be run), then `rclip-bench kitchen "
+    "--encoder alpha --task each --seeds 0-2` (trains and tests the policies; resumable; records under "
+    "runs/records) and `rclip-bench table runs` (success tables with confidence intervals, in runs/tables). "
+    "`rclip-bench compare OLD NEW` compares two sets of records, say before and after an encoder rebuild."
+)
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help=APP_HELP)
 encoders_app = typer.Typer(help="List the registered encoders, or build the offline default checkpoints.")
 app.add_typer(encoders_app, name="encoders")
 console = Console()
@@ -39,13 +53,33 @@ def expand_tasks(task: str) -> list[str]:
         raise UnknownNameError(f"{err}; or 'all' / 'each' for every task") from None
 
 
+def listing(header: Sequence[str], rows: Sequence[Sequence[str]], names: Collection[int] = (0,)) -> Table:
+    """A rich table whose ``names`` columns (what a user types: task, encoder, weight names) never wrap; the
+    other cells wrap and fold."""
+    table = Table()
+    for i, title in enumerate(header):
+        table.add_column(title, no_wrap=i in names, overflow="fold")
+    for r in rows:
+        table.add_row(*r)
+    return table
+
+
+def print_listing(table: Table) -> None:
+    """Print ``table``: fitted to the terminal on one; piped or in CI (where rich assumes 80 columns and would cut
+    names to ``switch_on_lig…``), at its natural width, one line per row, so nothing is cut and rows grep."""
+    if console.is_terminal:
+        console.print(table)
+        return
+    width = Console(width=10_000).measure(table).maximum
+    Console(width=max(width, 80)).print(table)
+
+
 @app.command("tasks")
 def tasks_cmd() -> None:
     """List the benchmark tasks with instruction, object, horizon and success rule."""
-    table = Table("task", "instruction", "object (mask bodies)", "horizon", "success rule")
-    for t in TASKS.values():
-        table.add_row(t.slug, t.instruction, f"{t.object_name} ({', '.join(t.object_bodies)})", str(t.horizon), t.success_rule)
-    console.print(table)
+    rows = [(t.slug, t.instruction, f"{t.object_name} ({', '.join(t.object_bodies)})", str(t.horizon), t.success_rule)
+            for t in TASKS.values()]
+    print_listing(listing(("task", "instruction", "object (mask bodies)", "horizon", "success rule"), rows))
 
 
 @app.command("demos")
@@ -88,13 +122,9 @@ def encoders_cmd(ctx: typer.Context) -> None:
         return
     from rclip_policy.encoders import list_encoders  # noqa: PLC0415
 
-    table = Table("encoder", "aliases", "backbone", "weights", "available")
-    for row in list_encoders():
-        table.add_row(
-            row["name"], ", ".join(row.get("aliases", ())), row["backbone"], row["weights"],
-            "yes" if row["available"] else "[red]no[/]",
-        )
-    console.print(table)
+    rows = [(row["name"], ", ".join(row.get("aliases", ())), row["backbone"], row["weights"],
+             row.get("source", "built-in"), "yes" if row["available"] else "[red]no[/]") for row in list_encoders()]
+    print_listing(listing(("encoder", "aliases", "backbone", "weights", "source", "available"), rows, names=(0, 1, 3)))
 
 
 @encoders_app.command("build")
@@ -127,77 +157,115 @@ def encoders_build_cmd(
     console.print(result)
 
 
-def _parse_seeds(seeds: str) -> tuple[int, ...]:
-    """'0,1,2' or '0-2' -> (0, 1, 2)."""
-    try:
-        if "-" in seeds:
-            lo, hi = seeds.split("-")
-            return tuple(range(int(lo), int(hi) + 1))
-        return tuple(int(x) for x in seeds.split(",") if x.strip())
-    except ValueError:
-        raise typer.BadParameter(f"seeds must look like '0,1,2' or '0-2', got {seeds!r}") from None
+# ------------------------------------------------------------------------------------------------- kitchen
+# KitchenRunConfig fields the CLI sets another way: `--task` gives both the tasks and whether one policy is
+# trained over all of them ('all') or one per task ('each' or a slug).
+KITCHEN_DERIVED = {"tasks": "--task", "multitask": "--task"}
+_PLAIN_TYPES = (str, int, float, bool, Path)
 
 
-def _parse_widths(widths: str) -> tuple[int, ...]:
-    """'256,256' -> (256, 256)."""
-    try:
-        out = tuple(int(x) for x in widths.split(",") if x.strip())
-    except ValueError:
-        out = ()
-    if not out or min(out) < 1:
-        raise typer.BadParameter(f"layer widths must look like '256,256' (each >= 1), got {widths!r}")
-    return out
+def _cli_type(hint: Any, name: str) -> tuple[type, bool]:
+    """(option type, optional) of a field's type hint; TypeError for a type that needs ``setting(parse=...)``."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        optional = len(args) < len(typing.get_args(hint))
+        if str in args:  # e.g. a name or an object: the command line gives the name
+            return str, optional
+        if len(args) == 1 and args[0] in _PLAIN_TYPES:
+            return args[0], optional
+    elif hint in _PLAIN_TYPES:
+        return hint, False
+    raise TypeError(f"KitchenRunConfig.{name}: give its setting a parse= and show= for the command line ({hint})")
 
 
-@app.command("kitchen")
-def kitchen_cmd(
-    encoder: Annotated[str, typer.Option(help="encoder name (see `rclip-bench encoders`), or proprio / expert")] = "robotic",
-    task: Annotated[str, typer.Option(help="task slug; 'all': one multi-task policy over the five tasks; 'each': one policy per task")] = "open_microwave",
-    seeds: Annotated[str, typer.Option(help="policy seeds: '0,1,2' or '0-2'")] = "0",
-    demos: Annotated[int, typer.Option(min=1, help="demonstrations per task")] = 25,
-    episodes: Annotated[int, typer.Option(min=1, help="test episodes per task and checkpoint")] = 20,
-    val_episodes: Annotated[int, typer.Option(min=1, help="validation episodes per periodic evaluation")] = 5,
-    steps: Annotated[int, typer.Option(min=1, help="BC gradient steps (R3M: 20k)")] = 20_000,
-    eval_every: Annotated[int, typer.Option(min=1, help="BC steps between validation evaluations")] = 10_000,
-    liv_steps: Annotated[int, typer.Option(min=0, help="LIV head steps (0 with --head identity)")] = 500,
-    head: Annotated[str, typer.Option(help="LIV head: mlp, linear or identity (raw encoder features)")] = "mlp",
-    camera: Annotated[str, typer.Option(help="camera name")] = "default",
-    image_size: Annotated[int, typer.Option(min=16, help="rendered frame size")] = 128,
-    mount_shift: Annotated[float, typer.Option(min=0.0, help="reset shift of the robot's mount, +- metres")] = 0.04,
-    bc_hidden: Annotated[str, typer.Option(help="BC MLP hidden widths, e.g. '1024,1024' (R3M / LIV: 256,256)")] = "256,256",
-    weights: Annotated[Optional[str], typer.Option(help="weight source overriding the encoder's default")] = None,
-    out: Annotated[Path, typer.Option(help="run records and tables go here")] = Path("runs"),
-    data_dir: Annotated[Path, typer.Option(help="demonstration datasets")] = Path("data/demos"),
-    cache_dir: Annotated[Path, typer.Option(help="encoded-feature cache")] = Path("cache"),
-    video: Annotated[bool, typer.Option(help="save a rollout video of the first test episode")] = False,
-    threads: Annotated[int, typer.Option(min=1, help="torch threads (1: run two sweeps side by side on 2 cores)")] = 1,
-) -> None:
-    """Run the benchmark: demos -> frozen encoder -> LIV head -> BC -> evaluation; prints the success table."""
-    from rclip_policy.encoders import CheckpointError, MissingWeightsError, WeightsUnavailableError  # noqa: PLC0415
-    from rclip_policy.pipeline import KitchenRunConfig, print_summary, run_kitchen, validate_config  # noqa: PLC0415
+def config_options(cls: type, skip: Collection[str] = ()) -> list[inspect.Parameter]:
+    """One typer option per field of ``cls`` declared with ``pipeline.config.setting`` (``cli=True``, not in
+    ``skip``): its help, default (as text through ``show`` for parsed fields) and lower bound."""
+    from rclip_policy.pipeline.config import settings  # noqa: PLC0415
 
-    try:
-        tasks = tuple(expand_tasks(task))
-        cfg = KitchenRunConfig(
-            encoder=encoder, tasks=tasks, multitask=task == "all", seeds=_parse_seeds(seeds), demos=demos,
-            episodes=episodes, val_episodes=val_episodes, steps=steps, eval_every=eval_every, liv_steps=liv_steps,
-            head=head, camera=camera, image_size=image_size, mount_shift=mount_shift,
-            bc_hidden=_parse_widths(bc_hidden), out=out, data_dir=data_dir,
-            cache_dir=cache_dir, weights=weights, video=video, threads=threads,
-        )
+    hints = typing.get_type_hints(cls)
+    params = []
+    for name, (default, s) in settings(cls).items():
+        if not s.cli or name in skip:
+            continue
+        typ, optional = (str, default is None) if s.parse else _cli_type(hints[name], name)
+        if s.parse and default is not None:
+            default = (s.show or str)(default)
+        bound = {"min": s.min} if s.min is not None and typ in (int, float) else {}
+        option = typer.Option(help=s.help, **bound)
+        annotation = Annotated[Optional[typ] if optional else typ, option]  # noqa: UP045 - typer reads Optional
+        params.append(inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=annotation))
+    return params
+
+
+def kitchen_config(task: str, values: dict[str, Any]) -> Any:
+    """The ``KitchenRunConfig`` of ``rclip-bench kitchen --task TASK`` with option ``values`` (text of parsed
+    fields is parsed here: ``typer.BadParameter`` naming the option when it does not parse)."""
+    from rclip_policy.pipeline.config import KitchenRunConfig, settings  # noqa: PLC0415
+
+    fields = settings(KitchenRunConfig)
+    kw = {}
+    for name, value in values.items():
+        parse = fields[name][1].parse
         try:
-            validate_config(cfg)
-        except ValueError as err:  # bad budgets or paths: the user's input, not a bug
-            _fail(str(err))
-        records = run_kitchen(cfg)
+            kw[name] = parse(value) if parse is not None and isinstance(value, str) else value
+        except ValueError as err:
+            raise typer.BadParameter(str(err), param_hint=f"--{name.replace('_', '-')}") from None
+    return KitchenRunConfig(tasks=tuple(expand_tasks(task)), multitask=task == "all", **kw)
+
+
+def kitchen_cmd(task: str = "open_microwave", **values: Any) -> None:
+    """Run the benchmark: demos -> frozen encoder -> LIV head -> BC -> evaluation -> success tables.
+
+    Prints the tables of the best and the final checkpoint and where the records, demos and feature cache are.
+    Finished runs are reused: rerun the same command to resume."""
+    from rclip_policy.pipeline.config import check_settings  # noqa: PLC0415 - no torch yet
+
+    try:
+        cfg = kitchen_config(task, values)
+        check_settings(cfg)  # bounds, seeds, task names, folders: before the heavy imports
+    except (UnknownNameError, ValueError) as err:
+        _fail(str(err))
+    _run_kitchen(cfg)
+
+
+def _run_kitchen(cfg: Any) -> None:
+    from rclip_policy import pipeline  # noqa: PLC0415 - torch; attribute look-ups so tests can patch them
+    from rclip_policy.common.errors import (  # noqa: PLC0415
+        CheckpointError,
+        MissingWeightsError,
+        WeightsUnavailableError,
+    )
+
+    try:
+        pipeline.validate_config(cfg)  # head and encoder names
+        reused = pipeline.finished_runs(cfg)
+        if reused:
+            console.print(f"reusing {len(reused)} finished run record(s) from {cfg.out / 'records'}/ "
+                          "(same settings; delete a run's folder to redo it)")
+        records = pipeline.run_kitchen(cfg)
     except UnknownNameError as err:
         _fail(str(err))
     except (MissingWeightsError, WeightsUnavailableError, CheckpointError) as err:
         _fail(str(err), 1)
     except KeyboardInterrupt:
-        console.print(f"interrupted: finished runs are kept under {out}/records; rerun the same command to resume")
+        console.print(f"interrupted: finished runs are kept under {cfg.out}/records; rerun the same command to resume")
         raise typer.Exit(130) from None
-    print_summary(records)
+    pipeline.print_summary(records)
+    console.print(pipeline.describe_outputs(cfg, records, reused), highlight=False)
+
+
+def _register_kitchen() -> None:
+    from rclip_policy.pipeline.config import KitchenRunConfig  # noqa: PLC0415
+
+    task = inspect.Parameter("task", inspect.Parameter.KEYWORD_ONLY, default="open_microwave", annotation=Annotated[
+        str, typer.Option(help="task slug; 'all': one multi-task policy over the five tasks; 'each': one policy "
+                               "per task")])
+    kitchen_cmd.__signature__ = inspect.Signature([task, *config_options(KitchenRunConfig, KITCHEN_DERIVED)])
+    app.command("kitchen")(kitchen_cmd)
+
+
+_register_kitchen()
 
 
 @app.command("reward")
@@ -230,23 +298,83 @@ def reward_cmd(
     console.print(f"written to {out}/reward_quality.md, reward_quality.json, reward_similarity.png")
 
 
+# -------------------------------------------------------------------------------------------- tables, compare
+def _load(paths: Sequence[Path]) -> list:
+    from rclip_policy.eval.records import RecordError, load_records  # noqa: PLC0415
+
+    try:
+        return load_records(paths)
+    except RecordError as err:
+        _fail(str(err), 1)
+    return []  # not reached: _fail raises
+
+
+def table_inputs(run_dirs: Sequence[Path], out: Path | None) -> tuple[list[Path], Path]:
+    """The record sources and the output folder of ``rclip-bench table``. Without ``--out`` the tables go to
+    ``RUNS/tables`` (one run folder) and that folder's own bundle is not read back as input; with several
+    sources or a bundle file ``--out`` is required. Never the curated ``results/`` unless asked."""
+    from rclip_policy.eval.records import BUNDLE_NAME, RECORD_NAME  # noqa: PLC0415
+
+    if out is not None:
+        return list(run_dirs), out
+    if len(run_dirs) != 1 or not run_dirs[0].is_dir():
+        _fail("give --out: where should the tables go? (the default, RUNS/tables, needs exactly one run folder)")
+    root = run_dirs[0]
+    out = root / "tables"
+    # the folder's entries minus the tables folder: the same records load_records would find in it
+    inputs = [p for p in sorted(root.iterdir()) if p != out and (p.is_dir() or p.name in (RECORD_NAME, BUNDLE_NAME))]
+    return inputs, out
+
+
 @app.command("table")
 def table_cmd(
     run_dirs: Annotated[Optional[list[Path]], typer.Argument(help="run folders, record files or records.jsonl bundles (default: runs)")] = None,
-    out: Annotated[Path, typer.Option(help="where the tables go")] = Path("results"),
+    out: Annotated[Optional[Path], typer.Option(help="where the tables go (default: RUNS/tables)")] = None,
 ) -> None:
-    """Rebuild the success-rate tables (Markdown, CSV, bar plot, records.jsonl bundle) from stored run records."""
-    from rclip_policy.eval.records import RecordError, load_records  # noqa: PLC0415
+    """Build the success-rate tables (Markdown, CSV, plots, records.jsonl bundle) from stored run records."""
     from rclip_policy.eval.tables import build_tables  # noqa: PLC0415
 
-    try:
-        records = load_records(run_dirs or [Path("runs")])
-    except RecordError as err:
-        _fail(str(err), 1)
+    sources = run_dirs or [Path("runs")]
+    missing = [p for p in sources if not p.exists()]
+    if missing:
+        _fail(f"no run records at {', '.join(map(str, missing))}; run `rclip-bench kitchen` first", 1)
+    inputs, out = table_inputs(sources, out)
+    records = _load(inputs)
     if not records:
-        _fail(f"no run records under {', '.join(map(str, run_dirs or ['runs']))}; run `rclip-bench kitchen` first", 1)
+        _fail(f"no run records under {', '.join(map(str, sources))}; run `rclip-bench kitchen` first", 1)
     for kind, path in build_tables(records, out).items():
-        console.print(f"{kind}: {path}")
+        console.print(f"{kind}: {path}", highlight=False)
+
+
+@app.command("compare")
+def compare_cmd(
+    old: Annotated[Path, typer.Argument(help="the old records: run folder, record file or records.jsonl bundle")],
+    new: Annotated[Path, typer.Argument(help="the new records (same protocol: same test seeds)")],
+    seeds: Annotated[Optional[str], typer.Option(help="seeds to compare, '0,1' or '0-1' (default: those in both)")] = None,
+    checkpoint: Annotated[str, typer.Option(help="best (selected on validation, as main.md) or final")] = "best",
+) -> None:
+    """Compare two sets of run records per encoder (e.g. two encoder builds); prints a Markdown table.
+
+    Per task: success old -> new; then new - old of the aggregate with a 95% bootstrap CI over test episodes."""
+    from rclip_policy.eval.compare import common_seeds, compare_record_sets, comparison_markdown  # noqa: PLC0415
+    from rclip_policy.eval.tables import final_checkpoint_records, order_tasks  # noqa: PLC0415
+    from rclip_policy.pipeline.config import parse_seeds  # noqa: PLC0415
+
+    if checkpoint not in ("best", "final"):
+        _fail(f"unknown checkpoint {checkpoint!r}; valid: best, final")
+    try:
+        chosen = parse_seeds(seeds) if seeds is not None else None
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="--seeds") from None
+    sets = [_load([p]) for p in (old, new)]
+    if checkpoint == "final":
+        sets = [final_checkpoint_records(s) for s in sets]
+    chosen = list(chosen) if chosen is not None else common_seeds(*sets)
+    tasks = order_tasks({r.task for r in sets[1]})
+    rows = compare_record_sets(*sets, seeds=chosen, tasks=tasks)
+    if not rows:
+        _fail(f"no encoder has records on a common task and seed {chosen} in both {old} and {new}", 1)
+    typer.echo(comparison_markdown(rows, tasks, checkpoint, chosen))
 
 
 def main() -> None:

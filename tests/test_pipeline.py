@@ -463,3 +463,13 @@ def test_published_records_of_the_shipped_encoders_keep_their_run_ids(tmp_path: 
                     val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None,
                     mount_shift=c["mount_shift"], weights=c.get("weights"))
         assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
+
+
+def test_gymnasium_robotics_import_notice_is_not_printed() -> None:
+    """gymnasium-robotics prints an AdroitHand reward notice on first import, into the demos progress bar."""
+    import subprocess
+    import sys
+
+    code = "from rclip_policy.envs.kitchen import _kitchen_robot\n_kitchen_robot('microwave').close()\n"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert "AdroitHand" not in out.stderr + out.stdout

@@ -31,6 +31,9 @@ def test_kitchen_cli_smoke(tmp_path) -> None:
     print(f"kitchen CLI smoke ({ENCODER}): {time.perf_counter() - t0:.1f} s")
     assert res.exit_code == 0, res.output
     assert "switch_on_light" in res.output and ENCODER in res.output
+    assert "Best checkpoint" in res.output and "Final checkpoint" in res.output and "± 0.0" not in res.output
+    assert f"records: {tmp_path / 'runs' / 'records'}/ (1 new)" in res.output
+    assert "demos: " in res.output and f"feature cache: {tmp_path / 'cache'}/" in res.output
 
     records = load_records([tmp_path / "runs" / "records"])
     assert len(records) == 1
@@ -44,10 +47,11 @@ def test_kitchen_cli_smoke(tmp_path) -> None:
     t1 = time.perf_counter()
     again = runner.invoke(app, args, env={"COLUMNS": "200"})
     assert again.exit_code == 0 and time.perf_counter() - t1 < 30
+    assert "reusing 1 finished run record" in again.output and "all 1 reused" in again.output
     assert [r.run_id for r in load_records([tmp_path / "runs" / "records"])] == [rec.run_id]
 
-    tables = runner.invoke(app, ["table", str(tmp_path / "runs"), "--out", str(tmp_path / "results")])
+    tables = runner.invoke(app, ["table", str(tmp_path / "runs")])
     assert tables.exit_code == 0, tables.output
-    md = (tmp_path / "results").glob("*.md")
+    md = (tmp_path / "runs" / "tables").glob("*.md")
     assert any("switch_on_light" in p.read_text() for p in md)
     json.dumps(rec.to_dict())  # the record is plain JSON

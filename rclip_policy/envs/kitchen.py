@@ -8,6 +8,9 @@ env does not have), and seeded reset randomisation (the stock reset is the same 
 
 from __future__ import annotations
 
+import contextlib
+import io
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,9 +55,21 @@ class ResetRandomization:
         return cls(0.0, 0.0)
 
 
+def _import_kitchen_env() -> Any:
+    """gymnasium-robotics' KitchenEnv class. Its package prints a notice about the AdroitHand envs' rewards (envs
+    we never use) to stderr on first import, which lands in the middle of the demos progress bar: drop that one
+    notice, pass anything else through."""
+    buf = io.StringIO()
+    with contextlib.redirect_stderr(buf):
+        from gymnasium_robotics.envs.franka_kitchen.kitchen_env import KitchenEnv  # noqa: PLC0415
+    rest = [line for line in buf.getvalue().splitlines(keepends=True) if "AdroitHand" not in line]
+    sys.stderr.write("".join(rest))
+    return KitchenEnv
+
+
 def _kitchen_robot(env_key: str | None) -> Any:
     """The gymnasium-robotics kitchen env (gives us the kitchen model and the Franka servo logic)."""
-    from gymnasium_robotics.envs.franka_kitchen.kitchen_env import KitchenEnv  # noqa: PLC0415
+    KitchenEnv = _import_kitchen_env()  # noqa: N806 - a class
 
     tasks = [env_key] if env_key is not None else ["microwave"]  # left door: the env's key is irrelevant to us
     return KitchenEnv(tasks_to_complete=tasks, terminate_on_tasks_completed=False)

@@ -1,23 +1,40 @@
 """Evaluation bookkeeping: success statistics, per-run records, result tables.
 
-Submodules: ``stats`` (bootstrap CIs, IQM, aggregates; scipy only), ``records`` (atomic JSON run records for
-resumable sweeps), ``tables`` (Markdown / CSV / plot rebuilt from records).
+Submodules: ``stats`` (bootstrap CIs, IQM, aggregates, pairwise differences; scipy only), ``records`` (atomic JSON
+run records for resumable sweeps), ``tables`` (Markdown / CSV rebuilt from records), ``plots`` (their figures),
+``compare`` (two record sets side by side), ``rollout`` and ``feature_cache`` (the kitchen evaluation).
+
+The names below are imported on first use, so ``rclip_policy.eval.records`` loads without scipy (the CLI's
+argument checks import it).
 """
 
-from rclip_policy.eval.records import (
-    RecordError,
-    RunRecord,
-    config_hash,
-    is_done,
-    load_records,
-    run_id,
-    write_record,
-)
-from rclip_policy.eval.stats import AggregateStats, CellStats, aggregate_over_tasks, cell_stats, iqm
-from rclip_policy.eval.tables import build_tables, summarize
+from __future__ import annotations
 
-__all__ = [
-    "RecordError", "RunRecord", "config_hash", "is_done", "load_records", "run_id", "write_record",
-    "AggregateStats", "CellStats", "aggregate_over_tasks", "cell_stats", "iqm",
-    "build_tables", "summarize",
-]
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+_EXPORTS = {
+    "RecordError": "records", "RunRecord": "records", "config_hash": "records", "is_done": "records",
+    "load_records": "records", "run_id": "records", "write_record": "records",
+    "AggregateStats": "stats", "CellStats": "stats", "aggregate_over_tasks": "stats", "cell_stats": "stats",
+    "iqm": "stats", "build_tables": "tables", "summarize": "tables",
+}
+__all__ = list(_EXPORTS)
+
+if TYPE_CHECKING:
+    from rclip_policy.eval.records import RecordError, RunRecord, config_hash, is_done, load_records, run_id, write_record
+    from rclip_policy.eval.stats import AggregateStats, CellStats, aggregate_over_tasks, cell_stats, iqm
+    from rclip_policy.eval.tables import build_tables, summarize
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import csv
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -37,7 +37,7 @@ from rclip_policy.eval.stats import (
 )
 
 __all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "final_checkpoint_records",
-           "build_tables"]
+           "order_tasks", "build_tables"]
 
 ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
 _ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)"}
@@ -94,12 +94,17 @@ def _registry_order() -> list[str]:
     return list(TASKS)
 
 
+def order_tasks(tasks: Iterable[str]) -> list[str]:
+    """Tasks in the tables' column order: registry order, then unknown tasks sorted."""
+    tasks = set(tasks)
+    known = [t for t in _registry_order() if t in tasks]
+    return known + sorted(tasks - set(known))
+
+
 def _order(groups: dict[tuple[str, str], list[RunRecord]]) -> tuple[list[str], list[str]]:
     encs = {e for e, _ in groups}
-    tasks = {t for _, t in groups}
     enc_order = sorted(encs - {CEILING, FLOOR}) + [e for e in (CEILING, FLOOR) if e in encs]
-    known = [t for t in _registry_order() if t in tasks]
-    return enc_order, known + sorted(tasks - set(known))
+    return enc_order, order_tasks(t for _, t in groups)
 
 
 def summarize(records: Sequence[RunRecord], confidence: float = 0.95, n_resamples: int = 9999,

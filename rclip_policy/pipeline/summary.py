@@ -44,7 +44,9 @@ def summary_text(records: Sequence[RunRecord], *, n_resamples: int = 9999) -> st
     if not records:
         return "no records\n"
     best = summarize(records, n_resamples=n_resamples)
-    text = (f"**Best checkpoint** (highest validation success during BC). {_legend(best)}\n\n" + _table(best))
+    steps = sorted({d["best_step"] for r in records if "best_step" in (d := r.config.get("details") or {})})
+    at = "" if not steps else f", BC step {steps[0]}" if len(steps) == 1 else f", BC steps {steps[0]}-{steps[-1]}"
+    text = f"**Best checkpoint** (highest validation success during BC{at}). {_legend(best)}\n\n" + _table(best)
     if any("final_outcomes" in (r.config.get("details") or {}) for r in records):
         final = summarize(final_checkpoint_records(records), n_resamples=n_resamples)
         note = " The expert has no checkpoints: the same outcomes." if CEILING in final.encoders else ""

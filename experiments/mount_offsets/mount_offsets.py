@@ -7,9 +7,9 @@ seeds' order), so this script recomputes it with state-only resets (no rendering
 Every task and encoder uses the same test seeds, hence the same few shifts: the Spearman p-value treats episodes
 as independent and is optimistic.
 
-    python benchmarks/mount_offsets.py runs/table_m10
-    python benchmarks/mount_offsets.py results/kitchen-per-task/records.jsonl --edges 0,2,4,6
-    python benchmarks/mount_offsets.py runs/table_m10 --checkpoint final
+    python experiments/mount_offsets/mount_offsets.py runs/table_m10
+    python experiments/mount_offsets/mount_offsets.py results/kitchen-per-task/records.jsonl --edges 0,2,4,6
+    python experiments/mount_offsets/mount_offsets.py runs/table_m10 --checkpoint final
 """
 
 from __future__ import annotations
