@@ -497,3 +497,13 @@ def test_text_source_options_are_checked_and_hashed(tmp_path: Path) -> None:
         validate_config(_tiny(tmp_path, encoder="clip", text="bow"))
     with pytest.raises(UnknownNameError, match="unknown encoder 'dinov9'.*timm:<timm model name>.*proprio"):
         validate_config(_tiny(tmp_path, encoder="dinov9"))
+
+
+def test_gymnasium_robotics_import_notice_is_not_printed() -> None:
+    """gymnasium-robotics prints an AdroitHand reward notice on first import, into the demos progress bar."""
+    import subprocess
+    import sys
+
+    code = "from rclip_policy.envs.kitchen import _kitchen_robot\n_kitchen_robot('microwave').close()\n"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert "AdroitHand" not in out.stderr + out.stdout
