@@ -16,13 +16,14 @@ import json
 import os
 import platform
 import re
-import subprocess
 import tempfile
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, fields
 from importlib import metadata
 from pathlib import Path
 from typing import Any
+
+from rclip_policy.common.provenance import git_commit  # re-exported: records have always offered it
 
 __all__ = ["RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
            "write_bundle", "read_bundle", "load_records", "run_id", "config_hash", "record_path", "is_done",
@@ -241,15 +242,3 @@ def collect_versions(packages: Iterable[str] = _VERSIONED) -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "absent"
     return out
-
-
-def git_commit(repo_dir: str | Path = ".") -> str:
-    """The HEAD commit of ``repo_dir`` (suffixed ``-dirty`` with uncommitted changes), or ``unknown``."""
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo_dir, capture_output=True, text=True,
-                              check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo_dir,
-                               capture_output=True, text=True, check=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return f"{head}-dirty" if dirty else head
