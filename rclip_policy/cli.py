@@ -16,6 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from rclip_policy.envs.tasks import TASKS, UnknownNameError, get_task
+from rclip_policy.pretrain.config import STAGES, BuildConfig  # light: the defaults of `encoders build`'s options
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
 encoders_app = typer.Typer(help="List the registered encoders, or build the offline default checkpoints.")
@@ -99,32 +100,54 @@ def encoders_cmd(ctx: typer.Context) -> None:
 
 @encoders_app.command("build")
 def encoders_build_cmd(
-    stage: Annotated[str, typer.Option(help="clip, alpha, robotic or all (earlier stages are reused or built)")] = "all",
-    out: Annotated[Optional[Path], typer.Option(help="where the checkpoints go (default: the package's shipped weights)")] = None,
-    smoke: Annotated[bool, typer.Option(help="a few steps per stage on a few renders (for tests and CI)")] = False,
-    work: Annotated[Path, typer.Option(help="training checkpoints (resume from here)")] = Path("cache/build"),
-    data_root: Annotated[Path, typer.Option(help="rendered pretraining data (content-keyed cache)")] = Path("cache/pretrain"),
-    exclude: Annotated[Optional[list[str]], typer.Option(help="leave this task's action clips out (zero-shot check)")] = None,
-    gates: Annotated[bool, typer.Option(help="measure the quality gates afterwards")] = True,
-    camera_jitter: Annotated[float, typer.Option(help="camera jitter of the training renders (0 = the fixed benchmark camera, as shipped)")] = 0.0,
+    stage: Annotated[str, typer.Option(help=f"{', '.join(STAGES)} (earlier stages are reused or built)")] = BuildConfig.stage,
+    out: Annotated[Optional[Path], typer.Option(help="where the checkpoints go (default: the package's shipped weights)")] = BuildConfig.out,
+    smoke: Annotated[bool, typer.Option(help="a few steps per stage on a few renders (for tests and CI)")] = BuildConfig.smoke,
+    work: Annotated[Path, typer.Option(help="training states (resume from here) and a non-shipped build's gate results")] = BuildConfig.work,
+    data_root: Annotated[Path, typer.Option(help="rendered pretraining data (content-keyed cache)")] = BuildConfig.data_root,
+    seed: Annotated[int, typer.Option(help="model-initialisation, batch and caption seed of every stage")] = BuildConfig.seed,
+    device: Annotated[str, typer.Option(help="torch device of the training")] = BuildConfig.device,
+    threads: Annotated[int, typer.Option(min=1, help="torch CPU threads")] = BuildConfig.threads,
+    render_workers: Annotated[int, typer.Option(min=1, help="processes rendering the pretraining data")] = BuildConfig.render_workers,
+    camera_jitter: Annotated[float, typer.Option(help="camera jitter of the training renders (0 = the fixed benchmark camera, as shipped)")] = BuildConfig.camera_jitter,
+    exclude: Annotated[Optional[list[str]], typer.Option(help="leave this task's action clips out (zero-shot check; repeatable)")] = None,
+    substitution: Annotated[str, typer.Option(help="Robotic-CLIP prompt substitution: replace (the paper, shipped) or add (experiment)")] = BuildConfig.substitution,
+    gates: Annotated[bool, typer.Option(help="measure the quality gates afterwards")] = BuildConfig.gates,
+    results: Annotated[Optional[Path], typer.Option(help="folder of encoders_gates.json and the plot (default: results/ for the shipped build, else --work)")] = BuildConfig.results,
+    restart: Annotated[bool, typer.Option(help="start stages over instead of resuming (needed after changing a stage's settings or inputs)")] = BuildConfig.restart,
+    progress: Annotated[bool, typer.Option(help="progress bars")] = True,
 ) -> None:
     """Render the pretraining data and train CLIP-mini -> Alpha-CLIP-mini -> Robotic-CLIP-mini (resumable)."""
-    from rclip_policy.pretrain.build import BuildConfig, build_encoders  # noqa: PLC0415
+    import json  # noqa: PLC0415
+    import logging  # noqa: PLC0415
 
-    if stage not in ("clip", "alpha", "robotic", "all"):
-        _fail(f"unknown stage {stage!r}; valid stages: clip, alpha, robotic, all")
+    from rclip_policy.encoders import CheckpointError, MissingWeightsError  # noqa: PLC0415
+    from rclip_policy.pretrain.build import build_encoders  # noqa: PLC0415
+    from rclip_policy.pretrain.gates import gates_markdown  # noqa: PLC0415
+    from rclip_policy.pretrain.loop import TrainingStateError  # noqa: PLC0415
+
+    cfg = BuildConfig(stage=stage, out=out, work=work, data_root=data_root, smoke=smoke, seed=seed, device=device,
+                      threads=threads, render_workers=render_workers, camera_jitter=camera_jitter,
+                      exclude=tuple(exclude or ()), substitution=substitution, gates=gates, results=results,
+                      restart=restart)
     try:
-        for slug in exclude or ():
+        cfg.validate()
+        for slug in cfg.exclude:
             get_task(slug)
-        result = build_encoders(BuildConfig(stage=stage, out=out, work=work, data_root=data_root, smoke=smoke,
-                                            exclude=tuple(exclude or ()), gates=gates,
-                                            camera_jitter=camera_jitter))
-    except UnknownNameError as err:
+    except (ValueError, UnknownNameError) as err:
         _fail(str(err))
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    try:
+        result = build_encoders(cfg, progress=progress)
+    except (TrainingStateError, MissingWeightsError, CheckpointError) as err:
+        _fail(str(err), 1)
     except KeyboardInterrupt:
         console.print("interrupted: rendered shards and stage checkpoints are kept; rerun the same command to resume")
         raise typer.Exit(130) from None
-    console.print(result)
+    gate_figures = result.pop("gates")
+    console.print_json(json.dumps(result, default=str))
+    if gate_figures:
+        console.print(gates_markdown(gate_figures))
 
 
 def _parse_seeds(seeds: str) -> tuple[int, ...]:

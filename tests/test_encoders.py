@@ -31,6 +31,7 @@ from rclip_policy.encoders import (
 from rclip_policy.encoders import weights as weights_mod
 from rclip_policy.encoders.clip import create_clip_model
 from rclip_policy.encoders.robotic import substitute_action_tokens, text_features_from_embeddings
+from rclip_policy.pretrain.loop import TrainingStateError
 
 TINY = "random:RCLIP-Tiny"
 TEXTS = ["open microwave", "switch on light", "microwave"]
@@ -373,8 +374,21 @@ def test_train_adapter_and_resume(tmp_path):
     rgb, mask = frames(2)
     torch.testing.assert_close(loaded.encode_text_with_frames(TEXTS[:2], rgb, mask, rgb, mask),
                                enc.encode_text_with_frames(TEXTS[:2], rgb, mask, rgb, mask))
-    more = train_adapter(enc, adapter_batches(5), AdapterTrainConfig(steps=5, progress=False), checkpoint_path=ckpt)
-    assert more["resumed_from"] == 3 and more["steps"] == 5
+    # resuming with another learning rate would silently mix two runs: refused, naming the change and the way out
+    with pytest.raises(TrainingStateError, match=r"lr: 0\.001 -> 0\.0001.*delete .*robotic-tiny\.train\.pt"):
+        train_adapter(enc, adapter_batches(5), AdapterTrainConfig(steps=5, progress=False), checkpoint_path=ckpt)
+    # more steps (and other logging periods) with the same settings continue the run
+    more = train_adapter(enc, adapter_batches(5), AdapterTrainConfig(steps=5, lr=1e-3, progress=False),
+                         checkpoint_path=ckpt)
+    assert more["resumed_from"] == 3 and more["steps"] == 5 and [r["step"] for r in more["history"]] == [1, 2, 3, 5]
+    # ... and so does the same run uninterrupted, to the same adapter
+    whole = build_encoder("robotic", weights=TINY)
+    train_adapter(whole, adapter_batches(5), AdapterTrainConfig(steps=5, lr=1e-3, log_every=1, progress=False))
+    for k, v in whole.state_dict().items():
+        torch.testing.assert_close(v, enc.state_dict()[k], rtol=0, atol=0)
+    fresh = train_adapter(build_encoder("robotic", weights=TINY), adapter_batches(2),
+                          AdapterTrainConfig(steps=2, progress=False), checkpoint_path=ckpt, restart=True)
+    assert fresh["resumed_from"] == 0 and fresh["steps"] == 2
 
 
 def test_train_adapter_without_triplet():

@@ -1,7 +1,8 @@
-"""The encoder build: multi-positive loss, captions, shipped (deduplicated fp16) format, gates, smoke build.
+"""The encoder build: multi-positive loss, captions, the training loop, build tags, shipped (deduplicated fp16)
+format, gates, probes, smoke build.
 
-Unit tests use RCLIP-Tiny with random weights or hand-made features; ``test_smoke_build_end_to_end`` renders the
-smoke data into a tmp dir and runs every stage for a few steps (~1-2 minutes on 2 shared cores).
+Unit tests use RCLIP-Tiny with random weights or hand-made features; ``test_smoke_build_end_to_end`` (slow) renders
+the smoke data into a tmp dir and runs every stage for a few steps (~2.5 minutes on 2 shared cores).
 """
 
 from __future__ import annotations
@@ -19,30 +20,26 @@ from rclip_policy.encoders import CheckpointError, build_encoder, load_encoder, 
 from rclip_policy.encoders import weights as weights_mod
 from rclip_policy.encoders.checkpoint import read_full_state_dict
 from rclip_policy.pretrain import gates as G
-from rclip_policy.pretrain.clips import ACTIONS, all_instructions
-from rclip_policy.pretrain.objects import OBJECTS
 from rclip_policy.pretrain.cache import content_key
-from rclip_policy.pretrain.scenes import SceneRecipe, state_caption
-from rclip_policy.pretrain.train import (
+from rclip_policy.pretrain.captions import (
     Caption,
-    ClipPairStream,
-    ClipSet,
-    ClipStageConfig,
-    SceneSet,
-    as_additive,
     caption_positives,
     counterfactual,
-    crop_positives,
-    encode_text_fast,
     merge_caption_columns,
-    multi_positive_contrastive_loss,
-    object_crop,
     region_caption,
-    sample_object_crops,
     scene_caption,
-    train_clip_stage,
     unique_captions,
 )
+from rclip_policy.pretrain.clips import ACTIONS, all_instructions
+from rclip_policy.pretrain.crops import crop_positives, object_crop, sample_object_crops
+from rclip_policy.pretrain.datasets import ClipSet, SceneSet
+from rclip_policy.pretrain.loop import LoopConfig, TrainingStateError, tag_changes, train_loop, warmup_cosine
+from rclip_policy.pretrain.losses import multi_positive_contrastive_loss
+from rclip_policy.pretrain.objects import OBJECTS
+from rclip_policy.pretrain.scenes import SceneRecipe, state_caption
+from rclip_policy.pretrain.stage1_clip import ClipStageConfig, train_clip_stage
+from rclip_policy.pretrain.stage3_robotic import ClipPairStream, RoboticStageConfig, fresh_robotic
+from rclip_policy.pretrain.towers import encode_text_fast
 
 TINY = "random:RCLIP-Tiny"
 K = len(OBJECTS)
@@ -153,7 +150,6 @@ def test_object_crop_and_crop_positives():
     assert pos.tolist() == [[True, False, False, False], [False, True, False, False]]
 
 
-
 def test_same_text_as_whole_image_and_region_caption_keeps_both_positives():
     """Stage 2 can draw "the light is on" as a scene's caption and as the light region's: one text column,
     positive for both images (keeping only one meaning left the other image without a positive)."""
@@ -167,17 +163,45 @@ def test_same_text_as_whole_image_and_region_caption_keeps_both_positives():
     assert texts == [state_caption(4, True), state_caption(4, False)]
     assert pos.tolist() == [[True, False], [True, False]]
 
-def test_clip_stage_trains_with_crops():
-    enc = build_encoder("clip", weights=TINY)
+def _tiny_scenes(n: int) -> SceneSet:
     rng = np.random.default_rng(0)
-    scenes = SceneSet(rng.integers(0, 255, (12, 64, 64, 3), dtype=np.uint8),
-                      np.full((12, 64, 64), 0b1111111, np.uint8), rng.random((12, K)) < 0.5)
-    out = train_clip_stage(enc, scenes, ClipStageConfig(steps=2, batch_size=8, warmup=1, crop_share=0.25,
-                                                        log_every=1), progress=False)
-    assert out["steps"] == 2 and np.isfinite(out["last"]["loss"])
-    cfg = ClipStageConfig(steps=1, batch_size=8, warmup=1, crop_share=0.5, crop_weights=(0,) * 4 + (1,) + (0,) * (K - 5),
-                          crop_min_side=16, log_every=1)
-    assert np.isfinite(train_clip_stage(enc, scenes, cfg, progress=False)["last"]["loss"])
+    return SceneSet(rng.integers(0, 255, (n, 64, 64, 3), dtype=np.uint8), np.full((n, 64, 64), 0b1111111, np.uint8),
+                    rng.random((n, K)) < 0.5)
+
+
+def test_clip_stage_with_crops_lowers_the_loss_on_a_fixed_problem():
+    """8 scenes, every one in every batch: the loss over all 2K state captions (fixed scale) must go down."""
+    torch.set_num_threads(1)
+    enc = build_encoder("clip", weights=TINY)
+    scenes = _tiny_scenes(8)
+    caps = [Caption(state_caption(k, s), ((k, s),)) for k in range(K) for s in (True, False)]
+    pos = torch.from_numpy(caption_positives(caps, scenes.states, np.full(len(scenes), -1)))
+
+    def loss() -> float:
+        img, txt = enc.encode_image(scenes.rgb), enc.encode_text([c.text for c in caps])
+        return multi_positive_contrastive_loss(img, txt, pos, 10.0).item()
+
+    before = loss()
+    cfg = ClipStageConfig(steps=30, batch_size=8, lr=2e-3, warmup=1, p_single=1.0, crop_share=0.25, log_every=10)
+    out = train_clip_stage(enc, scenes, cfg, progress=False)
+    assert out["steps"] == 30 and [r["step"] for r in out["history"]] == [10, 20, 30]
+    assert loss() < 0.95 * before
+    assert not enc.training and not any(p.requires_grad for p in enc.parameters())  # frozen again
+
+
+def test_clip_stage_is_deterministic_and_the_crop_weights_reach_it():
+    scenes = _tiny_scenes(12)
+    only_light = (0,) * 4 + (1,) + (0,) * (K - 5)
+
+    def losses(crop_weights) -> list[float]:
+        cfg = ClipStageConfig(steps=2, batch_size=8, warmup=1, crop_share=0.5, crop_weights=crop_weights,
+                              crop_min_side=16, log_every=1)
+        hist = train_clip_stage(build_encoder("clip", weights=TINY), scenes, cfg, progress=False)["history"]
+        return [r["loss"] for r in hist]
+
+    light = losses(only_light)
+    assert light == losses(only_light)
+    assert light != losses(None)
 
 
 def test_sample_object_crops_follows_the_weights():
@@ -192,18 +216,129 @@ def test_sample_object_crops_follows_the_weights():
     assert len(set(uniform)) == K
 
 
-def test_default_stage_configs_match_the_shipped_build_tags():
-    """Adding a stage option must not make the shipped checkpoints look stale to ``encoders build``."""
+def _shipped_json(name: str) -> dict:
+    return json.loads((weights_mod.WEIGHTS_DIR / f"{name}.json").read_text())
+
+
+def test_default_build_finds_the_shipped_checkpoints_up_to_date():
+    """The build's staleness inputs for the default config (data folders, base checkpoints, every stage setting
+    including defaults) are those the shipped checkpoints were built from: ``rclip-bench encoders build`` on the
+    shipped weights trains nothing (checked without rendering: the folder names are computed, not made)."""
     from dataclasses import replace
 
-    from rclip_policy.pretrain.build import FULL_STAGE_CONFIGS, _cfg_tag, _tag_json
+    from rclip_policy.pretrain.config import SHIPPED_NAMES, BuildConfig
+    from rclip_policy.pretrain.data import pretraining_data_folders
+    from rclip_policy.pretrain.presets import FULL_STAGE_CONFIGS
+    from rclip_policy.pretrain.tags import cfg_tag, stage_tag, tag_json, up_to_date
 
-    shipped = json.loads((Path(weights_mod.__file__).parent.parent / "weights" / "clip-mini.json").read_text())
-    tag = shipped["provenance"]["build_tag"]["cfg"]
+    cfg = BuildConfig().resolved()
+    assert cfg.out.resolve() == weights_mod.WEIGHTS_DIR.resolve()
+    data = pretraining_data_folders(cfg.data_root, "full", camera_jitter=cfg.camera_jitter)
+    for name, shipped in SHIPPED_NAMES.items():
+        tag = stage_tag(name, cfg, data)
+        assert tag_json(tag) == tag_json(_shipped_json(shipped)["provenance"]["build_tag"]), name
+        assert up_to_date(cfg.out / shipped, tag), name
+    # a changed setting, seed or input is a different tag
+    tag = _shipped_json("clip-mini")["provenance"]["build_tag"]["cfg"]
     full = FULL_STAGE_CONFIGS["clip"]
-    assert _tag_json(_cfg_tag(full)) == _tag_json(tag)
-    assert _tag_json(_cfg_tag(replace(full, object_weights=(1.0,) * K))) != _tag_json(tag)
-    assert _tag_json(_cfg_tag(ClipStageConfig())) != _tag_json(tag)  # the shipped build uses the crops
+    assert tag_json(cfg_tag(full)) == tag_json(tag)
+    assert tag_json(cfg_tag(replace(full, object_weights=(1.0,) * K))) != tag_json(tag)
+    assert tag_json(cfg_tag(ClipStageConfig())) != tag_json(tag)  # the shipped build uses the crops
+    for other in (BuildConfig(seed=1), BuildConfig(camera_jitter=1.0), BuildConfig(substitution="add")):
+        other = other.resolved()
+        data = pretraining_data_folders(other.data_root, "full", camera_jitter=other.camera_jitter)
+        assert not up_to_date(other.out / "robotic-mini", stage_tag("robotic", other, data))
+
+
+def test_content_key_keeps_the_values_of_stored_datasets():
+    # computed by the code that rendered the shipped build's data (commit eea60b1)
+    assert content_key({"a": 1, "b": [1, 2]}) == "8c33385614de"
+    recipe = {**asdict(SceneRecipe(image_size=64)), "n": 12, "seed": 1}
+    assert content_key(recipe) == content_key(dict(reversed(list(recipe.items()))))  # key order does not matter
+
+
+def test_build_config_names_bad_options():
+    from rclip_policy.pretrain.config import BuildConfig
+
+    with pytest.raises(ValueError, match="unknown stage 'robot'; valid stages: clip, alpha, robotic, all"):
+        BuildConfig(stage="robot").resolved()
+    with pytest.raises(ValueError, match="unknown substitution 'swap'; valid: replace, add"):
+        BuildConfig(substitution="swap").validate()
+    resolved = BuildConfig(smoke=True, seed=4, substitution="add", work=Path("w")).resolved()
+    assert resolved.out == Path("w/smoke/smoke-weights") and resolved.results == Path("w/smoke")
+    assert {c.seed for c in resolved.stage_configs.values()} == {4}
+    assert resolved.stage_configs["robotic"].substitution == "add"
+
+
+# ------------------------------------------------------------------------------------------------ the loop
+def _toy_problem(seed: int = 0):
+    """A 3-d linear regression, batches drawn from the step: (model, optimizer, step_fn)."""
+    g = torch.Generator().manual_seed(seed)
+    model = torch.nn.Linear(3, 1)
+    with torch.no_grad():
+        model.weight.copy_(torch.randn(1, 3, generator=g))
+        model.bias.zero_()
+    opt = torch.optim.AdamW(model.parameters(), lr=0.05)
+    x = torch.randn(32, 3, generator=g)
+    y = x @ torch.tensor([[1.0], [-2.0], [0.5]])
+
+    def step_fn(step: int) -> dict[str, float]:
+        idx = torch.randint(0, 32, (8,), generator=torch.Generator().manual_seed(step))
+        loss = ((model(x[idx]) - y[idx]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return {"loss": loss.item()}
+
+    return model, opt, step_fn
+
+
+def test_train_loop_resumes_to_the_result_of_an_uninterrupted_run(tmp_path):
+    loop = LoopConfig(steps=12, lr_factor=warmup_cosine(12, 2), ckpt_every=4, log_every=1, progress=False)
+    model, opt, step_fn = _toy_problem()
+    whole = train_loop("toy", model, opt, step_fn, loop)
+    assert whole.history[-1]["loss"] < whole.history[0]["loss"]
+
+    model2, opt2, step_fn2 = _toy_problem()
+
+    def interrupted(step: int) -> dict[str, float]:
+        if step == 6:
+            raise KeyboardInterrupt
+        return step_fn2(step)
+
+    state = tmp_path / "toy.train.pt"
+    with pytest.raises(KeyboardInterrupt):
+        train_loop("toy", model2, opt2, interrupted, loop, state_path=state, tag={"x": 1})
+    model3, opt3, step_fn3 = _toy_problem()  # a fresh process: same init, state from disk
+    resumed = train_loop("toy", model3, opt3, step_fn3, loop, state_path=state, tag={"x": 1})
+    assert resumed.resumed_from == 4 and resumed.steps == 12
+    for a, b in zip(model.parameters(), model3.parameters()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert [r["loss"] for r in resumed.history] == [r["loss"] for r in whole.history]
+    assert not list(tmp_path.glob(".*tmp*"))  # atomic writes leave no temp files
+
+
+def test_train_loop_refuses_a_state_of_other_settings(tmp_path):
+    state = tmp_path / "toy.train.pt"
+    loop = LoopConfig(steps=3, progress=False)
+    train_loop("toy", *_toy_problem(), loop, state_path=state, tag={"cfg": {"lr": 0.05, "steps": 3}, "data": "a"})
+    with pytest.raises(TrainingStateError, match=r"cfg\.lr: 0\.05 -> 0\.1; data: \"a\" -> \"b\".*--restart"):
+        train_loop("toy", *_toy_problem(), loop, state_path=state, tag={"cfg": {"lr": 0.1, "steps": 3}, "data": "b"})
+    again = train_loop("toy", *_toy_problem(), LoopConfig(steps=2, progress=False), state_path=state,
+                       tag={"cfg": {"lr": 0.1}}, restart=True)
+    assert again.resumed_from == 0 and again.steps == 2
+    assert torch.load(state, weights_only=True)["tag"] == {"cfg": {"lr": 0.1}}
+    torch.save({"module": {}, "step": 1}, state)  # a state written before states recorded their settings
+    with pytest.raises(TrainingStateError, match="without its settings"):
+        train_loop("toy", *_toy_problem(), loop, state_path=state, tag={})
+
+
+def test_tag_changes_and_warmup_cosine():
+    assert tag_changes({"a": 1, "b": {"c": (1, 2)}}, {"a": 1, "b": {"c": [1, 2]}}) == []
+    assert tag_changes({"a": 1}, {"a": 1, "n": None}) == ["n: (not set) -> null"]
+    f = warmup_cosine(steps=10, warmup=2, floor=0.1)
+    assert [f(0), f(1), f(2)] == [0.5, 1.0, 1.0]
+    assert f(6) == pytest.approx(0.55) and f(10) == pytest.approx(0.1)  # halfway down the cosine; the floor
 
 
 def test_encode_text_fast_matches_encode_text():
@@ -407,7 +542,10 @@ def test_robotic_gates_shapes_and_the_replacement_tie():
     fwd, rev = r["by_direction"]["forward"]["later"], r["by_direction"]["reverse"]["later"]
     assert fwd + rev == pytest.approx(1.0) and r["later_closer"] == pytest.approx(0.5)
     # The additive variant keeps the verb: no exact ties.
-    r_add = G.robotic_gates(as_additive(build_encoder("robotic", weights=TINY)), clips)
+    alpha = build_encoder("alpha", weights=TINY)
+    added = fresh_robotic(alpha, RoboticStageConfig(substitution="add"))
+    assert added.adapter_cfg.substitution == "add"
+    r_add = G.robotic_gates(added, clips)
     assert r_add["ties"] == 0
     clip = build_encoder("clip", weights=TINY)
     for mode in ("last", "delta"):
@@ -418,8 +556,12 @@ def test_robotic_gates_shapes_and_the_replacement_tie():
 
 
 # ------------------------------------------------------------------------------------------------ smoke build
+@pytest.mark.slow  # ~140 s on 2 shared cores (rendering the smoke data, then 4 trainings and the gates)
 def test_smoke_build_end_to_end(tmp_path):
-    from rclip_policy.pretrain.build import BuildConfig, build_encoders, load_built
+    from typer.testing import CliRunner
+
+    from rclip_policy.cli import app
+    from rclip_policy.pretrain.build import BuildConfig, build_encoders
 
     cfg = BuildConfig(smoke=True, out=tmp_path / "weights", work=tmp_path / "work", data_root=tmp_path / "data",
                       threads=None)
@@ -442,13 +584,17 @@ def test_smoke_build_end_to_end(tmp_path):
     assert Path(g["similarity_plot"]).is_file()
     # the stages' outputs chain: alpha on clip-mini, robotic on alpha-mini (stored as differences)
     assert json.loads(paths["robotic"].with_suffix(".json").read_text())["base"]["file"] == "alpha-mini.safetensors"
-    # a finished build reruns without training, and without rewriting the checkpoints' JSON
+    # a finished build reruns without training, and without rewriting the checkpoints' JSON (through the CLI)
     jsons = {name: path.with_suffix(".json").read_bytes() for name, path in paths.items()}
-    again = build_encoders(BuildConfig(smoke=True, out=tmp_path / "weights", work=tmp_path / "work",
-                                       data_root=tmp_path / "data", threads=None, gates=False), progress=False)
-    assert again["seconds"]["clip"] < 5 and again["seconds"]["robotic"] < 5
+    args = ["encoders", "build", "--smoke", "--out", str(tmp_path / "weights"), "--work", str(tmp_path / "work"),
+            "--data-root", str(tmp_path / "data"), "--no-gates", "--no-progress"]
+    again = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+    assert again.exit_code == 0, again.output
     assert {name: path.with_suffix(".json").read_bytes() for name, path in paths.items()} == jsons
-    assert load_built(paths["robotic"]).kind == "robotic"
+    assert load_encoder(paths["robotic"]).kind == "robotic"
+    # another seed is another build: its training states (from seed 0) are refused, naming what changed
+    other = CliRunner().invoke(app, [*args, "--seed", "1"], env={"COLUMNS": "200"})
+    assert other.exit_code == 1 and "cfg.seed: 0 -> 1" in " ".join(other.output.split()), other.output
     # the build rendered in 2 worker processes; one process finds the same content keys (nothing re-rendered)
     from rclip_policy.pretrain.data import render_pretraining_data
 
@@ -467,7 +613,6 @@ def test_smoke_build_end_to_end(tmp_path):
     assert data.heldout_scenes.name.endswith(content_key({**asdict(canonical), "n": 8, "seed": 2}))
 
 
-
 def test_clipset_of_tasks_and_select():
     """``ClipSet.load(exclude=...)`` drops a task's clips through these two."""
     actions = np.arange(len(ACTIONS))
@@ -484,7 +629,7 @@ def test_provenance_dirty_flag_ignores_the_weights_folder(tmp_path):
     """A build writes the shipped weights itself; only other tracked changes mark its provenance dirty."""
     import subprocess
 
-    from rclip_policy.pretrain.build import _git_commit
+    from rclip_policy.common.provenance import git_commit, git_state
 
     git = lambda *a: subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)  # noqa: E731
     (tmp_path / "weights").mkdir()
@@ -493,9 +638,43 @@ def test_provenance_dirty_flag_ignores_the_weights_folder(tmp_path):
     git("init", "-q")
     git("add", ".")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
-    clean = _git_commit(tmp_path, tmp_path / "weights")
-    assert len(clean["commit"]) == 40 and clean["dirty"] is False
+    clean = git_state(tmp_path, exclude=[tmp_path / "weights"])
+    assert len(clean["commit"]) == 40 and clean["dirty"] is False and git_commit(tmp_path) == clean["commit"]
     (tmp_path / "weights" / "w.json").write_text('{"new": 1}')
-    assert _git_commit(tmp_path, tmp_path / "weights")["dirty"] is False
+    assert git_state(tmp_path, exclude=[tmp_path / "weights"])["dirty"] is False
+    assert git_commit(tmp_path) == clean["commit"] + "-dirty"  # without the exclusion it counts
     (tmp_path / "code.py").write_text("x = 2\n")
-    assert _git_commit(tmp_path, tmp_path / "weights")["dirty"] is True
+    assert git_state(tmp_path, exclude=[tmp_path / "weights"])["dirty"] is True
+    assert git_state(tmp_path / "weights" / "nowhere") == {"commit": None, "dirty": None}
+    assert git_commit(tmp_path.parent / "not-a-repo-here") == "unknown"
+
+
+# ------------------------------------------------------------------------------------------------------ probes
+def test_ridge_probe_reads_a_linear_label_and_not_noise():
+    from rclip_policy.pretrain.probes import ridge_probe
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(600, 10))
+    y = x[:, 3] - 0.5 * x[:, 7] > 0  # a linear rule of two of the ten inputs
+    pred = ridge_probe(x[:400], y[:400], x[400:], lam=1e-3)
+    assert pred.dtype == bool and (pred == y[400:]).mean() > 0.9
+    noise = rng.random(600) < 0.5  # labels unrelated to the inputs: chance on held-out rows (n = 200)
+    assert abs((ridge_probe(x[:400], noise[:400], x[400:], 1e-3) == noise[400:]).mean() - 0.5) < 0.1
+
+
+def test_probe_inputs_pixels_tokens_and_text_report():
+    from rclip_policy.pretrain.probes import resized_pixels, state_caption_cosines, text_state_report, vit_block_tokens
+
+    rgb = np.zeros((2, 64, 64, 3), np.uint8)
+    rgb[:, :32] = 255  # top half white
+    px = resized_pixels(rgb, 32)
+    assert px.shape == (2, 3 * 32 * 32) and px.dtype == np.float64 and px.min() >= 0 and px.max() <= 1
+    assert px.reshape(2, 3, 32, 32)[:, :, :8].min() == pytest.approx(1.0)  # still white after the resize
+    enc = build_encoder("clip", weights=TINY)
+    layers = len(enc.model.visual.transformer.resblocks)
+    tokens = vit_block_tokens(enc, rgb)
+    assert len(tokens) == layers + 1 and tokens[f"class token after block {layers}"].shape[0] == 2
+    cos = state_caption_cosines(enc)
+    t = enc.encode_text([state_caption(0, True), state_caption(0, False)])
+    assert list(cos) == [o.name for o in OBJECTS] and cos[OBJECTS[0].name] == pytest.approx(float(t[0] @ t[1]))
+    assert f"{cos[OBJECTS[0].name]:+.4f}" in text_state_report(enc)

@@ -1,27 +1,30 @@
-"""Training loop of the Robotic-CLIP adapter (the image and text towers stay frozen).
+"""Training of the Robotic-CLIP adapter (the image and text towers stay frozen), on the build's one loop
+(:func:`rclip_policy.pretrain.loop.train_loop`).
 
 Each :class:`AdapterBatch` holds B videos' two frames t1 < t2 with object masks and the instructions. The loop
-minimises ``lam * L_con + L_tri`` (:mod:`.losses`) over the adapter's parameters with AdamW, shows a tqdm bar,
-logs every ``log_every`` steps and checkpoints every ``ckpt_every`` steps:
+minimises ``lam * L_con + L_tri`` (:mod:`.losses`) over the adapter's parameters with AdamW (constant lr), shows a
+tqdm bar, logs every ``log_every`` steps and checkpoints every ``ckpt_every`` steps:
 
 * ``checkpoint_path`` (``X.safetensors`` + ``X.json``): the whole encoder via :func:`save_encoder`, provenance =
   the training config + last metrics; loadable with ``build_encoder("robotic", weights="file:X.safetensors")``.
-* ``X.train.pt``: the training state (adapter + optimizer state, step, history) for resuming. When it exists the
-  loop resumes from it and skips the first ``step`` batches of ``batches`` so that a deterministic batch stream
-  continues where it stopped.
+* ``X.train.pt``: the training state (adapter + optimizer state, step, history, settings) for resuming. When it
+  exists the loop resumes from it and skips the first ``step`` batches of ``batches``, so that a deterministic
+  batch stream continues where it stopped. A state saved with other settings (any :class:`AdapterTrainConfig`
+  field but ``steps`` and the logging ones, or another ``tag``) is refused with
+  :class:`~rclip_policy.pretrain.loop.TrainingStateError` naming what changed; ``restart=True`` starts over.
 """
 
 from __future__ import annotations
 
 import itertools
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
+
+from rclip_policy.pretrain.loop import LoopConfig, train_loop
 
 from .checkpoint import checkpoint_paths, save_encoder
 from .losses import robotic_clip_loss
@@ -79,23 +82,16 @@ def train_state_path(checkpoint_path: str | Path) -> Path:
     return st.with_name(st.name.removesuffix(".safetensors") + ".train.pt")
 
 
-def _save(encoder: RoboticCLIP, opt: torch.optim.Optimizer, step: int, history: list, cfg: AdapterTrainConfig,
-          checkpoint_path: Path) -> None:
+# Fields that do not change what a step computes: left out of the resume check, so that a run can be continued
+# with more steps or another logging period.
+_NOT_CHECKED_ON_RESUME = ("steps", "log_every", "ckpt_every", "progress")
+
+
+def _save_checkpoint(encoder: RoboticCLIP, step: int, history: list, cfg: AdapterTrainConfig,
+                     checkpoint_path: Path) -> None:
     provenance = {**encoder.provenance, "adapter_training": {**asdict(cfg), "step": step,
                                                              "last": history[-1] if history else None}}
     save_encoder(encoder, checkpoint_path, provenance=provenance)
-    torch.save({"adapter": encoder.adapter.state_dict(), "optimizer": opt.state_dict(), "step": step,
-                "history": history}, train_state_path(checkpoint_path))
-
-
-def _resume(encoder: RoboticCLIP, opt: torch.optim.Optimizer, checkpoint_path: Path | None) -> tuple[int, list]:
-    path = train_state_path(checkpoint_path) if checkpoint_path else None
-    if path is None or not path.is_file():
-        return 0, []
-    state = torch.load(path, map_location=encoder.device, weights_only=True)
-    encoder.adapter.load_state_dict(state["adapter"])
-    opt.load_state_dict(state["optimizer"])
-    return int(state["step"]), list(state["history"])
 
 
 def _step(encoder: RoboticCLIP, batch: AdapterBatch, opt: torch.optim.Optimizer, cfg: AdapterTrainConfig) -> dict:
@@ -112,11 +108,13 @@ def _step(encoder: RoboticCLIP, batch: AdapterBatch, opt: torch.optim.Optimizer,
 
 def train_adapter(
     encoder: RoboticCLIP, batches: Iterable[AdapterBatch], cfg: AdapterTrainConfig,
-    device: str | torch.device = "cpu", checkpoint_path: str | Path | None = None,
+    device: str | torch.device = "cpu", checkpoint_path: str | Path | None = None, *,
+    tag: dict[str, Any] | None = None, restart: bool = False,
 ) -> dict[str, Any]:
     """Train ``encoder.adapter`` in place; returns metrics (last losses, steps, history, seconds, resumed_from).
 
-    The encoder is left frozen (eval, no grads) afterwards, whatever happens.
+    ``tag``: what else the result depends on (e.g. the build's data and base checkpoint), checked on resume with
+    the config. The encoder is left frozen (eval, no grads) afterwards, whatever happens.
     """
     if not isinstance(encoder, RoboticCLIP):
         raise TypeError(f"train_adapter needs a RoboticCLIP encoder, got {type(encoder).__name__}")
@@ -124,27 +122,27 @@ def train_adapter(
     encoder.to(device)
     encoder.adapter.train().requires_grad_(True)
     opt = torch.optim.AdamW(encoder.adapter.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    start, history = _resume(encoder, opt, checkpoint_path)
-    metrics: dict[str, float] = {}
-    step, t0 = start, time.perf_counter()
+    stream: Iterator[AdapterBatch] | None = None
+
+    def step_fn(step: int) -> dict[str, float] | None:
+        nonlocal stream
+        if stream is None:  # the first step of this call: skip the batches a resumed run already trained on
+            stream = itertools.islice(iter(batches), step, None)
+        batch = next(stream, None)
+        return None if batch is None else _step(encoder, batch, opt, cfg)
+
+    def on_save(step: int, history: list) -> None:
+        if checkpoint_path is not None:
+            _save_checkpoint(encoder, step, history, cfg, checkpoint_path)
+
+    loop = LoopConfig(steps=cfg.steps, ckpt_every=cfg.ckpt_every, log_every=cfg.log_every, progress=cfg.progress,
+                      torch_seed=cfg.seed)
+    settings = {k: v for k, v in asdict(cfg).items() if k not in _NOT_CHECKED_ON_RESUME}
     try:
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(cfg.seed + start)
-            stream = itertools.islice(batches, start, None)
-            bar = tqdm(total=cfg.steps, initial=start, disable=not cfg.progress, desc="adapter", unit="step")
-            for batch in itertools.islice(stream, max(0, cfg.steps - start)):
-                metrics = _step(encoder, batch, opt, cfg)
-                step += 1
-                bar.update(1)
-                bar.set_postfix(loss=f"{metrics['loss']:.4f}")
-                if step % max(1, cfg.log_every) == 0 or step == cfg.steps:
-                    history.append({"step": step, **metrics})
-                if checkpoint_path and cfg.ckpt_every and step % cfg.ckpt_every == 0:
-                    _save(encoder, opt, step, history, cfg, checkpoint_path)
-            bar.close()
-        if checkpoint_path and step > start:
-            _save(encoder, opt, step, history, cfg, checkpoint_path)
+        r = train_loop(encoder.name, encoder.adapter, opt, step_fn, loop,
+                       state_path=train_state_path(checkpoint_path) if checkpoint_path else None,
+                       tag={"adapter_training": settings, **(tag or {})}, restart=restart, on_save=on_save)
     finally:
         encoder.freeze()
-    return {**metrics, "steps": step, "resumed_from": start, "history": history,
-            "seconds": time.perf_counter() - t0}
+    return {**r.metrics, "steps": r.steps, "resumed_from": r.resumed_from, "history": r.history,
+            "seconds": r.seconds}

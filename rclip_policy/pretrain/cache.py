@@ -10,21 +10,31 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 from tqdm.auto import tqdm
 
-__all__ = ["DATA_VERSION", "content_key", "build_shards", "load_shards"]
+from rclip_policy.common.io import atomic_path, atomic_write_text
+
+__all__ = ["DATA_VERSION", "content_key", "dataset_folder", "build_shards", "load_shards"]
 
 DATA_VERSION = 3  # bump when the generators change what they render (2: no MSAA/skybox; 3: material-colour fix)
 
 
 def content_key(recipe: dict[str, Any]) -> str:
+    """12 hex digits of SHA-1 over the recipe (with ``DATA_VERSION``) as sorted JSON.
+
+    Not ``common.hashing.config_hash``: that hashes compact JSON (no spaces after separators), which would give
+    every stored dataset, and with them the shipped checkpoints' build tags, a new key."""
     blob = json.dumps({"version": DATA_VERSION, **recipe}, sort_keys=True, default=str)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def dataset_folder(root: str | Path, kind: str, recipe: dict[str, Any]) -> Path:
+    """Where :func:`build_shards` keeps the dataset of ``kind`` and ``recipe`` (nothing is rendered)."""
+    return Path(root) / f"{kind}-{content_key(recipe)}"
 
 
 def build_shards(
@@ -36,16 +46,15 @@ def build_shards(
     progress: bool = True,
 ) -> Path:
     """Generate the missing shards of a dataset; returns its folder."""
-    folder = Path(root) / f"{kind}-{content_key(recipe)}"
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "manifest.json").write_text(json.dumps({"kind": kind, "recipe": recipe, "num_shards": num_shards}, indent=1, default=str))
+    folder = dataset_folder(root, kind, recipe)
+    manifest = {"kind": kind, "recipe": recipe, "num_shards": num_shards}
+    atomic_write_text(folder / "manifest.json", json.dumps(manifest, indent=1, default=str))
     todo = [i for i in range(num_shards) if not (folder / f"shard_{i:05d}.npz").exists()]
     seed = int(recipe.get("seed", 0))
     for i in tqdm(todo, desc=f"render {kind}", disable=not progress, unit="shard"):
         arrays = make_shard(np.random.default_rng([seed, i]), i)
-        tmp = folder / f"shard_{i:05d}.tmp.npz"
-        np.savez(tmp, **arrays)
-        os.replace(tmp, folder / f"shard_{i:05d}.npz")
+        with atomic_path(folder / f"shard_{i:05d}.npz", suffix=".npz") as tmp:
+            np.savez(tmp, **arrays)
     return folder
 
 

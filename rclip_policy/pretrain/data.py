@@ -15,12 +15,12 @@ from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.seeds import CLIP_SEED_OFFSET, HELDOUT_CLIP_SEED_OFFSET
-from rclip_policy.pretrain.cache import build_shards
+from rclip_policy.pretrain.cache import build_shards, dataset_folder
 from rclip_policy.pretrain.clips import ClipRecipe, clip_shard_maker
 from rclip_policy.pretrain.scenes import SceneRecipe, scene_shard_maker
 
-__all__ = ["DataSize", "SIZES", "PretrainData", "render_pretraining_data"]
-
+__all__ = ["DataSize", "SIZES", "PretrainData", "render_pretraining_data", "pretraining_data_folders",
+           "render_scenes"]
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,33 @@ def _render_job(kind: str, recipe: Any, meta: dict[str, Any], shards: int, per_s
     return build_shards(kind, {**asdict(recipe), **meta}, shards, maker, root, progress)
 
 
+def _jobs(size: str, exclude: tuple[str, ...], camera_jitter: float) -> dict[str, tuple]:
+    """field -> (kind, recipe, extra key fields, shards, items per shard, clip seed offset or None)."""
+    s = SIZES[size]
+    scene = SceneRecipe(image_size=s.image_size, camera_jitter=camera_jitter)
+    canon = SceneRecipe(image_size=s.image_size, canonical=True)  # jitter unused: one held-out set for all
+    clips = ClipRecipe(scene=replace(scene, arm_noise=0.0), exclude=tuple(sorted(exclude)))
+    heldout_clips = replace(clips, exclude=())  # held-out clips cover every action, excluded ones included
+    return {
+        "heldout_scenes": ("scenes-heldout", canon, {"n": s.heldout_scenes_per_shard, "seed": 2},
+                           s.heldout_scene_shards, s.heldout_scenes_per_shard, None),
+        "scenes": ("scenes", scene, {"n": s.scenes_per_shard, "seed": 1}, s.scene_shards, s.scenes_per_shard, None),
+        "heldout_clips": ("clips-heldout", heldout_clips,
+                          {"n": s.clips_per_shard, "seed": 4, "offset": HELDOUT_CLIP_SEED_OFFSET},
+                          s.heldout_clip_shards, s.clips_per_shard, HELDOUT_CLIP_SEED_OFFSET),
+        "clips": ("clips", clips, {"n": s.clips_per_shard, "seed": 3, "offset": CLIP_SEED_OFFSET},
+                  s.clip_shards, s.clips_per_shard, CLIP_SEED_OFFSET),
+    }
+
+
+def pretraining_data_folders(root: Path | str, size: str = "full", exclude: tuple[str, ...] = (),
+                             camera_jitter: float = 0.0) -> PretrainData:
+    """The folders :func:`render_pretraining_data` renders into (or reuses), without rendering anything."""
+    jobs = _jobs(size, exclude, camera_jitter)
+    return PretrainData(**{k: dataset_folder(root, kind, {**asdict(recipe), **meta})
+                           for k, (kind, recipe, meta, *_) in jobs.items()})
+
+
 def render_pretraining_data(root: Path | str, size: str = "full", exclude: tuple[str, ...] = (), progress: bool = True,
                             workers: int = 1, camera_jitter: float = 0.0) -> PretrainData:
     """Render (or reuse) the pretraining data; ``exclude`` leaves tasks' clips out (zero-shot check);
@@ -78,21 +105,8 @@ def render_pretraining_data(root: Path | str, size: str = "full", exclude: tuple
     ``workers`` > 1 renders the four datasets in that many processes (each dataset's shards are seeded by
     their index, so the result is the same): 2 workers took the full size from ~11 to ~6 min on 2 cores.
     """
-    s, root = SIZES[size], Path(root)
-    scene = SceneRecipe(image_size=s.image_size, camera_jitter=camera_jitter)
-    canon = SceneRecipe(image_size=s.image_size, canonical=True)  # jitter unused: one held-out set for all
-    clips = ClipRecipe(scene=replace(scene, arm_noise=0.0), exclude=tuple(sorted(exclude)))
-    heldout_clips = replace(clips, exclude=())  # held-out clips cover every action, excluded ones included
-    jobs = {  # field -> (kind, recipe, extra key fields, shards, items per shard, clip seed offset or None)
-        "heldout_scenes": ("scenes-heldout", canon, {"n": s.heldout_scenes_per_shard, "seed": 2},
-                           s.heldout_scene_shards, s.heldout_scenes_per_shard, None),
-        "scenes": ("scenes", scene, {"n": s.scenes_per_shard, "seed": 1}, s.scene_shards, s.scenes_per_shard, None),
-        "heldout_clips": ("clips-heldout", heldout_clips,
-                          {"n": s.clips_per_shard, "seed": 4, "offset": HELDOUT_CLIP_SEED_OFFSET},
-                          s.heldout_clip_shards, s.clips_per_shard, HELDOUT_CLIP_SEED_OFFSET),
-        "clips": ("clips", clips, {"n": s.clips_per_shard, "seed": 3, "offset": CLIP_SEED_OFFSET},
-                  s.clip_shards, s.clips_per_shard, CLIP_SEED_OFFSET),
-    }
+    root = Path(root)
+    jobs = _jobs(size, exclude, camera_jitter)
     if workers <= 1:
         folders = {k: _render_job(*job, root, progress) for k, job in jobs.items()}
     else:
@@ -102,3 +116,10 @@ def render_pretraining_data(root: Path | str, size: str = "full", exclude: tuple
             futures = {k: pool.submit(_render_job, *job, root, progress) for k, job in jobs.items()}
             folders = {k: f.result() for k, f in futures.items()}
     return PretrainData(**folders)
+
+
+def render_scenes(kind: str, recipe: SceneRecipe, per_shard: int, shards: int, seed: int, root: Path | str,
+                  progress: bool = True) -> Path:
+    """Render (or reuse) one scene dataset under the build's key scheme, so that the build's own datasets are found
+    by their kind, recipe and seed (e.g. ``"scenes-heldout"``, the canonical recipe, seed 2)."""
+    return _render_job(kind, recipe, {"n": per_shard, "seed": seed}, shards, per_shard, None, Path(root), progress)

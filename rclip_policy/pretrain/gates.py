@@ -33,7 +33,7 @@ from rclip_policy.encoders.base import FrozenEncoder
 from rclip_policy.pretrain.clips import ACTIONS, all_instructions
 from rclip_policy.pretrain.objects import OBJECTS
 from rclip_policy.pretrain.scenes import state_caption
-from rclip_policy.pretrain.train import ClipSet, SceneSet, min_mask_pixels, object_masks
+from rclip_policy.pretrain.datasets import ClipSet, SceneSet, min_mask_pixels, object_masks
 
 __all__ = [
     "NAMING_PROMPT",

@@ -1,0 +1,104 @@
+"""What ``rclip-bench encoders build`` does: :class:`BuildConfig`, the one place the build options' defaults live.
+
+The CLI's options take their defaults from this class, so this module imports neither torch nor open_clip (the
+per-stage presets, :mod:`.presets`, are looked up only by :meth:`BuildConfig.resolved`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+__all__ = ["STAGES", "SHIPPED_NAMES", "BuildConfig"]
+
+STAGES = ("clip", "alpha", "robotic", "all")
+SHIPPED_NAMES = {"clip": "clip-mini", "alpha": "alpha-mini", "robotic": "robotic-mini",
+                 "robotic-notriplet": "robotic-mini-notriplet"}
+
+
+@dataclass
+class BuildConfig:
+    """What ``rclip-bench encoders build`` does (every field is a CLI option of the same name).
+
+    Attributes:
+        stage: "clip", "alpha", "robotic" or "all" (later stages read the earlier ones' outputs from ``out``).
+        out: folder of the output checkpoints; None = the package's ``rclip_policy/weights`` (the shipped
+            defaults), or ``<work>/smoke-weights`` for a smoke build (a smoke build never overwrites the shipped
+            weights unless ``out`` names them).
+        work: folder of the resumable training states and the gate results (default ``cache/build``; a smoke build
+            uses ``<work>/smoke``).
+        data_root: folder of the rendered pretraining data (content-keyed cache; rendered when missing).
+        smoke: train every stage for a few steps on the small "smoke" data (tests, CI).
+        seed: model-initialisation, batch-sampling and caption seed (every stage's ``seed``).
+        device: torch device of the training.
+        threads: torch CPU threads (None: leave the current setting).
+        render_workers: processes rendering the pretraining data (2: the four datasets on both cores).
+        camera_jitter: camera jitter scale of the training renders (``SceneRecipe.camera_jitter``). 0 (the shipped
+            build) = the benchmark's fixed camera: under jitter 1 the light switch and the stove knob were never
+            learnt (results/encoders.md, Gate 1).
+        exclude: task slugs whose training clips stage 3 leaves out (zero-shot check; the held-out clips keep
+            them). Such a build defaults ``out`` to ``<work>/exclude-<slugs>/weights`` (never the shipped
+            weights) and reuses the shipped clip-mini / alpha-mini there (stages 1-2 do not see clips).
+        substitution: how Robotic-CLIP's adapter output enters the prompt (``AdapterConfig.substitution``, stage
+            3's ``substitution``): "replace" (the paper, shipped) or "add" (an experiment, results/encoders.md).
+        gates: measure the quality gates after the build.
+        results: folder of ``encoders_gates.json`` and the similarity plot (default: ``results`` for a build into the
+            shipped weights, else ``work``).
+        restart: start the stages that need training from scratch, overwriting their saved training states
+            (without it, a state saved with other settings or inputs is refused, naming what changed).
+        stage_configs: per-stage settings (default: ``presets.FULL_STAGE_CONFIGS`` or ``SMOKE_STAGE_CONFIGS``);
+            ``seed`` and ``substitution`` above override theirs.
+    """
+
+    stage: str = "all"
+    out: Path | None = None
+    work: Path = Path("cache/build")
+    data_root: Path = Path("cache/pretrain")
+    smoke: bool = False
+    seed: int = 0
+    device: str = "cpu"
+    threads: int | None = 2
+    render_workers: int = 2
+    camera_jitter: float = 0.0
+    exclude: tuple[str, ...] = ()
+    substitution: str = "replace"
+    gates: bool = True
+    results: Path | None = None
+    restart: bool = False
+    stage_configs: dict[str, Any] | None = field(default=None, repr=False)
+
+    def validate(self) -> None:
+        """A ValueError naming the bad option and its valid values."""
+        from rclip_policy.encoders.configs import SUBSTITUTIONS
+
+        if self.stage not in STAGES:
+            raise ValueError(f"unknown stage {self.stage!r}; valid stages: {', '.join(STAGES)}")
+        if self.substitution not in SUBSTITUTIONS:
+            raise ValueError(f"unknown substitution {self.substitution!r}; valid: {', '.join(SUBSTITUTIONS)}")
+        if self.render_workers < 1:
+            raise ValueError(f"render_workers must be >= 1, got {self.render_workers}")
+
+    def resolved(self) -> "BuildConfig":
+        """The config with every default filled in: folders, results folder and per-stage settings."""
+        from rclip_policy.encoders.weights import WEIGHTS_DIR
+        from rclip_policy.pretrain.presets import FULL_STAGE_CONFIGS, SMOKE_STAGE_CONFIGS
+
+        self.validate()
+        work = Path(self.work) / "smoke" if self.smoke else Path(self.work)
+        if self.out is not None:
+            out = Path(self.out)
+        elif self.exclude:
+            out = work / f"exclude-{'-'.join(sorted(self.exclude))}" / "weights"
+        else:
+            out = work / "smoke-weights" if self.smoke else WEIGHTS_DIR
+        configs = dict(SMOKE_STAGE_CONFIGS if self.smoke else FULL_STAGE_CONFIGS)
+        configs.update(self.stage_configs or {})
+        configs = {k: replace(v, seed=self.seed) for k, v in configs.items()}
+        configs["robotic"] = replace(configs["robotic"], substitution=self.substitution)
+        if self.results is not None:
+            results = Path(self.results)
+        else:  # the shipped build reports into results/; any other build into its work folder
+            results = Path("results") if out.resolve() == WEIGHTS_DIR.resolve() else work
+        return replace(self, out=out, work=work, data_root=Path(self.data_root), stage_configs=configs,
+                       results=results)

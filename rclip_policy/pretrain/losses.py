@@ -1,0 +1,39 @@
+"""The contrastive loss of stages 1 and 2: symmetric InfoNCE with several positives per image and caption.
+
+A pure function of features and the positives matrix (:func:`.captions.caption_positives`); the adapter's loss
+(stage 3) is :func:`rclip_policy.encoders.losses.robotic_clip_loss`.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+__all__ = ["multi_positive_contrastive_loss"]
+
+
+def multi_positive_contrastive_loss(
+    image_features: torch.Tensor, text_features: torch.Tensor, positives: torch.Tensor, logit_scale: torch.Tensor | float
+) -> torch.Tensor:
+    """Symmetric InfoNCE with several positives: cross-entropy against the uniform distribution over positives.
+
+    Args:
+        image_features: (B, D); text_features: (U, D) (normalised here).
+        positives: (B, U) bool, every image row with at least one positive; caption columns without a positive
+            (a counterfactual no image in the batch satisfies) only act as negatives of the image->text term.
+        logit_scale: multiplier of the cosine similarities (CLIP's exp(logit_scale)).
+
+    With one positive per row and column (a permutation) this is exactly CLIP's loss.
+    """
+    img = F.normalize(image_features, dim=-1)
+    txt = F.normalize(text_features, dim=-1)
+    logits = logit_scale * img @ txt.T
+    pos = positives.to(logits.dtype)
+    if bool((pos.sum(1) == 0).any()):
+        raise ValueError("every image needs at least one positive caption")
+    i2t = -(F.log_softmax(logits, dim=1) * pos / pos.sum(1, keepdim=True)).sum(1).mean()
+    cols = pos.sum(0) > 0
+    lt = logits.T[cols]
+    pt = pos.T[cols]
+    t2i = -(F.log_softmax(lt, dim=1) * pt / pt.sum(1, keepdim=True)).sum(1).mean()
+    return (i2t + t2i) / 2
