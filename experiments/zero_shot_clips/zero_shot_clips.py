@@ -7,7 +7,8 @@ later-closer is exactly 50% (``results/encoders.md``, Gate 3), so only the objec
 additive variant (``--substitution add`` for both builds, ``--baseline`` naming the all-task one) is not capped.
 
     rclip-bench encoders build --exclude open_microwave
-    python benchmarks/zero_shot_clips.py --task open_microwave --weights cache/build/exclude-open_microwave/weights
+    python experiments/zero_shot_clips/zero_shot_clips.py --task open_microwave \
+        --weights cache/build/exclude-open_microwave/weights
 """
 
 from __future__ import annotations
@@ -15,11 +16,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rclip_policy.encoders import build_encoder
-from rclip_policy.pretrain.build import load_built
+from rclip_policy.encoders import build_encoder, load_encoder
 from rclip_policy.pretrain.data import render_pretraining_data
+from rclip_policy.pretrain.datasets import ClipSet
 from rclip_policy.pretrain.gates import robotic_gates
-from rclip_policy.pretrain.train import ClipSet
 
 
 def main() -> None:
@@ -33,9 +33,9 @@ def main() -> None:
     args = ap.parse_args()
     held = ClipSet.load(render_pretraining_data(args.root, "full", progress=False).heldout_clips)
     mine = held.of_tasks([args.task])
-    baseline = build_encoder("robotic") if args.baseline is None else load_built(args.baseline)
+    baseline = build_encoder("robotic") if args.baseline is None else load_encoder(args.baseline)
     encoders = {"shipped robotic" if args.baseline is None else f"robotic ({args.baseline})": baseline,
-                f"robotic without {args.task}": load_built(args.weights / "robotic-mini.safetensors")}
+                f"robotic without {args.task}": load_encoder(args.weights / "robotic-mini.safetensors")}
     print("| adapter | clips | items | 12-way | object only | later closer |\n|---|---|---|---|---|---|")
     for name, enc in encoders.items():
         for label, keep in ((args.task, mine), ("other tasks", ~mine)):

@@ -5,7 +5,7 @@ The figures in ``results/encoders.md`` (Gate 1, "More training does not fix it")
 build (weights of commit a2822d1, trained at camera jitter 1 without crops); the build shipped since then is
 trained at jitter 0 with crops and reads both states (Gate 1 of the session-7 build: light 97.8%, stove 93.5%).
 
-``benchmarks/state_probe.py`` showed that the two states survive the resize to the 96 px model input (a linear
+``experiments/state_probe`` showed that the two states survive the resize to the 96 px model input (a linear
 probe on those pixels reads them at 94% / 86%) but not the image tower (its features: chance). Gate 1 is at chance
 for both. This script continues stage 1 (``train_clip_stage``, same loss, counterfactual captions and data as
 the build) from the shipped weights, in two variants with the same steps and schedule:
@@ -21,14 +21,13 @@ and the knob fill several patches. After each variant the text tower's cos(on, o
 Each result is measured on the gate's held-out canonical scenes: zero-shot state recognition (Gate 1) and the
 linear probe on the image features (trained on ``state_probe``'s canonical probe scenes).
 
-    python benchmarks/stage1_continue.py --steps 400            # needs the build's 6,000 training scenes:
-                                                                # rendered into cache/pretrain when missing
+    python experiments/stage1_continue/stage1_continue.py --steps 400   # needs the build's 6,000 training
+                                                                        # scenes: rendered into cache/pretrain
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -36,15 +35,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from state_probe import PER_SHARD, ridge_probe, scenes, text_side  # noqa: E402
+from rclip_policy.encoders import build_encoder
+from rclip_policy.pretrain.data import SIZES, render_scenes
+from rclip_policy.pretrain.datasets import SceneSet
+from rclip_policy.pretrain.gates import encode_images, zero_shot_state_gate
+from rclip_policy.pretrain.objects import OBJECTS
+from rclip_policy.pretrain.probes import ridge_probe, text_state_report
+from rclip_policy.pretrain.scenes import SceneRecipe
+from rclip_policy.pretrain.stage1_clip import ClipStageConfig, train_clip_stage
 
-from rclip_policy.encoders import build_encoder  # noqa: E402
-from rclip_policy.pretrain.data import SIZES  # noqa: E402
-from rclip_policy.pretrain.gates import encode_images, zero_shot_state_gate  # noqa: E402
-from rclip_policy.pretrain.objects import OBJECTS  # noqa: E402
-from rclip_policy.pretrain.scenes import SceneRecipe  # noqa: E402
-from rclip_policy.pretrain.train import ClipStageConfig, SceneSet, train_clip_stage  # noqa: E402
+PROBE_PER_SHARD = 100  # experiments/state_probe's probe scenes: 10 shards of 100, seed 21
 
 
 def measure(enc, probe_train: SceneSet, test: SceneSet) -> dict[str, dict[str, float]]:
@@ -73,10 +73,11 @@ def main() -> None:
     s = SIZES["full"]
     recipe = SceneRecipe(image_size=s.image_size)
     canon = replace(recipe, canonical=True)
-    train = scenes("scenes", replace(recipe, camera_jitter=args.camera_jitter), s.scenes_per_shard, s.scene_shards,
-                   1, args.root)  # the build's key scheme: found when rendered before
-    test = scenes("scenes-heldout", canon, s.heldout_scenes_per_shard, s.heldout_scene_shards, 2, args.root)
-    probe_train = scenes("probe-canonical", canon, PER_SHARD, 10, 21, args.root)  # state_probe.py's
+    train = SceneSet.load(render_scenes("scenes", replace(recipe, camera_jitter=args.camera_jitter),
+                                        s.scenes_per_shard, s.scene_shards, 1, args.root))  # the build's, if there
+    test = SceneSet.load(render_scenes("scenes-heldout", canon, s.heldout_scenes_per_shard, s.heldout_scene_shards, 2,
+                                       args.root))
+    probe_train = SceneSet.load(render_scenes("probe-canonical", canon, PROBE_PER_SHARD, 10, 21, args.root))
     weights = tuple(float(w) for w in args.weights.split(","))
     if len(weights) != len(OBJECTS):
         raise SystemExit(f"--weights needs {len(OBJECTS)} values, got {len(weights)}")
@@ -96,7 +97,7 @@ def main() -> None:
                  + (f", {args.crop_share:.0%} object crops" if args.crop_share else ""))
         results[label] = measure(enc, probe_train, test)
         print(f"{label}: {time.perf_counter() - t0:.0f} s, last loss {m['last'].get('loss')}", flush=True)
-        print(text_side(enc), flush=True)
+        print(text_state_report(enc), flush=True)
     names = [o.name for o in OBJECTS]
     for kind in ("zero-shot", "probe"):
         title = "Gate 1 zero-shot state (%)" if kind == "zero-shot" else "linear probe on image features (%)"

@@ -7,26 +7,24 @@ and the stove knob are learnt (or the two captions of each collapse onto one poi
 build. It runs beside the build on one thread, ~10 s per state.
 
     rclip-bench encoders build &
-    python benchmarks/watch_stage1.py cache/build/clip.train.pt
+    python experiments/watch_stage1/watch_stage1.py cache/build/clip.train.pt
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from state_probe import scenes, text_side  # noqa: E402
-
-from rclip_policy.encoders import build_encoder  # noqa: E402
-from rclip_policy.pretrain.build import FULL_STAGE_CONFIGS  # noqa: E402
-from rclip_policy.pretrain.data import SIZES  # noqa: E402
-from rclip_policy.pretrain.gates import zero_shot_state_gate  # noqa: E402
-from rclip_policy.pretrain.scenes import SceneRecipe  # noqa: E402
+from rclip_policy.encoders import build_encoder
+from rclip_policy.pretrain.data import SIZES, render_scenes
+from rclip_policy.pretrain.datasets import SceneSet
+from rclip_policy.pretrain.gates import zero_shot_state_gate
+from rclip_policy.pretrain.presets import FULL_STAGE_CONFIGS
+from rclip_policy.pretrain.probes import text_state_report
+from rclip_policy.pretrain.scenes import SceneRecipe
 
 
 def main() -> None:
@@ -40,11 +38,12 @@ def main() -> None:
     torch.set_num_threads(1)
     s = SIZES["full"]
     canon = SceneRecipe(image_size=s.image_size, canonical=True)
-    test = scenes("scenes-heldout", canon, s.heldout_scenes_per_shard, s.heldout_scene_shards, 2, args.root)
+    test = SceneSet.load(render_scenes("scenes-heldout", canon, s.heldout_scenes_per_shard, s.heldout_scene_shards, 2,
+                                       args.root))
     seen = -1
     while seen < args.until:
         if args.state.is_file():
-            state = torch.load(args.state, map_location="cpu", weights_only=False)
+            state = torch.load(args.state, map_location="cpu", weights_only=True)
             if state["step"] != seen:
                 seen = int(state["step"])
                 enc = build_encoder("clip", weights="random:RCLIP-Mini", seed=0)
@@ -54,7 +53,7 @@ def main() -> None:
                 loss = state["history"][-1].get("loss") if state["history"] else None
                 print(f"== step {seen} ({state['seconds']:.0f} s of training), last logged loss {loss}")
                 print("Gate 1 (%): " + ", ".join(f"{k} {100 * v:.1f}" for k, v in gate.items()))
-                print(text_side(enc), flush=True)
+                print(text_state_report(enc), flush=True)
                 continue
         time.sleep(args.poll)
 

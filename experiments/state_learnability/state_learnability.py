@@ -5,9 +5,9 @@ from whole training renders or from object-centred crops (``sample_object_crops`
 200 held-out canonical views every 50 steps. This separates "the signal is not learnable from these images" from
 "the contrastive loss does not find it" (``results/encoders.md``, Gate 1).
 
-    python benchmarks/state_learnability.py --object light --view full --jitter 1    # the session-2 data
-    python benchmarks/state_learnability.py --object light --view full --jitter 0    # fixed camera
-    python benchmarks/state_learnability.py --object light --view crop --jitter 1    # tight crops
+    python experiments/state_learnability/state_learnability.py --object light --view full --jitter 1  # session-2 data
+    python experiments/state_learnability/state_learnability.py --object light --view full --jitter 0  # fixed camera
+    python experiments/state_learnability/state_learnability.py --object light --view crop --jitter 1  # tight crops
 
 The training scenes are the build's (6,000, seed 1) at the given camera jitter: rendered into ``--root`` when
 missing (~7 min on one process).
@@ -16,7 +16,6 @@ missing (~7 min on one process).
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -25,14 +24,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from state_probe import scenes  # noqa: E402
-
-from rclip_policy.encoders import build_encoder  # noqa: E402
-from rclip_policy.pretrain.data import SIZES  # noqa: E402
-from rclip_policy.pretrain.objects import OBJECTS, object_index  # noqa: E402
-from rclip_policy.pretrain.scenes import SceneRecipe  # noqa: E402
-from rclip_policy.pretrain.train import SceneSet, sample_object_crops  # noqa: E402
+from rclip_policy.encoders import build_encoder
+from rclip_policy.pretrain.crops import sample_object_crops
+from rclip_policy.pretrain.data import SIZES, render_scenes
+from rclip_policy.pretrain.datasets import SceneSet
+from rclip_policy.pretrain.objects import OBJECTS, object_index
+from rclip_policy.pretrain.scenes import SceneRecipe
 
 
 def views(ss: SceneSet, k: int, view: str, rng: np.random.Generator, n: int, size: int,
@@ -63,10 +60,10 @@ def main() -> None:
     k = object_index(args.object)
     s = SIZES["full"]
     recipe = SceneRecipe(image_size=s.image_size)
-    train = scenes("scenes", replace(recipe, camera_jitter=args.jitter), s.scenes_per_shard, s.scene_shards, 1,
-                   args.root)
-    test = scenes("scenes-heldout", replace(recipe, canonical=True), s.heldout_scenes_per_shard,
-                  s.heldout_scene_shards, 2, args.root)
+    train = SceneSet.load(render_scenes("scenes", replace(recipe, camera_jitter=args.jitter), s.scenes_per_shard,
+                                        s.scene_shards, 1, args.root))
+    test = SceneSet.load(render_scenes("scenes-heldout", replace(recipe, canonical=True), s.heldout_scenes_per_shard,
+                                       s.heldout_scene_shards, 2, args.root))
     enc = build_encoder("clip", weights="random:RCLIP-Mini", seed=0)
     tower = enc.model.visual.train().requires_grad_(True)
     head = torch.nn.Linear(enc.encode_image(test.rgb[:1]).shape[-1], 1)
