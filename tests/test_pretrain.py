@@ -268,6 +268,14 @@ def test_build_config_names_bad_options():
     assert resolved.out == Path("w/smoke/smoke-weights") and resolved.results == Path("w/smoke")
     assert {c.seed for c in resolved.stage_configs.values()} == {4}
     assert resolved.stage_configs["robotic"].substitution == "add"
+    from typer.testing import CliRunner
+
+    from rclip_policy.cli import app
+
+    for args, message in ((["--stage", "robot"], "unknown stage 'robot'"), (["--exclude", "nope"], "unknown task 'nope'"),
+                          (["--substitution", "swap"], "unknown substitution 'swap'")):
+        res = CliRunner().invoke(app, ["encoders", "build", *args], env={"COLUMNS": "200"})
+        assert res.exit_code == 2 and message in res.output, res.output
 
 
 # ------------------------------------------------------------------------------------------------ the loop

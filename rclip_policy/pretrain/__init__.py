@@ -1,6 +1,14 @@
 """Offline pretraining data and the build of the shipped CLIP-family encoders (CLIP -> Alpha-CLIP -> Robotic-CLIP).
 
-``scenes``: randomised static kitchen renders with per-object masks and captions from the true simulator state.
-``clips``: short expert action clips (both directions of each action) with per-frame masks and instructions.
-``cache``: content-keyed, resumable on-disk shards of rendered data.
+Data: ``scenes`` (randomised static kitchen renders with per-object masks and captions from the true simulator
+state), ``clips`` (short expert action clips, both directions of each action), ``cache`` (content-keyed,
+resumable on-disk shards), ``data`` (the build's recipe: what is rendered), ``datasets`` (the shards as arrays).
+
+Training: ``captions`` / ``crops`` / ``losses`` / ``towers`` (the pieces of stages 1-2), ``loop`` (the one
+resumable training loop of all three stages), ``stage1_clip`` / ``stage2_alpha`` / ``stage3_robotic``.
+
+Build (``rclip-bench encoders build``): ``config`` (``BuildConfig``, the options), ``presets`` (the stage
+settings), ``tags`` (staleness), ``provenance``, ``build``; then ``gates`` (quality gates) and ``probes`` (linear
+probes of the experiments). This package file imports nothing, so that ``encoders.train_adapter`` can use
+``loop`` without pulling in the simulator.
 """

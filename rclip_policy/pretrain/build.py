@@ -15,11 +15,11 @@ refers to ``clip-mini`` for the frozen text tower, ``robotic-mini*`` store only 
 ``alpha-mini``).
 
 Resuming: training states live in ``work`` (``clip.train.pt``, ``alpha.train.pt``, ``robotic-<substitution>/
-*.train.pt``) and are written every few minutes; rerunning the same command continues from them. A stage whose
-output in ``out`` was produced from the same inputs and settings (its JSON's ``provenance.build_tag``,
-:mod:`.tags`) is skipped, so a finished build reruns in seconds. A training state saved with other settings or
-inputs (e.g. after ``clip-mini`` was retrained) is refused, naming what changed: ``restart`` (``--restart``) starts
-such stages over.
+*.train.pt``; an ``exclude`` build's stage-3 states in ``exclude-<slugs>/``) and are written every few minutes;
+rerunning the same command continues from them. A stage whose output in ``out`` was produced from the same inputs
+and settings (its JSON's ``provenance.build_tag``, :mod:`.tags`) is skipped, so a finished build reruns in
+seconds. A training state saved with other settings or inputs (e.g. after ``clip-mini`` was retrained) is
+refused, naming what changed: ``restart`` (``--restart``) starts such stages over.
 
 Gates (:mod:`.gates`) are measured after export, on the checkpoints as shipped, and stored in each JSON's
 ``provenance.metrics`` and in ``<results>/encoders_gates.json`` with the similarity plot ``<results>/encoders_similarity.png``
@@ -93,7 +93,9 @@ def _stage_robotic(cfg: BuildConfig, data: PretrainData, recipe: dict, progress:
     scfg = stage_config(name, cfg)
     mode = scfg.substitution
     base_st = checkpoint_paths(cfg.out / SHIPPED_NAMES["alpha"])[0]
-    work_ckpt = cfg.work / f"robotic-{mode}" / SHIPPED_NAMES[name]
+    # an exclude build keeps its states apart: they would otherwise meet (and be refused by) the full build's
+    work = cfg.work / f"exclude-{'-'.join(sorted(cfg.exclude))}" if cfg.exclude else cfg.work
+    work_ckpt = work / f"robotic-{mode}" / SHIPPED_NAMES[name]
     enc = fresh_robotic(load_encoder(base_st, device=cfg.device, kind="alpha"), scfg, name)
     clips = ClipSet.load(data.clips, exclude=cfg.exclude)
     t0 = time.perf_counter()
