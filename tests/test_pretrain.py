@@ -2,7 +2,7 @@
 format, gates, probes, smoke build.
 
 Unit tests use RCLIP-Tiny with random weights or hand-made features; ``test_smoke_build_end_to_end`` (slow) renders
-the smoke data into a tmp dir and runs every stage for a few steps (~2.5 minutes on 2 shared cores).
+the smoke data into a tmp dir and runs every stage for a few steps (66-142 s measured on 2 shared cores).
 """
 
 from __future__ import annotations
@@ -564,7 +564,7 @@ def test_robotic_gates_shapes_and_the_replacement_tie():
 
 
 # ------------------------------------------------------------------------------------------------ smoke build
-@pytest.mark.slow  # ~140 s on 2 shared cores (rendering the smoke data, then 4 trainings and the gates)
+@pytest.mark.slow  # 66-142 s on 2 shared cores (rendering the smoke data, 4 trainings, the gates, 2 reruns)
 def test_smoke_build_end_to_end(tmp_path):
     from typer.testing import CliRunner
 
