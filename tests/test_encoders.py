@@ -31,7 +31,7 @@ from rclip_policy.encoders import (
 from rclip_policy.encoders import weights as weights_mod
 from rclip_policy.encoders.clip import create_clip_model
 from rclip_policy.encoders.robotic import substitute_action_tokens, text_features_from_embeddings
-from rclip_policy.pretrain.loop import TrainingStateError
+from rclip_policy.encoders.loop import TrainingStateError
 
 TINY = "random:RCLIP-Tiny"
 TEXTS = ["open microwave", "switch on light", "microwave"]

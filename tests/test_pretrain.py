@@ -33,7 +33,7 @@ from rclip_policy.pretrain.captions import (
 from rclip_policy.pretrain.clips import ACTIONS, all_instructions
 from rclip_policy.pretrain.crops import crop_positives, object_crop, sample_object_crops
 from rclip_policy.pretrain.datasets import ClipSet, SceneSet
-from rclip_policy.pretrain.loop import LoopConfig, TrainingStateError, tag_changes, train_loop, warmup_cosine
+from rclip_policy.encoders.loop import LoopConfig, TrainingStateError, tag_changes, train_loop, warmup_cosine
 from rclip_policy.pretrain.losses import multi_positive_contrastive_loss
 from rclip_policy.pretrain.objects import OBJECTS
 from rclip_policy.pretrain.scenes import SceneRecipe, state_caption
