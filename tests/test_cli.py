@@ -259,3 +259,34 @@ def test_compare_prints_old_to_new_per_encoder(tmp_path):
     final = runner.invoke(app, ["compare", str(tmp_path / "old.jsonl"), str(tmp_path / "new.jsonl"),
                                 "--checkpoint", "final"])
     assert final.exit_code == 0 and "0 -> 100" in final.output and "+100.0" in final.output
+
+
+def test_a_new_config_field_is_a_new_option():
+    """Adding a field with ``setting`` is the whole edit: the option follows (type, default, bound, help)."""
+    import dataclasses
+
+    import pytest
+
+    from rclip_policy.cli import config_options
+    from rclip_policy.pipeline.config import parse_widths, setting
+
+    @dataclasses.dataclass
+    class Extended:
+        text_encoder: str | None = setting(None, "text tower for image-only encoders")
+        text: str = setting("encoder", "where instruction features come from")
+        budget: int = setting(3, "a bounded count", min=1)
+        widths: tuple[int, ...] = setting((8, 8), "widths", parse=parse_widths, show=lambda v: ",".join(map(str, v)))
+        hidden: bool = setting(False, "not on the command line", cli=False)
+
+    params = {p.name: p for p in config_options(Extended)}
+    assert list(params) == ["text_encoder", "text", "budget", "widths"]
+    assert (params["text_encoder"].default, params["text"].default, params["widths"].default) == (None, "encoder", "8,8")
+    assert params["budget"].annotation.__metadata__[0].min == 1
+    assert params["text"].annotation.__metadata__[0].help == "where instruction features come from"
+
+    @dataclasses.dataclass
+    class Unsupported:
+        shape: tuple[int, ...] = setting((1,), "a tuple without parse")
+
+    with pytest.raises(TypeError, match="parse="):
+        config_options(Unsupported)

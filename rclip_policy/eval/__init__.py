@@ -10,8 +10,9 @@ argument checks import it).
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from rclip_policy.common.lazy import lazy_exports
 
 _EXPORTS = {
     "RecordError": "records", "RunRecord": "records", "config_hash": "records", "is_done": "records",
@@ -27,14 +28,4 @@ if TYPE_CHECKING:
     from rclip_policy.eval.tables import build_tables, summarize
 
 
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value  # later lookups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

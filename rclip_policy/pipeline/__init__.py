@@ -41,8 +41,9 @@ loads without torch or an encoder.
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from rclip_policy.common.lazy import lazy_exports
 
 _EXPORTS = {
     "KitchenRunConfig": "config", "SPECIAL_ENCODERS": "config", "ALL_TASKS": "config", "validate_config": "config",
@@ -65,14 +66,4 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from rclip_policy.pipeline.training import TrainedPolicy, bc_dataset, train_policy
 
 
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value  # later lookups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
