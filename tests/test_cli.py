@@ -188,6 +188,15 @@ def test_bad_arguments_are_refused_before_torch_is_imported():
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
 
 
+
+def test_missing_weights_are_a_clean_error_without_a_progress_bar(tmp_path):
+    res = runner.invoke(app, ["kitchen", "--encoder", "clip", "--weights", f"file:{tmp_path}/absent.safetensors",
+                              "--out", str(tmp_path / "runs")], env={"COLUMNS": "200"})
+    assert res.exit_code == 1, res.output
+    assert res.output.startswith("error: ") and "absent.safetensors" in res.output
+    assert "runs clip" not in res.output and "%|" not in res.output  # no bar before the message
+    assert not (tmp_path / "runs").exists()
+
 # ------------------------------------------------------------------------------------ what kitchen prints
 def _record(encoder, task, seed, outcomes, final, run_id):
     from rclip_policy.eval.records import RunRecord
