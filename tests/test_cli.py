@@ -188,6 +188,15 @@ def test_bad_arguments_are_refused_before_torch_is_imported():
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
 
 
+
+def test_missing_weights_are_a_clean_error_without_a_progress_bar(tmp_path):
+    res = runner.invoke(app, ["kitchen", "--encoder", "clip", "--weights", f"file:{tmp_path}/absent.safetensors",
+                              "--out", str(tmp_path / "runs")], env={"COLUMNS": "200"})
+    assert res.exit_code == 1, res.output
+    assert res.output.startswith("error: ") and "absent.safetensors" in res.output
+    assert "runs clip" not in res.output and "%|" not in res.output  # no bar before the message
+    assert not (tmp_path / "runs").exists()
+
 # ------------------------------------------------------------------------------------ what kitchen prints
 def _record(encoder, task, seed, outcomes, final, run_id):
     from rclip_policy.eval.records import RunRecord
@@ -259,3 +268,34 @@ def test_compare_prints_old_to_new_per_encoder(tmp_path):
     final = runner.invoke(app, ["compare", str(tmp_path / "old.jsonl"), str(tmp_path / "new.jsonl"),
                                 "--checkpoint", "final"])
     assert final.exit_code == 0 and "0 -> 100" in final.output and "+100.0" in final.output
+
+
+def test_a_new_config_field_is_a_new_option():
+    """Adding a field with ``setting`` is the whole edit: the option follows (type, default, bound, help)."""
+    import dataclasses
+
+    import pytest
+
+    from rclip_policy.cli import config_options
+    from rclip_policy.pipeline.config import parse_widths, setting
+
+    @dataclasses.dataclass
+    class Extended:
+        text_encoder: str | None = setting(None, "text tower for image-only encoders")
+        text: str = setting("encoder", "where instruction features come from")
+        budget: int = setting(3, "a bounded count", min=1)
+        widths: tuple[int, ...] = setting((8, 8), "widths", parse=parse_widths, show=lambda v: ",".join(map(str, v)))
+        hidden: bool = setting(False, "not on the command line", cli=False)
+
+    params = {p.name: p for p in config_options(Extended)}
+    assert list(params) == ["text_encoder", "text", "budget", "widths"]
+    assert (params["text_encoder"].default, params["text"].default, params["widths"].default) == (None, "encoder", "8,8")
+    assert params["budget"].annotation.__metadata__[0].min == 1
+    assert params["text"].annotation.__metadata__[0].help == "where instruction features come from"
+
+    @dataclasses.dataclass
+    class Unsupported:
+        shape: tuple[int, ...] = setting((1,), "a tuple without parse")
+
+    with pytest.raises(TypeError, match="parse="):
+        config_options(Unsupported)
