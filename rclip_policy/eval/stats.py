@@ -8,6 +8,15 @@ Pure functions on arrays of per-episode outcomes (bools or 0/1) and per-run succ
   within each seed (a stratified bootstrap, ``scipy.stats.bootstrap`` with one sample per seed).
 * *Pairwise differences* (``pairwise_differences``): for every two rows, the difference of their aggregate means
   on their common tasks with a task-stratified bootstrap CI, per pair and Bonferroni-wide (all pairs at once).
+* *Paired differences* (``paired_differences``): all rows are tested on the same reset seeds, so the unit of
+  comparison is one test episode (task, test seed). Each row's outcomes are first averaged over its training
+  seeds within each test episode; the per-episode differences are then bootstrapped, resampling test episodes
+  within each task (stratified), the same episodes for both rows (paired). Averaging over seeds first, rather
+  than pairing seed s of one row with seed s of the other: the training seeds of two encoders are linked by
+  nothing physical (their labels are arbitrary, and the counts may differ), so any seed pairing would make the
+  result depend on a labelling; the test resets are what both rows really share. The interval is therefore
+  conditional on the trained policies (it sees test-episode variation, not training-seed variation); the
+  unpaired one resamples runs within tasks and sees the seeds but not the episodes. ``eval.power`` models both.
 * The *aggregate* over tasks follows rliable's recipe: per-run scores (a run = one seed on one task), mean and
   interquartile mean (``trim_mean(x, 0.25)``) over all runs, with a bootstrap that resamples runs within each
   task (stratified by task).
@@ -25,7 +34,9 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["CellStats", "AggregateStats", "PairDifference", "success_rate", "iqm", "stratified_bootstrap_ci",
-           "cell_stats", "aggregate_over_tasks", "difference_of_means", "bonferroni", "pairwise_differences"]
+           "cell_stats", "aggregate_over_tasks", "difference_of_means", "bonferroni", "pairwise_differences", "Cell",
+           "PairedDifference", "episode_means", "paired_episode_differences", "paired_difference",
+           "paired_differences"]
 
 
 @dataclass(frozen=True)
@@ -253,4 +264,96 @@ def pairwise_differences(scores: Mapping[str, Mapping[str, Sequence[float]]], co
         diff, ci = difference_of_means(scores[a], scores[b], confidence, n_resamples, seed)
         _, family_ci = difference_of_means(scores[a], scores[b], family, n_resamples, seed)
         out.append(PairDifference(a, b, common[(a, b)], diff, ci, family_ci, family))
+    return out
+
+
+Cell = Mapping[int, Mapping[int, float]]
+"""One (row, task) cell, for pairing: training seed -> test (reset) seed -> outcome (0/1)."""
+
+
+def episode_means(cell: Cell) -> dict[int, float]:
+    """Test seed -> mean outcome over the cell's training seeds that ran that test episode."""
+    runs: dict[int, list[float]] = {}
+    for by_test_seed in cell.values():
+        for test_seed, outcome in by_test_seed.items():
+            runs.setdefault(test_seed, []).append(float(outcome))
+    return {t: float(np.mean(v)) for t, v in runs.items()}
+
+
+def paired_episode_differences(cells_a: Mapping[str, Cell],
+                               cells_b: Mapping[str, Cell]) -> tuple[dict[str, np.ndarray], int]:
+    """Per task, ``a``'s minus ``b``'s seed-averaged outcome on each test seed both ran (sorted by test seed).
+
+    Args:
+        cells_a, cells_b: task -> cell (``Cell``) of each row.
+
+    Returns:
+        task -> per-episode differences (tasks without a common test seed left out), and the number of
+        (task, test seed) units of either row that have no partner in the other (reported, never used).
+    """
+    diffs, unmatched = {}, 0
+    for task in cells_a.keys() | cells_b.keys():
+        ma, mb = episode_means(cells_a.get(task, {})), episode_means(cells_b.get(task, {}))
+        common = sorted(ma.keys() & mb.keys())
+        unmatched += len(ma) + len(mb) - 2 * len(common)
+        if common:
+            diffs[task] = np.array([ma[t] - mb[t] for t in common])
+    return dict(sorted(diffs.items())), unmatched
+
+
+def paired_difference(cells_a: Mapping[str, Cell], cells_b: Mapping[str, Cell], confidence: float = 0.95,
+                      n_resamples: int = 9999, seed: int = 0) -> tuple[float, tuple[float, float]]:
+    """Mean over tasks of the per-task mean paired difference ``a - b``, with a paired, task-stratified
+    bootstrap CI (test episodes resampled within each task, the same episodes for both rows).
+
+    Raises ``ValueError`` when the rows share no (task, test seed) unit.
+    """
+    diffs, _ = paired_episode_differences(cells_a, cells_b)
+    if not diffs:
+        raise ValueError("paired_difference needs a (task, test seed) that both rows ran; records without "
+                         "details.test_seeds cannot be paired")
+    strata = list(diffs.values())
+    return float(_mean_of_means(strata, -1)), stratified_bootstrap_ci(strata, _mean_of_means, confidence,
+                                                                      n_resamples, seed)
+
+
+@dataclass(frozen=True)
+class PairedDifference(PairDifference):
+    """``PairDifference`` of the paired comparison (``common_tasks``: tasks with a common test seed).
+
+    Attributes:
+        units: paired (task, test seed) units used.
+        unmatched: units of either row without a partner in the other (not used).
+
+    A pair without a common unit has ``units`` 0 and NaN ``diff`` and intervals (never separated).
+    """
+
+    units: int = 0
+    unmatched: int = 0
+
+
+def paired_differences(cells: Mapping[str, Mapping[str, Cell]], confidence: float = 0.95,
+                       n_resamples: int = 9999, seed: int = 0) -> list[PairedDifference]:
+    """``paired_difference`` for every pair of rows (in the order of ``cells``: a before b).
+
+    Pairs with a common (task, test seed) form the Bonferroni family (m of them: each pair's family interval
+    is at confidence 1 - alpha / m); pairs without one are listed too, with NaN values and ``units`` 0.
+
+    Args:
+        cells: row (encoder) -> task -> ``Cell``.
+    """
+    rows = list(cells)
+    pairs = [(a, b) for i, a in enumerate(rows) for b in rows[i + 1:]]
+    units = {ab: paired_episode_differences(cells[ab[0]], cells[ab[1]]) for ab in pairs}
+    family = bonferroni(confidence, sum(1 for d, _ in units.values() if d))
+    out = []
+    for (a, b), (diffs, unmatched) in units.items():
+        n = sum(x.size for x in diffs.values())
+        if not n:
+            nan = float("nan")
+            out.append(PairedDifference(a, b, 0, nan, (nan, nan), (nan, nan), family, 0, unmatched))
+            continue
+        diff, ci = paired_difference(cells[a], cells[b], confidence, n_resamples, seed)
+        _, family_ci = paired_difference(cells[a], cells[b], family, n_resamples, seed)
+        out.append(PairedDifference(a, b, len(diffs), diff, ci, family_ci, family, n, unmatched))
     return out

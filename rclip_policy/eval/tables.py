@@ -8,7 +8,9 @@
 * Pairwise differences (``pairwise.md`` / ``.csv``): for every two rows but the ceiling, the difference of their
   aggregate means on their common tasks with a bootstrap CI (``stats.pairwise_differences``): the test of
   whether the benchmark separates two encoders (or an encoder from the floor); per pair, and Bonferroni-wide
-  for claims about all pairs at once.
+  for claims about all pairs at once. Next to it, the paired comparison (``stats.paired_differences``): per
+  (task, test seed) differences of the seed-averaged outcomes, bootstrapped over test episodes within tasks,
+  from the records' ``details.test_seeds`` (``episode_cells``).
 * Checkpoints: the main table shows the BEST checkpoint (selected on validation seeds, tested on the test seeds);
   ``main_final.md`` / ``.csv`` the same table for the FINAL checkpoint (``details.final_outcomes``).
 * Plots (``eval.plots``): ``success_bars.png`` (best checkpoint, error bars = the tables' CIs) and
@@ -25,19 +27,24 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
+
 from rclip_policy.eval.plots import plot_curves, plot_success_bars
 from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, RunRecord, write_bundle
 from rclip_policy.eval.stats import (
     AggregateStats,
+    Cell,
     CellStats,
+    PairDifference,
     aggregate_over_tasks,
     bonferroni,
     cell_stats,
+    paired_differences,
     pairwise_differences,
 )
 
 __all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "final_checkpoint_records",
-           "build_tables"]
+           "episode_cells", "pair_order", "build_tables"]
 
 ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
 _ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)"}
@@ -226,36 +233,102 @@ def _ablation(s: Summary) -> tuple[list[list[str]], list[dict[str, object]]]:
 
 _PAIRWISE_FIELDS = ["a", "b", "common_tasks", "diff_pp", "ci_low_pp", "ci_high_pp", "separated",
                     "bonferroni_ci_low_pp", "bonferroni_ci_high_pp", "separated_bonferroni"]
+_PAIRED_FIELDS = ["paired_tasks", "paired_units", "paired_unmatched"] + [f"paired_{f}" for f in _PAIRWISE_FIELDS[3:]]
 
 
 def _signed_pp(x: float) -> str:
     return f"{round(100.0 * x, 1) + 0.0:+.1f}"  # + 0.0 turns -0.0 into 0.0
 
 
-def _pairwise(s: Summary) -> list[dict[str, object]]:
-    """CSV rows of ``stats.pairwise_differences`` for every pair of non-ceiling rows, higher aggregate first."""
+def episode_cells(records: Sequence[RunRecord]) -> dict[str, dict[str, Cell]]:
+    """Row -> task -> training seed -> test seed -> outcome, from each record's ``details.test_seeds``.
+
+    Records without test seeds (older records) give no unit (their pairs show as unpaired in the table);
+    a record whose test seeds do not match its outcomes one to one raises ``ValueError``.
+    """
+    cells: dict[str, dict[str, Cell]] = defaultdict(dict)
+    for (enc, task), runs in _group(records).items():
+        cell = {}
+        for r in runs:
+            test_seeds = (r.config.get("details") or {}).get("test_seeds")
+            if not test_seeds:
+                continue
+            if len(test_seeds) != len(r.outcomes) or len(set(test_seeds)) != len(test_seeds):
+                raise ValueError(f"record {r.run_id or (enc, task, r.seed)}: details.test_seeds "
+                                 f"({len(test_seeds)}) must name each of its {len(r.outcomes)} outcomes once")
+            cell[r.seed] = {int(t): float(o) for t, o in zip(test_seeds, r.outcomes)}
+        cells[enc][task] = cell
+    return dict(cells)
+
+
+def pair_order(records: Sequence[RunRecord]) -> list[str]:
+    """The rows of ``pairwise.md`` in order: all but the ceiling, higher aggregate mean first (as ``_pairwise``)."""
+    groups = _group(records)
+    encoders, tasks = _order(groups)
+    means = {e: float(np.concatenate([[r.success for r in groups[(e, t)]] for t in tasks if (e, t) in groups]).mean())
+             for e in encoders}
+    return sorted((e for e in encoders if e != CEILING), key=lambda e: -means[e])
+
+
+def _pair_columns(p: PairDifference, prefix: str = "") -> dict[str, object]:
+    yes_no = {True: "yes", False: "no"}
+    return {f"{prefix}diff_pp": _signed_pp(p.diff), f"{prefix}ci_low_pp": _signed_pp(p.ci[0]),
+            f"{prefix}ci_high_pp": _signed_pp(p.ci[1]), f"{prefix}separated": yes_no[p.separated],
+            f"{prefix}bonferroni_ci_low_pp": _signed_pp(p.family_ci[0]),
+            f"{prefix}bonferroni_ci_high_pp": _signed_pp(p.family_ci[1]),
+            f"{prefix}separated_bonferroni": yes_no[p.separated_family]}
+
+
+def _pairwise(s: Summary, records: Sequence[RunRecord] = ()) -> list[dict[str, object]]:
+    """CSV rows of ``stats.pairwise_differences`` for every pair of non-ceiling rows, higher aggregate first,
+    with the paired columns of ``stats.paired_differences`` (blank for a pair without a common test episode)."""
     encs = sorted((e for e in s.encoders if e != CEILING), key=lambda e: -s.aggregates[e].mean)
     scores = {e: {t: s.runs[(e, t)] for t in s.tasks if (e, t) in s.runs} for e in encs}
-    yes_no = {True: "yes", False: "no"}
-    return [{"a": p.a, "b": p.b, "common_tasks": p.common_tasks, "diff_pp": _signed_pp(p.diff),
-             "ci_low_pp": _signed_pp(p.ci[0]), "ci_high_pp": _signed_pp(p.ci[1]), "separated": yes_no[p.separated],
-             "bonferroni_ci_low_pp": _signed_pp(p.family_ci[0]), "bonferroni_ci_high_pp": _signed_pp(p.family_ci[1]),
-             "separated_bonferroni": yes_no[p.separated_family]}
-            for p in pairwise_differences(scores, s.confidence, s.n_resamples, s.seed)]
+    cells = episode_cells(records)
+    paired = {(p.a, p.b): p for p in paired_differences({e: cells.get(e, {}) for e in encs}, s.confidence,
+                                                         s.n_resamples, s.seed)}
+    rows = []
+    for p in pairwise_differences(scores, s.confidence, s.n_resamples, s.seed):
+        row = {"a": p.a, "b": p.b, "common_tasks": p.common_tasks} | _pair_columns(p)
+        q = paired[(p.a, p.b)]
+        row |= {"paired_tasks": q.common_tasks, "paired_units": q.units, "paired_unmatched": q.unmatched}
+        rows.append(row | (_pair_columns(q, "paired_") if q.units else {}))
+    return rows
+
+
+def _interval(r: dict[str, object], key: str) -> str:
+    low, high = r.get(f"{key}_low_pp"), r.get(f"{key}_high_pp")
+    return f"[{low}, {high}]" if low is not None else "–"
 
 
 def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
     m = len(rows)
+    m_paired = sum(1 for r in rows if r["paired_units"])
     head = ["A", "B", "tasks", "A - B (pp)", f"{100 * s.confidence:.0f}% CI (pp)", "CI excludes 0",
-            f"Bonferroni CI, {m} pairs (pp)", "excludes 0 (Bonferroni)"]
+            f"Bonferroni CI, {m} pairs (pp)", "excludes 0 (Bonferroni)", "paired units", "paired A - B (pp)",
+            f"paired {100 * s.confidence:.0f}% CI (pp)", "excludes 0 (paired)",
+            f"paired Bonferroni CI, {m_paired} pairs (pp)", "excludes 0 (paired, Bonferroni)"]
     md = [[_ROLE_LABEL.get(str(r["a"]), str(r["a"])), _ROLE_LABEL.get(str(r["b"]), str(r["b"])),
            str(r["common_tasks"]), str(r["diff_pp"]), f"[{r['ci_low_pp']}, {r['ci_high_pp']}]", str(r["separated"]),
-           f"[{r['bonferroni_ci_low_pp']}, {r['bonferroni_ci_high_pp']}]", str(r["separated_bonferroni"])]
+           f"[{r['bonferroni_ci_low_pp']}, {r['bonferroni_ci_high_pp']}]", str(r["separated_bonferroni"]),
+           str(r["paired_units"]), str(r.get("paired_diff_pp", "–")), _interval(r, "paired_ci"),
+           str(r.get("paired_separated", "–")), _interval(r, "paired_bonferroni_ci"),
+           str(r.get("paired_separated_bonferroni", "–"))]
           for r in rows]
+    unpaired = [f"{r['a']} - {r['b']}" for r in rows if not r["paired_units"]]
+    paired_note = (
+        "\nPaired columns: all rows are tested on the same reset seeds, so each (task, test seed) is a paired "
+        "unit. Each row's outcomes are averaged over its training seeds within each test episode (the seeds of "
+        "two rows are not paired by anything), and the per-episode differences are bootstrapped over test "
+        "episodes within each task, the same episodes for both rows; A - B is the mean over tasks of the "
+        "per-task mean difference. This interval is conditional on the trained policies (it sees test-episode "
+        "variation, not training-seed variation); the Bonferroni one is at "
+        f"{100 * bonferroni(s.confidence, m_paired):.2f}% over the {m_paired} pairs with paired units."
+        + (f" No common (task, test seed), not paired: {', '.join(unpaired)}." if unpaired else "") + "\n")
     return ("Difference of aggregate mean success over the common tasks; CI from a bootstrap that resamples each "
             f"row's runs within each task. The plain CI is per pair (uncorrected); the Bonferroni CI is at "
             f"{100 * bonferroni(s.confidence, m):.2f}% so that all {m} pairs hold together at "
-            f"{100 * s.confidence:.0f}%.\n\n" + _md_table(head, md))
+            f"{100 * s.confidence:.0f}%.\n\n" + _md_table(head, md) + paired_note)
 
 
 def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
@@ -301,12 +374,12 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         paths["ablation_md"].write_text(_md_table(header, md_rows), encoding="utf-8")
         paths["ablation_csv"] = out / "ablation_triplet.csv"
         _write_csv(paths["ablation_csv"], _ABLATION_FIELDS, csv_rows)
-    pairs = _pairwise(s)
+    pairs = _pairwise(s, records)
     if pairs:
         paths["pairwise_md"], paths["pairwise_csv"] = out / "pairwise.md", out / "pairwise.csv"
         paths["pairwise_md"].write_text("Checkpoint: best on the validation seeds.\n\n" + _pairwise_markdown(s, pairs),
                                         encoding="utf-8")
-        _write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS, pairs)
+        _write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS, pairs)
     paths["plot"] = plot_success_bars(s, out / "success_bars.png", "best checkpoint (selected on validation seeds)",
                                       _label)
     paths["records"] = write_bundle(out / BUNDLE_NAME, records)
