@@ -180,7 +180,8 @@ def test_bad_arguments_are_refused_before_torch_is_imported():
     import sys
 
     code = ("import sys\nfrom typer.testing import CliRunner\nfrom rclip_policy.cli import app\n"
-            "for args in (['--task', 'open_fridge'], ['--seeds', '3-1'], ['--episodes', '0']):\n"
+            "for args in (['--task', 'open_fridge'], ['--seeds', '3-1'], ['--episodes', '0'], ['--encoder', 'vip'],\n"
+            "             ['--encoder', 'timm:resnet18@big'], ['--encoder', 'clip', '--text', 'bow']):\n"
             "    res = CliRunner().invoke(app, ['kitchen', *args])\n"
             "    assert res.exit_code == 2, res.output\n"
             "print(sorted(m for m in ('torch', 'open_clip', 'scipy') if m in sys.modules))\n")

@@ -295,7 +295,7 @@ def test_importing_encoders_pulls_in_no_simulator():
 
 
 LAYERS = ["contract", "configs", "query", "losses", "base", "clip", "alpha", "robotic", "kinds", "checkpoint",
-          "weights", "registry", "plugins", "adapters", "text", "featurize", "factory", "loop", "train_adapter"]
+          "weights", "registry", "plugins", "names", "adapters", "text", "featurize", "factory", "loop", "adapter_training"]
 
 
 def test_encoder_modules_import_one_way():

@@ -7,83 +7,96 @@ Everything else in rclip-bench uses :func:`build_encoder` and the encoder contra
     v = enc.encode_image(frames_uint8, masks)           # (B, D)
     t = enc.encode_text_with_frames(texts, f0, m0, ft, mt)  # (B, D') for frame-dependent text (Robotic-CLIP)
 
-Modules, in import order (each imports only those above it): ``contract`` (what the benchmark calls; the probe),
-``configs`` (open_clip configs RCLIP-Tiny / RCLIP-Mini, adapter config), ``base`` (the shipped encoders' base
-class), ``clip`` / ``alpha`` / ``robotic`` (the three families), ``kinds`` (kind -> class), ``checkpoint``
-(safetensors + JSON), ``weights`` (weight sources), ``registry`` (built-in names), ``plugins`` (register_encoder,
-entry points, ``module:factory``), ``adapters`` (timm / plain modules), ``text`` (text sources for image-only
-encoders), ``factory`` (name -> encoder), ``query`` (action/object extraction), ``losses``, ``train_adapter``.
+Modules, in import order (each imports only modules before it; ``tests/test_plugins.py`` checks it): ``contract``
+(what the benchmark calls; the probe), ``configs`` (open_clip configs RCLIP-Tiny / RCLIP-Mini, adapter config),
+``query`` (action/object extraction), ``losses``, ``base`` (the shipped encoders' base class), ``clip`` / ``alpha``
+/ ``robotic`` (the three families), ``kinds`` (kind -> class), ``checkpoint`` (safetensors + JSON), ``weights``
+(weight sources), ``registry`` (built-in names), ``plugins`` (register_encoder, entry points,
+``module:factory``), ``names`` (what a name means; no torch), ``adapters`` (timm / plain modules), ``text`` (text
+sources for image-only encoders), ``featurize`` (the one frame-to-feature rule), ``factory`` (name -> encoder),
+``loop`` (the build's training loop), ``adapter_training`` (the Robotic-CLIP adapter).
 Errors live in :mod:`rclip_policy.common.errors`.
+
+The names below are imported from their submodule on first use (PEP 562), so ``import rclip_policy.encoders``
+and the name checks of :mod:`.names` load neither torch nor open_clip; building an encoder does.
 """
 
-from .alpha import AlphaCLIPEncoder, AlphaVisionTransformer, alpha_finetune_param_groups, load_official_alpha_visual
-from .adapters import ImagePreprocess, ModuleEncoder, timm_encoder
-from .base import FrozenEncoder
-from .checkpoint import load_encoder, save_encoder
-from .clip import CLIPEncoder
-from .configs import PAPER_ADAPTER, AdapterConfig, register_model_configs
-from .contract import Encoder, FrameTextEncoder, TextEncoder, check_encoder
-from .errors import CheckpointError, EncoderContractError, MissingWeightsError, UnknownNameError, WeightsUnavailableError
-from .factory import build_encoder, list_encoders, resolve_any
-from .losses import robotic_clip_loss, triplet_loss, two_frame_contrastive_loss
-from .plugins import ENTRY_POINT_GROUP, register_encoder, unregister_encoder
-from .query import Query, action_token_positions, extract_query
-from .registry import ENCODERS, encoder_names, resolve_encoder
-from .robotic import RoboticCLIP, robotic_from_alpha
-from .text import OneHotText, PairedEncoder, with_text_source
-from .train_adapter import AdapterBatch, AdapterTrainConfig, train_adapter
-from .weights import SHIPPED, parse_weights, weights_available
+from __future__ import annotations
 
-register_model_configs()
+from typing import TYPE_CHECKING
 
-__all__ = [
-    "Encoder",
-    "TextEncoder",
-    "FrameTextEncoder",
-    "check_encoder",
-    "FrozenEncoder",
-    "CLIPEncoder",
-    "AlphaCLIPEncoder",
-    "AlphaVisionTransformer",
-    "RoboticCLIP",
-    "robotic_from_alpha",
-    "ModuleEncoder",
-    "ImagePreprocess",
-    "timm_encoder",
-    "OneHotText",
-    "PairedEncoder",
-    "with_text_source",
-    "build_encoder",
-    "list_encoders",
-    "resolve_any",
-    "encoder_names",
-    "resolve_encoder",
-    "register_encoder",
-    "unregister_encoder",
-    "ENTRY_POINT_GROUP",
-    "ENCODERS",
-    "SHIPPED",
-    "parse_weights",
-    "weights_available",
-    "load_encoder",
-    "save_encoder",
-    "load_official_alpha_visual",
-    "alpha_finetune_param_groups",
-    "AdapterConfig",
-    "PAPER_ADAPTER",
-    "register_model_configs",
-    "Query",
-    "extract_query",
-    "action_token_positions",
-    "two_frame_contrastive_loss",
-    "triplet_loss",
-    "robotic_clip_loss",
-    "AdapterBatch",
-    "AdapterTrainConfig",
-    "train_adapter",
-    "UnknownNameError",
-    "MissingWeightsError",
-    "WeightsUnavailableError",
-    "CheckpointError",
-    "EncoderContractError",
-]
+from rclip_policy.common.lazy import lazy_exports
+
+_EXPORTS = {
+    "Encoder": "contract",
+    "TextEncoder": "contract",
+    "FrameTextEncoder": "contract",
+    "check_encoder": "contract",
+    "FrozenEncoder": "base",
+    "CLIPEncoder": "clip",
+    "AlphaCLIPEncoder": "alpha",
+    "AlphaVisionTransformer": "alpha",
+    "RoboticCLIP": "robotic",
+    "robotic_from_alpha": "robotic",
+    "ModuleEncoder": "adapters",
+    "ImagePreprocess": "adapters",
+    "timm_encoder": "adapters",
+    "OneHotText": "text",
+    "PairedEncoder": "text",
+    "with_text_source": "text",
+    "build_encoder": "factory",
+    "list_encoders": "factory",
+    "resolve_any": "names",
+    "encoder_names": "registry",
+    "resolve_encoder": "registry",
+    "register_encoder": "plugins",
+    "unregister_encoder": "plugins",
+    "ENTRY_POINT_GROUP": "plugins",
+    "ENCODERS": "registry",
+    "SHIPPED": "weights",
+    "parse_weights": "weights",
+    "weights_available": "weights",
+    "load_encoder": "checkpoint",
+    "save_encoder": "checkpoint",
+    "load_official_alpha_visual": "alpha",
+    "alpha_finetune_param_groups": "alpha",
+    "AdapterConfig": "configs",
+    "PAPER_ADAPTER": "configs",
+    "register_model_configs": "configs",
+    "Query": "query",
+    "extract_query": "query",
+    "action_token_positions": "query",
+    "two_frame_contrastive_loss": "losses",
+    "triplet_loss": "losses",
+    "robotic_clip_loss": "losses",
+    "AdapterBatch": "adapter_training",
+    "AdapterTrainConfig": "adapter_training",
+    "train_adapter": "adapter_training",
+    "UnknownNameError": "errors",
+    "MissingWeightsError": "errors",
+    "WeightsUnavailableError": "errors",
+    "CheckpointError": "errors",
+    "EncoderContractError": "errors",
+}
+__all__ = list(_EXPORTS)
+
+if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports on first use
+    from .alpha import AlphaCLIPEncoder, AlphaVisionTransformer, alpha_finetune_param_groups, load_official_alpha_visual
+    from .adapters import ImagePreprocess, ModuleEncoder, timm_encoder
+    from .base import FrozenEncoder
+    from .checkpoint import load_encoder, save_encoder
+    from .clip import CLIPEncoder
+    from .configs import PAPER_ADAPTER, AdapterConfig, register_model_configs
+    from .contract import Encoder, FrameTextEncoder, TextEncoder, check_encoder
+    from .errors import CheckpointError, EncoderContractError, MissingWeightsError, UnknownNameError, WeightsUnavailableError
+    from .factory import build_encoder, list_encoders, resolve_any
+    from .losses import robotic_clip_loss, triplet_loss, two_frame_contrastive_loss
+    from .plugins import ENTRY_POINT_GROUP, register_encoder, unregister_encoder
+    from .query import Query, action_token_positions, extract_query
+    from .registry import ENCODERS, encoder_names, resolve_encoder
+    from .robotic import RoboticCLIP, robotic_from_alpha
+    from .text import OneHotText, PairedEncoder, with_text_source
+    from .adapter_training import AdapterBatch, AdapterTrainConfig, train_adapter
+    from .weights import SHIPPED, parse_weights, weights_available
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -30,10 +30,10 @@ from torch import nn
 from rclip_policy.common.errors import CheckpointError, UnknownNameError, WeightsUnavailableError
 
 from .base import state_digest
+from .names import TIMM_PREFIX, parse_timm_name
 
 __all__ = ["ImagePreprocess", "ModuleEncoder", "timm_encoder", "parse_timm_name", "TIMM_PREFIX"]
 
-TIMM_PREFIX = "timm:"
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -143,15 +143,6 @@ def _timm() -> Any:
     except ImportError as e:  # pragma: no cover - timm is a dependency; a broken install lands here
         raise UnknownNameError(f"timm encoders need the timm package ({e}); pip install timm") from e
     return timm
-
-
-def parse_timm_name(target: str) -> tuple[str, int | None]:
-    """``<model>`` or ``<model>@<size>`` -> (model name, input size or None)."""
-    model, sep, size = target.partition("@")
-    if not model or (sep and not size.isdigit()) or (sep and int(size) < 8):
-        raise UnknownNameError(f"timm encoders are named timm:<model> or timm:<model>@<size> (size in pixels, "
-                               f"e.g. timm:vit_small_patch14_dinov2@224), got timm:{target}")
-    return model, int(size) if sep else None
 
 
 def _create(timm: Any, model_name: str, size: int | None, **kwargs: Any) -> nn.Module:

@@ -15,14 +15,15 @@ from open_clip.model import CLIP
 
 from rclip_policy.common.errors import CheckpointError, UnknownNameError
 
-from .adapters import TIMM_PREFIX, parse_timm_name, timm_encoder
+from .adapters import timm_encoder
 from .alpha import is_official_alpha_visual, load_official_alpha_visual
 from .base import FrozenEncoder
 from .checkpoint import is_encoder_checkpoint, load_encoder
 from .clip import clip_model_from_state_dict, create_clip_model, read_state_dict
 from .kinds import make_encoder
-from .plugins import PLUGINS, PluginSpec, call_factory, entry_points, find_plugin
-from .registry import ENCODERS, EncoderSpec, resolve_encoder
+from .names import TIMM_PREFIX, resolve_any
+from .plugins import PLUGINS, call_factory, entry_points
+from .registry import ENCODERS, EncoderSpec
 from .weights import WeightSource, parse_weights, resolve_openclip, shipped_path, weights_available
 
 __all__ = ["resolve_any", "build_encoder", "list_encoders", "make_encoder"]
@@ -64,34 +65,6 @@ def _apply_overlay(encoder: FrozenEncoder, source: WeightSource) -> None:
         raise CheckpointError(f"overlay {source.target} holds Alpha-CLIP weights; a {encoder.kind!r} encoder "
                               "has no mask channel (use 'alpha' or 'robotic')")
     load_official_alpha_visual(encoder.model, sd, what=source.target)
-
-
-def _unknown(name: str) -> UnknownNameError:
-    builtin = ", ".join(f"{s.name}" + (f" ({', '.join(s.aliases)})" if s.aliases else "") for s in ENCODERS.values())
-    plugins = sorted(set(PLUGINS) | set(entry_points()))
-    return UnknownNameError(
-        f"unknown encoder {name!r}; valid encoders: {builtin}"
-        + (f"; plug-ins: {', '.join(plugins)}" if plugins else "")
-        + f"; or '{TIMM_PREFIX}<timm model name>' (e.g. {TIMM_PREFIX}vit_small_patch14_dinov2), or "
-        "'package.module:factory' (a function returning an encoder; see rclip_policy.encoders.contract)")
-
-
-def resolve_any(name: str) -> EncoderSpec | PluginSpec | str:
-    """What an encoder name means, without building it: a built-in :class:`EncoderSpec`, a plug-in
-    :class:`PluginSpec` (registered, entry point or ``module:factory``), or the timm model name of ``timm:<m>``.
-    Unknown names raise UnknownNameError listing the valid names and syntaxes."""
-    try:
-        return resolve_encoder(name)
-    except UnknownNameError:
-        pass
-    if name.strip().lower().startswith(TIMM_PREFIX):
-        target = name.strip()[len(TIMM_PREFIX):]
-        parse_timm_name(target)  # a malformed name fails here, before any work
-        return target
-    plugin = find_plugin(name)
-    if plugin is None:
-        raise _unknown(name)
-    return plugin
 
 
 def build_encoder(

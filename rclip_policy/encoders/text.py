@@ -25,11 +25,11 @@ import torch
 from rclip_policy.common.errors import EncoderContractError, UnknownNameError
 
 from .contract import has_text, text_dim
+from .names import TEXT_SOURCES
 
 __all__ = ["TEXT_SOURCES", "OneHotText", "PairedEncoder", "with_text_source", "text_in_image_space",
            "needs_mask", "text_label"]
 
-TEXT_SOURCES = ("encoder", "onehot")  # --text: the encoder's own text tower (or --text-encoder's), or one-hot
 
 
 def _digest(obj: Any) -> str:

@@ -228,8 +228,9 @@ def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
 
     The label is the canonical encoder name, plus ``+text:<source>`` with a text source (``encoder_source``)."""
     tasks = check_settings(cfg)
+    label = encoder_label(cfg)  # no torch for built-in / timm names (plug-in modules are imported)
     from rclip_policy.baselines.heads import HEAD_KINDS  # noqa: PLC0415 - torch, after the cheap checks
 
     if cfg.head not in HEAD_KINDS:
         raise UnknownNameError(f"unknown head {cfg.head!r}; valid heads: {', '.join(HEAD_KINDS)}")
-    return encoder_label(cfg), tasks
+    return label, tasks

@@ -46,7 +46,7 @@ def _base_label(encoder: Any) -> str:
 
 def encoder_label(cfg: Any) -> str:
     """The run's encoder label (validated): ``clip``, ``timm:resnet50+text:onehot``, ``proprio``, ..."""
-    from rclip_policy.encoders.text import TEXT_SOURCES  # noqa: PLC0415
+    from rclip_policy.encoders.names import TEXT_SOURCES  # noqa: PLC0415
 
     base = _base_label(cfg.encoder)
     if cfg.text not in TEXT_SOURCES:

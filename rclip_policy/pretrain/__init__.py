@@ -9,6 +9,6 @@ resumable training loop of all three stages), ``stage1_clip`` / ``stage2_alpha``
 
 Build (``rclip-bench encoders build``): ``config`` (``BuildConfig``, the options), ``presets`` (the stage
 settings), ``tags`` (staleness), ``provenance``, ``build``; then ``gates`` (quality gates) and ``probes`` (linear
-probes of the experiments). This package file imports nothing, so that ``encoders.train_adapter`` can use
+probes of the experiments). This package file imports nothing, so that ``encoders.adapter_training`` can use
 ``loop`` without pulling in the simulator.
 """
