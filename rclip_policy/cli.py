@@ -256,12 +256,16 @@ def _run_kitchen(cfg: Any) -> None:
     from rclip_policy import pipeline  # noqa: PLC0415 - torch; attribute look-ups so tests can patch them
     from rclip_policy.common.errors import (  # noqa: PLC0415
         CheckpointError,
+        EncoderContractError,
         MissingWeightsError,
         WeightsUnavailableError,
     )
 
     try:
-        pipeline.validate_config(cfg)  # head and encoder names
+        try:
+            pipeline.validate_config(cfg)  # head and encoder names, text source
+        except ValueError as err:  # conflicting options (e.g. --text onehot with --text-encoder): the user's input
+            _fail(str(err))
         reused = pipeline.finished_runs(cfg)
         if reused:
             console.print(f"reusing {len(reused)} finished run record(s) from {cfg.out / 'records'}/ "
@@ -269,7 +273,7 @@ def _run_kitchen(cfg: Any) -> None:
         records = pipeline.run_kitchen(cfg)
     except UnknownNameError as err:
         _fail(str(err))
-    except (MissingWeightsError, WeightsUnavailableError, CheckpointError) as err:
+    except (MissingWeightsError, WeightsUnavailableError, CheckpointError, EncoderContractError) as err:
         _fail(str(err), 1)
     except KeyboardInterrupt:
         console.print(f"interrupted: finished runs are kept under {cfg.out}/records; rerun the same command to resume")

@@ -300,3 +300,38 @@ def test_a_new_config_field_is_a_new_option():
 
     with pytest.raises(TypeError, match="parse="):
         config_options(Unsupported)
+
+
+# ------------------------------------------------------------------------------------- bring your own encoder
+def test_kitchen_passes_plugin_encoder_and_text_source(monkeypatch):
+    """--encoder timm:<model> --text-encoder NAME reach the config unchanged; bad combinations are clean errors."""
+    from rclip_policy import pipeline
+
+    seen = []
+    monkeypatch.setattr(pipeline, "run_kitchen", lambda cfg: seen.append(cfg) or [])
+    monkeypatch.setattr(pipeline, "print_summary", lambda records: "")
+    monkeypatch.setattr(pipeline, "describe_outputs", lambda cfg, records, reused: "")
+    res = runner.invoke(app, ["kitchen", "--encoder", "timm:test_vit@32", "--weights", "random", "--text-encoder",
+                              "clip"], env={"COLUMNS": "200"})
+    assert res.exit_code == 0, res.output
+    assert (seen[0].encoder, seen[0].weights, seen[0].text_encoder, seen[0].text) == \
+        ("timm:test_vit@32", "random", "clip", "encoder")
+    res = runner.invoke(app, ["kitchen", "--encoder", "clip", "--text-encoder", "clip", "--text", "onehot"],
+                        env={"COLUMNS": "200"})
+    assert res.exit_code == 2 and "either --text onehot or --text-encoder" in res.output
+
+
+def test_kitchen_refuses_a_broken_plugin_cleanly(tmp_path):
+    from rclip_policy.encoders import register_encoder, unregister_encoder
+
+    @register_encoder("cli-broken-enc")
+    def make():
+        raise RuntimeError("weights at /nowhere/x.pt not found")
+
+    try:
+        res = runner.invoke(app, ["kitchen", "--encoder", "cli-broken-enc", "--out", str(tmp_path / "runs")],
+                            env={"COLUMNS": "200"})
+    finally:
+        unregister_encoder("cli-broken-enc")
+    assert res.exit_code == 1 and res.output.startswith("error: ") and "cli-broken-enc" in res.output
+    assert "/nowhere/x.pt" in res.output and not (tmp_path / "runs" / "records").exists()
