@@ -10,7 +10,7 @@ from rclip_policy.common.errors import (
     UnknownNameError,
     WeightsUnavailableError,
 )
-from rclip_policy.common.hashing import config_hash, stable_json
+from rclip_policy.common.hashing import config_hash, file_sha256, stable_json
 from rclip_policy.common.io import atomic_path, atomic_write_bytes, atomic_write_json, atomic_write_text
 from rclip_policy.common.seeds import (
     CLIP_SEED_OFFSET,
@@ -35,6 +35,7 @@ __all__ = [
     "atomic_write_json",
     "config_hash",
     "stable_json",
+    "file_sha256",
     "DEMO_SEED_OFFSET",
     "EVAL_SEED_OFFSET",
     "VAL_SEED_OFFSET",

@@ -1,24 +1,40 @@
-"""Stable hashes of JSON-able configs: the one way run ids, cache keys and build tags are derived."""
+"""Stable hashes: of JSON-able configs (the one way run ids, cache keys, fingerprints and build tags are derived)
+and of files (checkpoint integrity)."""
 
 from __future__ import annotations
 
 import hashlib
 import json
+from pathlib import Path
 from typing import Any
 
-__all__ = ["stable_json", "config_hash"]
+__all__ = ["stable_json", "config_hash", "file_sha256"]
 
 
-def stable_json(obj: Any) -> str:
-    """Canonical JSON (sorted keys, no spaces; non-JSON values through ``str``): equal configs, equal strings."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+def stable_json(obj: Any, compact: bool = True) -> str:
+    """Canonical JSON (sorted keys; non-JSON values through ``str``): equal configs, equal strings.
 
-
-def config_hash(obj: Any, length: int | None = 10, algorithm: str = "sha256") -> str:
-    """Hex digest of ``stable_json(obj)`` (key order does not matter), cut to ``length`` characters (None: all).
-
-    ``algorithm`` exists only so that keys already written with SHA-1 (feature caches, pretraining shards) keep
-    their values; new keys use SHA-256.
+    ``compact=False`` keeps ``json.dumps``' default ``", "`` / ``": "`` separators, which the keys written before
+    this module existed (pretraining data folders, shipped build tags, fingerprints) were hashed with.
     """
-    digest = hashlib.new(algorithm, stable_json(obj).encode()).hexdigest()
+    separators = (",", ":") if compact else (", ", ": ")
+    return json.dumps(obj, sort_keys=True, separators=separators, default=str)
+
+
+def config_hash(obj: Any, length: int | None = 10, algorithm: str = "sha256", compact: bool = True) -> str:
+    """Hex digest of ``stable_json(obj, compact)`` (key order does not matter), cut to ``length`` (None: all).
+
+    ``algorithm`` and ``compact`` exist so that keys already stored (run ids: sha256 compact; pretraining data and
+    checkpoint names: sha1 with default separators) keep their values; new keys use the defaults.
+    """
+    digest = hashlib.new(algorithm, stable_json(obj, compact).encode()).hexdigest()
     return digest if length is None else digest[:length]
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes, read in 1 MiB chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()

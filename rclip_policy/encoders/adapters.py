@@ -16,8 +16,6 @@ Both are frozen (``eval()``, no grad, ``inference_mode``) and run on the device 
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -28,6 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from rclip_policy.common.errors import CheckpointError, UnknownNameError, WeightsUnavailableError
+from rclip_policy.common.hashing import config_hash
 
 from .base import state_digest
 from .names import TIMM_PREFIX, parse_timm_name
@@ -124,7 +123,7 @@ class ModuleEncoder(nn.Module):
         state = (state_digest(self.model) if "model" in self._modules
                  else f"{getattr(self._callable, '__module__', '')}.{getattr(self._callable, '__qualname__', '')}")
         parts = {"name": self.name, "state": state, "preprocess": asdict(self.preprocess), "normalize": self.normalize}
-        return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return config_hash(parts, length=16, algorithm="sha1", compact=False)
 
     def encode_image(self, rgb: Any, mask: Any = None) -> torch.Tensor:
         """(B,H,W,3) uint8 -> (B, D) float32 features (the mask is ignored: an image-only model)."""

@@ -17,7 +17,6 @@ never read from global state. Subclasses override :meth:`_image_features` (Alpha
 from __future__ import annotations
 
 import hashlib
-import json
 import weakref
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any, Sequence
@@ -27,6 +26,8 @@ import torch
 import torch.nn.functional as F
 from open_clip.tokenizer import SimpleTokenizer
 from torch import nn
+
+from rclip_policy.common.hashing import config_hash
 
 from .configs import CLIP_MEAN, CLIP_STD, MASK_MEAN, MASK_STD
 
@@ -136,7 +137,7 @@ class FrozenEncoder(nn.Module):
         """Stable id of weights + preprocessing (+ the adapter's config): what the feature cache keys on."""
         parts = {"kind": self.kind, "state": state_digest(self), "preprocess": self.preprocess_config(),
                  "adapter": getattr(getattr(self, "adapter_cfg", None), "to_dict", dict)()}
-        return hashlib.sha1(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return config_hash(parts, length=16, algorithm="sha1", compact=False)
 
     @property
     def tokenizer(self) -> SimpleTokenizer:

@@ -28,13 +28,14 @@ clip-mini's, frozen during the Alpha-CLIP stage) and ``robotic-mini`` only its a
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from rclip_policy.common.hashing import config_hash, file_sha256
+from rclip_policy.common.io import atomic_path, atomic_write_json
 
 from .base import FrozenEncoder
 from .clip import arch_from_config, create_clip_model, load_state_dict_strict
@@ -76,14 +77,6 @@ def is_encoder_checkpoint(path: str | Path) -> bool:
         return False
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _rounded(t: torch.Tensor, dtype: torch.dtype | None) -> torch.Tensor:
     t = t.detach().to("cpu")
     return (t.to(dtype) if dtype is not None and t.is_floating_point() else t).contiguous()
@@ -117,12 +110,10 @@ def save_encoder(
         tensors = {k: v for k, v in tensors.items()
                    if k not in base_sd or base_sd[k].shape != v.shape or base_sd[k].dtype != v.dtype
                    or not torch.equal(base_sd[k], v)}
-        base_info = {"file": base_st.name, "sha256": _sha256(base_st), "name": base_config.get("name"),
+        base_info = {"file": base_st.name, "sha256": file_sha256(base_st), "name": base_config.get("name"),
                      "kind": base_config.get("kind")}
-    tmp = st.with_name(st.name + ".tmp")
-    save_file(tensors, str(tmp), metadata={"format": FORMAT, "kind": encoder.kind})
-    os.replace(tmp, st)  # never leave a half-written file under the real name
-    os.chmod(st, 0o644)  # safetensors writes 0600; these files are package data
+    with atomic_path(st) as tmp:  # never a half-written file under the real name (mode 0644: package data)
+        save_file(tensors, str(tmp), metadata={"format": FORMAT, "kind": encoder.kind})
     adapter = getattr(encoder, "adapter_cfg", None)
     dedup = base_info is not None or storage_dtype is not None
     config = {
@@ -136,14 +127,14 @@ def save_encoder(
         "preprocess": encoder.preprocess_config(),
         "weights_source": encoder.weights,
         "dtype": str(encoder.dtype).replace("torch.", ""),
-        "sha256": _sha256(st),
+        "sha256": file_sha256(st),
         "provenance": dict(provenance if provenance is not None else encoder.provenance),
     }
     if dedup:
         config["storage_dtype"] = str(storage_dtype or encoder.dtype).replace("torch.", "")
         config["base"] = base_info
         config["stored_keys"] = len(tensors)
-    js.write_text(json.dumps(config, indent=2, default=str) + "\n")
+    atomic_write_json(js, config)
     return st
 
 
@@ -176,7 +167,7 @@ def _registered_backbone(name: str, model_cfg: dict[str, Any]) -> str:
     if arch_from_config(cfg) is None:
         raise CheckpointError(f"checkpoint backbone {name!r} is not a plain open_clip ViT config")
     if known is not None:
-        name = f"{name}-ckpt-{hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:8]}"
+        name = f"{name}-ckpt-{config_hash(cfg, length=8, algorithm='sha1', compact=False)}"
     register_config(name, cfg)
     return name
 
@@ -184,7 +175,7 @@ def _registered_backbone(name: str, model_cfg: dict[str, Any]) -> str:
 def _read_tensors(st: Path, config: dict[str, Any]) -> dict[str, torch.Tensor]:
     from safetensors.torch import load_file
 
-    if config.get("sha256") and _sha256(st) != config["sha256"]:
+    if config.get("sha256") and file_sha256(st) != config["sha256"]:
         raise CheckpointError(f"{st} does not match the sha256 in its JSON: corrupt or replaced")
     try:
         return load_file(str(st))
@@ -207,7 +198,7 @@ def checkpoint_chain(path: str | Path) -> list[tuple[Path, dict[str, Any]]]:
         if not base_st.is_file():
             raise CheckpointError(f"{here} refers to base weights {base_st.name}, which are missing beside it "
                                   "(shipped checkpoints are stored as differences from their base)")
-        if ref.get("sha256") and _sha256(base_st) != ref["sha256"]:
+        if ref.get("sha256") and file_sha256(base_st) != ref["sha256"]:
             raise CheckpointError(f"{here} was saved on top of a different {base_st.name} (sha256 differs): "
                                   "rebuild it, e.g. `rclip-bench encoders build --stage all`")
         chain.append((base_st, read_checkpoint_config(base_st)))

@@ -77,11 +77,16 @@ def substitute_action_tokens(embeds: torch.Tensor, e_action: torch.Tensor, mask:
 def text_features_from_embeddings(model: CLIP, embeds: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
     """open_clip's ``CLIP.encode_text`` from the token embeddings on (unnormalised features).
 
-    ``tokens`` is only used for pooling (argmax = end-of-text position for CLIP's tokenizer).
+    ``tokens`` is only used for pooling (argmax = end-of-text position for CLIP's tokenizer). Sequences shorter
+    than the context (tokens cut after the batch's last end-of-text token, as the encoder build does for speed)
+    get the first L positions of the positional embedding and causal mask: the tower is causal and pools at the
+    end-of-text token, so the cut padding cannot change the features.
     """
     cast_dtype = model.transformer.get_cast_dtype()
-    x = embeds.to(cast_dtype) + model.positional_embedding.to(cast_dtype)
-    x = model.transformer(x, attn_mask=model.attn_mask)
+    length = embeds.shape[1]
+    x = embeds.to(cast_dtype) + model.positional_embedding[:length].to(cast_dtype)
+    mask = model.attn_mask[:length, :length] if model.attn_mask is not None else None
+    x = model.transformer(x, attn_mask=mask)
     x = model.ln_final(x)
     x = text_global_pool(x, tokens, model.text_pool_type, eos_token_id=getattr(model, "text_eos_id", None))
     if model.text_projection is not None:

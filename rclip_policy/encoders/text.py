@@ -15,14 +15,13 @@ head's VIP value loss on images and the text-conditioned BC still run. The recor
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Sequence
 from typing import Any
 
 import torch
 
 from rclip_policy.common.errors import EncoderContractError, UnknownNameError
+from rclip_policy.common.hashing import config_hash
 
 from .contract import has_text, text_dim
 from .names import TEXT_SOURCES
@@ -33,7 +32,7 @@ __all__ = ["TEXT_SOURCES", "OneHotText", "PairedEncoder", "with_text_source", "t
 
 
 def _digest(obj: Any) -> str:
-    return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return config_hash(obj, length=16, algorithm="sha1", compact=False)
 
 
 class OneHotText:

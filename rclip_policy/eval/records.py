@@ -11,7 +11,6 @@ extended without the run folders (which stay out of git).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import platform
@@ -23,6 +22,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from rclip_policy.common.hashing import config_hash as _config_hash
 from rclip_policy.common.provenance import git_commit  # re-exported: records have always offered it
 
 __all__ = ["CEILING", "FLOOR", "RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
@@ -203,9 +203,8 @@ def load_records(run_dirs: Iterable[str | Path]) -> list[RunRecord]:
 
 
 def config_hash(config: dict[str, Any], length: int = 10) -> str:
-    """Stable short hash of a JSON-able config (key order does not matter)."""
-    blob = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:length]
+    """Stable short hash of a JSON-able config (key order does not matter): ``common.hashing.config_hash``."""
+    return _config_hash(config, length)
 
 
 def run_id(encoder: str, task: str, seed: int, config_hash: str) -> str:

@@ -8,7 +8,6 @@ atomically; a rerun skips the ones that exist.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any, Callable
@@ -16,6 +15,7 @@ from typing import Any, Callable
 import numpy as np
 from tqdm.auto import tqdm
 
+from rclip_policy.common.hashing import config_hash
 from rclip_policy.common.io import atomic_path, atomic_write_text
 
 __all__ = ["DATA_VERSION", "content_key", "dataset_folder", "build_shards", "load_shards"]
@@ -24,12 +24,10 @@ DATA_VERSION = 3  # bump when the generators change what they render (2: no MSAA
 
 
 def content_key(recipe: dict[str, Any]) -> str:
-    """12 hex digits of SHA-1 over the recipe (with ``DATA_VERSION``) as sorted JSON.
-
-    Not ``common.hashing.config_hash``: that hashes compact JSON (no spaces after separators), which would give
-    every stored dataset, and with them the shipped checkpoints' build tags, a new key."""
-    blob = json.dumps({"version": DATA_VERSION, **recipe}, sort_keys=True, default=str)
-    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+    """12 hex digits of SHA-1 over the recipe (with ``DATA_VERSION``) as sorted JSON, with ``json.dumps``' default
+    separators (``compact=False``): the keys of the stored datasets, and with them the shipped checkpoints' build
+    tags, were made that way."""
+    return config_hash({"version": DATA_VERSION, **recipe}, length=12, algorithm="sha1", compact=False)
 
 
 def dataset_folder(root: str | Path, kind: str, recipe: dict[str, Any]) -> Path:

@@ -13,7 +13,8 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from rclip_policy.encoders.checkpoint import _sha256, checkpoint_paths
+from rclip_policy.common.hashing import file_sha256
+from rclip_policy.encoders.checkpoint import checkpoint_paths
 from rclip_policy.pretrain.config import SHIPPED_NAMES, BuildConfig
 from rclip_policy.pretrain.data import PretrainData
 
@@ -49,9 +50,9 @@ def stage_tag(name: str, cfg: BuildConfig, data: PretrainData) -> dict[str, Any]
         return {"stage": "clip", "data": data.scenes.name, "backbone": "RCLIP-Mini", "cfg": cfg_tag(scfg)}
     if name == "alpha":
         base = checkpoint_paths(cfg.out / SHIPPED_NAMES["clip"])[0]
-        return {"stage": "alpha", "data": data.scenes.name, "base_sha256": _sha256(base), "cfg": asdict(scfg)}
+        return {"stage": "alpha", "data": data.scenes.name, "base_sha256": file_sha256(base), "cfg": asdict(scfg)}
     base = checkpoint_paths(cfg.out / SHIPPED_NAMES["alpha"])[0]
-    return {"stage": name, "data": data.clips.name, "exclude": list(cfg.exclude), "base_sha256": _sha256(base),
+    return {"stage": name, "data": data.clips.name, "exclude": list(cfg.exclude), "base_sha256": file_sha256(base),
             "cfg": asdict(scfg)}
 
 
@@ -65,4 +66,4 @@ def up_to_date(path: Path, tag: dict[str, Any]) -> bool:
     except ValueError:
         return False
     prov = config.get("provenance") or {}
-    return tag_json(prov.get("build_tag", {})) == tag_json(tag) and config.get("sha256") == _sha256(st)
+    return tag_json(prov.get("build_tag", {})) == tag_json(tag) and config.get("sha256") == file_sha256(st)
