@@ -22,6 +22,7 @@ from typing import Iterator
 import numpy as np
 from tqdm.auto import tqdm
 
+from rclip_policy.common.io import atomic_path
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET  # noqa: F401 - re-exported
 from rclip_policy.data.episodes import Episode
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT, KitchenPixelEnv, ResetRandomization
@@ -123,9 +124,9 @@ def rollout_expert(env: KitchenPixelEnv, seed: int, noise: float) -> Episode:
 
 
 def _save_staged(path: Path, ep: Episode) -> None:
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, rgb=ep.rgb, mask=ep.mask, proprio=ep.proprio, actions=ep.actions, rewards=ep.rewards, success=ep.success)
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".npz") as tmp:  # np.savez appends .npz to names without it
+        np.savez(tmp, rgb=ep.rgb, mask=ep.mask, proprio=ep.proprio, actions=ep.actions, rewards=ep.rewards,
+                 success=ep.success)
 
 
 def _load_staged(path: Path, cfg: DemoConfig, seed: int) -> Episode:

@@ -12,10 +12,8 @@ extended without the run folders (which stay out of git).
 from __future__ import annotations
 
 import json
-import os
 import platform
 import re
-import tempfile
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, fields
 from importlib import metadata
@@ -23,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.hashing import config_hash as _config_hash
+from rclip_policy.common.io import atomic_write_text
 from rclip_policy.common.provenance import git_commit  # re-exported: records have always offered it
 
 __all__ = ["CEILING", "FLOOR", "RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
@@ -123,13 +122,13 @@ def _check_types(kw: dict[str, Any], source: str) -> None:
 
 def write_record(path: str | Path, record: RunRecord) -> Path:
     """Write ``record`` as JSON at ``path`` atomically (temp file in the same dir, fsync, ``os.replace``)."""
-    return _write_atomic(Path(path), json.dumps(record.to_dict(), indent=2, sort_keys=True, allow_nan=True))
+    return atomic_write_text(path, json.dumps(record.to_dict(), indent=2, sort_keys=True, allow_nan=True))
 
 
 def write_bundle(path: str | Path, records: Iterable[RunRecord]) -> Path:
     """Write ``records`` as a bundle at ``path`` (JSON lines, sorted by run id), atomically."""
     lines = [json.dumps(r.to_dict(), sort_keys=True, allow_nan=True) for r in sorted(records, key=lambda r: r.run_id)]
-    return _write_atomic(Path(path), "".join(line + "\n" for line in lines))
+    return atomic_write_text(path, "".join(line + "\n" for line in lines))
 
 
 def read_bundle(path: str | Path) -> list[RunRecord]:
@@ -149,22 +148,6 @@ def read_bundle(path: str | Path) -> list[RunRecord]:
             raise RecordError(f"{path}:{i}: cannot read run record ({e})") from e
         out.append(RunRecord.from_dict(data, source=f"{path}:{i}"))
     return out
-
-
-def _write_atomic(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only; records are results meant to be shared
-        os.replace(tmp, path)
-    except BaseException:  # leave no temp file behind, whatever interrupted us; then re-raise
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def read_record(path: str | Path) -> RunRecord:
