@@ -50,7 +50,9 @@ def test_atomic_write_keeps_old_record_on_failure(tmp_path, monkeypatch) -> None
     def boom(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(rec_mod.os, "replace", boom)
+    from rclip_policy.common import io as io_mod  # records are written through the one atomic-write helper
+
+    monkeypatch.setattr(io_mod.os, "replace", boom)
     with pytest.raises(OSError, match="disk full"):
         write_record(path, make("clip", "open_microwave", 0, [False, False]))
     assert read_record(path) == old  # the previous record survives intact
