@@ -300,26 +300,34 @@ def reward_cmd(
     encoders: Annotated[str, typer.Option(help="comma-separated encoder names")] = "clip,alpha,robotic,robotic-notriplet",
     task: Annotated[str, typer.Option(help="task slug or 'all'")] = "all",
     demos: Annotated[int, typer.Option(min=1, help="held-out demonstrations per task")] = 5,
-    out: Annotated[Path, typer.Option(help="where reward_quality.md/.json and the plot go")] = Path("results"),
+    out: Annotated[Path, typer.Option(help="where reward_quality.md/.json and the plot go (the curated results/ "
+                                           "folder only when asked)")] = Path("runs/reward"),
     data_dir: Annotated[Path, typer.Option(help="demonstration datasets")] = Path("data/demos"),
     cache_dir: Annotated[Path, typer.Option(help="encoded-feature cache")] = Path("cache"),
 ) -> None:
     """Reward quality: Spearman rho of text-frame similarity with time along held-out demos, per encoder and task."""
     from rclip_policy.encoders import (  # noqa: PLC0415
         CheckpointError,
+        EncoderContractError,
         MissingWeightsError,
         WeightsUnavailableError,
-        resolve_encoder,
     )
+    from rclip_policy.encoders.names import resolve_any  # noqa: PLC0415
+    from rclip_policy.encoders.registry import EncoderSpec  # noqa: PLC0415
     from rclip_policy.eval.reward_report import report_markdown, reward_report  # noqa: PLC0415
 
     try:
         tasks = expand_tasks(task)
-        names = [resolve_encoder(e.strip()).name for e in encoders.split(",") if e.strip()]
+        names = []
+        for e in (e.strip() for e in encoders.split(",") if e.strip()):  # built-ins by canonical name; plug-ins
+            target = resolve_any(e)
+            names.append(target.name if isinstance(target, EncoderSpec) else e)
         report = reward_report(names, tasks, demos, data_dir=data_dir, cache_dir=cache_dir, out=out)
     except UnknownNameError as err:
         _fail(str(err))
-    except (MissingWeightsError, WeightsUnavailableError, CheckpointError) as err:
+    except ValueError as err:  # an encoder without text in its image space: nothing to score
+        _fail(str(err))
+    except (MissingWeightsError, WeightsUnavailableError, CheckpointError, EncoderContractError) as err:
         _fail(str(err), 1)
     console.print(report_markdown(report))
     console.print(f"written to {out}/reward_quality.md, reward_quality.json, reward_similarity.png")

@@ -648,3 +648,17 @@ def test_probe_inputs_pixels_tokens_and_text_report():
     t = enc.encode_text([state_caption(0, True), state_caption(0, False)])
     assert list(cos) == [o.name for o in OBJECTS] and cos[OBJECTS[0].name] == pytest.approx(float(t[0] @ t[1]))
     assert f"{cos[OBJECTS[0].name]:+.4f}" in text_state_report(enc)
+
+
+def test_exclude_build_trains_only_stage_3_on_the_shipped_stages(tmp_path):
+    """--exclude changes stage 3 only: with the default --stage all it copies the shipped clip-mini / alpha-mini
+    into its own output folder instead of retraining them (~40 min)."""
+    from rclip_policy.pretrain.build import _stages_to_run
+    from rclip_policy.pretrain.config import SHIPPED_NAMES, BuildConfig
+
+    cfg = BuildConfig(exclude=("open_microwave",), work=tmp_path / "work").resolved()
+    assert cfg.out == tmp_path / "work" / "exclude-open_microwave" / "weights"
+    cfg.out.mkdir(parents=True)
+    assert _stages_to_run(cfg) == {"robotic"}
+    for stage in ("clip", "alpha"):
+        assert (cfg.out / f"{SHIPPED_NAMES[stage]}.safetensors").is_file()

@@ -8,7 +8,6 @@ import os
 
 import pytest
 
-from rclip_policy.eval import records as rec_mod
 from rclip_policy.eval.records import (
     RecordError,
     RunRecord,

@@ -73,14 +73,16 @@ def reward_report(encoders: Sequence[str], tasks: Sequence[str], demos: int = 5,
     from rclip_policy.encoders.text import text_in_image_space  # noqa: PLC0415
 
     report = RewardReport(demos=demos, first_seed=first_seed)
-    datasets = {t: collect_demos(DemoConfig(t, episodes=demos, image_size=image_size, camera=camera,
-                                            first_seed=first_seed), data_dir, progress=progress) for t in tasks}
-    for name in encoders:
-        encoder = build_encoder(name, device=device, seed=0)
-        check_encoder(encoder)
-        if not text_in_image_space(encoder):
+    built = {}
+    for name in encoders:  # every encoder built and probed before minutes of demo collection
+        built[name] = build_encoder(name, device=device, seed=0)
+        check_encoder(built[name])
+        if not text_in_image_space(built[name]):
             raise ValueError(f"the reward report scores cos(image, instruction); encoder {name!r} has no text "
                              "tower in its image space (image-only encoders have no LIV reward of their own)")
+    datasets = {t: collect_demos(DemoConfig(t, episodes=demos, image_size=image_size, camera=camera,
+                                            first_seed=first_seed), data_dir, progress=progress) for t in tasks}
+    for name, encoder in built.items():
         report.rho[name], report.curves[name] = {}, {}
         for task, ds in datasets.items():
             res = cached_features(encoder, lambda ds=ds: load_demos(ds), cache_dir, dataset_identity(ds),

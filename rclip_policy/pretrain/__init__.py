@@ -4,11 +4,11 @@ Data: ``scenes`` (randomised static kitchen renders with per-object masks and ca
 state), ``clips`` (short expert action clips, both directions of each action), ``cache`` (content-keyed,
 resumable on-disk shards), ``data`` (the build's recipe: what is rendered), ``datasets`` (the shards as arrays).
 
-Training: ``captions`` / ``crops`` / ``losses`` / ``towers`` (the pieces of stages 1-2), ``loop`` (the one
-resumable training loop of all three stages), ``stage1_clip`` / ``stage2_alpha`` / ``stage3_robotic``.
+Training: ``captions`` / ``crops`` / ``losses`` / ``towers`` (the pieces of stages 1-2), the one resumable
+training loop of all three stages is ``rclip_policy.encoders.loop``; ``stage1_clip`` / ``stage2_alpha`` / ``stage3_robotic``.
 
 Build (``rclip-bench encoders build``): ``config`` (``BuildConfig``, the options), ``presets`` (the stage
 settings), ``tags`` (staleness), ``provenance``, ``build``; then ``gates`` (quality gates) and ``probes`` (linear
-probes of the experiments). This package file imports nothing, so that ``encoders.adapter_training`` can use
-``loop`` without pulling in the simulator.
+probes of the experiments). ``objects`` names the
+scene objects. This package file imports nothing (importing a submodule pulls in only what it needs).
 """

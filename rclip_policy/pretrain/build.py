@@ -1,7 +1,7 @@
 """``rclip-bench encoders build``: render the pretraining data, train the three stages, ship the checkpoints.
 
     from rclip_policy.pretrain.build import BuildConfig, build_encoders
-    result = build_encoders(BuildConfig())                      # the shipped defaults (~90 min on 2 CPU cores)
+    result = build_encoders(BuildConfig())                      # the shipped defaults (~65 min on 2 CPU cores from nothing)
     result = build_encoders(BuildConfig(smoke=True, out=tmp))   # every stage for a few steps (< 2 min)
 
 The options are :class:`~.config.BuildConfig`'s fields, the same as ``rclip-bench encoders build --help``.
@@ -198,6 +198,8 @@ def _stages_to_run(cfg: BuildConfig) -> set[str]:
     copies the shipped clip-mini / alpha-mini, which do not depend on the clips)."""
     order = ["clip", "alpha", "robotic"]
     wanted = set(order) if cfg.stage == "all" else {cfg.stage}
+    if cfg.exclude and cfg.stage == "all":  # the exclusion changes stage 3 only: stages 1-2 are the shipped ones
+        wanted = {"robotic"}
     if cfg.exclude and cfg.out.resolve() != WEIGHTS_DIR.resolve():
         for stage in ("clip", "alpha"):
             src_st, src_js = checkpoint_paths(WEIGHTS_DIR / SHIPPED_NAMES[stage])
