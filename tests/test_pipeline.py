@@ -507,3 +507,17 @@ def test_gymnasium_robotics_import_notice_is_not_printed() -> None:
     code = "from rclip_policy.envs.kitchen import _kitchen_robot\n_kitchen_robot('microwave').close()\n"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
     assert "AdroitHand" not in out.stderr + out.stdout
+
+
+def test_file_weights_enter_the_run_id_by_content(tmp_path: Path) -> None:
+    """A weight file replaced in place gets new run ids (its sha256 is hashed), for built-ins and plug-ins."""
+    from rclip_policy.encoders import build_encoder, save_encoder
+
+    ckpt = save_encoder(build_encoder("clip", weights="random:RCLIP-Tiny", seed=0), tmp_path / "w" / "clip-a")
+    ids = []
+    for seed in (0, 1):
+        if seed:
+            save_encoder(build_encoder("clip", weights="random:RCLIP-Tiny", seed=seed), tmp_path / "w" / "clip-a")
+        for enc in ("clip", "timm:test_vit"):
+            ids.append(planned_runs(_tiny(tmp_path, encoder=enc, weights=f"file:{ckpt}"))[0].run_ids["switch_on_light"])
+    assert ids[0] != ids[2] and ids[1] != ids[3]  # same path, new content: new run ids

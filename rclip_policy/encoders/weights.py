@@ -20,6 +20,8 @@ A bare shipped name (``clip-mini``) or an existing path is accepted as shorthand
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import socket
 import threading
@@ -27,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import open_clip
+
+from rclip_policy.common.hashing import file_sha256
 
 from .errors import MissingWeightsError, UnknownNameError, WeightsUnavailableError
 
@@ -127,8 +131,6 @@ def shipped_chain_complete(path: Path) -> bool:
     """Whether a checkpoint's files and those of every base it refers to (by file name, same folder) exist.
 
     Cheap (reads JSON only; sha256 checks happen when loading)."""
-    import json
-
     for _ in range(8):
         js = path.with_suffix(".json")
         if not (path.is_file() and js.is_file()):
@@ -143,18 +145,31 @@ def shipped_chain_complete(path: Path) -> bool:
     return False
 
 
-def weights_fingerprint(spec: str) -> str | None:
-    """A short content id of a ``shipped:`` checkpoint and its whole base chain (the sha256 values recorded in
-    their JSON sidecars), or None for other sources or a missing file.
+def weights_fingerprint(spec: str | None) -> str | None:
+    """A short content id of the weights a spec names, or None where the spec itself is the identity.
 
-    Run records hash it into their ids, so a rebuilt shipped encoder never reuses results of the old weights."""
-    import hashlib
-    import json
-
-    parts = parse_weights(spec)
-    if parts[0].scheme != "shipped" or len(parts) > 1:
+    ``shipped:`` checkpoints: the sha256 values recorded in the JSON sidecars of the file and its whole base chain;
+    ``file:`` parts: the files' own sha256. Other parts (``random``, ``openclip:`` tags, a plug-in's own strings
+    such as ``hub``) are identified by their text, and a spec with no file in it gives None. Run records hash it
+    into their ids, so rebuilt or replaced weights never reuse results of the old ones.
+    """
+    if not spec:
         return None
-    path, digests = shipped_path(parts[0].target, must_exist=False), []
+    try:
+        parts = parse_weights(spec)
+    except UnknownNameError:  # not a weight spec of ours (a plug-in's own string): its text is its identity
+        return None
+    if parts[0].scheme == "shipped" and len(parts) == 1:
+        return _shipped_fingerprint(parts[0].target)
+    files = [Path(p.target) for p in parts if p.scheme == "file"]
+    if not files or not all(f.is_file() for f in files):
+        return None
+    digests = [str(p) if p.scheme != "file" else file_sha256(p.target) for p in parts]
+    return hashlib.sha256("|".join(digests).encode()).hexdigest()[:16]
+
+
+def _shipped_fingerprint(name: str) -> str | None:
+    path, digests = shipped_path(name, must_exist=False), []
     for _ in range(8):
         try:
             meta = json.loads(path.with_suffix(".json").read_text())

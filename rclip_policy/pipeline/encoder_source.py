@@ -76,7 +76,7 @@ def _weights_identity(name: str, weights: str | None) -> dict[str, Any]:
         spec = weights or target.weights
         # the shipped files' content, not just their name: a rebuilt encoder gets new run ids
         return {"weights": spec, "weights_fingerprint": weights_fingerprint(spec)}
-    return {"weights": weights, "weights_fingerprint": None}
+    return {"weights": weights, "weights_fingerprint": weights_fingerprint(weights)}  # file: weights by content
 
 
 def encoder_identity(cfg: Any) -> dict[str, Any]:
