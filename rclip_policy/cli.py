@@ -381,6 +381,37 @@ def table_cmd(
         console.print(f"{kind}: {path}", highlight=False)
 
 
+@app.command("power")
+def power_cmd(
+    run_dirs: Annotated[list[Path], typer.Argument(help="run folders, record files or records.jsonl bundles")],
+    out: Annotated[Optional[Path], typer.Option(help="where power.md goes (default: print only)")] = None,
+    alpha: Annotated[float, typer.Option(min=1e-6, max=0.5, help="family-wise error rate (Bonferroni over the pairs)")] = 0.05,
+    power: Annotated[float, typer.Option(min=0.5, max=0.999, help="power to resolve each pair's observed difference")] = 0.8,
+    seeds: Annotated[str, typer.Option(help="seed counts per row to plan for, e.g. '5,10,20'")] = "5,10,20",
+) -> None:
+    """How many seeds x test episodes per task each pair of rows needs to resolve its observed difference
+    family-wise (from the records' per-episode variances; the model is in rclip_policy.eval.power)."""
+    from rclip_policy.eval.power import power_from_records, power_markdown, write_power_tables  # noqa: PLC0415
+    from rclip_policy.pipeline.config import parse_seeds  # noqa: PLC0415
+
+    try:
+        counts = parse_seeds(seeds)
+    except ValueError as err:
+        raise typer.BadParameter(str(err), param_hint="--seeds") from None
+    records = _load(run_dirs)
+    if out is not None:
+        try:
+            paths = write_power_tables(records, out, alpha, power, counts)
+        except ValueError as err:
+            _fail(str(err), 1)
+        typer.echo(paths["power_md"].read_text(encoding="utf-8"))
+        return
+    rows = power_from_records(records, alpha, power, counts)
+    if not rows:
+        _fail("no two rows share a (task, test seed): nothing to plan (records need details.test_seeds)", 1)
+    typer.echo(power_markdown(rows, alpha, power))
+
+
 @app.command("compare")
 def compare_cmd(
     old: Annotated[Path, typer.Argument(help="the old records: run folder, record file or records.jsonl bundle")],

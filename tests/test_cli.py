@@ -1,5 +1,7 @@
 """The CLI, in-process (typer's CliRunner): listings, bad input, a tiny demo collection."""
 
+from pathlib import Path
+
 from typer.testing import CliRunner
 
 from rclip_policy.cli import app
@@ -335,3 +337,14 @@ def test_kitchen_refuses_a_broken_plugin_cleanly(tmp_path):
         unregister_encoder("cli-broken-enc")
     assert res.exit_code == 1 and res.output.startswith("error: ") and "cli-broken-enc" in res.output
     assert "/nowhere/x.pt" in res.output and not (tmp_path / "runs" / "records").exists()
+
+
+def test_power_command_on_a_committed_bundle(tmp_path):
+    bundle = Path(__file__).resolve().parents[1] / "results" / "kitchen-per-task-mount10" / "records.jsonl"
+    res = runner.invoke(app, ["power", str(bundle), "--out", str(tmp_path), "--seeds", "10,20"],
+                        env={"COLUMNS": "200"})
+    assert res.exit_code == 0, res.output
+    assert "| alpha | robotic |" in res.output and "episodes at 20 seeds" in res.output
+    assert (tmp_path / "power.md").read_text().count("| alpha |") == 4  # alpha against the four other rows
+    res = runner.invoke(app, ["power", str(bundle), "--seeds", "3-1"], env={"COLUMNS": "200"})
+    assert res.exit_code == 2 and "reversed" in res.output
