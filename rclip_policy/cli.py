@@ -404,6 +404,58 @@ def compare_cmd(
     typer.echo(comparison_markdown(rows, tasks, checkpoint, chosen))
 
 
+# ------------------------------------------------------------------------------------------------- evaluate
+@app.command("evaluate")
+def evaluate_cmd(
+    runs: Annotated[list[str], typer.Argument(help="run folders (RUNS/records/<run_id>) or run ids under --out")],
+    episodes: Annotated[int, typer.Option(min=1, help="test episodes per run and checkpoint")],
+    first_episode: Annotated[int, typer.Option(min=0, help="K: test seeds 1_000_000 + K ... (K = the episodes a run "
+                                                          "has extends them; 0 re-runs its own)")] = 0,
+    checkpoint: Annotated[str, typer.Option(help="best, final or both")] = "both",
+    out: Annotated[Path, typer.Option(help="the runs folder of run ids (RUNS/records/<run_id>)")] = Path("runs"),
+    device: Annotated[Optional[str], typer.Option(help="torch device (default: the run's own); auto: cuda when present")] = None,
+    eval_envs: Annotated[Optional[int], typer.Option(min=1, help="envs stepped in lock-step (default: the run's own)")] = None,
+    threads: Annotated[int, typer.Option(min=1, help="torch threads while it lasts")] = 1,
+) -> None:
+    """Re-test finished runs' saved policies on more (or other) test episodes, without retraining.
+
+    Writes RUN/eval-<K>-<N>-<checkpoint>.json beside each record; `rclip-bench table` merges them per test seed.
+    Reruns skip finished evaluations."""
+    from rclip_policy.pipeline.config import check_device  # noqa: PLC0415 - no torch yet
+
+    if device is not None:
+        try:
+            check_device(device)
+        except ValueError as err:
+            raise typer.BadParameter(str(err), param_hint="--device") from None
+    _evaluate(runs, episodes=episodes, first_episode=first_episode, checkpoint=checkpoint, out=out, device=device,
+              eval_envs=eval_envs, threads=threads)
+
+
+def _evaluate(runs: Sequence[str], **kw: Any) -> None:
+    from rclip_policy.common.errors import CheckpointError, MissingWeightsError, WeightsUnavailableError  # noqa: PLC0415
+    from rclip_policy.eval.records import RecordError  # noqa: PLC0415
+    from rclip_policy.pipeline import evaluate_runs  # noqa: PLC0415
+
+    try:
+        results = evaluate_runs(runs, **kw)
+    except (RecordError, CheckpointError, MissingWeightsError, WeightsUnavailableError) as err:  # before ValueError:
+        _fail(str(err), 1)  # record and checkpoint errors are ValueErrors too, but not a typo of the user's
+    except (ValueError, UnknownNameError) as err:
+        _fail(str(err))
+    except KeyboardInterrupt:
+        console.print("interrupted: finished evaluations are kept; rerun the same command to resume")
+        raise typer.Exit(130) from None
+    rows = []
+    for e in results:
+        seeds = e.record.config["details"]["test_seeds"]
+        again = f"{e.agree}/{e.overlap}" if e.overlap else "–"
+        rows.append((e.run_id, e.checkpoint, f"{seeds[0]}-{seeds[-1]}", f"{100 * e.record.success:.1f}%",
+                     "reused" if e.reused else "new", again))
+    print_listing(listing(("run", "checkpoint", "test seeds", "success", "file", "same as before"), rows))
+    console.print(f"`rclip-bench table {kw['out']}` rebuilds the tables with these episodes", highlight=False)
+
+
 def main() -> None:
     app()
 

@@ -180,8 +180,9 @@ def read_record(path: str | Path) -> RunRecord:
 def load_records(run_dirs: Iterable[str | Path]) -> list[RunRecord]:
     """Load records from record files, bundles (``*.jsonl``), run directories (holding ``record.json``) or sweep
     directories (searched recursively for ``record.json`` and ``records.jsonl``). A run id met twice (say a
-    bundle and the run folder it came from) counts once, the record file winning. Sorted by (encoder, task,
-    seed, run_id); ``RecordError`` on a bad file."""
+    bundle and the run folder it came from) counts once, the record file winning. A record file comes with the
+    evaluation records beside it merged in (``eval.evaluations``: extra test episodes of ``rclip-bench
+    evaluate``). Sorted by (encoder, task, seed, run_id); ``RecordError`` on a bad file."""
     files: set[Path] = set()
     by_id: dict[str, RunRecord] = {}
     for entry in run_dirs:
@@ -198,7 +199,9 @@ def load_records(run_dirs: Iterable[str | Path]) -> list[RunRecord]:
                 by_id.update((r.run_id, r) for r in read_bundle(bundle))
         else:
             raise RecordError(f"{entry}: no such record file or directory")
-    by_id.update((r.run_id, r) for r in (read_record(f) for f in sorted(files)))
+    from rclip_policy.eval.evaluations import with_evaluations  # noqa: PLC0415 - it imports this module
+
+    by_id.update((r.run_id, r) for r in (with_evaluations(read_record(f), f) for f in sorted(files)))
     return sorted(by_id.values(), key=lambda r: (r.encoder, r.task, r.seed, r.run_id))
 
 

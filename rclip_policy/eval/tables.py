@@ -337,11 +337,15 @@ def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
 
 
 def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
-    """The records with ``outcomes`` of their FINAL checkpoint (``details.final_outcomes``); records without
+    """The records with ``outcomes`` of their FINAL checkpoint (``details.final_outcomes``, on
+    ``details.final_test_seeds`` when a merged evaluation gave it other seeds than the best's); records without
     one (the expert ceiling) are kept as they are."""
     out = []
     for r in records:
-        final = (r.config.get("details") or {}).get("final_outcomes")
+        details = r.config.get("details") or {}
+        final = details.get("final_outcomes")
+        if final is not None and "final_test_seeds" in details:
+            r = replace(r, config=r.config | {"details": details | {"test_seeds": details["final_test_seeds"]}})
         out.append(r if final is None else replace(r, outcomes=[bool(o) for o in final], which_checkpoint="final"))
     return out
 

@@ -8,7 +8,8 @@
 4. train language-conditioned BC (``baselines.bc``; LIV Table 5 / R3M settings) and evaluate it every
    ``eval_every`` steps on ``val_episodes`` VALIDATION resets (seeds 2_000_000 + i) to pick the best checkpoint;
 5. evaluate the best AND the final checkpoint on ``episodes`` TEST resets (seeds 1_000_000 + i) per task;
-6. write one ``RunRecord`` per (encoder, task, seed) under ``out/records/`` (atomically).
+6. save the policy (both checkpoints) and the LIV head, then write one ``RunRecord`` per (encoder, task, seed)
+   under ``out/records/<run_id>/`` (atomically; ``saved``).
 
 Records hold the BEST checkpoint's test outcomes (``which_checkpoint="best"``, as LIV and R3M report the best
 checkpoint; ours is selected on validation seeds, theirs on the evaluation episodes themselves). The final
@@ -33,7 +34,10 @@ config, seed and CPU give the same records (outcomes, curves and losses; timings
 
 Modules, one concern each: ``config`` (``KitchenRunConfig`` and its checks), ``identity`` (run settings, run
 ids, units), ``training`` (LIV head + BC on features), ``session`` (envs, encoder, demos, features, records),
-``units`` (the expert and BC units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints).
+``units`` (the expert and BC units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints), ``saved`` (each
+BC run's policy, best and final checkpoint, and LIV head, saved beside its record: ``policy.safetensors`` +
+``policy.json``) and ``evaluate`` (``evaluate_runs``: re-test saved policies on more test episodes without
+retraining; ``rclip-bench evaluate``, merged into the tables by ``eval.evaluations``).
 
 The names below are imported on first use, so ``rclip_policy.pipeline.config`` (the CLI's argument checks)
 loads without torch or an encoder.
@@ -53,14 +57,20 @@ _EXPORTS = {
     "Session": "session", "demo_config": "session",
     "run_kitchen": "run", "finished_runs": "run",
     "print_summary": "summary", "summary_text": "summary", "describe_outputs": "summary",
+    "SavedPolicy": "saved", "PolicyFileError": "saved", "save_run_policy": "saved", "load_run_policy": "saved",
+    "evaluate_runs": "evaluate", "Evaluation": "evaluate", "EncoderMismatchError": "evaluate",
+    "resolve_device": "config", "encoder_dtype": "config",
 }
 __all__ = list(_EXPORTS)
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports on first use
     from rclip_policy.pipeline.config import (ALL_TASKS, SPECIAL_ENCODERS, KitchenRunConfig, check_settings,
-                                              resolve_tasks, settings, validate_config)
+                                              encoder_dtype, resolve_device, resolve_tasks, settings,
+                                              validate_config)
+    from rclip_policy.pipeline.evaluate import EncoderMismatchError, Evaluation, evaluate_runs
     from rclip_policy.pipeline.identity import PROTOCOL_VERSION, RunUnit, planned_runs, run_config
     from rclip_policy.pipeline.run import finished_runs, run_kitchen
+    from rclip_policy.pipeline.saved import PolicyFileError, SavedPolicy, load_run_policy, save_run_policy
     from rclip_policy.pipeline.session import Session, demo_config
     from rclip_policy.pipeline.summary import describe_outputs, print_summary, summary_text
     from rclip_policy.pipeline.training import TrainedPolicy, bc_dataset, train_policy

@@ -10,6 +10,7 @@ encoder) and ``validate_config`` (those, then the head and encoder names, which 
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -23,10 +24,12 @@ from rclip_policy.pipeline.encoder_source import encoder_label
 
 __all__ = ["KitchenRunConfig", "Setting", "setting", "settings", "SPECIAL_ENCODERS", "ALL_TASKS", "CEILING",
            "FLOOR", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
-           "resolve_tasks"]
+           "resolve_tasks", "check_device", "resolve_device", "encoder_dtype"]
 
 SPECIAL_ENCODERS = (CEILING, FLOOR)
 ALL_TASKS = "all"
+AUTO_DEVICE = "auto"
+_DEVICE_RE = re.compile(r"^(auto|cpu|mps|cuda(:\d+)?)$")
 
 
 @dataclass(frozen=True)
@@ -144,7 +147,11 @@ class KitchenRunConfig:
     cache_dir: Path = setting(Path("cache"), "where encoded demonstration features are cached")
     weights: str | None = setting(None, "encoder weight source overriding the encoder's default",
                                   note="see ``rclip_policy.encoders.weights``.")
-    device: str = setting("cpu", "torch device of the encoder, head and policy")
+    device: str = setting("cpu", "torch device of the encoder, head and policy: cpu, cuda, cuda:N, or auto "
+                                 "(cuda when present, else cpu)",
+                          note="``auto`` is resolved once, by ``validate_config``, so the run id holds the device "
+                               "used (cpu runs keep their ids). On CUDA the frozen encoder runs in bfloat16 "
+                               "(``encoder_dtype``; the feature cache keys on the dtype); head and BC stay float32.")
     video: bool = setting(False, "save a video of the first test episode of the best checkpoint",
                           note="mp4, GIF without ffmpeg.")
     eval_envs: int = setting(1, "envs per task stepped in lock-step during evaluation",
@@ -216,6 +223,7 @@ def check_settings(cfg: KitchenRunConfig) -> list[str]:
             raise ValueError(f"{name} must be >= {s.min:g}, got {value}")
     if not cfg.bc_hidden or min(cfg.bc_hidden) < 1:
         raise ValueError(f"bc_hidden must be one or more layer widths >= 1, got {cfg.bc_hidden}")
+    check_device(cfg.device)
     for name in ("out", "data_dir", "cache_dir"):
         path = getattr(cfg, name)
         if path.exists() and not path.is_dir():
@@ -223,14 +231,43 @@ def check_settings(cfg: KitchenRunConfig) -> list[str]:
     return tasks
 
 
+def check_device(device: str) -> str:
+    """``device`` when it names a device (auto, cpu, cuda, cuda:N, mps), else a ``ValueError`` (no torch)."""
+    if not _DEVICE_RE.match(str(device)):
+        raise ValueError(f"unknown device {device!r}; use auto (cuda when present), cpu, cuda or cuda:N")
+    return device
+
+
+def resolve_device(device: str) -> str:
+    """``auto`` -> ``cuda`` when ``torch.cuda.is_available()`` else ``cpu``; other names are checked (a CUDA
+    device that is not there is a ``ValueError`` saying what to pass instead)."""
+    import torch  # noqa: PLC0415 - only here: check_settings stays torch-free
+
+    if device == AUTO_DEVICE:
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r} asked for, but CUDA is not available here; use --device cpu or auto")
+    if device.startswith("cuda:") and int(device.split(":")[1]) >= torch.cuda.device_count():
+        raise ValueError(f"device {device!r}: only {torch.cuda.device_count()} CUDA device(s) here")
+    return device
+
+
+def encoder_dtype(device: str) -> str:
+    """The frozen encoder's dtype on ``device``: bfloat16 on CUDA (tensor cores; ``benchmarks/gpu_check.sh``
+    measures both), float32 elsewhere (so cpu runs keep their results). Its outputs are cast to float32."""
+    return "bfloat16" if str(device).startswith("cuda") else "float32"
+
+
 def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
     """Check names and budgets before any work; returns (the encoder's label, task slugs).
 
-    The label is the canonical encoder name, plus ``+text:<source>`` with a text source (``encoder_source``)."""
+    The label is the canonical encoder name, plus ``+text:<source>`` with a text source (``encoder_source``).
+    Resolves ``cfg.device`` in place (``auto`` -> ``cuda`` / ``cpu``): afterwards it names the device used."""
     tasks = check_settings(cfg)
     label = encoder_label(cfg)  # no torch for built-in / timm names (plug-in modules are imported)
     from rclip_policy.baselines.heads import HEAD_KINDS  # noqa: PLC0415 - torch, after the cheap checks
 
     if cfg.head not in HEAD_KINDS:
         raise UnknownNameError(f"unknown head {cfg.head!r}; valid heads: {', '.join(HEAD_KINDS)}")
+    cfg.device = resolve_device(cfg.device)
     return label, tasks

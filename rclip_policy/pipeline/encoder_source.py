@@ -97,19 +97,26 @@ def encoder_identity(cfg: Any) -> dict[str, Any]:
 def build_run_encoder(cfg: Any) -> Any:
     """Build (or take) the run's encoder, pair it with its text source and probe it on a small batch.
 
+    Built on ``cfg.device`` in ``config.encoder_dtype(cfg.device)`` (bfloat16 on CUDA); an encoder object is taken
+    as it is.
+
     Raises ``EncoderContractError`` naming the encoder and the fault (it raised; wrong shape, dtype or size;
     NaN), ``MissingWeightsError`` / ``WeightsUnavailableError`` / ``CheckpointError`` for weights, all before
     any demo is encoded or record written.
     """
-    from rclip_policy.encoders import build_encoder, check_encoder, with_text_source  # noqa: PLC0415
+    import torch  # noqa: PLC0415
 
+    from rclip_policy.encoders import build_encoder, check_encoder, with_text_source  # noqa: PLC0415
+    from rclip_policy.pipeline.config import encoder_dtype  # noqa: PLC0415 - config imports this module
+
+    dtype = getattr(torch, encoder_dtype(cfg.device))  # bfloat16 on CUDA, float32 elsewhere
     if isinstance(cfg.encoder, str):
-        image = build_encoder(cfg.encoder, weights=cfg.weights, device=cfg.device, seed=0)
+        image = build_encoder(cfg.encoder, weights=cfg.weights, device=cfg.device, dtype=dtype, seed=0)
     else:
         image = cfg.encoder
     text_encoder = None
     if cfg.text_encoder is not None:
-        text_encoder = build_encoder(cfg.text_encoder, device=cfg.device, seed=0)
+        text_encoder = build_encoder(cfg.text_encoder, device=cfg.device, dtype=dtype, seed=0)
     encoder = with_text_source(image, text_encoder=text_encoder, text=cfg.text,
                                text_encoder_name=_base_label(cfg.text_encoder) if cfg.text_encoder else None)
     check_encoder(encoder, need_text=True)

@@ -1,5 +1,6 @@
-"""``Session``: what the units of one ``run_kitchen`` call share: the evaluation envs, the frozen encoder, the
-demos and their features (collected / encoded once per task), and the record writer."""
+"""``Session``: what the units of one ``run_kitchen`` call (or of one ``evaluate_runs`` group) share: the
+evaluation envs, the frozen encoder, the demos and their features (collected / encoded once per task), and the
+record writer (which saves a trained policy beside its record first)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from rclip_policy.eval.rollout import ExpertAgent, FeatureAgent, KitchenEvaluato
 from rclip_policy.pipeline.config import SPECIAL_ENCODERS, KitchenRunConfig, validate_config
 from rclip_policy.pipeline.encoder_source import build_run_encoder
 from rclip_policy.pipeline.identity import RunUnit, run_config
+from rclip_policy.pipeline.saved import save_run_policy
 from rclip_policy.pipeline.training import TrainedPolicy
 
 __all__ = ["Session", "demo_config"]
@@ -98,9 +100,10 @@ class Session:
                                                       desc=f"validation {t}{at}").success_rate for t in tasks]))
 
     def test(self, task: str, policy: BCPolicy, head: LIVHead | None, video: Path | None = None,
-             which: str = "best") -> RolloutResult:
-        """Test episodes of ``task``; ``which`` (best / final checkpoint) labels the progress bar."""
-        seeds = eval_seeds(self.cfg.episodes)
+             which: str = "best", seeds: Sequence[int] | None = None) -> RolloutResult:
+        """Test episodes of ``task`` (``seeds``, default the run's ``eval_seeds(episodes)``); ``which`` (best /
+        final checkpoint) labels the progress bar."""
+        seeds = eval_seeds(self.cfg.episodes) if seeds is None else seeds
         return self.evaluator.evaluate(self._agent(policy, head), task, seeds, video=video, progress=self.progress,
                                        desc=f"test {which} checkpoint {self.encoder_name} {task}")
 
@@ -116,7 +119,12 @@ class Session:
     # -- records ---------------------------------------------------------------------------------------
     def record(self, unit: RunUnit, task: str, outcomes: list[bool], timings: dict[str, float],
                details: dict[str, Any], trained: TrainedPolicy | None) -> RunRecord:
+        """Write the run's record (after its saved policy, ``pipeline.saved``, for a trained one)."""
         encoder = self.encoder_name
+        if trained is not None:  # first: a record implies its policy
+            save_run_policy(record_path(self.records_dir, unit.run_ids[task]).parent, run_id=unit.run_ids[task], encoder=encoder,
+                            task=task, seed=unit.seed, cfg=self.cfg, train_tasks=unit.tasks, trained=trained,
+                            encoder_obj=self.encoder)
         config = run_config(self.cfg, encoder, self.tasks) | {"task": task, "seed": unit.seed, "details": details}
         res = trained.result if trained is not None else None
         rec = RunRecord(
