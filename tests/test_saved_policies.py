@@ -250,3 +250,20 @@ def test_saved_json_is_plain_and_complete(tmp_path: Path, fake_demos, monkeypatc
         "encoder": "random", "image_size": 32, "horizon": 3, "device": "cpu"}
     assert meta["encoder_identity"] == {k: rec.config[k] for k in meta["encoder_identity"]}
     assert meta["encoder_dtype"] == "float32" and meta["policy"]["hidden"] == [256, 256]
+
+
+# ---------------------------------------------------------------------------------------- the GPU check
+def test_gpu_check_parses_and_its_throughput_part_runs_on_cpu(capsys) -> None:
+    """``benchmarks/gpu_check.sh`` can only run on a CUDA machine; here: it parses, and its Python throughput part
+    runs with --device cpu at a tiny size (its kitchen part was run by hand on CPU: gpu_check.py's docstring)."""
+    import importlib.util
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1] / "benchmarks"
+    subprocess.run(["bash", "-n", str(root / "gpu_check.sh")], check=True)
+    spec = importlib.util.spec_from_file_location("gpu_check", root / "gpu_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.throughput("cpu", "RCLIP-Tiny", batch=2, seconds=0.05)
+    lines = capsys.readouterr().out.splitlines()
+    assert [ln.split()[0] for ln in lines[1:]] == ["float32", "bfloat16"] and all("frames/s" in ln for ln in lines[1:])
