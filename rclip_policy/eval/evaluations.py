@@ -14,6 +14,9 @@ has, then rebuilding the table:
 * ``details.evaluations``: which files were merged (file, checkpoint, first_episode, episodes, device, commit);
   ``details.recorded_episodes``: how many episodes the record itself had.
 
+An evaluation record's own ``timings``: ``encoder_build`` (0 when an earlier run of the same call built it),
+``test_eval`` (this checkpoint's episodes) and ``total`` (the run's whole re-evaluation, all its checkpoints).
+
 A test seed evaluated twice (say K=0 reproducing the record) counts once, the record's own outcome winning; the
 settings the run id hashes (``config`` minus ``details``, ``episodes`` included) are left as they were.
 """

@@ -16,8 +16,9 @@ BC run implies its policy; the expert ceiling has nothing to save):
   policy was trained on, and the dtype it ran in) and ``sha256`` (of ``policy.safetensors``: a damaged file is
   refused, not half-loaded).
 
-Saved files are outputs, not settings: run ids do not change. A 256-256 policy over 256-d image and text features
-with an MLP head is ~5 MB (both checkpoints + head).
+Saved files are outputs, not settings: run ids do not change. Size: 3.7 MB of tensors for a 256-256 policy over the
+Mini encoders' 256-d image and text features with the MLP head (both checkpoints + head), plus ~1 KB of JSON. A
+multi-task unit saves its one policy into each of its tasks' run folders (each folder stands alone).
 """
 
 from __future__ import annotations
