@@ -27,9 +27,9 @@ fi
 "$PYTHON" -c 'import torch; print("torch", torch.__version__, "cuda", torch.version.cuda, "available", torch.cuda.is_available(), torch.cuda.get_device_name(0) if torch.cuda.is_available() else "")'
 
 start=$SECONDS
-timeout 120 "$PYTHON" benchmarks/gpu_check.py throughput --device cuda --backbone ViT-B-16 --batch 64 --seconds 5
+timeout 100 "$PYTHON" benchmarks/gpu_check.py throughput --device cuda --backbone ViT-B-16 --batch 64 --seconds 5
 echo "(throughput: $((SECONDS - start)) s)"
 
 start=$SECONDS
-timeout 240 "$PYTHON" benchmarks/gpu_check.py kitchen --device cuda --eval-envs 8 --episodes 8 --task slide_cabinet
+timeout 180 "$PYTHON" benchmarks/gpu_check.py kitchen --device cuda --eval-envs 8 --episodes 8 --task slide_cabinet
 echo "(kitchen: $((SECONDS - start)) s)"
