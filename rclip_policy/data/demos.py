@@ -22,6 +22,7 @@ from typing import Iterator
 import numpy as np
 from tqdm.auto import tqdm
 
+from rclip_policy.common.locks import entry_lock
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET  # noqa: F401 - re-exported
 from rclip_policy.data.episodes import Episode
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT, KitchenPixelEnv, ResetRandomization
@@ -202,17 +203,24 @@ def _write_minari(cfg: DemoConfig, episodes: list[Episode], out: Path, seconds: 
 
 
 def collect_demos(cfg: DemoConfig, out: Path | str = "data/demos", progress: bool = True) -> Path:
-    """Collect ``cfg.episodes`` expert episodes (resuming staged ones) and return the Minari dataset folder."""
+    """Collect ``cfg.episodes`` expert episodes (resuming staged ones) and return the Minari dataset folder.
+
+    Safe to call from several processes at once: one collects (holding the dataset's lock,
+    ``common.locks.entry_lock``), the others wait and return the same folder."""
     get_task(cfg.task)  # unknown task -> error listing the valid ones, before any work
     out = Path(out)
     target = dataset_dir(cfg, out)
     if (target / META_FILE).exists():
         return target
-    t0 = time.perf_counter()
-    staging = out / ".staging" / cfg.name
-    episodes = _stage(cfg, staging, progress)
-    path = _write_minari(cfg, episodes, out, time.perf_counter() - t0)
-    shutil.rmtree(staging, ignore_errors=True)
+    # One collector per dataset: a second process (a sweep worker) waits here, then finds the dataset made.
+    with entry_lock(target, f"demos {cfg.name}"):
+        if (target / META_FILE).exists():
+            return target
+        t0 = time.perf_counter()
+        staging = out / ".staging" / cfg.name
+        episodes = _stage(cfg, staging, progress)
+        path = _write_minari(cfg, episodes, out, time.perf_counter() - t0)
+        shutil.rmtree(staging, ignore_errors=True)
     return path
 
 

@@ -33,6 +33,7 @@ from tqdm.auto import tqdm
 
 from rclip_policy.common.hashing import config_hash
 from rclip_policy.common.io import atomic_path
+from rclip_policy.common.locks import entry_lock
 from rclip_policy.data.episodes import Episode
 from rclip_policy.encoders.base import state_digest
 from rclip_policy.encoders.featurize import TEXT_FIRST_CURRENT, TEXT_INSTRUCTION, encode_episode, text_mode
@@ -208,21 +209,46 @@ def cached_features(encoder: Any, episodes: Sequence[Episode] | Callable[[], Seq
         batch_size: frames per encoder pass.
         progress: show a progress bar while encoding.
         label: readable prefix of the file name (e.g. the dataset folder's name).
+
+    Safe to call from several processes at once: on a miss one encodes (holding the entry's lock,
+    ``common.locks.entry_lock``) and the others wait and read its file (``hit`` True for them).
     """
     t0 = time.perf_counter()
     key = cache_key(encoder, dataset_id, image_size)
     safe = "".join(c if c.isalnum() or c in "-_." else "-" for c in f"{getattr(encoder, 'name', 'enc')}-{label}")
     path = Path(cache_dir) / f"{safe}-{key[:16]}.npz"
-    if path.exists():
-        try:
-            return CacheResult(_load(path, key), True, path, key, time.perf_counter() - t0)
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as err:
-            warnings.warn(f"feature cache {path} is unreadable ({type(err).__name__}: {err}); recomputing",
-                          CacheWarning, stacklevel=2)
-    eps = episodes() if callable(episodes) else episodes
-    feats = encode_episodes(encoder, eps, batch_size, progress)
-    _save(path, feats, key)
+    seen = _stamp(path)
+    feats = _read(path, key) if seen else None
+    if feats is not None:  # a hit needs no lock (files are replaced atomically)
+        return CacheResult(feats, True, path, key, time.perf_counter() - t0)
+    with entry_lock(path, f"features {path.name}"):  # one encoder per entry; other processes wait, then read
+        if _stamp(path) not in (None, seen):  # written while we waited
+            feats = _read(path, key)
+            if feats is not None:
+                return CacheResult(feats, True, path, key, time.perf_counter() - t0)
+        eps = episodes() if callable(episodes) else episodes
+        feats = encode_episodes(encoder, eps, batch_size, progress)
+        _save(path, feats, key)
     return CacheResult(feats, False, path, key, time.perf_counter() - t0)
+
+
+def _stamp(path: Path) -> tuple[int, int, int] | None:
+    """(inode, size, mtime) of a cache file, None when absent: tells whether another process rewrote it."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return None
+    return st.st_ino, st.st_size, st.st_mtime_ns
+
+
+def _read(path: Path, key: str) -> list[EpisodeFeatures] | None:
+    """The cached features, or None (with a ``CacheWarning``) when the file is unreadable."""
+    try:
+        return _load(path, key)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as err:
+        warnings.warn(f"feature cache {path} is unreadable ({type(err).__name__}: {err}); recomputing",
+                      CacheWarning, stacklevel=3)
+        return None
 
 
 def cached_dataset_features(encoder: Any, dataset_dir: str | Path, cache_dir: str | Path, *,
