@@ -33,7 +33,9 @@ config, seed and CPU give the same records (outcomes, curves and losses; timings
 
 Modules, one concern each: ``config`` (``KitchenRunConfig`` and its checks), ``identity`` (run settings, run
 ids, units), ``training`` (LIV head + BC on features), ``session`` (envs, encoder, demos, features, records),
-``units`` (the expert and BC units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints).
+``units`` (the expert and BC units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints), ``grid``
+(sweep grids: TOML files and flags -> one config per unit) and ``sweep`` (those units as Ray tasks, each a
+``run_kitchen`` call: ``rclip-bench sweep``; Ray is imported there only).
 
 The names below are imported on first use, so ``rclip_policy.pipeline.config`` (the CLI's argument checks)
 loads without torch or an encoder.
@@ -53,6 +55,10 @@ _EXPORTS = {
     "Session": "session", "demo_config": "session",
     "run_kitchen": "run", "finished_runs": "run",
     "print_summary": "summary", "summary_text": "summary", "describe_outputs": "summary",
+    "GridPoint": "grid", "read_grid": "grid", "axes_from_toml": "grid", "axes_from_text": "grid",
+    "expand_grid": "grid",
+    "SweepUnit": "sweep", "SweepOptions": "sweep", "SweepResult": "sweep", "plan_sweep": "sweep",
+    "run_sweep": "sweep",
 }
 __all__ = list(_EXPORTS)
 
@@ -63,6 +69,8 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from rclip_policy.pipeline.run import finished_runs, run_kitchen
     from rclip_policy.pipeline.session import Session, demo_config
     from rclip_policy.pipeline.summary import describe_outputs, print_summary, summary_text
+    from rclip_policy.pipeline.grid import GridPoint, axes_from_text, axes_from_toml, expand_grid, read_grid
+    from rclip_policy.pipeline.sweep import SweepOptions, SweepResult, SweepUnit, plan_sweep, run_sweep
     from rclip_policy.pipeline.training import TrainedPolicy, bc_dataset, train_policy
 
 
