@@ -122,8 +122,10 @@ def _axis(name: str, raw: Any, where: str) -> list[Any]:
     if name == TASK_KEY:
         return _task_values(raw, where)
     if name == "seeds":  # every seed is a unit anyway: one list of seeds
-        seeds = _value(name, raw if not isinstance(raw, int) else [raw], where)
-        return list(seeds)
+        seeds = list(_value(name, raw if not isinstance(raw, int) else [raw], where))
+        if not seeds:
+            raise ValueError(f"{where}: an empty list of values")
+        return seeds
     if _kind(name) is tuple:  # a list of ints is one value; a list of lists sweeps
         items = raw if isinstance(raw, list) and raw and all(isinstance(x, list) for x in raw) else [raw]
     else:

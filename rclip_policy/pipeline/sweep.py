@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -39,6 +40,7 @@ __all__ = ["SweepUnit", "SweepOptions", "UnitFailure", "SweepResult", "plan_swee
            "point_records", "write_failures"]
 
 _SOURCE_ROOT = Path(__file__).resolve().parents[2]  # the folder holding this rclip_policy package
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
 @dataclass(frozen=True)
@@ -133,14 +135,14 @@ def plan_sweep(points: Sequence[GridPoint]) -> list[SweepUnit]:
     units: dict[tuple[str, ...], SweepUnit] = {}
     for p in points:
         validate_config(p.config)
-        (run,) = planned_runs(p.config)  # one seed and one task group: one training unit
-        rids = tuple(run.run_ids.values())
-        if rids in units:
-            old = units[rids]
-            if p.label() not in old.points:
-                units[rids] = replace(old, points=(*old.points, p.label()))
-        else:
-            units[rids] = SweepUnit(_absolute(p.config), rids, (p.label(),))
+        runs = planned_runs(p.config)  # one seed, one task group: one training unit (the expert: one per task)
+        for run in runs:
+            cfg = p.config if len(runs) == 1 else replace(p.config, tasks=run.tasks, multitask=False)
+            rids = tuple(run.run_ids.values())
+            if rids not in units:
+                units[rids] = SweepUnit(_absolute(cfg), rids, (p.label(),))
+            elif p.label() not in units[rids].points:
+                units[rids] = replace(units[rids], points=(*units[rids].points, p.label()))
     return list(units.values())
 
 
@@ -192,7 +194,7 @@ def _task_options(cfg: KitchenRunConfig, options: SweepOptions) -> dict[str, Any
 def _failure(unit: SweepUnit, err: Exception) -> UnitFailure:
     cause = getattr(err, "cause", None) or err  # RayTaskError wraps the unit's own exception
     lines = str(cause).strip().splitlines() or [""]
-    return UnitFailure(unit, f"{type(cause).__name__}: {lines[0]}", str(err))
+    return UnitFailure(unit, f"{type(cause).__name__}: {lines[0]}", _ANSI.sub("", str(err)))  # Ray colours it
 
 
 def run_sweep(units: Sequence[SweepUnit], options: SweepOptions = SweepOptions(),
