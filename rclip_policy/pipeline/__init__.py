@@ -32,12 +32,15 @@ Resumable: a run whose record exists (same encoder, task, seed and config hash) 
 is collected or encoder built; an interrupted sweep keeps every record it finished. Deterministic: the same
 config, seed and CPU give the same records (outcomes, curves and losses; timings aside).
 
-Modules, one concern each: ``config`` (``KitchenRunConfig`` and its checks), ``identity`` (run settings, run
-ids, units), ``training`` (LIV head + BC on features), ``session`` (envs, encoder, demos, features, records),
-``units`` (the expert and BC units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints), ``saved`` (each
-BC run's policy, best and final checkpoint, and LIV head, saved beside its record: ``policy.safetensors`` +
-``policy.json``) and ``evaluate`` (``evaluate_runs``: re-test saved policies on more test episodes without
-retraining; ``rclip-bench evaluate``, merged into the tables by ``eval.evaluations``).
+Modules, one concern each: ``config`` (``KitchenRunConfig`` and its checks), ``encoder_source`` (which encoder
+and text source a run uses: label, run-id identity, build + probe), ``identity`` (run settings, run ids, units),
+``training`` (LIV head + BC on features), ``session`` (envs, encoder, demos, features, records), ``units`` (the
+expert and BC units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints), ``saved`` (each BC run's
+policy, best and final checkpoint, and LIV head, saved beside its record: ``policy.safetensors`` +
+``policy.json``), ``evaluate`` (``evaluate_runs``: re-test saved policies on more test episodes without
+retraining; ``rclip-bench evaluate``, merged into the tables by ``eval.evaluations``), ``grid`` (sweep grids:
+TOML files and flags -> one config per unit) and ``sweep`` (those units as Ray tasks, each a ``run_kitchen``
+call: ``rclip-bench sweep``; Ray is imported there only).
 
 The names below are imported on first use, so ``rclip_policy.pipeline.config`` (the CLI's argument checks)
 loads without torch or an encoder.
@@ -60,6 +63,10 @@ _EXPORTS = {
     "SavedPolicy": "saved", "PolicyFileError": "saved", "save_run_policy": "saved", "load_run_policy": "saved",
     "evaluate_runs": "evaluate", "Evaluation": "evaluate", "EncoderMismatchError": "evaluate",
     "resolve_device": "config", "encoder_dtype": "config",
+    "GridPoint": "grid", "read_grid": "grid", "axes_from_toml": "grid", "axes_from_text": "grid",
+    "expand_grid": "grid",
+    "SweepUnit": "sweep", "SweepOptions": "sweep", "SweepResult": "sweep", "plan_sweep": "sweep",
+    "run_sweep": "sweep",
 }
 __all__ = list(_EXPORTS)
 
@@ -73,6 +80,8 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from rclip_policy.pipeline.saved import PolicyFileError, SavedPolicy, load_run_policy, save_run_policy
     from rclip_policy.pipeline.session import Session, demo_config
     from rclip_policy.pipeline.summary import describe_outputs, print_summary, summary_text
+    from rclip_policy.pipeline.grid import GridPoint, axes_from_text, axes_from_toml, expand_grid, read_grid
+    from rclip_policy.pipeline.sweep import SweepOptions, SweepResult, SweepUnit, plan_sweep, run_sweep
     from rclip_policy.pipeline.training import TrainedPolicy, bc_dataset, train_policy
 
 
