@@ -1,0 +1,53 @@
+"""`rclip-bench tasks` and `rclip-bench demos`: the task registry and scripted demonstrations."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rclip_policy.cli.app import _fail, app, console, expand_tasks, listing, print_listing
+from rclip_policy.envs.tasks import TASKS, UnknownNameError
+
+
+@app.command("tasks")
+def tasks_cmd() -> None:
+    """List the benchmark tasks with instruction, object, horizon and success rule."""
+    rows = [(t.slug, t.instruction, f"{t.object_name} ({', '.join(t.object_bodies)})", str(t.horizon), t.success_rule)
+            for t in TASKS.values()]
+    print_listing(listing(("task", "instruction", "object (mask bodies)", "horizon", "success rule"), rows))
+
+
+@app.command("demos")
+def demos_cmd(
+    task: Annotated[str, typer.Option(help="task slug or 'all'")] = "all",
+    episodes: Annotated[int, typer.Option(min=1, help="successful episodes per task")] = 50,
+    noise: Annotated[float, typer.Option(min=0.0, help="expert action-noise std")] = 0.1,
+    image_size: Annotated[int, typer.Option(min=16, help="frame size (pixels)")] = 128,
+    camera: Annotated[str, typer.Option(help="camera name")] = "default",
+    out: Annotated[Path, typer.Option(help="folder of the Minari datasets")] = Path("data/demos"),
+    first_seed: Annotated[int, typer.Option(help="reset seed of the first attempt")] = 0,
+    keep_failures: Annotated[bool, typer.Option(help="also keep unsuccessful episodes")] = False,
+    mount_shift: Annotated[float, typer.Option(min=0.0, help="reset shift of the robot's mount, +- metres")] = 0.04,
+) -> None:
+    """Collect scripted-expert demonstrations as local Minari datasets (resumable: rerun after Ctrl-C)."""
+    from rclip_policy.data.demos import DatasetError, DemoConfig, collect_demos  # noqa: PLC0415
+    from rclip_policy.envs.render import camera_names  # noqa: PLC0415
+
+    try:
+        slugs = expand_tasks(task)
+        if camera not in camera_names():
+            raise UnknownNameError(f"unknown camera {camera!r}; valid cameras: {', '.join(camera_names())}")
+        for slug in slugs:
+            cfg = DemoConfig(slug, episodes, noise, image_size, camera, first_seed, keep_failures,
+                             mount_shift=mount_shift)
+            console.print(f"{slug}: {collect_demos(cfg, out)}")
+    except UnknownNameError as err:
+        _fail(str(err))
+    except DatasetError as err:
+        _fail(str(err), 1)
+    except KeyboardInterrupt:
+        console.print("interrupted: finished episodes are kept; rerun the same command to resume")
+        raise typer.Exit(130) from None
+

@@ -1,0 +1,119 @@
+"""`rclip-bench sweep`: a grid of kitchen runs as Ray tasks."""
+
+from __future__ import annotations
+
+import inspect
+import typing
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+
+from rclip_policy.cli.app import _fail, app, console, listing, print_listing
+from rclip_policy.envs.tasks import UnknownNameError
+
+
+# --------------------------------------------------------------------------------------------------- sweep
+SWEEP_HELP_SUFFIX = "; comma-separated values sweep over them"
+
+
+def sweep_grid_options() -> list[inspect.Parameter]:
+    """The grid options of ``rclip-bench sweep``: ``--task`` and one per ``KitchenRunConfig`` option of
+    ``kitchen``, all unset by default (unset: the grid file's values, else kitchen's default, shown in the help)."""
+    from rclip_policy.pipeline.config import KitchenRunConfig, settings  # noqa: PLC0415
+
+    hints = typing.get_type_hints(KitchenRunConfig)
+    task_help = ("task slugs, 'each' (one policy per task) or 'all' (one multi-task policy); comma-separated values "
+                 "sweep over them (kitchen default: open_microwave)")
+    params = [inspect.Parameter("task", inspect.Parameter.KEYWORD_ONLY, default=None,
+                                annotation=Annotated[Optional[str], typer.Option(help=task_help)])]
+    for name, (default, s) in settings(KitchenRunConfig).items():
+        if not s.cli:
+            continue
+        shown = (s.show or str)(default) if default is not None else "none"
+        typ = bool if hints[name] is bool else str
+        extra = ("" if typ is bool or name == "seeds" else "; one value here (sweep over several in a --grid file)"
+                 if s.parse else SWEEP_HELP_SUFFIX)
+        option = typer.Option(help=f"{s.help}{extra} (kitchen default: {shown})")
+        params.append(inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None,
+                                        annotation=Annotated[Optional[typ], option]))  # noqa: UP045 - typer
+    return params
+
+
+def sweep_cmd(
+    grid: Annotated[Optional[Path], typer.Option(help="TOML grid file: `setting = value` or a list of values per setting (format: rclip_policy/pipeline/grid.py); options override it")] = None,
+    workers: Annotated[Optional[int], typer.Option(min=1, help="units side by side on the local Ray instance (default: every core)")] = None,
+    address: Annotated[Optional[str], typer.Option(help="join this Ray cluster instead (e.g. ray://head:10001); --out, --data-dir, --cache-dir must then be shared folders")] = None,
+    cpus_per_run: Annotated[float, typer.Option(min=0.01, help="CPUs each unit reserves")] = 1.0,
+    gpus_per_run: Annotated[float, typer.Option(min=0.0, help="GPUs each unit reserves (fractional: 0.25 = four units per GPU)")] = 0.0,
+    retries: Annotated[int, typer.Option(min=0, help="further tries of a unit that fails")] = 1,
+    dry_run: Annotated[bool, typer.Option(help="list the units and which are finished; run nothing")] = False,
+    progress: Annotated[bool, typer.Option(help="a progress bar over the units")] = True,
+    **values: Any,
+) -> None:
+    """Run a grid (encoders x tasks x seeds x settings) as parallel Ray tasks, one `kitchen` unit each.
+
+    Each (encoder, task, seed) unit is `rclip-bench kitchen` with those settings: the same records in OUT/records,
+    so a rerun skips finished units. Demos and demo features are made once and shared between the workers.
+    A failing unit is retried, then reported while the others go on (exit 1); Ctrl-C keeps what finished."""
+    from rclip_policy.pipeline.grid import axes_from_text, expand_grid, merge_axes, read_grid  # noqa: PLC0415
+    from rclip_policy.pipeline.sweep import SweepOptions  # noqa: PLC0415
+
+    try:
+        options = SweepOptions(workers=workers, address=address, cpus_per_run=cpus_per_run,
+                               gpus_per_run=gpus_per_run, retries=retries, progress=progress)
+        options.check()
+        points = expand_grid(merge_axes(read_grid(grid) if grid else {}, axes_from_text(values)))
+    except (UnknownNameError, ValueError) as err:  # before torch and Ray
+        _fail(str(err))
+    _run_sweep(points, options, dry_run)
+
+
+def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
+    from rclip_policy import pipeline  # noqa: PLC0415 - torch; attribute look-ups so tests can patch them
+    from rclip_policy.pipeline import sweep  # noqa: PLC0415
+
+    try:
+        units = sweep.plan_sweep(points)  # every name checked before Ray starts
+    except (UnknownNameError, ValueError) as err:
+        _fail(str(err))
+    finished = [u.done() for u in units]
+    if dry_run:
+        rows = [(u.label(), "finished" if f else "to run", ", ".join(u.run_ids)) for u, f in zip(units, finished)]
+        print_listing(listing(("unit", "status", "run ids"), rows, names=(0, 2)))
+        return
+    console.print(f"{len(units)} unit(s): {sum(finished)} finished earlier (reused), "
+                  f"{len(units) - sum(finished)} to run", highlight=False)
+    try:
+        result = sweep.run_sweep(units, options)
+    except KeyboardInterrupt:
+        console.print("interrupted: outstanding units cancelled; finished records are kept; rerun the same command "
+                      "to resume")
+        raise typer.Exit(130) from None
+    for label, records in sweep.point_records(units, result.records).items():
+        if label:
+            console.print(f"\n[bold]{label}[/]", highlight=False)
+        if records:
+            pipeline.print_summary(records)
+    outs = sorted({str(u.config.out) for u in units})
+    new = len(result.records) - len(result.reused)
+    console.print(f"records: {', '.join(f'{o}/records/' for o in outs)} ({new} new, {len(result.reused)} reused); "
+                  f"tables: rclip-bench table {outs[0]}", highlight=False)
+    if result.failures:
+        log = sweep.write_failures(Path(outs[0]) / "sweep-failures.log", result.failures)
+        console.print(listing(("failed unit", "error"), [(f.unit.label(), f.error) for f in result.failures]))
+        _fail(f"{len(result.failures)} of {len(units)} unit(s) failed (tracebacks: {log}); the others finished; "
+              "fix the cause and rerun the same command to run only what is missing", 1)
+
+
+def _register_sweep() -> None:
+    hints = typing.get_type_hints(sweep_cmd, include_extras=True)  # the options' Annotated help, not strings
+    own = [p.replace(annotation=hints[p.name]) for p in inspect.signature(sweep_cmd).parameters.values()
+           if p.kind is not inspect.Parameter.VAR_KEYWORD]
+    sweep_cmd.__signature__ = inspect.Signature([*own, *sweep_grid_options()])
+    app.command("sweep")(sweep_cmd)
+
+
+_register_sweep()
+
