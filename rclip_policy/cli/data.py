@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from rclip_policy.cli.app import _fail, app, console, expand_tasks, listing, print_listing
+from rclip_policy.cli.base import _fail, app, console, expand_tasks, listing, print_listing
 from rclip_policy.envs.tasks import TASKS, UnknownNameError
 
 

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from rclip_policy.cli.app import _fail, console, encoders_app, listing, print_listing
+from rclip_policy.cli.base import _fail, console, encoders_app, listing, print_listing
 from rclip_policy.envs.tasks import UnknownNameError, get_task
 from rclip_policy.pretrain.config import STAGES, BuildConfig  # light: the defaults of `encoders build`'s options
 

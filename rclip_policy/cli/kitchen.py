@@ -12,7 +12,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.app import _fail, app, console, expand_tasks, listing, print_listing
+from rclip_policy.cli.base import _fail, app, console, expand_tasks, listing, print_listing
 from rclip_policy.envs.tasks import UnknownNameError
 
 

@@ -10,7 +10,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.app import _fail, app, console, listing, print_listing
+from rclip_policy.cli.base import _fail, app, console, listing, print_listing
 from rclip_policy.envs.tasks import UnknownNameError
 
 

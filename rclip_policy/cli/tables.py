@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from rclip_policy.cli.app import _fail, _load, app, console, expand_tasks
+from rclip_policy.cli.base import _fail, _load, app, console, expand_tasks
 from rclip_policy.envs.tasks import UnknownNameError
 
 
