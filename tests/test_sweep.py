@@ -235,3 +235,15 @@ def test_interrupted_sweep_keeps_finished_records_and_resumes(tmp_path: Path) ->
     resumed = run_sweep(units, SweepOptions(workers=2, progress=False))
     assert set(finished[0].run_ids) <= resumed.reused and len(resumed.records) == 4 and not resumed.failures
     assert all(u.done() for u in units)
+
+
+def test_missing_local_weights_fail_before_ray(tmp_path: Path) -> None:
+    """A grid naming a checkpoint that is not on disk is refused while planning (file checks only), not by every
+    worker after its retries."""
+    res = runner.invoke(app, ["sweep", "--encoder", "proprio,clip", "--weights", f"file:{tmp_path}/nope.safetensors",
+                              "--task", "slide_cabinet", "--out", str(tmp_path / "runs"), "--dry-run"],
+                        env={"COLUMNS": "200"})
+    assert res.exit_code == 1 and "nope.safetensors does not exist" in res.output, res.output
+    res = runner.invoke(app, ["sweep", "--encoder", "clip", "--task", "slide_cabinet", "--out",
+                              str(tmp_path / "runs"), "--dry-run"], env={"COLUMNS": "200"})
+    assert res.exit_code == 0 and "to run" in res.output  # the shipped clip-mini is there

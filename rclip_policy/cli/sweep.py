@@ -74,10 +74,14 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
     from rclip_policy import pipeline  # noqa: PLC0415 - torch; attribute look-ups so tests can patch them
     from rclip_policy.pipeline import sweep  # noqa: PLC0415
 
+    from rclip_policy.common.errors import MissingWeightsError  # noqa: PLC0415
+
     try:
-        units = sweep.plan_sweep(points)  # every name checked before Ray starts
+        units = sweep.plan_sweep(points)  # every name and local checkpoint checked before Ray starts
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))
+    except MissingWeightsError as err:
+        _fail(str(err), 1)
     finished = [u.done() for u in units]
     if dry_run:
         rows = [(u.label(), "finished" if f else "to run", ", ".join(u.run_ids)) for u, f in zip(units, finished)]

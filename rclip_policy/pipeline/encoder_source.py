@@ -12,11 +12,13 @@ of published tables are unchanged; text-source and plug-in keys are added only w
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
 
-__all__ = ["SPECIAL_ENCODERS", "encoder_label", "encoder_identity", "build_run_encoder", "text_terms_note"]
+__all__ = ["SPECIAL_ENCODERS", "encoder_label", "encoder_identity", "check_local_weights", "build_run_encoder",
+           "text_terms_note"]
 
 SPECIAL_ENCODERS = ("expert", "proprio")  # the ceiling and floor rows (eval.records.CEILING / FLOOR)
 
@@ -92,6 +94,36 @@ def encoder_identity(cfg: Any) -> dict[str, Any]:
         out |= {"text_encoder": _base_label(cfg.text_encoder), "text_weights": text["weights"],
                 "text_weights_fingerprint": text["weights_fingerprint"]}
     return out
+
+
+def check_local_weights(cfg: Any) -> None:
+    """``MissingWeightsError`` when a ``shipped:`` or ``file:`` weight source of the run's encoders is not on disk.
+
+    File checks only (no model library loaded), so a sweep refuses such a grid before starting any worker; hub
+    sources (``openclip:``, timm's ``hub``) are left to the build, which knows whether a network is there."""
+    from rclip_policy.common.errors import MissingWeightsError  # noqa: PLC0415
+    from rclip_policy.encoders.names import resolve_any  # noqa: PLC0415
+    from rclip_policy.encoders.registry import EncoderSpec  # noqa: PLC0415
+    from rclip_policy.encoders.weights import parse_weights, shipped_chain_complete, shipped_path  # noqa: PLC0415
+
+    pairs = [(cfg.encoder, cfg.weights), (cfg.text_encoder, None)]
+    for name, weights in pairs:
+        if not isinstance(name, str) or name.strip().lower() in SPECIAL_ENCODERS:
+            continue
+        target = resolve_any(name)
+        spec = weights or (target.weights if isinstance(target, EncoderSpec) else None)
+        if not spec:
+            continue
+        try:
+            parts = parse_weights(spec)
+        except UnknownNameError:  # a plug-in's own weight string: the plug-in checks it
+            continue
+        for part in parts:
+            if part.scheme == "shipped" and not shipped_chain_complete(shipped_path(part.target, must_exist=False)):
+                raise MissingWeightsError(f"encoder {name!r}: shipped weights {part.target!r} (or a base they are "
+                                          "stored on) are missing; `rclip-bench encoders build` creates them")
+            if part.scheme == "file" and not Path(part.target).is_file():
+                raise MissingWeightsError(f"encoder {name!r}: weight file {part.target} does not exist")
 
 
 def build_run_encoder(cfg: Any) -> Any:

@@ -32,6 +32,7 @@ from tqdm.auto import tqdm
 
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.eval.records import RunRecord, is_done, read_record, record_path
+from rclip_policy.pipeline.encoder_source import check_local_weights
 from rclip_policy.pipeline.config import KitchenRunConfig, validate_config
 from rclip_policy.pipeline.grid import GridPoint
 from rclip_policy.pipeline.identity import planned_runs
@@ -135,6 +136,7 @@ def plan_sweep(points: Sequence[GridPoint]) -> list[SweepUnit]:
     units: dict[tuple[str, ...], SweepUnit] = {}
     for p in points:
         validate_config(p.config)
+        check_local_weights(p.config)  # a missing checkpoint fails here, not in every worker after retries
         runs = planned_runs(p.config)  # one seed, one task group: one training unit (the expert: one per task)
         for run in runs:
             cfg = p.config if len(runs) == 1 else replace(p.config, tasks=run.tasks, multitask=False)
