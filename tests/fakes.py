@@ -11,6 +11,11 @@ Encoders follow :mod:`rclip_policy.encoders.contract` (``check_encoder`` passes 
 Envs have the kitchen env's interface (``Dict(pixels, mask, proprio)``, an ``instruction``, seeded, short
 episodes) without MuJoCo: :class:`FakeKitchenEnv` (random frames) and :class:`FakePixelEnv` (a 1-d progress
 rendered as a grey level).
+
+Plain helpers of the encoder and pipeline tests: :data:`TINY` (the random RCLIP-Tiny weight spec), :data:`TEXTS`,
+:func:`frames` (random frames and square masks), :func:`randomize_alpha`; :func:`episode` (a synthetic demo
+episode), :func:`episode_features` (cached-feature episodes of :data:`FEATURE_DIM`), :func:`tiny_run_config`
+(a ``KitchenRunConfig`` of a few steps under a tmp dir).
 """
 
 from __future__ import annotations
@@ -18,7 +23,8 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Sequence
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -29,7 +35,13 @@ from torch import nn
 
 from rclip_policy.encoders.base import state_digest
 
-__all__ = ["FakeEncoder", "SceneStateEncoder", "FakeKitchenEnv", "FakePixelEnv"]
+if TYPE_CHECKING:
+    from rclip_policy.data.episodes import Episode
+    from rclip_policy.eval.feature_cache import EpisodeFeatures
+    from rclip_policy.pipeline import KitchenRunConfig
+
+__all__ = ["FakeEncoder", "SceneStateEncoder", "FakeKitchenEnv", "FakePixelEnv", "TINY", "TEXTS", "frames",
+           "randomize_alpha", "FEATURE_DIM", "episode", "episode_features", "tiny_run_config"]
 
 
 class FakeEncoder(nn.Module):
@@ -240,3 +252,66 @@ class FakePixelEnv(FakeKitchenEnv):
     def _advance(self, action: np.ndarray) -> float:
         self.x = float(np.clip(self.x + 0.1 * float(np.mean(action)), 0.0, 1.0))
         return self.x
+
+
+# ------------------------------------------------------------------------------------------- encoder helpers
+TINY = "random:RCLIP-Tiny"
+TEXTS = ["open microwave", "switch on light", "microwave"]
+
+
+def frames(b: int = 3, h: int = 40, w: int = 48, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    rgb = rng.integers(0, 256, (b, h, w, 3), dtype=np.uint8)
+    mask = np.zeros((b, h, w), np.uint8)
+    for i in range(b):
+        y, x = rng.integers(0, h // 2), rng.integers(0, w // 2)
+        mask[i, y:y + h // 3, x:x + w // 3] = 1
+    return rgb, mask
+
+
+def randomize_alpha(encoder, seed: int = 1) -> None:
+    with torch.no_grad():
+        g = torch.Generator().manual_seed(seed)
+        w = encoder.model.visual.conv1_alpha.weight
+        w.copy_(torch.randn(w.shape, generator=g) * 0.05)
+
+
+# ------------------------------------------------------------------------------------------ pipeline helpers
+FEATURE_DIM = 8  # FakeEncoder's default embed_dim
+
+
+def episode(seed: int, t: int = 5, size: int = 16, task: str = "switch_on_light") -> Episode:
+    from rclip_policy.data.episodes import Episode  # noqa: PLC0415 - only the pipeline tests need it
+
+    rng = np.random.default_rng(seed)
+    return Episode(
+        task=task, instruction="switch on light", seed=seed,
+        rgb=rng.integers(0, 256, (t + 1, size, size, 3), dtype=np.uint8),
+        mask=rng.integers(0, 2, (t + 1, size, size), dtype=np.uint8),
+        proprio=rng.normal(size=(t + 1, 9)).astype(np.float32),
+        actions=np.tanh(rng.normal(size=(t, 9))).astype(np.float32),
+        rewards=np.zeros(t, np.float32), success=np.r_[np.zeros(t - 1, bool), [True]],
+    )
+
+
+def episode_features(n: int = 3, t: int = 8) -> list[EpisodeFeatures]:
+    from rclip_policy.eval.feature_cache import EpisodeFeatures  # noqa: PLC0415
+
+    rng = np.random.default_rng(0)
+
+    def unit(rows: int) -> np.ndarray:
+        x = rng.normal(size=(rows, FEATURE_DIM)).astype(np.float32)
+        return x / np.linalg.norm(x, axis=1, keepdims=True)
+
+    return [EpisodeFeatures("switch_on_light", "switch on light", i, unit(t + 1), unit(1),
+                            rng.normal(size=(t + 1, 9)).astype(np.float32),
+                            np.tanh(rng.normal(size=(t, 9))).astype(np.float32)) for i in range(n)]
+
+
+def tiny_run_config(tmp_path: Path, **kw) -> KitchenRunConfig:
+    from rclip_policy.pipeline import KitchenRunConfig  # noqa: PLC0415
+
+    base = dict(encoder="proprio", tasks=("switch_on_light",), demos=2, episodes=2, val_episodes=1, steps=6,
+                eval_every=3, liv_steps=3, image_size=32, horizon=3, out=tmp_path / "runs",
+                data_dir=tmp_path / "demos", cache_dir=tmp_path / "cache")
+    return KitchenRunConfig(**(base | kw))

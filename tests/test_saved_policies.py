@@ -4,7 +4,7 @@
 A saved policy loads back bit-identical (both checkpoints, the head); ``evaluate_runs`` on a tiny run gives the
 same actions and outcomes as the run itself on the same seeds and, with K = N, the episodes a longer run would
 have had; the merged record feeds the tables. Bad saved files and a changed encoder are refused clearly. Tiny:
-the fake encoder, synthetic demos (``test_pipeline``'s fixture), evaluation horizons of a few steps.
+the fake encoder, synthetic demos (conftest's ``fake_demos``), evaluation horizons of a few steps.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ from rclip_policy.pipeline import session as session_mod
 from rclip_policy.pipeline.saved import POLICY_JSON, POLICY_WEIGHTS
 
 from fakes import FakeEncoder
-from test_pipeline import _features, _tiny, fake_demos  # noqa: F401 - fake_demos is a fixture
+from fakes import episode_features as _features
+from fakes import tiny_run_config as _tiny
 
 EVAL0 = 1_000_000
 

@@ -2,7 +2,7 @@
 training units of a config with the run id of every record they produce (``planned_runs``).
 
 Run ids name stored records: a change here that alters ``run_config`` for an unchanged config orphans every
-record (a sweep redoes them); ``tests/test_pipeline.py::test_run_id_of_a_fixed_config_is_pinned`` guards it.
+record (a sweep redoes them); ``tests/test_run_ids.py::test_run_id_of_a_fixed_config_is_pinned`` guards it.
 Bump ``PROTOCOL_VERSION`` instead when results change on purpose.
 """
 

@@ -3,7 +3,7 @@ whether a checkpoint on disk was built from a given tag (its JSON's ``provenance
 
 A stage whose checkpoint is up to date is skipped, so a finished build reruns in seconds; the same tag guards
 the stage's resumable training state (:mod:`.loop`). Tags must not change for the shipped build's defaults, or
-the shipped checkpoints would look stale (``tests/test_pretrain.py`` compares them with the shipped JSONs).
+the shipped checkpoints would look stale (``tests/test_build.py`` compares them with the shipped JSONs).
 """
 
 from __future__ import annotations

@@ -1,0 +1,148 @@
+"""Run ids: which settings and weights they hash (so records are reused exactly when a run would be the same),
+and the pinned ids of a fixed config and of the published records (a change orphans stored records).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from rclip_policy.eval.records import load_records
+from rclip_policy.pipeline import KitchenRunConfig, planned_runs, train_policy
+
+from fakes import episode_features as _features
+from fakes import tiny_run_config as _tiny
+
+
+def test_config_changes_give_new_runs(tmp_path: Path) -> None:
+    base = planned_runs(_tiny(tmp_path))[0].run_ids["switch_on_light"]
+    assert planned_runs(_tiny(tmp_path, out=tmp_path / "elsewhere"))[0].run_ids["switch_on_light"] == base
+    assert planned_runs(_tiny(tmp_path, steps=7))[0].run_ids["switch_on_light"] != base
+    multi = planned_runs(_tiny(tmp_path, tasks=("switch_on_light", "slide_cabinet"), multitask=True, seeds=(0, 1)))
+    assert [(u.tasks, u.seed) for u in multi] == [(("switch_on_light", "slide_cabinet"), 0),
+                                                   (("switch_on_light", "slide_cabinet"), 1)]
+    assert multi[0].run_ids["switch_on_light"] != base
+
+
+def test_rebuilt_shipped_weights_give_new_run_ids(tmp_path: Path, monkeypatch) -> None:
+    """Run ids hash the shipped files' sha256 chain, so records of older weights are never reused."""
+    import shutil
+
+    from rclip_policy.encoders import weights as W
+
+    for name in ("clip-mini", "alpha-mini", "robotic-mini"):
+        for suffix in (".json", ".safetensors"):
+            shutil.copy(W.WEIGHTS_DIR / f"{name}{suffix}", tmp_path / f"{name}{suffix}")
+    monkeypatch.setattr(W, "WEIGHTS_DIR", tmp_path)
+    fp = W.weights_fingerprint("shipped:robotic-mini")
+    assert fp is not None and fp != W.weights_fingerprint("shipped:clip-mini")
+    assert W.weights_fingerprint("random") is None
+    cfg = _tiny(tmp_path, encoder="robotic")
+    before = planned_runs(cfg)[0].run_ids["switch_on_light"]
+    meta = json.loads((tmp_path / "alpha-mini.json").read_text())
+    meta["sha256"] = "0" * 64  # a rebuilt base changes the fingerprint of everything on top of it
+    (tmp_path / "alpha-mini.json").write_text(json.dumps(meta))
+    assert W.weights_fingerprint("shipped:robotic-mini") != fp
+    assert planned_runs(cfg)[0].run_ids["switch_on_light"] != before
+
+
+def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path) -> None:
+    from rclip_policy.pipeline import Session, run_config, validate_config
+
+    default, wide = _tiny(tmp_path), _tiny(tmp_path, mount_shift=0.1)
+    assert "mount_shift" not in run_config(default, "proprio", ["switch_on_light"])  # earlier run ids stay valid
+    assert run_config(wide, "proprio", ["switch_on_light"])["mount_shift"] == 0.1
+    assert planned_runs(wide)[0].run_ids != planned_runs(default)[0].run_ids
+    s = Session(wide, progress=False)
+    assert s.evaluator.randomization.mount_xy == 0.1
+    assert len(s.features("switch_on_light")) == 2
+    s.close()
+    assert [d.name for d in (tmp_path / "demos" / "rclip").iterdir() if d.is_dir()] == [
+        "switch_on_light-default-32px-noise010-seed0-n2-mount100mm-v0"]
+    with pytest.raises(ValueError, match="mount_shift must be >= 0"):
+        validate_config(_tiny(tmp_path, mount_shift=-0.1))
+
+
+def test_bc_hidden_reaches_the_policy_and_the_run_id(tmp_path: Path) -> None:
+    from rclip_policy.pipeline import run_config, validate_config
+
+    trained = train_policy(_features(), KitchenRunConfig(steps=3, eval_every=3, liv_steps=2, bc_hidden=(16, 8)), 0)
+    assert trained.result.policy.hidden == (16, 8)
+    assert [m.out_features for m in trained.result.policy.net if isinstance(m, torch.nn.Linear)] == [16, 8, 9]
+    assert run_config(_tiny(tmp_path), "proprio", ["switch_on_light"])["bc"]["hidden"] == [256, 256]
+    wide = _tiny(tmp_path, bc_hidden=(1024, 1024))
+    assert run_config(wide, "proprio", ["switch_on_light"])["bc"]["hidden"] == [1024, 1024]
+    assert planned_runs(wide)[0].run_ids != planned_runs(_tiny(tmp_path))[0].run_ids
+    for bad in ((), (256, 0)):
+        with pytest.raises(ValueError, match="bc_hidden must be"):
+            validate_config(_tiny(tmp_path, bc_hidden=bad))
+
+
+def test_published_floor_and_ceiling_run_ids_are_reproduced(tmp_path: Path) -> None:
+    """New settings must keep the run ids of published tables at their defaults (else resume and dedup break).
+
+    The proprio and expert rows do not depend on encoder weights, so their ids are fixed by the config schema.
+    """
+    bundle = Path(__file__).resolve().parents[1] / "results" / "kitchen-per-task" / "records.jsonl"
+    recs = [r for r in load_records([bundle]) if r.encoder in ("proprio", "expert")]
+    assert len(recs) == 30
+    for r in recs:
+        cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
+                    val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None)
+        assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
+
+
+def test_run_id_of_a_fixed_config_is_pinned() -> None:
+    """The run id (and the settings it hashes) of one fixed config, as computed before pipeline.py became a
+    package: a refactor that changes either orphans every stored record (resume and dedup break)."""
+    from rclip_policy.pipeline import run_config, validate_config
+
+    cfg = KitchenRunConfig(encoder="random", tasks=("slide_cabinet", "switch_on_light"), multitask=True, seeds=(0, 1),
+                           demos=10, episodes=4, val_episodes=0, steps=1000, eval_every=500, liv_steps=100,
+                           head="linear", image_size=64, noise=0.05, mount_shift=0.1, bc_hidden=(512,), horizon=50,
+                           out=Path("elsewhere"), video=True, threads=2)  # paths, video, threads: not hashed
+    encoder, tasks = validate_config(cfg)
+    settings = run_config(cfg, encoder, tasks)
+    assert settings["bc"] == {"batch_size": 32, "eval_every": 500, "hidden": [512], "log_every": 100, "lr": 0.001,
+                              "min_std": 0.001, "steps": 1000}
+    assert settings["train_tasks"] == ["slide_cabinet", "switch_on_light"] and settings["weights_fingerprint"] is None
+    assert [u.run_ids for u in planned_runs(cfg)] == [
+        {"slide_cabinet": "random__slide_cabinet__s0__f5bff8f7b0",
+         "switch_on_light": "random__switch_on_light__s0__f5bff8f7b0"},
+        {"slide_cabinet": "random__slide_cabinet__s1__f5bff8f7b0",
+         "switch_on_light": "random__switch_on_light__s1__f5bff8f7b0"}]
+    assert planned_runs(KitchenRunConfig(encoder="proprio"))[0].run_ids == {
+        "open_microwave": "proprio__open_microwave__s0__1d23e22f76"}
+    assert planned_runs(KitchenRunConfig(encoder="expert"))[0].run_ids == {
+        "open_microwave": "expert__open_microwave__s0__e491bdf066"}
+
+
+def test_published_records_of_the_shipped_encoders_keep_their_run_ids(tmp_path: Path) -> None:
+    """Every record of the latest published table (all six rows, made with the shipped weights) is found again
+    by a config with its settings: ``rclip-bench kitchen`` resumes from it instead of redoing it."""
+    bundle = Path(__file__).resolve().parents[1] / "results" / "kitchen-per-task-mount10-jitter0" / "records.jsonl"
+    recs = load_records([bundle])
+    assert len(recs) == 60 and len({r.encoder for r in recs}) == 6
+    for r in recs:
+        c = r.config
+        cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
+                    val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None,
+                    mount_shift=c["mount_shift"], weights=c.get("weights"))
+        assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
+
+
+def test_file_weights_enter_the_run_id_by_content(tmp_path: Path) -> None:
+    """A weight file replaced in place gets new run ids (its sha256 is hashed), for built-ins and plug-ins."""
+    from rclip_policy.encoders import build_encoder, save_encoder
+
+    ckpt = save_encoder(build_encoder("clip", weights="random:RCLIP-Tiny", seed=0), tmp_path / "w" / "clip-a")
+    ids = []
+    for seed in (0, 1):
+        if seed:
+            save_encoder(build_encoder("clip", weights="random:RCLIP-Tiny", seed=seed), tmp_path / "w" / "clip-a")
+        for enc in ("clip", "timm:test_vit"):
+            ids.append(planned_runs(_tiny(tmp_path, encoder=enc, weights=f"file:{ckpt}"))[0].run_ids["switch_on_light"])
+    assert ids[0] != ids[2] and ids[1] != ids[3]  # same path, new content: new run ids
