@@ -16,11 +16,6 @@ from fakes import FakeKitchenEnv
 TINY = "random:RCLIP-Tiny"
 
 
-@pytest.fixture(scope="module")
-def encoders():
-    return {k: build_encoder(k, weights=TINY) for k in ("clip", "alpha", "robotic")}
-
-
 class Counter:
     """Counts calls of an encoder method (patched on the instance only)."""
 
