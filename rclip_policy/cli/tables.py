@@ -29,16 +29,12 @@ def reward_cmd(
         MissingWeightsError,
         WeightsUnavailableError,
     )
-    from rclip_policy.encoders.names import resolve_any  # noqa: PLC0415
-    from rclip_policy.encoders.registry import EncoderSpec  # noqa: PLC0415
+    from rclip_policy.encoders.names import canonical_name  # noqa: PLC0415
     from rclip_policy.eval.reward_report import report_markdown, reward_report  # noqa: PLC0415
 
     try:
         tasks = expand_tasks(task)
-        names = []
-        for e in (e.strip() for e in encoders.split(",") if e.strip()):  # built-ins by canonical name; plug-ins
-            target = resolve_any(e)
-            names.append(target.name if isinstance(target, EncoderSpec) else e)
+        names = [canonical_name(e) for e in encoders.split(",") if e.strip()]
         report = reward_report(names, tasks, demos, data_dir=data_dir, cache_dir=cache_dir, out=out)
     except UnknownNameError as err:
         _fail(str(err))

@@ -23,25 +23,16 @@ __all__ = ["SPECIAL_ENCODERS", "encoder_label", "encoder_identity", "check_local
 SPECIAL_ENCODERS = ("expert", "proprio")  # the ceiling and floor rows (eval.records.CEILING / FLOOR)
 
 
-def _canonical(name: str) -> str:
-    """The canonical form of an encoder name (built-in aliases resolved; others as given, validated)."""
-    from rclip_policy.encoders import resolve_any  # noqa: PLC0415 - open_clip import, after the cheap checks
-    from rclip_policy.encoders.registry import EncoderSpec  # noqa: PLC0415
-
-    target = resolve_any(name)
-    if isinstance(target, EncoderSpec):
-        return target.name
-    return name.strip() if ":" in name else name.strip().lower()
-
-
 def _base_label(encoder: Any) -> str:
     if not isinstance(encoder, str):
         return str(getattr(encoder, "name", type(encoder).__name__))
     key = encoder.strip().lower()
     if key in SPECIAL_ENCODERS:
         return key
+    from rclip_policy.encoders.names import canonical_name  # noqa: PLC0415 - no torch: names only
+
     try:
-        return _canonical(encoder)
+        return canonical_name(encoder)
     except UnknownNameError as err:
         raise UnknownNameError(f"{err}; or the baselines {', '.join(SPECIAL_ENCODERS)}") from None
 
@@ -69,16 +60,12 @@ def encoder_label(cfg: Any) -> str:
 
 
 def _weights_identity(name: str, weights: str | None) -> dict[str, Any]:
-    from rclip_policy.encoders import resolve_any  # noqa: PLC0415
-    from rclip_policy.encoders.registry import EncoderSpec  # noqa: PLC0415
+    from rclip_policy.encoders.names import weight_spec  # noqa: PLC0415
     from rclip_policy.encoders.weights import weights_fingerprint  # noqa: PLC0415
 
-    target = resolve_any(name)
-    if isinstance(target, EncoderSpec):
-        spec = weights or target.weights
-        # the shipped files' content, not just their name: a rebuilt encoder gets new run ids
-        return {"weights": spec, "weights_fingerprint": weights_fingerprint(spec)}
-    return {"weights": weights, "weights_fingerprint": weights_fingerprint(weights)}  # file: weights by content
+    spec = weight_spec(name, weights)
+    # the files' content, not just their name: a rebuilt or replaced checkpoint gets new run ids
+    return {"weights": spec, "weights_fingerprint": weights_fingerprint(spec)}
 
 
 def encoder_identity(cfg: Any) -> dict[str, Any]:
@@ -102,16 +89,14 @@ def check_local_weights(cfg: Any) -> None:
     File checks only (no model library loaded), so a sweep refuses such a grid before starting any worker; hub
     sources (``openclip:``, timm's ``hub``) are left to the build, which knows whether a network is there."""
     from rclip_policy.common.errors import MissingWeightsError  # noqa: PLC0415
-    from rclip_policy.encoders.names import resolve_any  # noqa: PLC0415
-    from rclip_policy.encoders.registry import EncoderSpec  # noqa: PLC0415
+    from rclip_policy.encoders.names import weight_spec  # noqa: PLC0415
     from rclip_policy.encoders.weights import parse_weights, shipped_chain_complete, shipped_path  # noqa: PLC0415
 
     pairs = [(cfg.encoder, cfg.weights), (cfg.text_encoder, None)]
     for name, weights in pairs:
         if not isinstance(name, str) or name.strip().lower() in SPECIAL_ENCODERS:
             continue
-        target = resolve_any(name)
-        spec = weights or (target.weights if isinstance(target, EncoderSpec) else None)
+        spec = weight_spec(name, weights)
         if not spec:
             continue
         try:
