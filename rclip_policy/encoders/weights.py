@@ -26,6 +26,7 @@ import os
 import socket
 import threading
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import open_clip
@@ -164,8 +165,20 @@ def weights_fingerprint(spec: str | None) -> str | None:
     files = [Path(p.target) for p in parts if p.scheme == "file"]
     if not files or not all(f.is_file() for f in files):
         return None
-    digests = [str(p) if p.scheme != "file" else file_sha256(p.target) for p in parts]
+    digests = [str(p) if p.scheme != "file" else _file_digest(p.target) for p in parts]
     return hashlib.sha256("|".join(digests).encode()).hexdigest()[:16]
+
+
+def _file_digest(path: str) -> str:
+    """``file_sha256`` memoised on (path, size, mtime): run ids are derived for every record a run writes, and a
+    ViT-B checkpoint takes ~1 s to hash."""
+    st = Path(path).stat()
+    return _cached_sha256(str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+
+
+@lru_cache(maxsize=64)
+def _cached_sha256(path: str, size: int, mtime_ns: int) -> str:
+    return file_sha256(path)
 
 
 def _shipped_fingerprint(name: str) -> str | None:
