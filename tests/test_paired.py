@@ -149,6 +149,10 @@ def test_build_tables_puts_the_paired_columns_next_to_the_unpaired(tmp_path) -> 
     assert "paired Bonferroni CI, 1 pairs" in md and "not paired: alpha - proprio, clip - proprio" in md
     assert "| alpha | proprio (floor) | 2 | +40.0 |" in md and "| 0 | – | – | – | – | – |" in md
     assert pair_order(recs) == ["alpha", "clip", "proprio"]
+    # the plain statement names the pairs whose Bonferroni CI excludes 0, winner first, per kind of interval
+    paired_hit = "alpha > clip" if float(ac["paired_bonferroni_ci_low_pp"]) > 0 else "none"
+    assert ("Separated family-wise (3 pairs, Bonferroni): unpaired over training seeds: alpha > clip, "
+            f"alpha > proprio (floor), clip > proprio (floor); paired over test episodes: {paired_hit}.") in md
 
 
 def test_row_components_by_hand() -> None:

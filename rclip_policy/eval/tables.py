@@ -44,7 +44,7 @@ from rclip_policy.eval.stats import (
 )
 
 __all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "final_checkpoint_records",
-           "order_tasks", "episode_cells", "pair_order", "build_tables"]
+           "order_tasks", "episode_cells", "pair_order", "separation_statement", "build_tables"]
 
 ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
 _ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)"}
@@ -333,7 +333,23 @@ def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
     return ("Difference of aggregate mean success over the common tasks; CI from a bootstrap that resamples each "
             f"row's runs within each task. The plain CI is per pair (uncorrected); the Bonferroni CI is at "
             f"{100 * bonferroni(s.confidence, m):.2f}% so that all {m} pairs hold together at "
-            f"{100 * s.confidence:.0f}%.\n\n" + _md_table(head, md) + paired_note)
+            f"{100 * s.confidence:.0f}%.\n\n" + _md_table(head, md) + paired_note + separation_statement(rows))
+
+
+def separation_statement(rows: Sequence[dict[str, object]]) -> str:
+    """One plain paragraph: which pairs of ``_pairwise`` rows are separated family-wise (Bonferroni CI excludes
+    0), by the unpaired bootstrap over training seeds and by the paired one over test episodes."""
+    def label(r: dict[str, object]) -> str:
+        a, b = (_ROLE_LABEL.get(str(r[k]), str(r[k])) for k in ("a", "b"))
+        return f"{a} > {b}" if str(r["diff_pp"]).startswith("+") else f"{b} > {a}"
+
+    def listed(key: str) -> str:
+        hits = [label(r) for r in rows if r.get(key) == "yes"]
+        return ", ".join(hits) if hits else "none"
+
+    return (f"\nSeparated family-wise ({len(rows)} pairs, Bonferroni): unpaired over training seeds: "
+            f"{listed('separated_bonferroni')}; paired over test episodes: {listed('paired_separated_bonferroni')}."
+            " Every other pair is not resolved by these runs.\n")
 
 
 def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
