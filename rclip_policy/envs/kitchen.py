@@ -21,7 +21,8 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from rclip_policy.envs.render import FreeCamera, SceneRenderer, object_geom_ids
+from rclip_policy.envs.render import CAMERAS, FreeCamera, SceneRenderer, object_geom_ids
+from rclip_policy.envs.shifts import ShiftScene, ShiftSet, VisualSnapshot, as_shift_set
 from rclip_policy.envs.tasks import TaskSpec, get_task
 
 __all__ = ["ResetRandomization", "KitchenPixelEnv", "make_kitchen_env", "ROBOT_MOUNT_BODY", "DEFAULT_MOUNT_SHIFT"]
@@ -82,6 +83,10 @@ class KitchenPixelEnv(gym.Env):
       ``proprio``: (9,) float32 robot joint positions (7 arm + 2 fingers, with the env's observation noise).
     - reward 1.0 on the step the task succeeds; the episode terminates there; truncation at ``horizon``.
     - ``info``: ``success`` (bool), ``distance`` (to the goal), ``task``, ``instruction``.
+    - ``shift``: an evaluation-time distribution shift (``envs.shifts``: a ``ShiftSet``, its text such as
+      ``"camera=0.05,light=0.5"``, or None), applied at every reset with draws seeded by the reset seed (an unseeded
+      reset uses the previous one's + 1) and never from ``np_random``: the arm / mount reset equals the canonical
+      episode's of the same seed. The model's visual fields are restored at every reset.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -96,6 +101,7 @@ class KitchenPixelEnv(gym.Env):
         render_mode: str | None = "rgb_array",
         render_observations: bool = True,
         render_mask: bool = True,
+        shift: ShiftSet | str | None = None,
     ) -> None:
         self.task = task if isinstance(task, TaskSpec) else get_task(task)
         self.instruction = self.task.instruction
@@ -115,6 +121,10 @@ class KitchenPixelEnv(gym.Env):
         self._init_qpos = np.array(self._robot.init_qpos, dtype=np.float64)
         self._geoms = object_geom_ids(self.model, self.task.object_bodies)
         self.renderer = SceneRenderer(self.model, self.image_size, self.image_size, camera)
+        self.shift = shift  # parsed by the setter
+        self._camera = CAMERAS.get(camera, camera) if isinstance(camera, str) else camera
+        self._visuals = VisualSnapshot(self.model)
+        self._shift_seed: int | None = None
         s = self.image_size
         # Joint ranges widened by 0.1 rad/m: observation noise, and the reset finger qpos lies outside 0..0.04.
         prop_lo = (self.model.jnt_range[:9, 0] - 0.1).astype(np.float32)
@@ -135,7 +145,11 @@ class KitchenPixelEnv(gym.Env):
         super().reset(seed=seed)
         # The robot env owns the observation-noise RNG; derive its seed from ours so one seed fixes everything.
         self._robot.reset(seed=int(self.np_random.integers(2**31 - 1)))
-        self._randomize()
+        if seed is not None:
+            self._shift_seed = seed
+        else:  # unseeded: the shift's draws move on with the episode
+            self._shift_seed = 0 if self._shift_seed is None else self._shift_seed + 1
+        self._robot.set_state(self._shifted(self._randomize()), np.zeros(self.model.nv))
         self._t = 0
         self._proprio = self._robot._get_obs()[:9].astype(np.float32)  # also resets the servo's reference
         return self._observe(), self._info()
@@ -153,6 +167,15 @@ class KitchenPixelEnv(gym.Env):
         return self.renderer.rgb(self.data)
 
     @property
+    def shift(self) -> ShiftSet | None:
+        """The shift applied from the next reset on (set a ``ShiftSet``, its text, or None)."""
+        return self._shift
+
+    @shift.setter
+    def shift(self, value: ShiftSet | str | None) -> None:
+        self._shift = as_shift_set(value)
+
+    @property
     def mount_offset(self) -> np.ndarray:
         """(2,) this episode's random x/y shift of the robot's mount (m), without the task's fixed offset."""
         pos = self.model.body_pos[ROBOT_MOUNT_BODY, :2] - self._mount_pos0[:2] - np.asarray(self.task.robot_offset)
@@ -163,7 +186,8 @@ class KitchenPixelEnv(gym.Env):
         self._robot.close()
 
     # -- helpers -------------------------------------------------------------------------------------------
-    def _randomize(self) -> None:
+    def _randomize(self) -> np.ndarray:
+        """The episode's reset qpos (arm noise) and mount shift, drawn from ``np_random``."""
         rng, r = self.np_random, self.randomization
         qpos = self._init_qpos.copy()
         qpos[:7] += rng.uniform(-r.joint_noise, r.joint_noise, 7)
@@ -172,7 +196,18 @@ class KitchenPixelEnv(gym.Env):
         self.model.body_pos[ROBOT_MOUNT_BODY] = self._mount_pos0
         self.model.body_pos[ROBOT_MOUNT_BODY, :2] += np.asarray(self.task.robot_offset)
         self.model.body_pos[ROBOT_MOUNT_BODY, :2] += rng.uniform(-r.mount_xy, r.mount_xy, 2)
-        self._robot.set_state(qpos, np.zeros(self.model.nv))
+        return qpos
+
+    def _shifted(self, qpos: np.ndarray) -> np.ndarray:
+        """Restore the canonical visuals and camera, then apply the shift (its own RNG) to them and ``qpos``."""
+        self._visuals.restore(self.model)
+        cam = self._camera if isinstance(self._camera, FreeCamera) else None
+        scene = ShiftScene(self.model, qpos, cam)
+        if self.shift is not None:
+            self.shift.apply(scene, int(self._shift_seed))
+        self.renderer.set_camera(scene.camera if scene.camera is not None else self._camera)
+        self.renderer.decorations = scene.decorations
+        return scene.qpos
 
     def _observe(self) -> dict[str, np.ndarray]:
         if not self.render_observations:

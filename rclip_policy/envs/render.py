@@ -19,7 +19,7 @@ import numpy as np
 
 from rclip_policy.envs.tasks import UnknownNameError
 
-__all__ = ["FreeCamera", "CAMERAS", "camera_names", "SceneRenderer", "object_geom_ids"]
+__all__ = ["FreeCamera", "VisualGeom", "CAMERAS", "camera_names", "SceneRenderer", "object_geom_ids"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,16 @@ class FreeCamera:
             self.azimuth + float(rng.uniform(-5, 5)) * scale,
             self.elevation + float(rng.uniform(-5, 5)) * scale,
         )
+
+
+@dataclass(frozen=True)
+class VisualGeom:
+    """A visual-only geom added to the rendered scene (no physics): ``mjtGeom`` type, size, position, rgba."""
+
+    type: int
+    size: tuple[float, float, float]
+    pos: tuple[float, float, float]
+    rgba: tuple[float, float, float, float]
 
 
 # "default" frames all five task objects (microwave, both cabinets, knobs, light switch) from behind the robot.
@@ -109,6 +119,8 @@ class SceneRenderer:
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0  # only a strip of sky is in view
         self.set_camera(camera)
+        # Visual-only geoms drawn after the model's (envs.shifts' distractors); set per episode by the env.
+        self.decorations: list[VisualGeom] = []
         _LIVE.add(self)
         global _EXIT_HOOK
         if not _EXIT_HOOK:
@@ -129,16 +141,30 @@ class SceneRenderer:
         cam.distance, cam.azimuth, cam.elevation = camera.distance, camera.azimuth, camera.elevation
         self._camera = cam
 
+    def _update_scene(self, data: mujoco.MjData) -> None:
+        self._renderer.update_scene(data, self._camera)
+        scene = self._renderer.scene
+        for g in self.decorations:
+            if scene.ngeom >= scene.maxgeom:
+                raise RuntimeError(f"the renderer's scene is full ({scene.maxgeom} geoms); fewer decorations")
+            geom = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(geom, g.type, np.asarray(g.size, np.float64), np.asarray(g.pos, np.float64),
+                                np.eye(3).ravel(), np.asarray(g.rgba, np.float32))
+            # Its own segment id, of no model object (objtype unknown, objid -1): segmentation() maps it to -1,
+            # so a decoration never counts as (and may hide) the task object.
+            geom.segid = scene.ngeom
+            scene.ngeom += 1
+
     def rgb(self, data: mujoco.MjData) -> np.ndarray:
         """(H, W, 3) uint8 frame."""
-        self._renderer.update_scene(data, self._camera)
+        self._update_scene(data)
         return self._renderer.render().copy()
 
     def segmentation(self, data: mujoco.MjData) -> np.ndarray:
         """(H, W) int32 geom id per pixel, -1 where no geom (background or non-geom objects)."""
         self._renderer.enable_segmentation_rendering()
         try:
-            self._renderer.update_scene(data, self._camera)
+            self._update_scene(data)
             seg = self._renderer.render()
         finally:
             self._renderer.disable_segmentation_rendering()
