@@ -139,12 +139,23 @@ def evaluate_cmd(
     device: Annotated[Optional[str], typer.Option(help="torch device (default: the run's own); auto: cuda when present")] = None,
     eval_envs: Annotated[Optional[int], typer.Option(min=1, help="envs stepped in lock-step (default: the run's own)")] = None,
     threads: Annotated[int, typer.Option(min=1, help="torch threads while it lasts")] = 1,
+    shift: Annotated[Optional[str], typer.Option(help="test under a visual shift, e.g. camera=0.05,light=0.5 "
+                                                      "(`rclip-bench shifts` lists them); own files, never merged "
+                                                      "into the record")] = None,
 ) -> None:
     """Re-test finished runs' saved policies on more (or other) test episodes, without retraining.
 
     Writes RUN/eval-<K>-<N>-<checkpoint>.json beside each record; `rclip-bench table` merges them per test seed.
+    With --shift: RUN/eval-<K>-<N>-<checkpoint>-<shift>.json, for `rclip-bench shifts --table`.
     Reruns skip finished evaluations."""
+    from rclip_policy.envs.shifts import ShiftSet  # noqa: PLC0415
     from rclip_policy.pipeline.config import check_device  # noqa: PLC0415 - no torch yet
+
+    if shift is not None:
+        try:
+            shift = ShiftSet.parse(shift).label
+        except (ValueError, UnknownNameError) as err:
+            raise typer.BadParameter(str(err), param_hint="--shift") from None
 
     if device is not None:
         try:
@@ -152,7 +163,7 @@ def evaluate_cmd(
         except ValueError as err:
             raise typer.BadParameter(str(err), param_hint="--device") from None
     _evaluate(runs, episodes=episodes, first_episode=first_episode, checkpoint=checkpoint, out=out, device=device,
-              eval_envs=eval_envs, threads=threads)
+              eval_envs=eval_envs, threads=threads, shift=shift)
 
 
 def _evaluate(runs: Sequence[str], **kw: Any) -> None:
@@ -176,6 +187,10 @@ def _evaluate(runs: Sequence[str], **kw: Any) -> None:
         rows.append((e.run_id, e.checkpoint, f"{seeds[0]}-{seeds[-1]}", f"{100 * e.record.success:.1f}%",
                      "reused" if e.reused else "new", again))
     print_listing(listing(("run", "checkpoint", "test seeds", "success", "file", "same as before"), rows))
+    if kw.get("shift"):
+        console.print(f"shift {kw['shift']}: `rclip-bench shifts --table {kw['out']}` tabulates the shifted "
+                      "evaluations against the canonical ones", highlight=False)
+        return
     console.print(f"`rclip-bench table {kw['out']}` rebuilds the tables with these episodes", highlight=False)
 
 

@@ -43,6 +43,7 @@ from rclip_policy.envs.render import FreeCamera, VisualGeom
 
 __all__ = ["Shift", "CameraShift", "LightShift", "TextureShift", "DistractorShift", "KettleShift", "SHIFTS",
            "ShiftSet", "ShiftScene", "VisualSnapshot", "shift_names", "describe_shifts", "as_shift_set",
+           "parse_shift_sets", "format_shift_sets", "move_camera", "surface_geoms",
            "KETTLE_QPOS", "TEXTURE_BODIES"]
 
 KETTLE_QPOS = 23  # the kettle's free joint: qpos[23:26] position, [26:30] orientation
@@ -363,6 +364,17 @@ class ShiftSet:
         """Apply every shift, each with its own generator ``default_rng([seed, key])``."""
         for s in self.shifts:
             s.apply(scene, np.random.default_rng([int(seed) & 0xFFFFFFFF, s.key]))
+
+
+def parse_shift_sets(text: str) -> tuple[str, ...]:
+    """``"camera=0.05;light=0.5,texture=0.5"`` -> the canonical labels of its ';'-separated shift sets (errors as
+    ``ShiftSet.parse``); an empty text -> ()."""
+    return tuple(ShiftSet.parse(part).label for part in str(text).split(";") if part.strip())
+
+
+def format_shift_sets(labels: tuple[str, ...]) -> str:
+    """The inverse of ``parse_shift_sets``."""
+    return ";".join(labels)
 
 
 def as_shift_set(shift: ShiftSet | Shift | str | None) -> ShiftSet | None:

@@ -19,6 +19,11 @@ An evaluation record's own ``timings``: ``encoder_build`` (0 when an earlier run
 
 A test seed evaluated twice (say K=0 reproducing the record) counts once, the record's own outcome winning; the
 settings the run id hashes (``config`` minus ``details``, ``episodes`` included) are left as they were.
+
+Shifted evaluations (``rclip-bench evaluate --shift``, ``envs.shifts``) are written as
+``eval-<K>-<N>-<checkpoint>-<shift slug>.json`` (``details.shift``: the shift's label) and are NEVER merged into
+the canonical record: ``evaluation_files`` does not list them and ``merge_evaluations`` refuses one;
+``shifted_evaluation_files`` finds them for ``eval.shift_tables``.
 """
 
 from __future__ import annotations
@@ -31,15 +36,28 @@ from typing import Any
 
 from rclip_policy.eval.records import RecordError, RunRecord, read_record
 
-__all__ = ["EVAL_GLOB", "evaluation_name", "evaluation_files", "merge_evaluations", "with_evaluations"]
+__all__ = ["EVAL_GLOB", "evaluation_name", "evaluation_files", "shifted_evaluation_files", "merge_evaluations",
+           "with_evaluations"]
 
 EVAL_GLOB = "eval-*-*-*.json"
 _NAME = re.compile(r"^eval-(\d+)-(\d+)-(best|final)\.json$")
+_SHIFTED = re.compile(r"^eval-(\d+)-(\d+)-(best|final)-([A-Za-z0-9_.+]+)\.json$")
 
 
-def evaluation_name(first_episode: int, episodes: int, checkpoint: str) -> str:
-    """``eval-<K>-<N>-<checkpoint>.json``: the evaluation of test episodes K .. K+N-1 of one checkpoint."""
-    return f"eval-{int(first_episode)}-{int(episodes)}-{checkpoint}.json"
+def evaluation_name(first_episode: int, episodes: int, checkpoint: str, shift_slug: str | None = None) -> str:
+    """``eval-<K>-<N>-<checkpoint>.json``: the evaluation of test episodes K .. K+N-1 of one checkpoint;
+    ``eval-<K>-<N>-<checkpoint>-<shift_slug>.json`` for a shifted one (``ShiftSet.slug``)."""
+    tail = f"-{shift_slug}" if shift_slug else ""
+    return f"eval-{int(first_episode)}-{int(episodes)}-{checkpoint}{tail}.json"
+
+
+def shifted_evaluation_files(run_dir: str | Path) -> dict[str, list[Path]]:
+    """Shift slug -> the shifted evaluation records in a run folder, by (first episode, episodes, checkpoint)."""
+    found: dict[str, list[tuple[tuple, Path]]] = {}
+    for p in Path(run_dir).glob(EVAL_GLOB):
+        if m := _SHIFTED.match(p.name):
+            found.setdefault(m.group(4), []).append(((int(m.group(1)), int(m.group(2)), m.group(3)), p))
+    return {slug: [p for _, p in sorted(v)] for slug, v in sorted(found.items())}
 
 
 def evaluation_files(run_dir: str | Path) -> list[Path]:
@@ -61,6 +79,9 @@ def _check(rec: RunRecord, ev: RunRecord, source: str) -> list[int]:
     if (ev.run_id, ev.encoder, ev.task, ev.seed) != (rec.run_id, rec.encoder, rec.task, rec.seed):
         raise RecordError(f"{source}: an evaluation of run {ev.run_id!r}, not of {rec.run_id!r} beside it; move it "
                           "to its own run folder or delete it")
+    if (ev.config.get("details") or {}).get("shift"):
+        raise RecordError(f"{source}: a shifted evaluation ({ev.config['details']['shift']}) is not merged into the "
+                          "canonical record; name it eval-<K>-<N>-<checkpoint>-<shift slug>.json")
     seeds = (ev.config.get("details") or {}).get("test_seeds")
     if not seeds or len(seeds) != len(ev.outcomes):
         raise RecordError(f"{source}: details.test_seeds must name each of its {len(ev.outcomes)} outcomes")

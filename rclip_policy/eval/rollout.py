@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 
 from rclip_policy.common.seeds import VAL_SEED_OFFSET, eval_seeds, val_seeds
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
+from rclip_policy.envs.shifts import ShiftSet, as_shift_set
 from rclip_policy.encoders.featurize import StepFeaturizer
 from rclip_policy.encoders.text import needs_mask
 
@@ -183,12 +184,15 @@ class KitchenEvaluator:
         n_envs: envs stepped in lock-step per task (batched encoder passes); 1 = one episode at a time.
         horizon: episode length override (None: the task's horizon).
         randomization: the envs' reset randomisation (must match the demos' for a fair test).
+        shift: an evaluation-time shift of every env (``envs.shifts``; a ``ShiftSet``, its text, or None).
     """
 
     def __init__(self, image_size: int = 128, camera: str = "default", n_envs: int = 1,
-                 horizon: int | None = None, randomization: ResetRandomization = ResetRandomization()) -> None:
+                 horizon: int | None = None, randomization: ResetRandomization = ResetRandomization(),
+                 shift: ShiftSet | str | None = None) -> None:
         self.image_size, self.camera, self.horizon = int(image_size), camera, horizon
         self.randomization = randomization
+        self.shift = as_shift_set(shift)
         self.n_envs = max(1, int(n_envs))
         self._pools: dict[tuple[str, bool, bool], list[KitchenPixelEnv]] = {}
 
@@ -198,7 +202,7 @@ class KitchenEvaluator:
         while len(pool) < n:
             pool.append(KitchenPixelEnv(task, image_size=self.image_size, camera=self.camera, horizon=self.horizon,
                                         randomization=self.randomization, render_observations=render,
-                                        render_mask=mask))
+                                        render_mask=mask, shift=self.shift))
         return pool[:n]
 
     def evaluate(self, agent: Agent, task: str, seeds: Sequence[int], video: str | Path | None = None,

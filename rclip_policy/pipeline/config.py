@@ -18,6 +18,7 @@ from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
+from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.eval.records import CEILING, FLOOR
 from rclip_policy.pipeline.encoder_source import encoder_label
@@ -163,11 +164,20 @@ class KitchenRunConfig:
                            note="A run renders and encodes one env step at a time, where a second thread gains "
                                 "little; two processes that each spin two OpenMP threads on 2 cores slowed "
                                 "evaluation ~10x. Not part of the run id.", min=1)
+    eval_shift: tuple[str, ...] = setting((), "after training, also test each run's saved policy under these "
+                                              "shifts (see `rclip-bench shifts`): shift sets separated by ';', e.g. "
+                                              "'camera=0.05;light=0.5,texture=0.5'",
+                                          note="Evaluation only (``pipeline.evaluate.evaluate_shifts``, the path of "
+                                               "``rclip-bench evaluate --shift``): not part of the run id; the "
+                                               "results go to their own evaluation files beside the record.",
+                                          parse=parse_shift_sets, show=format_shift_sets)
 
     def __post_init__(self) -> None:
         self.tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
         self.seeds = tuple(int(s) for s in self.seeds)
         self.bc_hidden = tuple(int(w) for w in self.bc_hidden)
+        self.eval_shift = parse_shift_sets(self.eval_shift) if isinstance(self.eval_shift, str) else \
+            tuple(parse_shift_sets(str(x))[0] for x in self.eval_shift)  # canonical labels
         self.out, self.data_dir, self.cache_dir = Path(self.out), Path(self.data_dir), Path(self.cache_dir)
 
     def to_dict(self) -> dict[str, Any]:

@@ -12,6 +12,12 @@ Growing a table in episodes: a run tested on its ``episodes`` (say 20) test seed
 ``rclip-bench table RUNS`` rebuilds the tables over 40 episodes per run. ``--first-episode 0`` with the run's own
 episode count re-runs its test episodes (a reproduction check: the command prints how many agree).
 
+Shifted test sets (``envs.shifts``): ``evaluate_runs(..., shift="camera=0.05,light=0.5")`` (``rclip-bench evaluate
+--shift``) tests the same policies on the same test seeds in shifted envs and writes
+``eval-<K>-<N>-<checkpoint>-<shift slug>.json`` (``details.shift``: the label), which ``load_records`` never merges
+into the canonical record; ``eval.shift_tables`` pairs them with the canonical episodes. ``rclip-bench kitchen
+--eval-shift`` calls ``evaluate_shifts`` after training (the same path, the run's saved policy).
+
 The expert ceiling has nothing saved: its rows are re-evaluated from the record's settings (noise 0). Interrupt-safe:
 each finished evaluation file is written atomically and a rerun skips the files that exist.
 """
@@ -29,15 +35,18 @@ import torch
 from rclip_policy.common.errors import CheckpointError
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
+from rclip_policy.envs.shifts import ShiftSet, as_shift_set
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
-from rclip_policy.eval.records import CEILING, RECORD_NAME, RecordError, RunRecord, read_record, write_record
+from rclip_policy.eval.records import (CEILING, RECORD_NAME, RecordError, RunRecord, read_record, record_path,
+                                       write_record)
 from rclip_policy.eval.rollout import ExpertAgent, RolloutResult
 from rclip_policy.pipeline.config import KitchenRunConfig, encoder_dtype
 from rclip_policy.pipeline.encoder_source import encoder_identity
 from rclip_policy.pipeline.saved import SavedPolicy, load_run_policy
 from rclip_policy.pipeline.session import Session
 
-__all__ = ["CHECKPOINT_CHOICES", "Evaluation", "EncoderMismatchError", "resolve_runs", "evaluate_runs"]
+__all__ = ["CHECKPOINT_CHOICES", "Evaluation", "EncoderMismatchError", "resolve_runs", "evaluate_runs",
+           "evaluate_shifts"]
 
 CHECKPOINT_CHOICES = ("best", "final", "both")
 
@@ -103,8 +112,10 @@ def _done(path: Path) -> RunRecord | None:
 class _Runner:
     """Sessions (encoder + envs) shared by the runs that rebuild the same encoder and envs."""
 
-    def __init__(self, out: Path, device: str | None, eval_envs: int | None, encoder: Any, progress: bool) -> None:
+    def __init__(self, out: Path, device: str | None, eval_envs: int | None, encoder: Any, progress: bool,
+                 shift: ShiftSet | None = None) -> None:
         self.out, self.device, self.eval_envs, self.encoder, self.progress = out, device, eval_envs, encoder, progress
+        self.shift = shift
         self.sessions: dict[str, Session] = {}
 
     def close(self) -> None:
@@ -114,7 +125,7 @@ class _Runner:
     def session(self, cfg: KitchenRunConfig) -> Session:
         key = repr(sorted(cfg.to_dict().items()))
         if key not in self.sessions:
-            self.sessions[key] = Session(cfg, self.progress)
+            self.sessions[key] = Session(cfg, self.progress, self.shift)
         return self.sessions[key]
 
     def expert_config(self, rec: RunRecord) -> KitchenRunConfig:
@@ -160,6 +171,8 @@ def _evaluation_record(rec: RunRecord, which: str, res: RolloutResult, first: in
     details = {"kind": "evaluation", "checkpoint": which, "first_episode": first, "episodes": len(res.seeds),
                "test_seeds": res.seeds, "episode_lengths": res.lengths, "test_success": res.success_rate,
                "device": s.cfg.device, "eval_envs": s.cfg.eval_envs}
+    if s.evaluator.shift is not None:
+        details["shift"] = s.evaluator.shift.label
     config = {k: v for k, v in rec.config.items() if k != "details"} | {"details": details}
     timings = {"encoder_build": build_seconds, "test_eval": res.seconds}
     return RunRecord(encoder=rec.encoder, task=rec.task, seed=rec.seed, config=config, commit=s.commit,
@@ -205,19 +218,22 @@ def _evaluate_run(runner: _Runner, run_dir: Path, rec: RunRecord, todo: Sequence
 
 def evaluate_runs(sources: Sequence[str | Path], *, episodes: int, first_episode: int = 0, checkpoint: str = "both",
                   out: str | Path = "runs", device: str | None = None, eval_envs: int | None = None,
-                  threads: int = 1, progress: bool = True, encoder: Any = None) -> list[Evaluation]:
+                  threads: int = 1, progress: bool = True, encoder: Any = None,
+                  shift: ShiftSet | str | None = None) -> list[Evaluation]:
     """Re-test the saved policies of ``sources`` (run folders or run ids under ``OUT/records``) on test episodes
     ``first_episode`` .. ``first_episode + episodes - 1``; one ``Evaluation`` per run and checkpoint, in order.
 
     ``checkpoint``: best, final or both. ``device`` / ``eval_envs`` default to the run's own (``auto``: cuda when
-    present). ``encoder``: the encoder object of runs made with one (Python API). Raises ``ValueError`` (bad
+    present). ``encoder``: the encoder object of runs made with one (Python API). ``shift``: test in shifted envs
+    (``envs.shifts``; its own evaluation files, never merged into the record). Raises ``ValueError`` (bad
     arguments, unknown run), ``PolicyFileError`` (missing / damaged saved policy) and ``EncoderMismatchError``,
     each before anything of that run is evaluated; finished evaluation files are kept and reused on a rerun."""
     if episodes < 1 or first_episode < 0:
         raise ValueError(f"need episodes >= 1 and first_episode >= 0, got {episodes} and {first_episode}")
     todo, dirs = _checkpoints(checkpoint), resolve_runs(sources, out)
     seeds = eval_seeds(episodes, EVAL_SEED_OFFSET + first_episode)
-    runner, results = _Runner(Path(out), device, eval_envs, encoder, progress), []
+    shift = as_shift_set(shift)
+    runner, results = _Runner(Path(out), device, eval_envs, encoder, progress, shift), []
     old_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
@@ -233,11 +249,13 @@ def _one_run(runner: _Runner, run_dir: Path, todo: Sequence[str], seeds: list[in
              episodes: int) -> list[Evaluation]:
     rec = read_record(run_dir / RECORD_NAME)
     todo = ("best",) if rec.encoder == CEILING else tuple(todo)  # the expert has one "checkpoint"
-    paths = {w: run_dir / evaluation_name(first, episodes, w) for w in todo}
+    slug = runner.shift.slug if runner.shift is not None else None
+    paths = {w: run_dir / evaluation_name(first, episodes, w, slug) for w in todo}
     found = {w: r for w, p in paths.items() if (r := _done(p)) is not None}
-    # what the run had before: its record and readable other evaluations (for the agreement on shared seeds)
-    known = merge_evaluations(rec, [(str(p), r) for p in evaluation_files(run_dir)
-                                    if p not in paths.values() and (r := _done(p)) is not None])
+    # what the run had before: its record and readable other evaluations (for the agreement on shared seeds);
+    # a shifted evaluation is compared with nothing (its episodes are meant to differ)
+    known = None if slug else merge_evaluations(rec, [(str(p), r) for p in evaluation_files(run_dir)
+                                                      if p not in paths.values() and (r := _done(p)) is not None])
     t0 = time.perf_counter()
     missing = [w for w in todo if w not in found]
     new = _evaluate_run(runner, run_dir, rec, missing, seeds, first) if missing else {}
@@ -249,7 +267,21 @@ def _one_run(runner: _Runner, run_dir: Path, todo: Sequence[str], seeds: list[in
         ev = new[which][0]
         ev.timings["total"] = time.perf_counter() - t0
         write_record(paths[which], ev)
-        had = _known(known, which)
+        had = _known(known, which) if known is not None else {}
         same = [had[s] == o for s, o in zip(seeds, ev.outcomes) if s in had]
         out.append(Evaluation(rec.run_id, which, paths[which], ev, reused=False, overlap=len(same), agree=sum(same)))
+    return out
+
+
+def evaluate_shifts(cfg: KitchenRunConfig, records: Sequence[RunRecord], progress: bool = True) -> list[Evaluation]:
+    """``rclip-bench kitchen --eval-shift``: re-test the finished runs of ``records`` (their saved policies) under
+    each of ``cfg.eval_shift`` on the run's own test seeds, both checkpoints; finished files are reused."""
+    if not cfg.eval_shift:
+        return []
+    dirs = [record_path(cfg.out / "records", r.run_id).parent for r in records]
+    out = []
+    for shift in cfg.eval_shift:
+        out += evaluate_runs(dirs, episodes=cfg.episodes, checkpoint="both", out=cfg.out, threads=cfg.threads,
+                             progress=progress, encoder=None if isinstance(cfg.encoder, str) else cfg.encoder,
+                             shift=shift)
     return out

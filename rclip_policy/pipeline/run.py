@@ -1,4 +1,5 @@
-"""``run_kitchen``: plan the units of a config, skip those whose records exist, run the rest in one session."""
+"""``run_kitchen``: plan the units of a config, skip those whose records exist, run the rest in one session; then
+the shifted test sets of ``--eval-shift`` (``pipeline.evaluate.evaluate_shifts``)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from tqdm.auto import tqdm
 
 from rclip_policy.eval.records import RunRecord, is_done, read_record, record_path
 from rclip_policy.pipeline.config import CEILING, KitchenRunConfig, validate_config
+from rclip_policy.pipeline.evaluate import evaluate_shifts
 from rclip_policy.pipeline.identity import RunUnit, planned_runs
 from rclip_policy.pipeline.session import Session
 from rclip_policy.pipeline.units import run_bc_unit, run_expert_unit
@@ -32,8 +34,16 @@ def run_kitchen(cfg: KitchenRunConfig, progress: bool = True) -> list[RunRecord]
     """Run (or resume) the benchmark of ``cfg``; returns its records (finished earlier or now), in plan order.
 
     Raises ``UnknownNameError`` for unknown task / encoder / head names and ``MissingWeightsError`` for an
-    encoder whose weights are not there, both before any demo is collected (and before any progress bar).
+    encoder whose weights are not there, both before any demo is collected (and before any progress bar). With
+    ``cfg.eval_shift``, each run is then re-tested under those shifts from its saved policy (evaluation files
+    beside its record; finished ones reused).
     """
+    records = _train_and_test(cfg, progress)
+    evaluate_shifts(cfg, records, progress)
+    return records
+
+
+def _train_and_test(cfg: KitchenRunConfig, progress: bool) -> list[RunRecord]:
     encoder, _ = validate_config(cfg)
     units = planned_runs(cfg)
     done = _existing(cfg.out / "records", units)

@@ -16,6 +16,7 @@ from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.common.seeds import eval_seeds, val_seeds
 from rclip_policy.data.demos import DemoConfig, collect_demos, load_demos
 from rclip_policy.envs.kitchen import ResetRandomization
+from rclip_policy.envs.shifts import ShiftSet
 from rclip_policy.eval.feature_cache import EpisodeFeatures, cached_features, dataset_identity
 from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, record_path, write_record
 from rclip_policy.eval.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator, RolloutResult
@@ -39,15 +40,17 @@ def demo_config(cfg: KitchenRunConfig, task: str) -> DemoConfig:
 class Session:
     """State shared by the units of one ``run_kitchen`` call: envs, the encoder, demos and features.
 
-    ``progress`` shows bars for demo collection, encoding, validation and test episodes.
+    ``progress`` shows bars for demo collection, encoding, validation and test episodes. ``shift``: an
+    evaluation-time shift of the test envs (``envs.shifts``; re-evaluation only, ``pipeline.evaluate``).
     """
 
-    def __init__(self, cfg: KitchenRunConfig, progress: bool) -> None:
+    def __init__(self, cfg: KitchenRunConfig, progress: bool, shift: ShiftSet | None = None) -> None:
         self.encoder_name, self.tasks = validate_config(cfg)
         self.cfg, self.progress = cfg, progress
         self.records_dir = cfg.out / "records"
         self.evaluator = KitchenEvaluator(cfg.image_size, cfg.camera, n_envs=cfg.eval_envs, horizon=cfg.horizon,
-                                          randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
+                                          randomization=ResetRandomization.with_mount_shift(cfg.mount_shift),
+                                          shift=shift)
         self.commit, self.versions = git_commit(_REPO_ROOT), collect_versions()
         self.encoder: Any = None
         self.timings: dict[str, float] = {}

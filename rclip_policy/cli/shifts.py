@@ -1,0 +1,58 @@
+"""`rclip-bench shifts`: list the evaluation-time visual shifts, picture them, or tabulate shifted evaluations."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from rclip_policy.cli.base import _fail, app, console, listing, print_listing
+from rclip_policy.envs.tasks import UnknownNameError, get_task
+
+
+def _num(x: float | None) -> str:
+    return "–" if x is None else f"{x:g}"
+
+
+@app.command("shifts")
+def shifts_cmd(
+    picture: Annotated[Optional[Path], typer.Option(help="write a png of one frame per shift next to the canonical "
+                                                         "frame (e.g. results/kitchen-shifts/shifts.png)")] = None,
+    task: Annotated[str, typer.Option(help="task of the picture")] = "open_microwave",
+    size: Annotated[int, typer.Option(min=16, help="frame size of the picture in pixels")] = 128,
+    seed: Annotated[int, typer.Option(help="reset seed of the picture")] = 1_000_000,
+    table: Annotated[Optional[list[Path]], typer.Option(help="run folders / runs folders: write the robustness "
+                                                             "table of their shifted evaluations")] = None,
+    out: Annotated[Path, typer.Option(help="where --table writes shifts.md and shifts.csv")] = Path(
+        "results/kitchen-shifts"),
+    checkpoint: Annotated[str, typer.Option(help="--table: best or final checkpoint")] = "best",
+    resamples: Annotated[int, typer.Option(min=99, help="--table: bootstrap resamples")] = 9999,
+) -> None:
+    """The visual shifts of `rclip-bench evaluate --shift` / `kitchen --eval-shift`: their parameters and default
+    magnitudes, whether the encoders' pretraining randomised them; --picture shows them, --table tabulates them."""
+    from rclip_policy.envs.shifts import SHIFTS  # noqa: PLC0415
+
+    rows = [(name, c.unit, _num(c.default), _num(c.maximum), c.pretraining) for name, c in SHIFTS.items()]
+    print_listing(listing(("shift", "magnitude", "default", "max", "pretraining randomisation"), rows))
+    console.print("compose them: --shift camera=0.05,light=0.5 (a bare name takes its default)", highlight=False)
+    if picture is not None:
+        from rclip_policy.eval.shift_views import shift_picture  # noqa: PLC0415
+
+        try:
+            get_task(task)
+        except UnknownNameError as err:
+            _fail(str(err))
+        console.print(f"wrote {shift_picture(picture, task, image_size=size, seed=seed)}", highlight=False)
+    if table:
+        from rclip_policy.eval.records import RecordError  # noqa: PLC0415
+        from rclip_policy.eval.shift_tables import build_shift_tables  # noqa: PLC0415
+
+        try:
+            paths = build_shift_tables(table, out, checkpoint=checkpoint, n_resamples=resamples)
+        except RecordError as err:
+            _fail(str(err), 1)
+        except ValueError as err:
+            _fail(str(err))
+        console.print(paths["md"].read_text(), highlight=False)
+        console.print(f"wrote {paths['md']} and {paths['csv']}", highlight=False)

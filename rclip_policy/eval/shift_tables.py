@@ -1,0 +1,184 @@
+"""Robustness tables: success per encoder x visual shift next to the canonical column, with the drop from
+canonical and its PAIRED interval (``rclip-bench shifts --table RUNS --out results/kitchen-shifts``).
+
+Inputs are the run folders' records (canonical, with their canonical evaluations merged: ``load_records``) and
+their shifted evaluation files (``eval-<K>-<N>-<checkpoint>-<shift slug>.json``, ``rclip-bench evaluate
+--shift``), which are never merged into the canonical record; here each run's files of one shift are merged per
+test seed into one shifted record of that run.
+
+A cell (encoder, shift): ``success`` is the mean over runs (task x training seed) of the shifted success rate,
+``canonical`` the same of the canonical records; ``drop`` is ``stats.paired_difference(shifted, canonical)`` over
+the (task, test seed) episodes both have (each averaged over training seeds first; test episodes resampled
+within tasks, the same for both), so it is conditional on the trained policies, and negative when the shift
+hurts. The proprio floor row shows what a policy that never looks gets: only the kettle shift can move it.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from rclip_policy.common.io import atomic_write_text
+from rclip_policy.eval.evaluations import shifted_evaluation_files
+from rclip_policy.eval.records import CEILING, FLOOR, RECORD_NAME, RecordError, RunRecord, load_records, read_record
+from rclip_policy.eval.stats import paired_difference
+from rclip_policy.eval.tables import episode_cells, final_checkpoint_records
+
+__all__ = ["ShiftCell", "shifted_records", "shift_cells", "build_shift_tables"]
+
+
+def _run_dirs(sources: Iterable[str | Path]) -> list[Path]:
+    dirs: list[Path] = []
+    for src in map(Path, sources):
+        if (src / RECORD_NAME).is_file():
+            dirs.append(src)
+        elif src.is_dir():
+            dirs += sorted(p.parent for p in src.rglob(RECORD_NAME))
+    return list(dict.fromkeys(dirs))
+
+
+def _merged(files: Sequence[Path], checkpoint: str) -> tuple[str, RunRecord] | None:
+    """(shift label, one record) of a run's shifted files of one shift and ``checkpoint``, per test seed."""
+    # the expert ceiling has one "checkpoint" (best): its row is the same for either
+    evs = [e for e in map(read_record, files) if e.which_checkpoint == checkpoint or e.encoder == CEILING]
+    if not evs:
+        return None
+    labels = {(e.config.get("details") or {}).get("shift") for e in evs}
+    if len(labels) != 1 or None in labels:
+        raise RecordError(f"{files[0].parent}: shifted evaluation files of one slug name shifts {sorted(map(str, labels))}")
+    by_seed: dict[int, tuple[bool, int | None]] = {}
+    for e in evs:
+        d = e.config["details"]
+        for s, o, n in zip(d["test_seeds"], e.outcomes, d.get("episode_lengths") or [None] * len(e.outcomes)):
+            by_seed.setdefault(int(s), (bool(o), n))  # a seed met twice: the earlier file's outcome
+    seeds = sorted(by_seed)
+    details = dict(evs[0].config["details"]) | {"test_seeds": seeds,
+                                                "episode_lengths": [by_seed[s][1] for s in seeds]}
+    rec = replace(evs[0], outcomes=[by_seed[s][0] for s in seeds], config=evs[0].config | {"details": details})
+    return labels.pop(), rec
+
+
+def shifted_records(sources: Iterable[str | Path], checkpoint: str = "best") -> dict[str, list[RunRecord]]:
+    """Shift label -> one record per run that was evaluated under it (``checkpoint``: best or final)."""
+    out: dict[str, list[RunRecord]] = {}
+    for run_dir in _run_dirs(sources):
+        for files in shifted_evaluation_files(run_dir).values():
+            if (got := _merged(files, checkpoint)) is not None:
+                out.setdefault(got[0], []).append(got[1])
+    return out
+
+
+@dataclass(frozen=True)
+class ShiftCell:
+    """One (encoder, shift) cell; fractions. ``drop``: shifted minus canonical on their common episodes."""
+
+    encoder: str
+    shift: str
+    runs: int
+    episodes: int
+    success: float
+    canonical: float
+    drop: float
+    ci: tuple[float, float]
+
+    @property
+    def separated(self) -> bool:
+        return self.ci[0] > 0 or self.ci[1] < 0
+
+
+def _mean_success(records: Sequence[RunRecord]) -> float:
+    return float(np.mean([r.success for r in records])) if records else float("nan")
+
+
+def shift_cells(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecord]], confidence: float = 0.95,
+                n_resamples: int = 9999, seed: int = 0) -> list[ShiftCell]:
+    """Every (encoder, shift) cell with shifted records, encoders as in ``canonical``."""
+    canon_cells = episode_cells(canonical)
+    by_enc: dict[str, list[RunRecord]] = {}
+    for r in canonical:
+        by_enc.setdefault(r.encoder, []).append(r)
+    out = []
+    for label, recs in shifted.items():
+        cells = episode_cells(recs)
+        for enc in by_enc:
+            mine = [r for r in recs if r.encoder == enc]
+            if not mine:
+                continue
+            try:
+                drop, ci = paired_difference(cells[enc], canon_cells.get(enc, {}), confidence, n_resamples, seed)
+            except ValueError:  # no common test episode: nothing to pair
+                drop, ci = math.nan, (math.nan, math.nan)
+            out.append(ShiftCell(enc, label, len(mine), sum(len(r.outcomes) for r in mine), _mean_success(mine),
+                                 _mean_success(by_enc[enc]), drop, ci))
+    return out
+
+
+def _pct(x: float) -> str:
+    return "–" if math.isnan(x) else f"{100 * x:.1f}%"
+
+
+def _pp(x: float) -> str:
+    return "–" if math.isnan(x) else f"{round(100 * x, 1) + 0.0:+.1f}"
+
+
+def _role(enc: str) -> str:
+    return {FLOOR: "floor", CEILING: "ceiling"}.get(enc, "encoder")
+
+
+def _markdown(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str], ShiftCell],
+              canonical: dict[str, list[RunRecord]], confidence: float) -> str:
+    head = ["encoder", "canonical", *shifts]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for enc in encoders:
+        row = [enc + (" (floor)" if enc == FLOOR else " (ceiling)" if enc == CEILING else ""),
+               f"{_pct(_mean_success(canonical[enc]))} (n={len(canonical[enc])})"]
+        for sh in shifts:
+            c = cells.get((enc, sh))
+            row.append("–" if c is None else
+                       f"{_pct(c.success)} ({_pp(c.drop)} pp [{_pp(c.ci[0])}, {_pp(c.ci[1])}]){' *' if c.separated else ''}")
+        lines.append("| " + " | ".join(row) + " |")
+    note = (f"\nCells: shifted success (mean over runs), then the drop from canonical in percentage points with its "
+            f"paired {100 * confidence:g}% bootstrap interval over the test episodes both were run on (same test "
+            "seeds; outcomes averaged over training seeds first); `*`: the interval excludes 0. n: runs.\n")
+    return "\n".join(lines) + "\n" + note
+
+
+def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, checkpoint: str = "best",
+                       confidence: float = 0.95, n_resamples: int = 9999, seed: int = 0) -> dict[str, Path]:
+    """Write ``shifts.md`` and ``shifts.csv`` into ``out_dir``; returns their paths. ``RecordError`` when the
+    sources hold no record, ``ValueError`` for a bad ``checkpoint``."""
+    if checkpoint not in ("best", "final"):
+        raise ValueError(f"checkpoint must be best or final, got {checkpoint!r}")
+    canonical = load_records(sources)
+    if not canonical:
+        raise RecordError(f"no run records under {', '.join(map(str, sources))}")
+    if checkpoint == "final":
+        canonical = final_checkpoint_records(canonical)
+    shifted = shifted_records(sources, checkpoint)
+    cells = {(c.encoder, c.shift): c for c in shift_cells(canonical, shifted, confidence, n_resamples, seed)}
+    by_enc: dict[str, list[RunRecord]] = {}
+    for r in canonical:
+        by_enc.setdefault(r.encoder, []).append(r)
+    encoders = sorted(by_enc, key=lambda e: (e in (FLOOR, CEILING), e == CEILING, e))
+    shifts = sorted(shifted)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    md = atomic_write_text(out / "shifts.md", f"# Success under visual shifts ({checkpoint} checkpoint)\n\n"
+                           + _markdown(encoders, shifts, cells, by_enc, confidence))
+    fields = ["encoder", "role", "shift", "runs", "episodes", "success", "canonical_success", "drop_pp", "ci_low_pp",
+              "ci_high_pp", "separated"]
+    rows = [{"encoder": c.encoder, "role": _role(c.encoder), "shift": c.shift, "runs": c.runs, "episodes": c.episodes,
+             "success": f"{c.success:.4f}", "canonical_success": f"{c.canonical:.4f}", "drop_pp": _pp(c.drop),
+             "ci_low_pp": _pp(c.ci[0]), "ci_high_pp": _pp(c.ci[1]), "separated": "yes" if c.separated else "no"}
+            for enc in encoders for sh in shifts if (c := cells.get((enc, sh))) is not None]
+    path = out / "shifts.csv"
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    return {"md": md, "csv": path}

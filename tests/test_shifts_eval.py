@@ -1,0 +1,144 @@
+"""Shifted evaluations of saved policies (``evaluate_runs(shift=...)``, ``rclip-bench evaluate --shift``,
+``kitchen --eval-shift``), their own files that never merge into the canonical record, and the robustness table
+(``eval.shift_tables``) on hand-made records. Tiny: the fake encoder, synthetic demos, 32 px, 3-step horizons."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import rclip_policy.encoders as encoders
+from rclip_policy.cli import app
+from rclip_policy.eval import rollout
+from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
+from rclip_policy.eval.records import RecordError, RunRecord, load_records, read_record, record_path, write_record
+from rclip_policy.eval.shift_tables import build_shift_tables, shifted_records
+from rclip_policy.eval.tables import build_tables
+from rclip_policy.pipeline import evaluate_runs, planned_runs, run_kitchen
+
+from fakes import FakeEncoder
+from fakes import tiny_run_config as _tiny
+
+EVAL0 = 1_000_000
+
+
+@pytest.fixture
+def action_log(monkeypatch) -> list[np.ndarray]:
+    log: list[np.ndarray] = []
+    act = rollout.FeatureAgent.act
+
+    def logged(self, slots, obs):
+        out = act(self, slots, obs)
+        log.append(out.copy())
+        return out
+
+    monkeypatch.setattr(rollout.FeatureAgent, "act", logged)
+    return log
+
+
+def _fake_run(tmp_path: Path, monkeypatch, **kw):
+    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
+    (rec,) = run_kitchen(_tiny(tmp_path, encoder="random", **kw), progress=False)
+    return rec, record_path(tmp_path / "runs" / "records", rec.run_id).parent
+
+
+def test_evaluate_shift_writes_its_own_file_and_leaves_the_table(tmp_path, fake_demos, monkeypatch,
+                                                                 action_log) -> None:
+    rec, run_dir = _fake_run(tmp_path, monkeypatch, val_episodes=0)
+    table_before = build_tables(load_records([tmp_path / "runs"]), tmp_path / "t0", n_resamples=99)
+    canonical = evaluate_runs([run_dir], episodes=2, checkpoint="best", progress=False)
+    plain_actions = [a.copy() for a in action_log]
+    action_log.clear()
+    (ev,) = evaluate_runs([run_dir], episodes=2, checkpoint="best", shift="light=0.5,camera=0.05", progress=False)
+    assert ev.path.name == "eval-0-2-best-camera0.05+light0.5.json" and not ev.reused
+    d = ev.record.config["details"]
+    assert d["shift"] == "camera=0.05,light=0.5" and d["test_seeds"] == [EVAL0, EVAL0 + 1]
+    assert ev.record.run_id == rec.run_id and ev.overlap == 0
+    # the policy looks at pixels, so the shift changes what it does (from the same reset)
+    assert len(action_log) and not all(np.array_equal(a, b) for a, b in zip(action_log, plain_actions))
+    # never merged: the canonical files and tables are as before
+    assert [p.name for p in evaluation_files(run_dir)] == [canonical[0].path.name]
+    table_after = build_tables(load_records([tmp_path / "runs"]), tmp_path / "t1", n_resamples=99)
+    for key in ("main_md",):
+        assert table_after[key].read_text() == table_before[key].read_text()
+    assert evaluate_runs([run_dir], episodes=2, checkpoint="best", shift="camera=0.05,light=0.5",
+                         progress=False)[0].reused
+    with pytest.raises(RecordError, match="not merged into the canonical record"):
+        merge_evaluations(rec, [(str(ev.path), read_record(ev.path))])
+
+
+def test_a_blind_policy_is_not_moved_by_a_visual_shift(tmp_path, fake_demos) -> None:
+    """The proprio floor never renders: a visual shift leaves its episodes exactly as they were (same resets)."""
+    (floor,) = run_kitchen(_tiny(tmp_path, encoder="proprio", episodes=3), progress=False)
+    runs = tmp_path / "runs"
+    shifted = evaluate_runs([floor.run_id], episodes=3, out=runs, shift="texture=1,distractor=0.1", progress=False)
+    assert shifted[0].record.outcomes == floor.outcomes
+    assert shifted[0].record.config["details"]["episode_lengths"] == floor.config["details"]["episode_lengths"]
+
+
+def test_cli_evaluate_shift_and_kitchen_eval_shift(tmp_path, fake_demos, monkeypatch) -> None:
+    rec, run_dir = _fake_run(tmp_path, monkeypatch)
+    runner = CliRunner()
+    res = runner.invoke(app, ["evaluate", str(run_dir), "--episodes", "1", "--shift", "light=0.3"])
+    assert res.exit_code == 0, res.output
+    assert "rclip-bench shifts --table" in res.output
+    assert sorted(p.name for p in run_dir.glob("eval-*")) == ["eval-0-1-best-light0.3.json",
+                                                            "eval-0-1-final-light0.3.json"]
+    bad = runner.invoke(app, ["evaluate", str(run_dir), "--episodes", "1", "--shift", "fog=1"])
+    assert bad.exit_code == 2 and "unknown shift 'fog'" in bad.output and "camera" in bad.output
+    # --eval-shift: evaluation only, so the run id is the same and the finished run is reused, then re-tested
+    cfg = _tiny(tmp_path, encoder="random", eval_shift="kettle=0.05;light=0.3")
+    assert planned_runs(cfg)[0].run_ids == planned_runs(_tiny(tmp_path, encoder="random"))[0].run_ids
+    (again,) = run_kitchen(cfg, progress=False)
+    assert again.run_id == rec.run_id
+    assert sorted(p.name for p in run_dir.glob("eval-*-kettle*")) == ["eval-0-2-best-kettle0.05.json",
+                                                                     "eval-0-2-final-kettle0.05.json"]
+    assert (run_dir / "eval-0-2-best-light0.3.json").is_file()
+    assert set(shifted_records([tmp_path / "runs"])) == {"kettle=0.05", "light=0.3"}
+    bad_cfg = runner.invoke(app, ["kitchen", "--task", "switch_on_light", "--eval-shift", "camera=-1"])
+    assert bad_cfg.exit_code == 2 and "--eval-shift" in bad_cfg.output
+
+
+# ------------------------------------------------------------------------------------------------- tables
+def _record(enc: str, seed: int, outcomes: list[bool], task: str = "open_microwave") -> RunRecord:
+    seeds = [EVAL0 + i for i in range(len(outcomes))]
+    return RunRecord(encoder=enc, task=task, seed=seed, config={"details": {"test_seeds": seeds}}, commit="x",
+                     versions={}, outcomes=outcomes, run_id=f"{enc}-{task}-s{seed}")
+
+
+def _shifted(rec: RunRecord, label: str, outcomes: list[bool], first: int = 0) -> RunRecord:
+    seeds = [EVAL0 + first + i for i in range(len(outcomes))]
+    return RunRecord(encoder=rec.encoder, task=rec.task, seed=rec.seed, commit="x", versions={}, outcomes=outcomes,
+                     config={"details": {"test_seeds": seeds, "shift": label}}, run_id=rec.run_id)
+
+
+def test_shift_table_on_hand_made_records(tmp_path) -> None:
+    runs = tmp_path / "runs" / "records"
+    canon = {"clip": [[True] * 8 + [False] * 2, [True] * 6 + [False] * 4],
+             "proprio": [[True, False] * 5, [False, True] * 5]}
+    shifted = {"clip": [[True] * 2 + [False] * 8, [True] * 1 + [False] * 9],
+               "proprio": [[True, False] * 5, [False, True] * 5]}
+    for enc in canon:
+        for seed, (c, s) in enumerate(zip(canon[enc], shifted[enc])):
+            rec = _record(enc, seed, c)
+            write_record(runs / rec.run_id / "record.json", rec)
+            # the shifted episodes in two files (episodes 0-4 and 5-9), merged per test seed by the table
+            for first in (0, 5):
+                write_record(runs / rec.run_id / evaluation_name(first, 5, "best", "camera0.05"),
+                             _shifted(rec, "camera=0.05", s[first:first + 5], first))
+    before = [r.to_dict() for r in load_records([tmp_path / "runs"])]
+    paths = build_shift_tables([tmp_path / "runs"], tmp_path / "out", n_resamples=999)
+    assert [r.to_dict() for r in load_records([tmp_path / "runs"])] == before  # the canonical records are untouched
+    rows = {r["encoder"]: r for r in csv.DictReader(paths["csv"].open())}
+    # clip: 70% canonical, 15% shifted, paired over the same 10 test episodes: -55 pp
+    assert rows["clip"]["drop_pp"] == "-55.0" and float(rows["clip"]["success"]) == pytest.approx(0.15)
+    assert float(rows["clip"]["ci_high_pp"]) < 0 and rows["clip"]["separated"] == "yes"
+    assert rows["clip"]["episodes"] == "20" and rows["clip"]["runs"] == "2"
+    assert rows["proprio"]["role"] == "floor" and rows["proprio"]["drop_pp"] == "+0.0"
+    assert rows["proprio"]["separated"] == "no"
+    md = paths["md"].read_text()
+    assert "| clip | 70.0% (n=2) | 15.0% (-55.0 pp [" in md and "proprio (floor)" in md and "camera=0.05" in md
