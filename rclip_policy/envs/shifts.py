@@ -227,8 +227,8 @@ def _default_rgba(rgba: np.ndarray) -> bool:
 
 
 # Counter tops in view of the default camera (x range, y range, surface height), in world coordinates: the
-# marble counter in front of the microwave and the stove top around the burners.
-DISTRACTOR_AREAS = (((-1.25, -0.60), (0.05, 0.40), 1.60), ((-0.45, 0.45), (0.25, 0.60), 1.565))
+# marble counter in front of the microwave and the back half of the stove top (the arm hides the front half).
+DISTRACTOR_AREAS = (((-1.25, -0.60), (0.05, 0.40), 1.60), ((-0.45, 0.45), (0.45, 0.80), 1.565))
 _SHAPES = (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CYLINDER)
 
 
