@@ -88,6 +88,23 @@ def fake_demos(monkeypatch):
     return calls
 
 
+@pytest.fixture
+def action_log(monkeypatch):
+    """Every action a ``FeatureAgent`` takes, in order."""
+    from rclip_policy.eval import rollout  # noqa: PLC0415
+
+    log = []
+    act = rollout.FeatureAgent.act
+
+    def logged(self, slots, obs):
+        out = act(self, slots, obs)
+        log.append(out.copy())
+        return out
+
+    monkeypatch.setattr(rollout.FeatureAgent, "act", logged)
+    return log
+
+
 @pytest.fixture(scope="session")
 def microwave_env():
     """One small rendered env shared by the env tests (creating a GL context costs ~0.5 s)."""

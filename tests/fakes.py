@@ -315,3 +315,15 @@ def tiny_run_config(tmp_path: Path, **kw) -> KitchenRunConfig:
                 eval_every=3, liv_steps=3, image_size=32, horizon=3, out=tmp_path / "runs",
                 data_dir=tmp_path / "demos", cache_dir=tmp_path / "cache")
     return KitchenRunConfig(**(base | kw))
+
+
+def fake_saved_run(tmp_path: Path, monkeypatch, **kw):
+    """(record, run folder) of a tiny BC run on the frame-dependent fake encoder (``tiny_run_config``, encoder
+    name ``random``), with its saved policy; needs conftest's ``fake_demos``."""
+    import rclip_policy.encoders as encoders  # noqa: PLC0415
+    from rclip_policy.eval.records import record_path  # noqa: PLC0415
+    from rclip_policy.pipeline import run_kitchen  # noqa: PLC0415
+
+    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
+    (rec,) = run_kitchen(tiny_run_config(tmp_path, encoder="random", **kw), progress=False)
+    return rec, record_path(tmp_path / "runs" / "records", rec.run_id).parent

@@ -19,9 +19,8 @@ from typer.testing import CliRunner
 
 import rclip_policy.encoders as encoders
 from rclip_policy.cli import app
-from rclip_policy.eval import rollout
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name
-from rclip_policy.eval.records import load_records, read_record, record_path
+from rclip_policy.eval.records import load_records, read_record
 from rclip_policy.eval.tables import build_tables, episode_cells, final_checkpoint_records
 from rclip_policy.pipeline import (EncoderMismatchError, KitchenRunConfig, PolicyFileError, evaluate_runs,
                                    load_run_policy, planned_runs, run_kitchen, save_run_policy, train_policy,
@@ -30,7 +29,7 @@ from rclip_policy.pipeline import evaluate as evaluate_mod
 from rclip_policy.pipeline import session as session_mod
 from rclip_policy.pipeline.saved import POLICY_JSON, POLICY_WEIGHTS
 
-from fakes import FakeEncoder
+from fakes import FakeEncoder, fake_saved_run
 from fakes import episode_features as _features
 from fakes import tiny_run_config as _tiny
 
@@ -85,25 +84,8 @@ def test_missing_or_damaged_policy_files_are_clear_errors(tmp_path: Path) -> Non
 
 
 # ------------------------------------------------------------------------------------------- re-evaluation
-@pytest.fixture
-def action_log(monkeypatch) -> list[np.ndarray]:
-    """Every action a ``FeatureAgent`` takes, in order."""
-    log: list[np.ndarray] = []
-    act = rollout.FeatureAgent.act
-
-    def logged(self, slots, obs):
-        out = act(self, slots, obs)
-        log.append(out.copy())
-        return out
-
-    monkeypatch.setattr(rollout.FeatureAgent, "act", logged)
-    return log
-
-
-def _fake_run(tmp_path: Path, monkeypatch, **kw):
-    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
-    (rec,) = run_kitchen(_tiny(tmp_path, encoder="random", **kw), progress=False)
-    return rec, record_path(tmp_path / "runs" / "records", rec.run_id).parent
+# ``action_log`` (conftest) records every FeatureAgent action; ``fake_saved_run`` (fakes) trains a tiny saved run.
+_fake_run = fake_saved_run
 
 
 def test_record_is_written_after_its_policy(tmp_path: Path, fake_demos, monkeypatch) -> None:

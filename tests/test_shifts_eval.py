@@ -5,45 +5,25 @@
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import rclip_policy.encoders as encoders
 from rclip_policy.cli import app
-from rclip_policy.eval import rollout
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
-from rclip_policy.eval.records import RecordError, RunRecord, load_records, read_record, record_path, write_record
+from rclip_policy.eval.records import RecordError, RunRecord, load_records, read_record, write_record
 from rclip_policy.eval.shift_tables import build_shift_tables, shifted_records
 from rclip_policy.eval.tables import build_tables
 from rclip_policy.pipeline import evaluate_runs, planned_runs, run_kitchen
 
-from fakes import FakeEncoder
+from fakes import fake_saved_run
 from fakes import tiny_run_config as _tiny
 
 EVAL0 = 1_000_000
 
 
-@pytest.fixture
-def action_log(monkeypatch) -> list[np.ndarray]:
-    log: list[np.ndarray] = []
-    act = rollout.FeatureAgent.act
-
-    def logged(self, slots, obs):
-        out = act(self, slots, obs)
-        log.append(out.copy())
-        return out
-
-    monkeypatch.setattr(rollout.FeatureAgent, "act", logged)
-    return log
-
-
-def _fake_run(tmp_path: Path, monkeypatch, **kw):
-    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
-    (rec,) = run_kitchen(_tiny(tmp_path, encoder="random", **kw), progress=False)
-    return rec, record_path(tmp_path / "runs" / "records", rec.run_id).parent
+_fake_run = fake_saved_run  # (record, run folder) of a tiny saved run on the fake encoder
 
 
 def test_evaluate_shift_writes_its_own_file_and_leaves_the_table(tmp_path, fake_demos, monkeypatch,
