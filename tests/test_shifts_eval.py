@@ -60,16 +60,27 @@ def test_a_blind_policy_is_not_moved_by_a_visual_shift(tmp_path, fake_demos) -> 
     assert shifted[0].record.config["details"]["episode_lengths"] == floor.config["details"]["episode_lengths"]
 
 
+def test_cli_refuses_bad_shifts_before_any_work(tmp_path) -> None:
+    runner = CliRunner(env={"COLUMNS": "400"})  # error boxes on one line
+    bad = runner.invoke(app, ["evaluate", "nope", "--episodes", "1", "--shift", "fog=1"])
+    assert bad.exit_code == 2 and "unknown shift 'fog'" in bad.output and "camera" in bad.output
+    bad_cfg = runner.invoke(app, ["kitchen", "--task", "switch_on_light", "--eval-shift", "camera=-1"])
+    assert bad_cfg.exit_code == 2 and "--eval-shift" in bad_cfg.output and "finite number >= 0" in bad_cfg.output
+    listed = runner.invoke(app, ["shifts"])
+    assert listed.exit_code == 0 and all(n in listed.output for n in ("camera", "light", "texture", "distractor",
+                                                                     "kettle", "outside"))
+
+
+@pytest.mark.slow
 def test_cli_evaluate_shift_and_kitchen_eval_shift(tmp_path, fake_demos, monkeypatch) -> None:
     rec, run_dir = _fake_run(tmp_path, monkeypatch)
     runner = CliRunner()
-    res = runner.invoke(app, ["evaluate", str(run_dir), "--episodes", "1", "--shift", "light=0.3"])
+    res = runner.invoke(app, ["evaluate", str(run_dir), "--episodes", "2", "--shift", "light=0.3"])
     assert res.exit_code == 0, res.output
     assert "rclip-bench shifts --table" in res.output
-    assert sorted(p.name for p in run_dir.glob("eval-*")) == ["eval-0-1-best-light0.3.json",
-                                                            "eval-0-1-final-light0.3.json"]
-    bad = runner.invoke(app, ["evaluate", str(run_dir), "--episodes", "1", "--shift", "fog=1"])
-    assert bad.exit_code == 2 and "unknown shift 'fog'" in bad.output and "camera" in bad.output
+    assert sorted(p.name for p in run_dir.glob("eval-*")) == ["eval-0-2-best-light0.3.json",
+                                                            "eval-0-2-final-light0.3.json"]
+    light = (run_dir / "eval-0-2-best-light0.3.json").read_text()
     # --eval-shift: evaluation only, so the run id is the same and the finished run is reused, then re-tested
     cfg = _tiny(tmp_path, encoder="random", eval_shift="kettle=0.05;light=0.3")
     assert planned_runs(cfg)[0].run_ids == planned_runs(_tiny(tmp_path, encoder="random"))[0].run_ids
@@ -77,10 +88,8 @@ def test_cli_evaluate_shift_and_kitchen_eval_shift(tmp_path, fake_demos, monkeyp
     assert again.run_id == rec.run_id
     assert sorted(p.name for p in run_dir.glob("eval-*-kettle*")) == ["eval-0-2-best-kettle0.05.json",
                                                                      "eval-0-2-final-kettle0.05.json"]
-    assert (run_dir / "eval-0-2-best-light0.3.json").is_file()
+    assert (run_dir / "eval-0-2-best-light0.3.json").read_text() == light  # the same path: reused, not redone
     assert set(shifted_records([tmp_path / "runs"])) == {"kettle=0.05", "light=0.3"}
-    bad_cfg = runner.invoke(app, ["kitchen", "--task", "switch_on_light", "--eval-shift", "camera=-1"])
-    assert bad_cfg.exit_code == 2 and "--eval-shift" in bad_cfg.output
 
 
 # ------------------------------------------------------------------------------------------------- tables
