@@ -119,14 +119,23 @@ def test_shift_table_on_hand_made_records(tmp_path) -> None:
             for first in (0, 5):
                 write_record(runs / rec.run_id / evaluation_name(first, 5, "best", "camera0.05"),
                              _shifted(rec, "camera=0.05", s[first:first + 5], first))
+            if enc == "clip":  # a second shift tested on the first 5 test episodes only
+                write_record(runs / rec.run_id / evaluation_name(0, 5, "best", "light0.5"),
+                             _shifted(rec, "light=0.5", [True] + [False] * 4))
     before = [r.to_dict() for r in load_records([tmp_path / "runs"])]
     paths = build_shift_tables([tmp_path / "runs"], tmp_path / "out", n_resamples=999)
     assert [r.to_dict() for r in load_records([tmp_path / "runs"])] == before  # the canonical records are untouched
-    rows = {r["encoder"]: r for r in csv.DictReader(paths["csv"].open())}
+    table = list(csv.DictReader(paths["csv"].open()))
+    light = [r for r in table if r["shift"] == "light=0.5"]
+    assert [r["encoder"] for r in light] == ["clip"]  # the floor was not tested under it
+    # paired on the 5 episodes both have (canonical 100% there, 70% over all 10): -80 pp
+    assert float(light[0]["canonical_success_same_episodes"]) == 1.0 and light[0]["drop_pp"] == "-80.0"
+    rows = {r["encoder"]: r for r in table if r["shift"] == "camera=0.05"}
     # clip: 70% canonical, 15% shifted, paired over the same 10 test episodes: -55 pp
     assert rows["clip"]["drop_pp"] == "-55.0" and float(rows["clip"]["success"]) == pytest.approx(0.15)
     assert float(rows["clip"]["ci_high_pp"]) < 0 and rows["clip"]["separated"] == "yes"
     assert rows["clip"]["episodes"] == "20" and rows["clip"]["runs"] == "2"
+    assert float(rows["clip"]["canonical_success_same_episodes"]) == pytest.approx(0.7)
     assert rows["proprio"]["role"] == "floor" and rows["proprio"]["drop_pp"] == "+0.0"
     assert rows["proprio"]["separated"] == "no"
     md = paths["md"].read_text()

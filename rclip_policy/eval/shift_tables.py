@@ -26,7 +26,7 @@ import numpy as np
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.eval.evaluations import shifted_evaluation_files
 from rclip_policy.eval.records import CEILING, FLOOR, RECORD_NAME, RecordError, RunRecord, load_records, read_record
-from rclip_policy.eval.stats import paired_difference
+from rclip_policy.eval.stats import Cell, episode_means, paired_difference
 from rclip_policy.eval.tables import episode_cells, final_checkpoint_records
 
 __all__ = ["ShiftCell", "shifted_records", "shift_cells", "build_shift_tables"]
@@ -75,7 +75,9 @@ def shifted_records(sources: Iterable[str | Path], checkpoint: str = "best") -> 
 
 @dataclass(frozen=True)
 class ShiftCell:
-    """One (encoder, shift) cell; fractions. ``drop``: shifted minus canonical on their common episodes."""
+    """One (encoder, shift) cell; fractions. ``canonical``: over all the canonical runs' episodes;
+    ``canonical_paired``: over the (task, test seed) episodes the shifted runs were tested on too (mean over tasks
+    of seed-averaged outcomes); ``drop``: shifted minus canonical on those common episodes, ``ci`` its interval."""
 
     encoder: str
     shift: str
@@ -83,6 +85,7 @@ class ShiftCell:
     episodes: int
     success: float
     canonical: float
+    canonical_paired: float
     drop: float
     ci: tuple[float, float]
 
@@ -114,8 +117,20 @@ def shift_cells(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecor
             except ValueError:  # no common test episode: nothing to pair
                 drop, ci = math.nan, (math.nan, math.nan)
             out.append(ShiftCell(enc, label, len(mine), sum(len(r.outcomes) for r in mine), _mean_success(mine),
-                                 _mean_success(by_enc[enc]), drop, ci))
+                                 _mean_success(by_enc[enc]), _paired_mean(canon_cells.get(enc, {}), cells[enc]),
+                                 drop, ci))
     return out
+
+
+def _paired_mean(cells: dict[str, Cell], partner: dict[str, Cell]) -> float:
+    """Mean over tasks of ``cells``' seed-averaged outcomes on the test seeds ``partner`` has too."""
+    per_task = []
+    for task, cell in cells.items():
+        mine, theirs = episode_means(cell), episode_means(partner.get(task, {}))
+        common = sorted(mine.keys() & theirs.keys())
+        if common:
+            per_task.append(np.mean([mine[t] for t in common]))
+    return float(np.mean(per_task)) if per_task else math.nan
 
 
 def _pct(x: float) -> str:
@@ -170,10 +185,11 @@ def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, check
     out.mkdir(parents=True, exist_ok=True)
     md = atomic_write_text(out / "shifts.md", f"# Success under visual shifts ({checkpoint} checkpoint)\n\n"
                            + _markdown(encoders, shifts, cells, by_enc, confidence))
-    fields = ["encoder", "role", "shift", "runs", "episodes", "success", "canonical_success", "drop_pp", "ci_low_pp",
-              "ci_high_pp", "separated"]
+    fields = ["encoder", "role", "shift", "runs", "episodes", "success", "canonical_success",
+              "canonical_success_same_episodes", "drop_pp", "ci_low_pp", "ci_high_pp", "separated"]
     rows = [{"encoder": c.encoder, "role": _role(c.encoder), "shift": c.shift, "runs": c.runs, "episodes": c.episodes,
-             "success": f"{c.success:.4f}", "canonical_success": f"{c.canonical:.4f}", "drop_pp": _pp(c.drop),
+             "success": f"{c.success:.4f}", "canonical_success": f"{c.canonical:.4f}",
+             "canonical_success_same_episodes": f"{c.canonical_paired:.4f}", "drop_pp": _pp(c.drop),
              "ci_low_pp": _pp(c.ci[0]), "ci_high_pp": _pp(c.ci[1]), "separated": "yes" if c.separated else "no"}
             for enc in encoders for sh in shifts if (c := cells.get((enc, sh))) is not None]
     path = out / "shifts.csv"
