@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from rclip_policy.eval.plots import plot_curves, plot_success_bars
-from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, RunRecord, write_bundle
+from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, PLAN_CEILING, PLAN_FLOOR, RunRecord, write_bundle
 from rclip_policy.eval.stats import (
     AggregateStats,
     Cell,
@@ -47,7 +47,9 @@ __all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell"
            "order_tasks", "episode_cells", "pair_order", "build_tables"]
 
 ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
-_ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)"}
+_ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)", PLAN_CEILING: "oracle reward (ceiling)",
+               PLAN_FLOOR: "warm start only (floor)"}
+_LAST_ROWS = (CEILING, PLAN_CEILING, FLOOR, PLAN_FLOOR)  # after the encoder rows, in this order
 
 
 def _label(encoder: str) -> str:
@@ -110,7 +112,7 @@ def order_tasks(tasks: Iterable[str]) -> list[str]:
 
 def _order(groups: dict[tuple[str, str], list[RunRecord]]) -> tuple[list[str], list[str]]:
     encs = {e for e, _ in groups}
-    enc_order = sorted(encs - {CEILING, FLOOR}) + [e for e in (CEILING, FLOOR) if e in encs]
+    enc_order = sorted(encs - set(_LAST_ROWS)) + [e for e in _LAST_ROWS if e in encs]
     return enc_order, order_tasks(t for _, t in groups)
 
 
@@ -167,7 +169,7 @@ _CSV_FIELDS = ["encoder", "role", "task", "n_seeds", "n_runs", "n_episodes", "me
 
 
 def _role(enc: str) -> str:
-    return {CEILING: "ceiling", FLOOR: "floor"}.get(enc, "encoder")
+    return {CEILING: "ceiling", FLOOR: "floor", PLAN_CEILING: "ceiling", PLAN_FLOOR: "floor"}.get(enc, "encoder")
 
 
 def _main_csv_rows(s: Summary) -> list[dict[str, object]]:

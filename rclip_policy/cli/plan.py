@@ -1,0 +1,107 @@
+"""`rclip-bench plan`: language-conditioned planning with the LIV reward (MPPI over the simulator), one row per
+(encoder, head), plus the oracle-reward ceiling and the warm-start floor (``rclip_policy.planning``)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+
+from rclip_policy.cli.base import _fail, app, console, expand_tasks, listing, print_listing
+from rclip_policy.envs.tasks import UnknownNameError
+
+__all__ = ["plan_configs", "plan_cmd"]
+
+
+def _names(text: str, what: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ValueError(f"no {what} in {text!r}")
+    return names
+
+
+def plan_configs(encoder: str | None, heads: str, reward: str, task: str, **kw: Any) -> list[Any]:
+    """One validated ``PlanConfig`` per (encoder, head) (one for ``--reward oracle`` / ``none``), before any work.
+
+    ``UnknownNameError`` / ``ValueError`` saying what is wrong."""
+    from rclip_policy.pipeline.config import parse_seeds  # noqa: PLC0415 - no torch
+    from rclip_policy.planning.config import PlanConfig, check_plan_config  # noqa: PLC0415
+    from rclip_policy.planning.run import planned_ids  # noqa: PLC0415
+
+    base = PlanConfig(tasks=tuple(expand_tasks(task)), reward=reward, seeds=parse_seeds(kw.pop("seeds")), **kw)
+    check_plan_config(base)
+    if reward != "liv":
+        cfgs = [base]
+    elif encoder is None:
+        raise ValueError("--reward liv needs --encoder NAME[,NAME..] (see `rclip-bench encoders`)")
+    else:
+        cfgs = [replace(base, encoder=e, head=h) for e in _names(encoder, "encoders") for h in _names(heads, "heads")]
+    for cfg in cfgs:
+        planned_ids(cfg)  # task, encoder and head names, budget
+    return cfgs
+
+
+def _summary(records: list[Any]) -> None:
+    rows = []
+    for r in records:
+        secs = r.config["details"]["episode_seconds"]
+        rows.append((r.encoder, r.task, str(r.seed), f"{sum(r.outcomes)}/{len(r.outcomes)}",
+                     f"{sum(secs) / max(len(secs), 1):.0f}"))
+    print_listing(listing(("row", "task", "seed", "successes", "s / episode"), rows, names=(0, 1)))
+
+
+@app.command("plan")
+def plan_cmd(
+    encoder: Annotated[Optional[str], typer.Option(help="encoder(s), comma-separated (`rclip-bench encoders`); "
+                                                     "not needed for --reward oracle / none")] = None,
+    task: Annotated[str, typer.Option(help="task slug, or 'each' / 'all' for every task")] = "open_microwave",
+    seeds: Annotated[str, typer.Option(help="planner seeds: '0,1,2' or '0-2' (one record per task and seed)")] = "0",
+    episodes: Annotated[int, typer.Option(help="planned test episodes per task and seed")] = 3,
+    samples: Annotated[int, typer.Option(help="sampled action sequences per MPPI iteration (LIV: 128)")] = 16,
+    horizon: Annotated[int, typer.Option(help="planning horizon in steps (VIP: 12; LIV: 50)")] = 12,
+    iterations: Annotated[int, typer.Option(help="MPPI iterations per executed step")] = 1,
+    episode_length: Annotated[int, typer.Option(help="executed steps per episode (LIV / VIP: 50)")] = 50,
+    head: Annotated[str, typer.Option(help="identity (raw features: 'pre-trained'), liv (LIV head fine-tuned on "
+                                           "the task's demos), or both: 'identity,liv'")] = "identity",
+    reward: Annotated[str, typer.Option(help="liv (the protocol), oracle (joint distance: the ceiling) or none "
+                                             "(warm start only: the floor)")] = "liv",
+    temperature: Annotated[float, typer.Option(help="MPPI temperature kappa (trajopt: 5)")] = 5.0,
+    demos: Annotated[int, typer.Option(help="demos per task for --head liv")] = 25,
+    liv_steps: Annotated[int, typer.Option(help="LIV-head optimiser steps for --head liv")] = 500,
+    device: Annotated[str, typer.Option(help="torch device of the encoder and head")] = "cpu",
+    out: Annotated[Path, typer.Option(help="records in OUT/records/<run_id>/record.json")] = Path("runs"),
+    data_dir: Annotated[Path, typer.Option(help="demonstration datasets (for --head liv)")] = Path("data/demos"),
+    cache_dir: Annotated[Path, typer.Option(help="encoded demo features (for --head liv)")] = Path("cache"),
+    threads: Annotated[int, typer.Option(help="torch threads while it lasts")] = 1,
+) -> None:
+    """Plan with the LIV reward (MPPI over the ground-truth simulator, from a warm start) and record the
+    successes; `rclip-bench table OUT` builds the planning table. Finished runs are reused: rerun to resume."""
+    try:
+        cfgs = plan_configs(encoder, head, reward, task, seeds=seeds, episodes=episodes, samples=samples,
+                            horizon=horizon, iterations=iterations, episode_length=episode_length,
+                            temperature=temperature, demos=demos, liv_steps=liv_steps, device=device, out=out,
+                            data_dir=data_dir, cache_dir=cache_dir, threads=threads)
+    except (UnknownNameError, ValueError) as err:
+        _fail(str(err))
+    _run(cfgs)
+    console.print(f"`rclip-bench table {out}` builds the planning table", highlight=False)
+
+
+def _run(cfgs: list[Any]) -> None:
+    from rclip_policy.common.errors import CheckpointError, MissingWeightsError, WeightsUnavailableError  # noqa: PLC0415
+    from rclip_policy.planning.run import plan_kitchen  # noqa: PLC0415
+
+    records = []
+    try:
+        for cfg in cfgs:
+            records += plan_kitchen(cfg)
+    except (MissingWeightsError, WeightsUnavailableError, CheckpointError) as err:
+        _fail(str(err), 1)
+    except (UnknownNameError, ValueError) as err:
+        _fail(str(err))
+    except KeyboardInterrupt:
+        console.print("interrupted: finished runs are kept; rerun the same command to resume")
+        raise typer.Exit(130) from None
+    _summary(records)

@@ -1,0 +1,171 @@
+"""``plan_kitchen``: planned test episodes of one row on some tasks and seeds, written as ``RunRecord``s.
+
+Same record format, resume (a run id whose record exists is skipped) and atomic writes as ``run_kitchen``
+(``eval.records``), so ``rclip-bench table RUNS`` builds the planning table: one row per (encoder, head)
+(``robotic (pre-trained)``, ``robotic (LIV fine-tuned)``), plus ``oracle`` (ceiling) and ``warm-start`` (floor).
+Run ids: ``run_id(row, task, seed, config_hash(plan_settings(...)))``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from rclip_policy.common.hashing import config_hash
+from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
+from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
+from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, is_done, read_record, record_path, \
+    run_id, write_record
+from rclip_policy.planning.config import PlanConfig, check_plan_config, row_label
+from rclip_policy.planning.episode import EpisodeOutcome, Timer, plan_episode
+from rclip_policy.planning.mppi import MPPIParams
+from rclip_policy.planning.warmstart import CANONICAL_SEED, prior_sequence
+
+__all__ = ["PLAN_PROTOCOL", "plan_settings", "planned_ids", "plan_kitchen", "mppi_params"]
+
+PLAN_PROTOCOL = 1  # bump when planning results change for an unchanged config
+_REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _encoder_label(cfg: PlanConfig) -> str:
+    """The encoder's label (validated: an unknown name lists the valid ones)."""
+    from rclip_policy.encoders.names import canonical_name  # noqa: PLC0415 - names only, no torch
+    from rclip_policy.pipeline.encoder_source import encoder_label  # noqa: PLC0415
+
+    canonical_name(cfg.encoder)  # its error lists the encoders (encoder_label's adds the BC baselines)
+    return encoder_label(cfg)
+
+
+def mppi_params(cfg: PlanConfig) -> MPPIParams:
+    return MPPIParams(cfg.samples, cfg.horizon, cfg.iterations, cfg.temperature, cfg.noise_std, cfg.smoothing)
+
+
+def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
+    """The JSON-able settings a planning record depends on (hashed into its run id, stored in its config)."""
+    d: dict[str, Any] = {"protocol": f"plan-{PLAN_PROTOCOL}", "reward": cfg.reward, "task": task,
+                         "episodes": cfg.episodes, "episode_length": cfg.episode_length,
+                         "test_seed_offset": EVAL_SEED_OFFSET, "mount_shift": cfg.mount_shift,
+                         "warm_start": {"enabled": cfg.warm_start, "source": "scripted expert, first phase, then hold",
+                                        "canonical_seed": CANONICAL_SEED}}
+    if cfg.reward == "none":
+        return d
+    d["mppi"] = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(mppi_params(cfg)).items()}
+    d["gamma"] = cfg.gamma
+    if cfg.reward == "oracle":
+        return d
+    from rclip_policy.pipeline.encoder_source import encoder_identity  # noqa: PLC0415
+
+    d |= {"encoder": _encoder_label(cfg), "head": cfg.head, "camera": cfg.camera, "image_size": cfg.image_size,
+          "device": cfg.device} | encoder_identity(cfg)
+    if cfg.head == "liv":
+        from rclip_policy.planning.heads import head_config  # noqa: PLC0415
+
+        liv = asdict(head_config(cfg.liv_steps, 0))
+        d |= {"demos": cfg.demos, "noise": cfg.noise, "liv": {k: v for k, v in liv.items() if k != "seed"}}
+    return d
+
+
+def _row(cfg: PlanConfig) -> str:
+    return row_label(cfg, _encoder_label(cfg) if cfg.reward == "liv" else "")
+
+
+def planned_ids(cfg: PlanConfig) -> dict[tuple[str, int], str]:
+    """(task, seed) -> run id of every record ``cfg`` produces (validated first)."""
+    tasks = check_plan_config(cfg)
+    label = _row(cfg)
+    return {(t, s): run_id(label, t, s, config_hash(plan_settings(cfg, t))) for t in tasks for s in cfg.seeds}
+
+
+def _build_scorer_parts(cfg: PlanConfig) -> Any:
+    from rclip_policy.pipeline.encoder_source import build_run_encoder, check_local_weights  # noqa: PLC0415
+    from rclip_policy.planning.rewards import check_reward_encoder  # noqa: PLC0415
+
+    check_local_weights(cfg)
+    encoder = build_run_encoder(cfg)
+    check_reward_encoder(encoder)
+    return encoder
+
+
+def _scorer(cfg: PlanConfig, encoder: Any, task: str, seed: int, progress: bool) -> Any:
+    from rclip_policy.planning.rewards import LIVScorer, OracleScorer  # noqa: PLC0415
+
+    if cfg.reward == "none":
+        return None
+    if cfg.reward == "oracle":
+        return OracleScorer(cfg.gamma)
+    head = None
+    if cfg.head == "liv":
+        from rclip_policy.planning.heads import train_task_head  # noqa: PLC0415
+
+        head = train_task_head(encoder, cfg, task, seed, progress)
+    return LIVScorer(encoder, head, cfg.device, cfg.gamma)
+
+
+def _env(cfg: PlanConfig, task: str, encoder: Any) -> KitchenPixelEnv:
+    from rclip_policy.encoders.text import needs_mask  # noqa: PLC0415
+
+    frames = cfg.reward == "liv"
+    return KitchenPixelEnv(task, image_size=cfg.image_size, camera=cfg.camera, horizon=cfg.episode_length,
+                           randomization=ResetRandomization.with_mount_shift(cfg.mount_shift),
+                           render_observations=frames, render_mask=frames and needs_mask(encoder))
+
+
+def _record(cfg: PlanConfig, task: str, seed: int, rid: str, outcomes: list[EpisodeOutcome], timer: Timer,
+            seeds: list[int], provenance: tuple[str, dict]) -> RunRecord:
+    total = sum(o.seconds for o in outcomes)
+    details = {"test_seeds": seeds, "episode_lengths": [o.length for o in outcomes],
+               "final_distances": [o.distance for o in outcomes], "episode_seconds": [o.seconds for o in outcomes],
+               "part_seconds": dict(timer.seconds), "part_counts": dict(timer.counts)}
+    config = plan_settings(cfg, task) | {"seed": seed, "details": details}
+    rec = RunRecord(encoder=_row(cfg), task=task,
+                    seed=seed, config=config, commit=provenance[0], versions=provenance[1],
+                    outcomes=[o.success for o in outcomes], timings={"plan_episodes": total, "total": total},
+                    run_id=rid)
+    write_record(record_path(cfg.out / "records", rid), rec)
+    return rec
+
+
+def _run_one(cfg: PlanConfig, env: KitchenPixelEnv, scorer: Any, task: str, seed: int, progress: bool
+             ) -> tuple[list[EpisodeOutcome], Timer, list[int]]:
+    prior = prior_sequence(task, cfg.episode_length, cfg.warm_start, cfg.image_size, cfg.camera)
+    seeds, timer, outcomes = eval_seeds(cfg.episodes), Timer(), []
+    for s in tqdm(seeds, desc=f"plan {task} s{seed}", unit="episode", disable=not progress, leave=False):
+        rng = np.random.default_rng([seed, s])  # one stream per (planner seed, test episode): resumable, parallel
+        outcomes.append(plan_episode(env, s, cfg.episode_length, prior, scorer, mppi_params(cfg), rng, timer))
+    return outcomes, timer, seeds
+
+
+def plan_kitchen(cfg: PlanConfig, progress: bool = True) -> list[RunRecord]:
+    """Run (or resume) ``cfg``'s planned episodes; returns its records (finished earlier or now) in plan order.
+
+    Raises ``UnknownNameError`` (task / encoder), ``ValueError`` (bad budget, an encoder without image-space text)
+    and weight errors before any episode is planned."""
+    ids = planned_ids(cfg)
+    records_dir = cfg.out / "records"
+    done = {rid: read_record(record_path(records_dir, rid)) for rid in ids.values() if is_done(records_dir, rid)}
+    pending = [k for k, rid in ids.items() if rid not in done]
+    if not pending:
+        return [done[rid] for rid in ids.values()]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        encoder = _build_scorer_parts(cfg) if cfg.reward == "liv" else None
+        provenance = git_commit(_REPO_ROOT), collect_versions()
+        for task in dict.fromkeys(t for t, _ in pending):
+            env = _env(cfg, task, encoder)
+            try:
+                for t, seed in (k for k in pending if k[0] == task):
+                    scorer = _scorer(cfg, encoder, task, seed, progress)
+                    outcomes, timer, seeds = _run_one(cfg, env, scorer, task, seed, progress)
+                    rid = ids[(task, seed)]
+                    done[rid] = _record(cfg, task, seed, rid, outcomes, timer, seeds, provenance)
+            finally:
+                env.close()
+    finally:
+        torch.set_num_threads(threads)
+    return [done[rid] for rid in ids.values()]
