@@ -68,6 +68,8 @@ def plan_cmd(
     reward: Annotated[str, typer.Option(help="liv (the protocol), oracle (joint distance: the ceiling) or none "
                                              "(warm start only: the floor)")] = "liv",
     temperature: Annotated[float, typer.Option(help="MPPI temperature kappa (trajopt: 5)")] = 5.0,
+    noise_std: Annotated[float, typer.Option(help="std of the action perturbations before smoothing "
+                                                 "(trajopt: 1)")] = 1.0,
     demos: Annotated[int, typer.Option(help="demos per task for --head liv")] = 25,
     liv_steps: Annotated[int, typer.Option(help="LIV-head optimiser steps for --head liv")] = 500,
     device: Annotated[str, typer.Option(help="torch device of the encoder and head")] = "cpu",
@@ -81,8 +83,8 @@ def plan_cmd(
     try:
         cfgs = plan_configs(encoder, head, reward, task, seeds=seeds, episodes=episodes, samples=samples,
                             horizon=horizon, iterations=iterations, episode_length=episode_length,
-                            temperature=temperature, demos=demos, liv_steps=liv_steps, device=device, out=out,
-                            data_dir=data_dir, cache_dir=cache_dir, threads=threads)
+                            temperature=temperature, noise_std=noise_std, demos=demos, liv_steps=liv_steps,
+                            device=device, out=out, data_dir=data_dir, cache_dir=cache_dir, threads=threads)
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))
     _run(cfgs)
