@@ -51,7 +51,8 @@ def test_perturbations_are_smoothed_in_time():
 
 def test_receding_horizon_shifts_the_mean_and_refills_it_from_the_prior():
     prior = 0.1 * np.arange(10, dtype=float)[:, None] * np.ones((1, 2))  # inside the action box
-    planner = MPPI(MPPIParams(samples=2, horizon=3, noise_std=0.0), prior, np.random.default_rng(0))
+    params = MPPIParams(samples=2, horizon=3, iterations=1, temperature=5.0, noise_std=0.0, smoothing=(0.25, 0.8, 0.0))
+    planner = MPPI(params, prior, np.random.default_rng(0))
     assert np.allclose(planner.mean[:, 0], [0, 0.1, 0.2])
     first = planner.act(lambda s: np.zeros(len(s)))  # no noise: the mean stays the prior
     assert np.array_equal(first, [0, 0]) and np.allclose(planner.mean[:, 0], [0.1, 0.2, 0.3])

@@ -23,14 +23,14 @@ Score = Callable[[np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class MPPIParams:
-    """The planner's knobs (see ``PlanConfig`` for their meaning and defaults)."""
+    """The planner's knobs (``PlanConfig`` documents them and holds the defaults; ``run.mppi_params`` converts)."""
 
-    samples: int = 32
-    horizon: int = 12
-    iterations: int = 1
-    temperature: float = 5.0
-    noise_std: float = 1.0
-    smoothing: tuple[float, float, float] = (0.25, 0.8, 0.0)
+    samples: int
+    horizon: int
+    iterations: int
+    temperature: float
+    noise_std: float
+    smoothing: tuple[float, float, float]
     low: float = -1.0
     high: float = 1.0
 
