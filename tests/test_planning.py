@@ -1,11 +1,18 @@
-"""The planner: MPPI on a toy problem with a known optimum, its receding horizon and seeding, the config checks."""
+"""The planner: MPPI on a toy problem with a known optimum, its receding horizon and seeding, the config checks,
+the LIV-fine-tuned head."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
+import torch
 
+from fakes import FakeEncoder, episode
 from rclip_policy.common.errors import UnknownNameError
+from rclip_policy.data import demos as demos_mod
+from rclip_policy.planning import heads
 from rclip_policy.planning.config import PlanConfig, check_plan_config, row_label
 from rclip_policy.planning.mppi import MPPI, MPPIParams, mppi_weights, perturb
 
@@ -83,3 +90,23 @@ def test_row_labels():
     assert row_label(PlanConfig(head="liv"), "clip") == "clip (LIV fine-tuned)"
     assert row_label(PlanConfig(reward="oracle"), "clip") == "oracle"
     assert row_label(PlanConfig(reward="none"), "clip") == "warm-start"
+
+
+def test_liv_fine_tuned_head_is_trained_on_the_task_demos_like_the_pipeline(tmp_path, monkeypatch):
+    seen = []
+
+    def collect(cfg, out, progress=False):
+        seen.append(cfg)
+        target = tmp_path / "demos" / cfg.name
+        target.mkdir(parents=True, exist_ok=True)
+        (target / "rclip.json").write_text(json.dumps({"task": cfg.task, "config": {"image_size": 16}}))
+        return target
+
+    monkeypatch.setattr(heads, "collect_demos", collect)
+    monkeypatch.setattr(demos_mod, "load_demos", lambda path: [episode(s, t=6, size=16) for s in range(3)])
+    cfg = PlanConfig(head="liv", demos=3, liv_steps=20, cache_dir=tmp_path / "cache", data_dir=tmp_path / "demos")
+    head = heads.train_task_head(FakeEncoder(frame_text=True), cfg, "switch_on_light", seed=0)
+    assert seen[0].task == "switch_on_light" and seen[0].episodes == 3 and seen[0].noise == cfg.noise
+    assert head.kind == "mlp" and list((tmp_path / "cache").glob("*.npz"))  # the kitchen's feature cache
+    x = torch.randn(2, 8)
+    assert not torch.allclose(head.image(x), torch.nn.functional.normalize(x, dim=-1))  # trained, not identity

@@ -55,3 +55,16 @@ def test_bad_input_is_refused_before_any_work(tmp_path, args, message):
     res = runner.invoke(app, ["plan", *args, "--out", str(tmp_path / "runs")], env=ENV)
     assert res.exit_code == 2 and message in " ".join(res.output.split()), res.output
     assert not (tmp_path / "runs").exists()
+
+
+def test_an_encoder_without_image_space_text_is_refused_before_planning(tmp_path):
+    class OtherTextSpace(FakeEncoder):
+        text_in_image_space = False  # e.g. an image model paired with another model's text tower
+
+    register_encoder("plan-other-text")(OtherTextSpace)
+    try:
+        res = runner.invoke(app, ["plan", "--encoder", "plan-other-text", *TINY_PLAN, "--out", str(tmp_path)], env=ENV)
+    finally:
+        unregister_encoder("plan-other-text")
+    assert res.exit_code == 2 and "no image-text similarity" in " ".join(res.output.split()), res.output
+    assert not (tmp_path / "records").exists()

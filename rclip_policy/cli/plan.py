@@ -92,14 +92,19 @@ def plan_cmd(
 
 
 def _run(cfgs: list[Any]) -> None:
-    from rclip_policy.common.errors import CheckpointError, MissingWeightsError, WeightsUnavailableError  # noqa: PLC0415
+    from rclip_policy.common.errors import (  # noqa: PLC0415
+        CheckpointError,
+        EncoderContractError,
+        MissingWeightsError,
+        WeightsUnavailableError,
+    )
     from rclip_policy.planning.run import plan_kitchen  # noqa: PLC0415
 
     records = []
     try:
         for cfg in cfgs:
             records += plan_kitchen(cfg)
-    except (MissingWeightsError, WeightsUnavailableError, CheckpointError) as err:
+    except (MissingWeightsError, WeightsUnavailableError, CheckpointError, EncoderContractError) as err:
         _fail(str(err), 1)
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))
