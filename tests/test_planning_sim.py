@@ -13,7 +13,8 @@ from fakes import FakeEncoder
 from rclip_policy.baselines.reward import liv_reward
 from rclip_policy.common.seeds import eval_seeds
 from rclip_policy.encoders.text import with_text_source
-from rclip_policy.planning.episode import Timer, score_sequences
+from rclip_policy.planning.episode import Timer, plan_episode, score_sequences
+from rclip_policy.planning.mppi import MPPIParams
 from rclip_policy.planning.rewards import LIVScorer, OracleScorer, check_reward_encoder
 from rclip_policy.planning.sim import restore_state, rollout, save_state
 from rclip_policy.planning.warmstart import warm_start
@@ -96,3 +97,16 @@ def test_warm_start_brings_the_gripper_near_the_object(microwave_env):
         env.step(a)
     after = np.linalg.norm(env.data.site_xpos[ee] - env.data.site_xpos[site])
     assert after < 0.25 < before and after < 0.5 * before
+
+
+def test_planned_episode_is_deterministic_per_seed(microwave_env):
+    env = microwave_env
+    params = MPPIParams(samples=4, horizon=2, iterations=1, temperature=5.0, noise_std=1.0, smoothing=(0.25, 0.8, 0.0))
+    prior = warm_start("open_microwave", image_size=64).sequence(3)
+
+    def final_qpos(seed: int) -> np.ndarray:
+        plan_episode(env, eval_seeds(1)[0], 3, prior, OracleScorer(), params, np.random.default_rng(seed))
+        return env.data.qpos.copy()
+
+    a, b, c = final_qpos(0), final_qpos(0), final_qpos(1)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
