@@ -81,7 +81,8 @@ def planned_ids(cfg: PlanConfig) -> dict[tuple[str, int], str]:
     return {(t, s): run_id(label, t, s, config_hash(plan_settings(cfg, t))) for t in tasks for s in cfg.seeds}
 
 
-def _build_scorer_parts(cfg: PlanConfig) -> Any:
+def _build_encoder(cfg: PlanConfig) -> Any:
+    """The row's encoder, built and probed; refused unless its text lives in its image space."""
     from rclip_policy.pipeline.encoder_source import build_run_encoder, check_local_weights  # noqa: PLC0415
     from rclip_policy.planning.rewards import check_reward_encoder  # noqa: PLC0415
 
@@ -154,7 +155,7 @@ def plan_kitchen(cfg: PlanConfig, progress: bool = True) -> list[RunRecord]:
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     try:
-        encoder = _build_scorer_parts(cfg) if cfg.reward == "liv" else None
+        encoder = _build_encoder(cfg) if cfg.reward == "liv" else None
         provenance = git_commit(_REPO_ROOT), collect_versions()
         for task in dict.fromkeys(t for t, _ in pending):
             env = _env(cfg, task, encoder)
