@@ -259,3 +259,19 @@ def test_success_bars_show_the_tables_intervals_and_the_checkpoint() -> None:
     assert below[2] == pytest.approx(100 * (agg.mean - agg.mean_ci[0]))
     title = success_bars_figure(s, "final checkpoint").axes[0].get_title()
     assert "final checkpoint" in title and "95% bootstrap CI" in title
+
+
+def test_planning_tables_say_there_is_no_checkpoint(tmp_path) -> None:
+    """Planning records (`rclip-bench plan`, protocol "plan-N") have no trained policy: their tables must not claim a
+    validation-selected checkpoint; BC records keep their checkpoint line."""
+    plan = [make(enc, "open_microwave", 0, [False, True]) for enc in ("robotic (pre-trained)", "oracle")]
+    for r in plan:
+        r.config["protocol"] = "plan-1"
+    paths = build_tables(plan, tmp_path / "plan", n_resamples=99)
+    for key in ("main_md", "final_md", "pairwise_md"):
+        text = paths[key].read_text()
+        assert text.startswith("Planned episodes") and "Checkpoint" not in text.splitlines()[0]
+    bc = build_tables([make("clip", "open_microwave", 0, [True]), make("alpha", "open_microwave", 0, [False])],
+                      tmp_path / "bc", n_resamples=99)
+    assert bc["main_md"].read_text().startswith("Checkpoint: best on the validation seeds.")
+    assert bc["final_md"].read_text().startswith("Checkpoint: final")

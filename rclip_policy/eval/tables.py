@@ -368,6 +368,18 @@ def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
     return out
 
 
+def _is_planning(records: Sequence[RunRecord]) -> bool:
+    return all(str(r.config.get("protocol", "")).startswith("plan-") for r in records)
+
+
+def _header(records: Sequence[RunRecord], which: str = "best") -> str:
+    """The line above a table: which checkpoint, or for planning records (``rclip-bench plan``) that there is none."""
+    if _is_planning(records):
+        return "Planned episodes (MPPI with the row's reward; no trained policy, no checkpoint).\n\n"
+    return {"best": "Checkpoint: best on the validation seeds.\n\n",
+            "final": "Checkpoint: final (last BC step).\n\n"}[which]
+
+
 def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: float = 0.95,
                  n_resamples: int = 9999, seed: int = 0) -> dict[str, Path]:
     """Write the tables and the plot under ``out_dir``.
@@ -385,11 +397,11 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
     out.mkdir(parents=True, exist_ok=True)
     s = summarize(records, confidence, n_resamples, seed)
     paths = {"main_md": out / "main.md", "main_csv": out / "main.csv"}
-    paths["main_md"].write_text("Checkpoint: best on the validation seeds.\n\n" + _main_markdown(s), encoding="utf-8")
+    paths["main_md"].write_text(_header(records) + _main_markdown(s), encoding="utf-8")
     _write_csv(paths["main_csv"], _CSV_FIELDS, _main_csv_rows(s))
     final = summarize(final_checkpoint_records(records), confidence, n_resamples, seed)
     paths["final_md"], paths["final_csv"] = out / "main_final.md", out / "main_final.csv"
-    paths["final_md"].write_text("Checkpoint: final (last BC step).\n\n" + _main_markdown(final), encoding="utf-8")
+    paths["final_md"].write_text(_header(records, "final") + _main_markdown(final), encoding="utf-8")
     _write_csv(paths["final_csv"], _CSV_FIELDS, _main_csv_rows(final))
     curve = plot_curves(records, out / "success_curve.png", _label)
     if curve is not None:
@@ -404,7 +416,7 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
     pairs = _pairwise(s, records)
     if pairs:
         paths["pairwise_md"], paths["pairwise_csv"] = out / "pairwise.md", out / "pairwise.csv"
-        paths["pairwise_md"].write_text("Checkpoint: best on the validation seeds.\n\n" + _pairwise_markdown(s, pairs),
+        paths["pairwise_md"].write_text(_header(records) + _pairwise_markdown(s, pairs),
                                         encoding="utf-8")
         _write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS, pairs)
     paths["plot"] = plot_success_bars(s, out / "success_bars.png", "best checkpoint (selected on validation seeds)",
