@@ -15,6 +15,7 @@ from rclip_policy.data import demos as demos_mod
 from rclip_policy.planning import heads
 from rclip_policy.planning.config import PlanConfig, check_plan_config, row_label
 from rclip_policy.planning.mppi import MPPI, MPPIParams, mppi_weights, perturb
+from rclip_policy.planning.run import planned_ids, plan_settings
 
 TARGET = np.array([0.5, -0.3])
 
@@ -79,10 +80,20 @@ def test_score_of_the_wrong_shape_is_refused():
     ({"tasks": ("open_fridge",)}, "unknown task 'open_fridge'.*switch_on_light"),
     ({"head": "mlp"}, "unknown head 'mlp'; valid heads: identity, liv"),
     ({"reward": "dense"}, "unknown reward 'dense'"),
+    ({"warm_start_kind": "grasp"}, "unknown warm start 'grasp'; valid warm starts: approach, reach"),
 ])
 def test_bad_settings_are_refused_with_what_to_change(change, message):
     with pytest.raises((ValueError, UnknownNameError), match=message):
         check_plan_config(PlanConfig(**change))
+
+
+def test_reach_warm_start_has_its_own_run_ids_and_leaves_the_default_s_unchanged():
+    default, reach = PlanConfig(reward="oracle"), PlanConfig(reward="oracle", warm_start_kind="reach")
+    # the settings the default's records were written with, before warm-start kinds existed
+    assert plan_settings(default, "open_microwave")["warm_start"] == {
+        "enabled": True, "source": "scripted expert, first phase, then hold", "canonical_seed": 0}
+    assert plan_settings(reach, "open_microwave")["warm_start"]["kind"] == "reach"
+    assert set(planned_ids(default).values()).isdisjoint(planned_ids(reach).values())
 
 
 def test_row_labels():

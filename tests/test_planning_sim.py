@@ -17,7 +17,8 @@ from rclip_policy.planning.episode import Timer, plan_episode, score_sequences
 from rclip_policy.planning.mppi import MPPIParams
 from rclip_policy.planning.rewards import LIVScorer, OracleScorer, check_reward_encoder
 from rclip_policy.planning.sim import restore_state, rollout, save_state
-from rclip_policy.planning.warmstart import warm_start
+from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
+from rclip_policy.planning.warmstart import CANONICAL_SEED, warm_start
 
 
 def _walk(env, steps: int, seed: int = 0) -> dict:
@@ -97,6 +98,27 @@ def test_warm_start_brings_the_gripper_near_the_object(microwave_env):
         env.step(a)
     after = np.linalg.norm(env.data.site_xpos[ee] - env.data.site_xpos[site])
     assert after < 0.25 < before and after < 0.5 * before
+
+
+@pytest.mark.parametrize("task", ["open_microwave", "slide_cabinet"])
+def test_reach_warm_start_ends_closer_to_the_task_site_than_the_approach(task):
+    env = KitchenPixelEnv(task, image_size=64, randomization=ResetRandomization.off(), render_observations=False)
+    try:
+        site = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_SITE, env.task.site)
+        ee = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_SITE, "end_effector")
+        gaps = {}
+        for kind in ("approach", "reach"):
+            env.reset(seed=CANONICAL_SEED)
+            untouched = env.task.distance(env.data.qpos)
+            ws = warm_start(task, image_size=64, kind=kind)
+            for a in ws.sequence(len(ws.approach) + 5):
+                env.step(a)
+            gaps[kind] = np.linalg.norm(env.data.site_xpos[ee] - env.data.site_xpos[site])
+            # near the object, not manipulating it: the task's joints have not moved
+            assert env.task.distance(env.data.qpos) == pytest.approx(untouched, abs=0.02)
+    finally:
+        env.close()
+    assert gaps["reach"] < gaps["approach"] - 0.03
 
 
 def test_planned_episode_is_deterministic_per_seed(microwave_env):

@@ -70,6 +70,9 @@ def plan_cmd(
     temperature: Annotated[float, typer.Option(help="MPPI temperature kappa (trajopt: 5)")] = 5.0,
     noise_std: Annotated[float, typer.Option(help="std of the action perturbations before smoothing "
                                                  "(trajopt: 1)")] = 1.0,
+    warm_start: Annotated[str, typer.Option(help="approach (the expert's first phase, in front of the object) or "
+                                                 "reach (up to the contact position, before the grasp / push)")
+                          ] = "approach",
     demos: Annotated[int, typer.Option(help="demos per task for --head liv")] = 25,
     liv_steps: Annotated[int, typer.Option(help="LIV-head optimiser steps for --head liv")] = 500,
     device: Annotated[str, typer.Option(help="torch device of the encoder and head")] = "cpu",
@@ -83,7 +86,8 @@ def plan_cmd(
     try:
         cfgs = plan_configs(encoder, head, reward, task, seeds=seeds, episodes=episodes, samples=samples,
                             horizon=horizon, iterations=iterations, episode_length=episode_length,
-                            temperature=temperature, noise_std=noise_std, demos=demos, liv_steps=liv_steps,
+                            temperature=temperature, noise_std=noise_std, warm_start_kind=warm_start, demos=demos,
+                            liv_steps=liv_steps,
                             device=device, out=out, data_dir=data_dir, cache_dir=cache_dir, threads=threads)
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))

@@ -14,6 +14,7 @@ from pathlib import Path
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import get_task
 from rclip_policy.eval.records import PLAN_CEILING, PLAN_FLOOR
+from rclip_policy.planning.warmstart import check_warm_start
 
 __all__ = ["PlanConfig", "HEADS", "REWARDS", "ORACLE", "WARM_START", "PUBLISHED_BUDGET", "check_plan_config",
            "row_label"]
@@ -49,6 +50,9 @@ class PlanConfig:
             to their goal, from simulator state: the ceiling) or ``none`` (warm start only, no planning: the floor).
         gamma: LIV discount: the potential is ``cos / (1 - gamma)`` (the oracle's distance is scaled alike).
         warm_start: use the open-loop warm start as the initial mean (False: zero actions).
+        warm_start_kind: which warm start (``planning.warmstart.WARM_STARTS``): ``approach`` (default: the expert's
+            first phase, 10-16 cm in front of the object) or ``reach`` (its first two phases: up to the contact
+            position, before the grasp / push / sweep / pinch).
         demos, noise, liv_steps: the head's demonstrations per task, their action noise, its optimiser steps (as
             ``rclip-bench kitchen``'s defaults).
         image_size, camera, mount_shift: rendering and reset randomisation (as BC's test episodes).
@@ -73,6 +77,7 @@ class PlanConfig:
     reward: str = "liv"
     gamma: float = 0.98
     warm_start: bool = True
+    warm_start_kind: str = "approach"
     demos: int = 25
     noise: float = 0.1
     liv_steps: int = 500
@@ -120,6 +125,7 @@ def check_plan_config(cfg: PlanConfig) -> list[str]:
     if not (cfg.temperature > 0 and cfg.noise_std >= 0 and 0 < cfg.gamma < 1):
         raise ValueError(f"need temperature > 0, noise_std >= 0 and 0 < gamma < 1; got {cfg.temperature}, "
                          f"{cfg.noise_std}, {cfg.gamma}")
+    check_warm_start(cfg.warm_start_kind)
     if len(cfg.smoothing) != 3:
         raise ValueError(f"smoothing needs three filter coefficients (beta_0, beta_1, beta_2), got {cfg.smoothing}")
     return tasks

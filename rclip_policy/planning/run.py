@@ -24,7 +24,7 @@ from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, i
 from rclip_policy.planning.config import PlanConfig, check_plan_config, row_label
 from rclip_policy.planning.episode import EpisodeOutcome, Timer, plan_episode
 from rclip_policy.planning.mppi import MPPIParams
-from rclip_policy.planning.warmstart import CANONICAL_SEED, prior_sequence
+from rclip_policy.planning.warmstart import CANONICAL_SEED, WARM_STARTS, prior_sequence
 
 __all__ = ["PLAN_PROTOCOL", "plan_settings", "planned_ids", "plan_kitchen", "mppi_params"]
 
@@ -45,13 +45,21 @@ def mppi_params(cfg: PlanConfig) -> MPPIParams:
     return MPPIParams(cfg.samples, cfg.horizon, cfg.iterations, cfg.temperature, cfg.noise_std, cfg.smoothing)
 
 
+def _warm_start_settings(cfg: PlanConfig) -> dict[str, Any]:
+    d: dict[str, Any] = {"enabled": cfg.warm_start, "source": "scripted expert, first phase, then hold",
+                         "canonical_seed": CANONICAL_SEED}
+    if cfg.warm_start_kind != "approach":  # the default's settings (and run ids) predate the kinds
+        d |= {"kind": cfg.warm_start_kind, "source": f"scripted expert, first {WARM_STARTS[cfg.warm_start_kind]} "
+                                                     "phases, then hold"}
+    return d
+
+
 def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
     """The JSON-able settings a planning record depends on (hashed into its run id, stored in its config)."""
     d: dict[str, Any] = {"protocol": f"plan-{PLAN_PROTOCOL}", "reward": cfg.reward, "task": task,
                          "episodes": cfg.episodes, "episode_length": cfg.episode_length,
                          "test_seed_offset": EVAL_SEED_OFFSET, "mount_shift": cfg.mount_shift,
-                         "warm_start": {"enabled": cfg.warm_start, "source": "scripted expert, first phase, then hold",
-                                        "canonical_seed": CANONICAL_SEED}}
+                         "warm_start": _warm_start_settings(cfg)}
     if cfg.reward == "none":
         return d
     d["mppi"] = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(mppi_params(cfg)).items()}
@@ -133,7 +141,8 @@ def _record(cfg: PlanConfig, task: str, seed: int, rid: str, outcomes: list[Epis
 
 def _run_one(cfg: PlanConfig, env: KitchenPixelEnv, scorer: Any, task: str, seed: int, progress: bool
              ) -> tuple[list[EpisodeOutcome], Timer, list[int]]:
-    prior = prior_sequence(task, cfg.episode_length, cfg.warm_start, cfg.image_size, cfg.camera)
+    prior = prior_sequence(task, cfg.episode_length, cfg.warm_start, cfg.image_size, cfg.camera,
+                           cfg.warm_start_kind)
     seeds, timer, outcomes = eval_seeds(cfg.episodes), Timer(), []
     for s in tqdm(seeds, desc=f"plan {task} s{seed}", unit="episode", disable=not progress, leave=False):
         rng = np.random.default_rng([seed, s])  # one stream per (planner seed, test episode): resumable, parallel
