@@ -50,6 +50,7 @@ def test_one_step_four_sample_plan_writes_records_resumes_and_tabulates(tmp_path
     (["--encoder", "clip", "--horizon", "60"], "horizon 60 is longer than the episode"),
     (["--encoder", "clip", "--head", "mlp"], "unknown head 'mlp'; valid heads: identity, liv"),
     ([], "--reward liv needs --encoder"),
+    (["--reward", "oracle", "--warm-start", "grasp"], "unknown warm start 'grasp'; valid warm starts: approach, reach"),
 ])
 def test_bad_input_is_refused_before_any_work(tmp_path, args, message):
     res = runner.invoke(app, ["plan", *args, "--out", str(tmp_path / "runs")], env=ENV)
