@@ -1,6 +1,6 @@
 """Regenerate a demo dataset's episodes 0-1 with the (old) code on PYTHONPATH and compare actions and frames bit for
 bit. Usage: python demos_check.py DATASET_DIR (open_microwave, mount shift 0.1)"""
-import sys, numpy as np
+import sys
 from rclip_policy.data.demos import load_demos, rollout_expert
 from rclip_policy.envs.kitchen import make_kitchen_env, ResetRandomization
 ds = sys.argv[1]
