@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from rclip_policy.cli import app
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
 from rclip_policy.eval.records import RecordError, RunRecord, load_records, read_record, write_record
-from rclip_policy.eval.shift_tables import build_shift_tables, shifted_records
+from rclip_policy.eval.shift_tables import build_shift_tables, shift_cells, shifted_records
 from rclip_policy.eval.tables import build_tables
 from rclip_policy.pipeline import evaluate_runs, planned_runs, run_kitchen
 
@@ -140,3 +140,13 @@ def test_shift_table_on_hand_made_records(tmp_path) -> None:
     assert rows["proprio"]["separated"] == "no"
     md = paths["md"].read_text()
     assert "| clip | 70.0% (n=2) | 15.0% (-55.0 pp [" in md and "proprio (floor)" in md and "camera=0.05" in md
+
+
+def test_a_drop_pairs_only_the_runs_tested_under_the_shift() -> None:
+    """Seed 1 was trained after the shifted re-test of seed 0: the drop compares seed 0 shifted with seed 0
+    canonical (8/10 -> 2/10: -60 pp), not with the average of seeds 0 and 1 (which would give -30 pp)."""
+    canon = [_record("clip", 0, [True] * 8 + [False] * 2), _record("clip", 1, [False] * 10)]
+    shifted = {"camera=0.05": [_shifted(canon[0], "camera=0.05", [True] * 2 + [False] * 8)]}
+    (cell,) = shift_cells(canon, shifted, n_resamples=99)
+    assert cell.drop == pytest.approx(-0.6) and cell.canonical_paired == pytest.approx(0.8)
+    assert cell.canonical == pytest.approx(0.4)  # the canonical column still covers every run

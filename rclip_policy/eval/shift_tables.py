@@ -101,13 +101,16 @@ def _mean_success(records: Sequence[RunRecord]) -> float:
 def shift_cells(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecord]], confidence: float = 0.95,
                 n_resamples: int = 9999, seed: int = 0) -> list[ShiftCell]:
     """Every (encoder, shift) cell with shifted records, encoders as in ``canonical``."""
-    canon_cells = episode_cells(canonical)
     by_enc: dict[str, list[RunRecord]] = {}
     for r in canonical:
         by_enc.setdefault(r.encoder, []).append(r)
     out = []
     for label, recs in shifted.items():
         cells = episode_cells(recs)
+        # pair with the canonical outcomes of the SAME runs (encoder, task, training seed): a run without this
+        # shift's evaluation (e.g. a seed trained later) must not enter its drop
+        runs = {(r.encoder, r.task, r.seed) for r in recs}
+        canon_cells = episode_cells([r for r in canonical if (r.encoder, r.task, r.seed) in runs])
         for enc in by_enc:
             mine = [r for r in recs if r.encoder == enc]
             if not mine:
