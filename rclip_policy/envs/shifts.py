@@ -111,11 +111,11 @@ class CameraShift(Shift):
     own centre) by ``magnitude * 100`` degrees each, random signs: ``camera=0.05`` is 5 cm and 5 degrees.
     Segmentation renders from the same moved camera, so masks stay exact. Outside the pretraining randomisation."""
 
-    magnitude: float = 0.05
     name: ClassVar[str] = "camera"
     key: ClassVar[int] = 1
     unit: ClassVar[str] = "metres; x100 degrees of pan and tilt"
     default: ClassVar[float] = 0.05
+    magnitude: float = default  # the one default: a bare name (`texture`) takes it
     maximum: ClassVar[float | None] = 0.5
     pretraining: ClassVar[str] = "outside (the shipped encoders were pretrained with the fixed benchmark camera)"
     DEG_PER_M: ClassVar[float] = 100.0
@@ -148,11 +148,11 @@ class LightShift(Shift):
     Intensity and colour fall inside the pretraining randomisation for magnitude <= ~0.3; the direction never
     changed there. Leaves the segmentation unchanged."""
 
-    magnitude: float = 0.5
     name: ClassVar[str] = "light"
     key: ClassVar[int] = 2
     unit: ClassVar[str] = "relative intensity; x0.5 colour, x60 degrees of direction"
     default: ClassVar[float] = 0.5
+    magnitude: float = default  # the one default: a bare name (`texture`) takes it
     maximum: ClassVar[float | None] = 1.0
     pretraining: ClassVar[str] = ("intensity and colour inside for magnitude <= ~0.3 (pretraining: x0.6-1.3, "
                                   "colour +-15%); direction outside")
@@ -196,11 +196,11 @@ class TextureShift(Shift):
     probability ``magnitude`` a surface also gets another textured material of the model (wood, metal, marble).
     Outside the pretraining randomisation beyond ~0.15 (there: +-15% material tints). Physics untouched."""
 
-    magnitude: float = 0.5
     name: ClassVar[str] = "texture"
     key: ClassVar[int] = 3
     unit: ClassVar[str] = "colour blend 0..1 and texture-swap probability"
     default: ClassVar[float] = 0.5
+    magnitude: float = default  # the one default: a bare name (`texture`) takes it
     maximum: ClassVar[float | None] = 1.0
     pretraining: ClassVar[str] = "outside beyond ~0.15 (pretraining: +-15% tints of the same materials)"
 
@@ -240,11 +240,11 @@ class DistractorShift(Shift):
     model geoms (-1), so they never count as the task object (where they hide it, its mask shrinks). Outside the
     pretraining randomisation."""
 
-    magnitude: float = 0.05
     name: ClassVar[str] = "distractor"
     key: ClassVar[int] = 4
     unit: ClassVar[str] = "metres (half-size of each shape)"
     default: ClassVar[float] = 0.05
+    magnitude: float = default  # the one default: a bare name (`texture`) takes it
     maximum: ClassVar[float | None] = 0.2
     pretraining: ClassVar[str] = "outside (pretraining scenes hold only the kitchen's own objects)"
     COUNT: ClassVar[int] = 3
@@ -276,11 +276,11 @@ class KettleShift(Shift):
     clipped to stay on the stove, ``KETTLE_AREA``). This one changes the simulator state, by design. Partly inside
     the pretraining randomisation (there the kettle stood on the left or the right back burner)."""
 
-    magnitude: float = 0.1
     name: ClassVar[str] = "kettle"
     key: ClassVar[int] = 5
     unit: ClassVar[str] = "metres"
     default: ClassVar[float] = 0.1
+    magnitude: float = default  # the one default: a bare name (`texture`) takes it
     maximum: ClassVar[float | None] = 0.8
     pretraining: ClassVar[str] = "partly inside (pretraining: the kettle on the left or right back burner)"
 
