@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+from dataclasses import replace
 
 import pytest
 
@@ -17,6 +18,7 @@ from rclip_policy.eval.records import (
     read_bundle,
     read_record,
     record_path,
+    restore_bundle,
     run_id,
     write_bundle,
     write_record,
@@ -275,3 +277,45 @@ def test_planning_tables_say_there_is_no_checkpoint(tmp_path) -> None:
                       tmp_path / "bc", n_resamples=99)
     assert bc["main_md"].read_text().startswith("Checkpoint: best on the validation seeds.")
     assert bc["final_md"].read_text().startswith("Checkpoint: final")
+
+
+def test_restore_bundle_puts_records_back_where_resume_finds_them(tmp_path) -> None:
+    """A committed bundle restored into a run folder: its runs count as done, the rest of the folder is kept."""
+    recs = [make("clip", "open_microwave", s, [True, s == 0]) for s in (0, 1)]
+    bundle = write_bundle(tmp_path / "records.jsonl", recs)
+    records_dir = tmp_path / "runs" / "records"
+    newer = make("clip", "open_microwave", 1, [False, False, False])  # same run id, already in the folder
+    write_record(record_path(records_dir, newer.run_id), newer)
+
+    restored, kept = restore_bundle(bundle, records_dir)
+    assert restored == [recs[0].run_id] and kept == [recs[1].run_id]
+    assert all(is_done(records_dir, r.run_id) for r in recs)
+    assert read_record(record_path(records_dir, recs[0].run_id)) == recs[0]
+    assert read_record(record_path(records_dir, recs[1].run_id)).outcomes == [False] * 3  # the folder's own
+    assert restore_bundle(bundle, records_dir) == ([], [r.run_id for r in recs])  # idempotent
+
+    nameless = write_bundle(tmp_path / "nameless.jsonl", [replace(recs[0], run_id="")])
+    with pytest.raises(RecordError, match=r"nameless.jsonl: record\(s\) \[1\] have no run_id"):
+        restore_bundle(nameless, records_dir)
+
+
+def test_restore_cli_then_sweep_dry_run_counts_the_restored_run_as_finished(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from rclip_policy.cli import app
+    from rclip_policy.pipeline import KitchenRunConfig, planned_runs
+
+    cfg = KitchenRunConfig(encoder="proprio", tasks=("slide_cabinet",), seeds=(0,), out=tmp_path / "runs")
+    (rid,) = planned_runs(cfg)[0].run_ids.values()
+    bundle = write_bundle(tmp_path / "records.jsonl", [RunRecord("proprio", "slide_cabinet", 0, {}, "c", {}, [True],
+                                                                 run_id=rid)])
+    runner = CliRunner()
+    res = runner.invoke(app, ["restore", str(bundle), "--out", str(tmp_path / "runs")], env={"COLUMNS": "200"})
+    assert res.exit_code == 0 and "1 record(s) restored" in res.output, res.output
+    res = runner.invoke(app, ["sweep", "--encoder", "proprio", "--task", "slide_cabinet", "--seeds", "0-1",
+                              "--out", str(tmp_path / "runs"), "--dry-run"], env={"COLUMNS": "200"})
+    lines = [line for line in res.output.splitlines() if "proprio " in line]
+    assert res.exit_code == 0 and len(lines) == 2, res.output
+    assert [("finished" in line, rid in line) for line in lines] == [(True, True), (False, False)]
+    res = runner.invoke(app, ["restore", str(tmp_path / "absent.jsonl")], env={"COLUMNS": "200"})
+    assert res.exit_code == 1 and "absent.jsonl: no such bundle" in res.output

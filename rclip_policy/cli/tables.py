@@ -84,6 +84,28 @@ def table_cmd(
         console.print(f"{kind}: {path}", highlight=False)
 
 
+@app.command("restore")
+def restore_cmd(
+    bundles: Annotated[list[Path], typer.Argument(help="records.jsonl bundles, e.g. a committed results/ folder's")],
+    out: Annotated[Path, typer.Option(help="the run folder to restore into: OUT/records/<run_id>/record.json "
+                                           "(the --out of kitchen / sweep)")] = Path("runs"),
+) -> None:
+    """Put a committed table's records back into a run folder, so a `sweep` or `kitchen` rerun with the same
+    settings and --out skips those runs and only adds the missing ones (grow a table in a later session or on
+    another machine). Records already in the folder are kept. Saved policies do not travel with a bundle."""
+    from rclip_policy.eval.records import RecordError, restore_bundle  # noqa: PLC0415
+
+    for bundle in bundles:
+        if not bundle.is_file():
+            _fail(f"{bundle}: no such bundle (a table folder's records.jsonl)", 1)
+        try:
+            restored, kept = restore_bundle(bundle, out / "records")
+        except RecordError as err:
+            _fail(str(err), 1)
+        console.print(f"{bundle}: {len(restored)} record(s) restored into {out / 'records'}, "
+                      f"{len(kept)} already there", highlight=False)
+
+
 @app.command("power")
 def power_cmd(
     run_dirs: Annotated[list[Path], typer.Argument(help="run folders, record files or records.jsonl bundles")],

@@ -25,7 +25,7 @@ from rclip_policy.common.io import atomic_write_text
 from rclip_policy.common.provenance import git_commit  # re-exported: records have always offered it
 
 __all__ = ["CEILING", "FLOOR", "PLAN_CEILING", "PLAN_FLOOR", "RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
-           "write_bundle", "read_bundle", "load_records", "run_id", "config_hash", "record_path", "is_done",
+           "write_bundle", "read_bundle", "restore_bundle", "load_records", "run_id", "config_hash", "record_path", "is_done",
            "collect_versions", "git_commit"]
 
 CEILING = "expert"  # encoder name of the scripted expert's records (the ceiling row)
@@ -150,6 +150,26 @@ def read_bundle(path: str | Path) -> list[RunRecord]:
             raise RecordError(f"{path}:{i}: cannot read run record ({e})") from e
         out.append(RunRecord.from_dict(data, source=f"{path}:{i}"))
     return out
+
+
+def restore_bundle(bundle: str | Path, records_dir: str | Path) -> tuple[list[str], list[str]]:
+    """Write each record of ``bundle`` back as ``records_dir/<run_id>/record.json``, so ``kitchen`` / ``sweep``
+    with that output folder count those runs as finished and a committed table grows in a later session or on
+    another machine. A run whose valid record is already there is left alone (the run folder wins, as in
+    ``load_records``). Returns (restored, kept) run ids; ``RecordError`` for a bad bundle or a record without
+    a run id. Only records travel: a restored run has no saved policy, so ``evaluate`` asks for a rerun."""
+    records = read_bundle(bundle)
+    nameless = [i for i, r in enumerate(records, 1) if not r.run_id]
+    if nameless:
+        raise RecordError(f"{bundle}: record(s) {nameless} have no run_id; cannot place them in a run folder")
+    restored, kept = [], []
+    for rec in records:
+        if is_done(records_dir, rec.run_id):
+            kept.append(rec.run_id)
+        else:
+            write_record(record_path(records_dir, rec.run_id), rec)
+            restored.append(rec.run_id)
+    return restored, kept
 
 
 def read_record(path: str | Path) -> RunRecord:
