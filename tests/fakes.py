@@ -15,7 +15,8 @@ rendered as a grey level).
 Plain helpers of the encoder and pipeline tests: :data:`TINY` (the random RCLIP-Tiny weight spec), :data:`TEXTS`,
 :func:`frames` (random frames and square masks), :func:`randomize_alpha`; :func:`episode` (a synthetic demo
 episode), :func:`episode_features` (cached-feature episodes of :data:`FEATURE_DIM`), :func:`tiny_run_config`
-(a ``KitchenRunConfig`` of a few steps under a tmp dir).
+(a ``KitchenRunConfig`` of a few steps under a tmp dir), :func:`fake_saved_run`; :func:`seeded_record` (a
+hand-made run record on test seeds from :data:`EVAL0`, canonical or shifted, for the table tests).
 """
 
 from __future__ import annotations
@@ -38,10 +39,12 @@ from rclip_policy.encoders.base import state_digest
 if TYPE_CHECKING:
     from rclip_policy.data.episodes import Episode
     from rclip_policy.eval.feature_cache import EpisodeFeatures
+    from rclip_policy.eval.records import RunRecord
     from rclip_policy.pipeline import KitchenRunConfig
 
 __all__ = ["FakeEncoder", "SceneStateEncoder", "FakeKitchenEnv", "FakePixelEnv", "TINY", "TEXTS", "frames",
-           "randomize_alpha", "FEATURE_DIM", "episode", "episode_features", "tiny_run_config"]
+           "randomize_alpha", "FEATURE_DIM", "episode", "episode_features", "tiny_run_config", "fake_saved_run",
+           "EVAL0", "seeded_record"]
 
 
 class FakeEncoder(nn.Module):
@@ -327,3 +330,20 @@ def fake_saved_run(tmp_path: Path, monkeypatch, **kw):
     monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
     (rec,) = run_kitchen(tiny_run_config(tmp_path, encoder="random", **kw), progress=False)
     return rec, record_path(tmp_path / "runs" / "records", rec.run_id).parent
+
+
+# ------------------------------------------------------------------------------------------ record helpers
+EVAL0 = 1_000_000  # the first test (reset) seed of a run
+
+
+def seeded_record(encoder: str, seed: int, outcomes: Sequence[bool], task: str = "open_microwave", first: int = 0,
+                  shift: str | None = None) -> RunRecord:
+    """A hand-made record of run (encoder, task, training seed ``seed``) on test seeds ``EVAL0 + first`` onwards,
+    one per outcome; with ``shift`` (its label) the run's shifted evaluation instead (same run id)."""
+    from rclip_policy.eval.records import RunRecord  # noqa: PLC0415
+
+    details: dict[str, Any] = {"test_seeds": [EVAL0 + first + i for i in range(len(outcomes))]}
+    if shift is not None:
+        details["shift"] = shift
+    return RunRecord(encoder=encoder, task=task, seed=seed, config={"details": details}, commit="x", versions={},
+                     outcomes=[bool(o) for o in outcomes], run_id=f"{encoder}-{task}-s{seed}")

@@ -17,10 +17,8 @@ from rclip_policy.eval.shift_tables import build_shift_tables, shift_cells, shif
 from rclip_policy.eval.tables import build_tables
 from rclip_policy.pipeline import evaluate_runs, planned_runs, run_kitchen
 
-from fakes import fake_saved_run
+from fakes import EVAL0, fake_saved_run, seeded_record
 from fakes import tiny_run_config as _tiny
-
-EVAL0 = 1_000_000
 
 
 _fake_run = fake_saved_run  # (record, run folder) of a tiny saved run on the fake encoder
@@ -94,15 +92,11 @@ def test_cli_evaluate_shift_and_kitchen_eval_shift(tmp_path, fake_demos, monkeyp
 
 # ------------------------------------------------------------------------------------------------- tables
 def _record(enc: str, seed: int, outcomes: list[bool], task: str = "open_microwave") -> RunRecord:
-    seeds = [EVAL0 + i for i in range(len(outcomes))]
-    return RunRecord(encoder=enc, task=task, seed=seed, config={"details": {"test_seeds": seeds}}, commit="x",
-                     versions={}, outcomes=outcomes, run_id=f"{enc}-{task}-s{seed}")
+    return seeded_record(enc, seed, outcomes, task)
 
 
 def _shifted(rec: RunRecord, label: str, outcomes: list[bool], first: int = 0) -> RunRecord:
-    seeds = [EVAL0 + first + i for i in range(len(outcomes))]
-    return RunRecord(encoder=rec.encoder, task=rec.task, seed=rec.seed, commit="x", versions={}, outcomes=outcomes,
-                     config={"details": {"test_seeds": seeds, "shift": label}}, run_id=rec.run_id)
+    return seeded_record(rec.encoder, rec.seed, outcomes, rec.task, first, shift=label)
 
 
 def test_shift_table_on_hand_made_records(tmp_path) -> None:
@@ -136,8 +130,9 @@ def test_shift_table_on_hand_made_records(tmp_path) -> None:
     assert float(rows["clip"]["ci_high_pp"]) < 0 and rows["clip"]["separated"] == "yes"
     assert rows["clip"]["episodes"] == "20" and rows["clip"]["runs"] == "2"
     assert float(rows["clip"]["canonical_success_same_episodes"]) == pytest.approx(0.7)
+    assert float(rows["clip"]["retained"]) == pytest.approx(0.15 / 0.7, abs=1e-4)  # shifted / canonical, same episodes
     assert rows["proprio"]["role"] == "floor" and rows["proprio"]["drop_pp"] == "+0.0"
-    assert rows["proprio"]["separated"] == "no"
+    assert rows["proprio"]["separated"] == "no" and rows["proprio"]["retained"] == "1.0000"
     md = paths["md"].read_text()
     assert "| clip | 70.0% (n=2) | 15.0% (-55.0 pp [" in md and "proprio (floor)" in md and "camera=0.05" in md
 

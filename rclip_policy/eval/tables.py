@@ -44,7 +44,8 @@ from rclip_policy.eval.stats import (
 )
 
 __all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "final_checkpoint_records",
-           "order_tasks", "episode_cells", "pair_order", "separation_statement", "build_tables"]
+           "order_tasks", "episode_cells", "pair_order", "pair_columns", "separation_statement", "write_csv",
+           "build_tables"]
 
 ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
 _ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)", PLAN_CEILING: "oracle reward (ceiling)",
@@ -190,7 +191,8 @@ def _main_csv_rows(s: Summary) -> list[dict[str, object]]:
     return rows
 
 
-def _write_csv(path: Path, fields: list[str], rows: list[dict[str, object]]) -> Path:
+def write_csv(path: Path, fields: list[str], rows: list[dict[str, object]]) -> Path:
+    """``rows`` under the header ``fields`` (missing keys blank) to ``path``; returns it."""
     with path.open("w", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields, restval="")
         writer.writeheader()
@@ -277,7 +279,8 @@ def pair_order(records: Sequence[RunRecord]) -> list[str]:
     return sorted((e for e in encoders if e != CEILING), key=lambda e: -means[e])
 
 
-def _pair_columns(p: PairDifference, prefix: str = "") -> dict[str, object]:
+def pair_columns(p: PairDifference, prefix: str = "") -> dict[str, object]:
+    """The CSV columns of one pair (``diff_pp``, its CIs in signed pp, ``separated``...), names after ``prefix``."""
     yes_no = {True: "yes", False: "no"}
     return {f"{prefix}diff_pp": _signed_pp(p.diff), f"{prefix}ci_low_pp": _signed_pp(p.ci[0]),
             f"{prefix}ci_high_pp": _signed_pp(p.ci[1]), f"{prefix}separated": yes_no[p.separated],
@@ -296,10 +299,10 @@ def _pairwise(s: Summary, records: Sequence[RunRecord] = ()) -> list[dict[str, o
                                                          s.n_resamples, s.seed)}
     rows = []
     for p in pairwise_differences(scores, s.confidence, s.n_resamples, s.seed):
-        row = {"a": p.a, "b": p.b, "common_tasks": p.common_tasks} | _pair_columns(p)
+        row = {"a": p.a, "b": p.b, "common_tasks": p.common_tasks} | pair_columns(p)
         q = paired[(p.a, p.b)]
         row |= {"paired_tasks": q.common_tasks, "paired_units": q.units, "paired_unmatched": q.unmatched}
-        rows.append(row | (_pair_columns(q, "paired_") if q.units else {}))
+        rows.append(row | (pair_columns(q, "paired_") if q.units else {}))
     return rows
 
 
@@ -398,11 +401,11 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
     s = summarize(records, confidence, n_resamples, seed)
     paths = {"main_md": out / "main.md", "main_csv": out / "main.csv"}
     paths["main_md"].write_text(_header(records) + _main_markdown(s), encoding="utf-8")
-    _write_csv(paths["main_csv"], _CSV_FIELDS, _main_csv_rows(s))
+    write_csv(paths["main_csv"], _CSV_FIELDS, _main_csv_rows(s))
     final = summarize(final_checkpoint_records(records), confidence, n_resamples, seed)
     paths["final_md"], paths["final_csv"] = out / "main_final.md", out / "main_final.csv"
     paths["final_md"].write_text(_header(records, "final") + _main_markdown(final), encoding="utf-8")
-    _write_csv(paths["final_csv"], _CSV_FIELDS, _main_csv_rows(final))
+    write_csv(paths["final_csv"], _CSV_FIELDS, _main_csv_rows(final))
     curve = plot_curves(records, out / "success_curve.png", _label)
     if curve is not None:
         paths["curve"] = curve
@@ -412,13 +415,13 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         paths["ablation_md"] = out / "ablation_triplet.md"
         paths["ablation_md"].write_text(_md_table(header, md_rows), encoding="utf-8")
         paths["ablation_csv"] = out / "ablation_triplet.csv"
-        _write_csv(paths["ablation_csv"], _ABLATION_FIELDS, csv_rows)
+        write_csv(paths["ablation_csv"], _ABLATION_FIELDS, csv_rows)
     pairs = _pairwise(s, records)
     if pairs:
         paths["pairwise_md"], paths["pairwise_csv"] = out / "pairwise.md", out / "pairwise.csv"
         paths["pairwise_md"].write_text(_header(records) + _pairwise_markdown(s, pairs),
                                         encoding="utf-8")
-        _write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS, pairs)
+        write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS, pairs)
     paths["plot"] = plot_success_bars(s, out / "success_bars.png", "best checkpoint (selected on validation seeds)",
                                       _label)
     paths["records"] = write_bundle(out / BUNDLE_NAME, records)
