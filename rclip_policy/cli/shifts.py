@@ -24,7 +24,8 @@ def shifts_cmd(
     seed: Annotated[int, typer.Option(help="reset seed of the picture")] = 1_000_000,
     table: Annotated[Optional[list[Path]], typer.Option(help="run folders / runs folders: write the robustness "
                                                              "table of their shifted evaluations")] = None,
-    out: Annotated[Path, typer.Option(help="where --table writes shifts.md and shifts.csv")] = Path(
+    out: Annotated[Path, typer.Option(help="where --table writes shifts.md / .csv (success, drops) and "
+                                           "robustness.md / .csv (the drops of encoders compared)")] = Path(
         "results/kitchen-shifts"),
     checkpoint: Annotated[str, typer.Option(help="--table: best or final checkpoint")] = "best",
     resamples: Annotated[int, typer.Option(min=99, help="--table: bootstrap resamples")] = 9999,
@@ -54,5 +55,6 @@ def shifts_cmd(
             _fail(str(err), 1)
         except ValueError as err:
             _fail(str(err))
-        console.print(paths["md"].read_text(), highlight=False)
-        console.print(f"wrote {paths['md']} and {paths['csv']}", highlight=False)
+        for key in ("md", "robustness_md"):
+            console.print(paths[key].read_text(), highlight=False)
+        console.print(f"wrote {', '.join(str(p) for p in paths.values())}", highlight=False)

@@ -10,12 +10,15 @@ A cell (encoder, shift): ``success`` is the mean over runs (task x training seed
 ``canonical`` the same of the canonical records; ``drop`` is ``stats.paired_difference(shifted, canonical)`` over
 the (task, test seed) episodes both have (each averaged over training seeds first; test episodes resampled
 within tasks, the same for both), so it is conditional on the trained policies, and negative when the shift
-hurts. The proprio floor row shows what a policy that never looks gets: only the kettle shift can move it.
+hurts; ``retained`` (``shifts.csv``) is shifted over canonical success on those episodes. The proprio floor row
+shows what a policy that never looks gets: only the kettle shift can move it.
+
+``robustness.md`` / ``.csv`` (``eval.robustness``) compare the drops of every two encoders per shift: is any
+encoder's policy measurably more robust?
 """
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
@@ -26,10 +29,17 @@ import numpy as np
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.eval.evaluations import shifted_evaluation_files
 from rclip_policy.eval.records import CEILING, FLOOR, RECORD_NAME, RecordError, RunRecord, load_records, read_record
-from rclip_policy.eval.stats import Cell, episode_means, paired_difference
-from rclip_policy.eval.tables import episode_cells, final_checkpoint_records
+from rclip_policy.eval.robustness import (
+    ROBUSTNESS_FIELDS,
+    compared_encoders,
+    drop_differences,
+    robustness_markdown,
+    robustness_rows,
+)
+from rclip_policy.eval.stats import Cell, PairedDifference, episode_means, paired_difference
+from rclip_policy.eval.tables import episode_cells, final_checkpoint_records, write_csv
 
-__all__ = ["ShiftCell", "shifted_records", "shift_cells", "build_shift_tables"]
+__all__ = ["ShiftCell", "shifted_records", "shift_cells", "shift_drop_differences", "build_shift_tables"]
 
 
 def _run_dirs(sources: Iterable[str | Path]) -> list[Path]:
@@ -93,6 +103,11 @@ class ShiftCell:
     def separated(self) -> bool:
         return self.ci[0] > 0 or self.ci[1] < 0
 
+    @property
+    def retained(self) -> float:
+        """Shifted over canonical success on the common episodes (NaN from a canonical 0: nothing to retain)."""
+        return (self.canonical_paired + self.drop) / self.canonical_paired if self.canonical_paired > 0 else math.nan
+
 
 def _mean_success(records: Sequence[RunRecord]) -> float:
     return float(np.mean([r.success for r in records])) if records else float("nan")
@@ -106,11 +121,7 @@ def shift_cells(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecor
         by_enc.setdefault(r.encoder, []).append(r)
     out = []
     for label, recs in shifted.items():
-        cells = episode_cells(recs)
-        # pair with the canonical outcomes of the SAME runs (encoder, task, training seed): a run without this
-        # shift's evaluation (e.g. a seed trained later) must not enter its drop
-        runs = {(r.encoder, r.task, r.seed) for r in recs}
-        canon_cells = episode_cells([r for r in canonical if (r.encoder, r.task, r.seed) in runs])
+        cells, canon_cells = _same_run_cells(canonical, recs)
         for enc in by_enc:
             mine = [r for r in recs if r.encoder == enc]
             if not mine:
@@ -122,6 +133,28 @@ def shift_cells(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecor
             out.append(ShiftCell(enc, label, len(mine), sum(len(r.outcomes) for r in mine), _mean_success(mine),
                                  _mean_success(by_enc[enc]), _paired_mean(canon_cells.get(enc, {}), cells[enc]),
                                  drop, ci))
+    return out
+
+
+def _same_run_cells(canonical: Sequence[RunRecord], shifted: Sequence[RunRecord]
+                    ) -> tuple[dict[str, dict[str, Cell]], dict[str, dict[str, Cell]]]:
+    """``episode_cells`` of one shift's records and of the canonical records of the same runs."""
+    # the SAME runs (encoder, task, training seed): a run without this shift's evaluation (e.g. a seed trained
+    # later) must not enter its drop
+    runs = {(r.encoder, r.task, r.seed) for r in shifted}
+    return episode_cells(shifted), episode_cells([r for r in canonical if (r.encoder, r.task, r.seed) in runs])
+
+
+def shift_drop_differences(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecord]],
+                           confidence: float = 0.95, n_resamples: int = 9999,
+                           seed: int = 0) -> dict[str, list[PairedDifference]]:
+    """Shift label (sorted) -> ``robustness.drop_differences`` of its encoders but the floor and the ceiling
+    (sorted by name), on the canonical outcomes of the same runs."""
+    out = {}
+    for label in sorted(shifted):
+        cells, canon_cells = _same_run_cells(canonical, shifted[label])
+        encs = compared_encoders(sorted(cells))
+        out[label] = drop_differences({e: cells[e] for e in encs}, canon_cells, confidence, n_resamples, seed)
     return out
 
 
@@ -168,8 +201,9 @@ def _markdown(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str
 
 def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, checkpoint: str = "best",
                        confidence: float = 0.95, n_resamples: int = 9999, seed: int = 0) -> dict[str, Path]:
-    """Write ``shifts.md`` and ``shifts.csv`` into ``out_dir``; returns their paths. ``RecordError`` when the
-    sources hold no record, ``ValueError`` for a bad ``checkpoint``."""
+    """Write ``shifts.md``, ``shifts.csv``, ``robustness.md`` and ``robustness.csv`` into ``out_dir``; returns
+    their paths (keys ``md``, ``csv``, ``robustness_md``, ``robustness_csv``). ``RecordError`` when the sources
+    hold no record, ``ValueError`` for a bad ``checkpoint``."""
     if checkpoint not in ("best", "final"):
         raise ValueError(f"checkpoint must be best or final, got {checkpoint!r}")
     canonical = load_records(sources)
@@ -189,15 +223,16 @@ def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, check
     md = atomic_write_text(out / "shifts.md", f"# Success under visual shifts ({checkpoint} checkpoint)\n\n"
                            + _markdown(encoders, shifts, cells, by_enc, confidence))
     fields = ["encoder", "role", "shift", "runs", "episodes", "success", "canonical_success",
-              "canonical_success_same_episodes", "drop_pp", "ci_low_pp", "ci_high_pp", "separated"]
+              "canonical_success_same_episodes", "retained", "drop_pp", "ci_low_pp", "ci_high_pp", "separated"]
     rows = [{"encoder": c.encoder, "role": _role(c.encoder), "shift": c.shift, "runs": c.runs, "episodes": c.episodes,
              "success": f"{c.success:.4f}", "canonical_success": f"{c.canonical:.4f}",
-             "canonical_success_same_episodes": f"{c.canonical_paired:.4f}", "drop_pp": _pp(c.drop),
-             "ci_low_pp": _pp(c.ci[0]), "ci_high_pp": _pp(c.ci[1]), "separated": "yes" if c.separated else "no"}
+             "canonical_success_same_episodes": f"{c.canonical_paired:.4f}", "retained": f"{c.retained:.4f}",
+             "drop_pp": _pp(c.drop), "ci_low_pp": _pp(c.ci[0]), "ci_high_pp": _pp(c.ci[1]),
+             "separated": "yes" if c.separated else "no"}
             for enc in encoders for sh in shifts if (c := cells.get((enc, sh))) is not None]
-    path = out / "shifts.csv"
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
-    return {"md": md, "csv": path}
+    paths = {"md": md, "csv": write_csv(out / "shifts.csv", fields, rows)}
+    pairs = shift_drop_differences(canonical, shifted, confidence, n_resamples, seed)
+    paths["robustness_md"] = atomic_write_text(out / "robustness.md",
+                                               robustness_markdown(pairs, cells, confidence, checkpoint))
+    paths["robustness_csv"] = write_csv(out / "robustness.csv", ROBUSTNESS_FIELDS, robustness_rows(pairs, cells))
+    return paths
