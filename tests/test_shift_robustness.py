@@ -144,6 +144,7 @@ def test_cli_shifts_table_writes_robustness(tmp_path) -> None:
     runner = CliRunner(env={"COLUMNS": "400"})  # the statement on one line
     res = runner.invoke(app, ["shifts", "--table", str(tmp_path / "runs"), "--out", str(out), "--resamples", "99"])
     assert res.exit_code == 0, res.output
-    assert {p.name for p in out.iterdir()} == {"shifts.md", "shifts.csv", "robustness.md", "robustness.csv"}
+    assert {p.name for p in out.iterdir()} == {"shifts.md", "shifts.csv", "robustness.md", "robustness.csv",
+                                               "records.jsonl", "shifted.jsonl"}
     assert "measurably more robust? Yes" in (out / "robustness.md").read_text()
     assert "alpha's drop is smaller than clip's" in res.output and "robustness.md" in res.output

@@ -136,6 +136,18 @@ def test_shift_table_on_hand_made_records(tmp_path) -> None:
     md = paths["md"].read_text()
     assert "| clip | 70.0% (n=2) | 15.0% (-55.0 pp [" in md and "proprio (floor)" in md and "camera=0.05" in md
 
+    # the table folder carries its inputs: once the run folders are gone it alone rebuilds the same tables
+    assert len(paths["records"].read_text().splitlines()) == 4
+    assert len(paths["shifted"].read_text().splitlines()) == 6  # camera: 4 runs, light: the 2 clip runs
+    moved = tmp_path / "published"
+    moved.mkdir()
+    for key in ("records", "shifted"):
+        paths[key].rename(moved / paths[key].name)
+    again = build_shift_tables([moved], tmp_path / "rebuilt", n_resamples=999)
+    for key in ("md", "csv", "robustness_md", "robustness_csv"):
+        assert again[key].read_text() == paths[key].read_text(), key
+    assert shifted_records([moved])["camera=0.05"][0].outcomes == shifted_records([tmp_path / "runs"])["camera=0.05"][0].outcomes
+
 
 def test_a_drop_pairs_only_the_runs_tested_under_the_shift() -> None:
     """Seed 1 was trained after the shifted re-test of seed 0: the drop compares seed 0 shifted with seed 0

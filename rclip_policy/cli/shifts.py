@@ -22,10 +22,12 @@ def shifts_cmd(
     task: Annotated[str, typer.Option(help="task of the picture")] = "open_microwave",
     size: Annotated[int, typer.Option(min=16, help="frame size of the picture in pixels")] = 128,
     seed: Annotated[int, typer.Option(help="reset seed of the picture")] = 1_000_000,
-    table: Annotated[Optional[list[Path]], typer.Option(help="run folders / runs folders: write the robustness "
+    table: Annotated[Optional[list[Path]], typer.Option(help="run folders / runs folders, or a table folder "
+                                                             "(its records.jsonl + shifted.jsonl): write the robustness "
                                                              "table of their shifted evaluations")] = None,
     out: Annotated[Path, typer.Option(help="where --table writes shifts.md / .csv (success, drops) and "
-                                           "robustness.md / .csv (the drops of encoders compared)")] = Path(
+                                           "robustness.md / .csv (the drops of encoders compared), with its inputs "
+                                           "(records.jsonl, shifted.jsonl)")] = Path(
         "results/kitchen-shifts"),
     checkpoint: Annotated[str, typer.Option(help="--table: best or final checkpoint")] = "best",
     resamples: Annotated[int, typer.Option(min=99, help="--table: bootstrap resamples")] = 9999,

@@ -28,7 +28,8 @@ import numpy as np
 
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.eval.evaluations import shifted_evaluation_files
-from rclip_policy.eval.records import CEILING, FLOOR, RECORD_NAME, RecordError, RunRecord, load_records, read_record
+from rclip_policy.eval.records import CEILING, FLOOR, RECORD_NAME, RecordError, RunRecord, load_records, \
+    read_bundle, read_record, write_bundle
 from rclip_policy.eval.robustness import (
     ROBUSTNESS_FIELDS,
     compared_encoders,
@@ -39,7 +40,10 @@ from rclip_policy.eval.robustness import (
 from rclip_policy.eval.stats import Cell, PairedDifference, episode_means, paired_difference
 from rclip_policy.eval.tables import episode_cells, final_checkpoint_records, write_csv
 
-__all__ = ["ShiftCell", "shifted_records", "shift_cells", "shift_drop_differences", "build_shift_tables"]
+__all__ = ["SHIFTED_BUNDLE", "ShiftCell", "shifted_records", "shift_cells", "shift_drop_differences", "build_shift_tables"]
+
+
+SHIFTED_BUNDLE = "shifted.jsonl"  # a shift table folder's shifted records (its records.jsonl: the canonical ones)
 
 
 def _run_dirs(sources: Iterable[str | Path]) -> list[Path]:
@@ -73,14 +77,47 @@ def _merged(files: Sequence[Path], checkpoint: str) -> tuple[str, RunRecord] | N
     return labels.pop(), rec
 
 
+def _bundled(sources: Iterable[str | Path], checkpoint: str) -> list[tuple[str, RunRecord]]:
+    """(shift label, record) of the ``shifted.jsonl`` bundles among / under ``sources`` for ``checkpoint``."""
+    files: list[Path] = []
+    for src in map(Path, sources):
+        files += [src] if src.name == SHIFTED_BUNDLE and src.is_file() else \
+            sorted(src.rglob(SHIFTED_BUNDLE)) if src.is_dir() else []
+    out = []
+    for f in dict.fromkeys(files):
+        for r in read_bundle(f):
+            label = (r.config.get("details") or {}).get("shift")
+            if not label:
+                raise RecordError(f"{f}: a shifted record ({r.run_id}) names no shift in config.details.shift")
+            if r.which_checkpoint == checkpoint or r.encoder == CEILING:
+                out.append((label, r))
+    return out
+
+
 def shifted_records(sources: Iterable[str | Path], checkpoint: str = "best") -> dict[str, list[RunRecord]]:
-    """Shift label -> one record per run that was evaluated under it (``checkpoint``: best or final)."""
-    out: dict[str, list[RunRecord]] = {}
+    """Shift label -> one record per run that was evaluated under it (``checkpoint``: best or final), from the
+    run folders' shifted evaluation files and from ``shifted.jsonl`` bundles (a run met in both: the folder's)."""
+    found: dict[tuple[str, str], RunRecord] = {}
+    for label, rec in _bundled(sources, checkpoint):
+        found[(label, rec.run_id)] = rec
     for run_dir in _run_dirs(sources):
         for files in shifted_evaluation_files(run_dir).values():
             if (got := _merged(files, checkpoint)) is not None:
-                out.setdefault(got[0], []).append(got[1])
+                found[(got[0], got[1].run_id)] = got[1]
+    out: dict[str, list[RunRecord]] = {}
+    for (label, _), rec in sorted(found.items()):
+        out.setdefault(label, []).append(rec)
     return out
+
+
+def _write_bundles(out: Path, sources: Sequence[str | Path], canonical: Sequence[RunRecord]) -> dict[str, Path]:
+    """The table's inputs beside it: ``records.jsonl`` (canonical, both checkpoints' outcomes inside) and
+    ``shifted.jsonl`` (each run's merged shifted records of both checkpoints; the ceiling's once), so the folder
+    alone rebuilds the tables (``rclip-bench shifts --table FOLDER``) once the run folders are gone."""
+    shifted = [r for recs in shifted_records(sources, "best").values() for r in recs]
+    shifted += [r for recs in shifted_records(sources, "final").values() for r in recs if r.encoder != CEILING]
+    return {"records": write_bundle(out / "records.jsonl", canonical),
+            "shifted": write_bundle(out / SHIFTED_BUNDLE, shifted)}
 
 
 @dataclass(frozen=True)
@@ -201,16 +238,16 @@ def _markdown(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str
 
 def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, checkpoint: str = "best",
                        confidence: float = 0.95, n_resamples: int = 9999, seed: int = 0) -> dict[str, Path]:
-    """Write ``shifts.md``, ``shifts.csv``, ``robustness.md`` and ``robustness.csv`` into ``out_dir``; returns
-    their paths (keys ``md``, ``csv``, ``robustness_md``, ``robustness_csv``). ``RecordError`` when the sources
+    """Write ``shifts.md``, ``shifts.csv``, ``robustness.md``, ``robustness.csv`` and the input bundles
+    (``records.jsonl``, ``shifted.jsonl``) into ``out_dir``; returns their paths (keys ``md``, ``csv``,
+    ``robustness_md``, ``robustness_csv``, ``records``, ``shifted``). ``RecordError`` when the sources
     hold no record, ``ValueError`` for a bad ``checkpoint``."""
     if checkpoint not in ("best", "final"):
         raise ValueError(f"checkpoint must be best or final, got {checkpoint!r}")
-    canonical = load_records(sources)
-    if not canonical:
+    all_canonical = load_records([src for src in sources if Path(src).name != SHIFTED_BUNDLE])
+    if not all_canonical:
         raise RecordError(f"no run records under {', '.join(map(str, sources))}")
-    if checkpoint == "final":
-        canonical = final_checkpoint_records(canonical)
+    canonical = final_checkpoint_records(all_canonical) if checkpoint == "final" else all_canonical
     shifted = shifted_records(sources, checkpoint)
     cells = {(c.encoder, c.shift): c for c in shift_cells(canonical, shifted, confidence, n_resamples, seed)}
     by_enc: dict[str, list[RunRecord]] = {}
@@ -235,4 +272,4 @@ def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, check
     paths["robustness_md"] = atomic_write_text(out / "robustness.md",
                                                robustness_markdown(pairs, cells, confidence, checkpoint))
     paths["robustness_csv"] = write_csv(out / "robustness.csv", ROBUSTNESS_FIELDS, robustness_rows(pairs, cells))
-    return paths
+    return paths | _write_bundles(out, sources, all_canonical)
