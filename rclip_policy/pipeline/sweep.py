@@ -5,47 +5,34 @@ calls ``run_kitchen(config)``, so its records, run ids and resume are exactly ``
 files in ``config.out / "records"``. ``plan_sweep`` validates every unit (names, bounds, heads, text sources)
 before Ray starts, drops units whose run ids another unit already produces, and finds the finished ones.
 
-Ray runs locally (``address=None``: a fresh local instance with ``workers`` CPUs) or joins a cluster
-(``address``: its nodes need this package installed and ``out`` / ``data_dir`` / ``cache_dir`` on a shared
-file system, given as paths valid on every node). Each unit asks for ``cpus_per_run`` CPUs and ``gpus_per_run``
-(fractional) GPUs, and its worker runs with ``threads`` torch / OpenMP / MKL / Mesa llvmpipe threads, so N
-workers on N cores do not oversubscribe them. Demos and demo features are shared between workers through the
-locked caches (``common.locks``): made once, by one worker.
+How the units run (local Ray or a cluster, resources, thread limits, retries, failures, Ctrl-C, the progress
+bar) is ``pipeline.ray_units``, shared with ``rclip-bench plan --workers``; its options, result and failure
+types are re-exported here. Demos and demo features are shared between workers through the locked caches
+(``common.locks``): made once, by one worker.
 
-A unit that raises is retried ``retries`` times (Ray's ``max_retries`` / ``retry_exceptions``), then reported
-with its error while the others go on. Ctrl-C cancels the outstanding units; finished records are on disk.
-
-Ray is imported here only, inside ``run_sweep``: ``kitchen`` and the rest of the package never import it.
+Ray is imported only inside ``run_sweep`` (``ray_units.run_units``): ``kitchen`` and the rest of the package
+never import it.
 """
 
 from __future__ import annotations
 
-import logging
-import os
-import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass, replace
 
-from tqdm.auto import tqdm
-
-from rclip_policy.common.io import atomic_write_text
-from rclip_policy.eval.records import RunRecord, is_done, read_record, record_path
+from rclip_policy.eval.records import RunRecord
 from rclip_policy.pipeline.encoder_source import check_local_weights
 from rclip_policy.pipeline.config import KitchenRunConfig, validate_config
 from rclip_policy.pipeline.grid import GridPoint
 from rclip_policy.pipeline.identity import planned_runs
+from rclip_policy.pipeline.ray_units import RayUnit, SweepOptions, SweepResult, UnitFailure, absolute_folders, \
+    run_units, thread_env, write_failures
 
 __all__ = ["SweepUnit", "SweepOptions", "UnitFailure", "SweepResult", "plan_sweep", "run_sweep", "thread_env",
            "point_records", "write_failures"]
 
-_SOURCE_ROOT = Path(__file__).resolve().parents[2]  # the folder holding this rclip_policy package
-_ANSI = re.compile(r"\x1b\[[0-9;]*m")
-
 
 @dataclass(frozen=True)
-class SweepUnit:
+class SweepUnit(RayUnit):
     """One Ray task: ``config`` (one encoder, one task group, one seed, absolute folders) and the run ids of the
     records it writes; ``points`` are the labels of the grid points it belongs to (several when units coincide,
     e.g. the proprio floor under an encoder-only setting)."""
@@ -61,75 +48,8 @@ class SweepUnit:
         point = f" ({self.points[0]})" if self.points[0] else ""
         return f"{cfg.encoder_name_or_label()} {tasks} s{cfg.seeds[0]}{point}"
 
-    def done(self) -> bool:
-        """Whether all the unit's records exist (and are valid)."""
-        return all(is_done(self.config.out / "records", rid) for rid in self.run_ids)
-
-
-@dataclass(frozen=True)
-class SweepOptions:
-    """How the units run (not what they compute: nothing here changes a record).
-
-    Attributes:
-        workers: CPUs of the local Ray instance, i.e. units side by side (None: every core); ignored with
-            ``address``.
-        address: a Ray cluster to join (``ray://host:10001`` or ``host:6379``); None: a fresh local instance.
-        cpus_per_run: CPUs each unit reserves.
-        gpus_per_run: GPUs each unit reserves (fractional: 0.25 fits four units on a GPU).
-        retries: further tries of a unit that raised or whose worker died.
-        progress: one progress bar over the units (with ETA).
-    """
-
-    workers: int | None = None
-    address: str | None = None
-    cpus_per_run: float = 1.0
-    gpus_per_run: float = 0.0
-    retries: int = 1
-    progress: bool = True
-
-    def check(self) -> None:
-        """ValueError saying which option is out of range."""
-        if self.workers is not None and self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
-        if not self.cpus_per_run > 0:
-            raise ValueError(f"cpus_per_run must be > 0, got {self.cpus_per_run}")
-        if not self.gpus_per_run >= 0:
-            raise ValueError(f"gpus_per_run must be >= 0, got {self.gpus_per_run}")
-        if self.retries < 0:
-            raise ValueError(f"retries must be >= 0, got {self.retries}")
-        if self.address is None and self.cpus_per_run > (self.workers or _cores()):
-            raise ValueError(f"cpus_per_run {self.cpus_per_run:g} is more than the local Ray instance's "
-                             f"{self.workers or _cores()} CPUs (--workers); no unit could start")
-
-
-@dataclass(frozen=True)
-class UnitFailure:
-    """A unit that failed on every try: ``error`` is its exception in one line, ``details`` the full text."""
-
-    unit: SweepUnit
-    error: str
-    details: str
-
-
-@dataclass
-class SweepResult:
-    """Records by run id (finished earlier or now), the run ids that were finished before, and the failures."""
-
-    records: dict[str, RunRecord] = field(default_factory=dict)
-    reused: set[str] = field(default_factory=set)
-    failures: list[UnitFailure] = field(default_factory=list)
-
-
-def _cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
 
 # --------------------------------------------------------------------------------------------------- plan
-def _absolute(cfg: KitchenRunConfig) -> KitchenRunConfig:
-    # Workers may run elsewhere (another cwd, another node): folders as absolute paths (not part of the run id).
-    return replace(cfg, out=cfg.out.resolve(), data_dir=cfg.data_dir.resolve(), cache_dir=cfg.cache_dir.resolve())
-
-
 def plan_sweep(points: Sequence[GridPoint]) -> list[SweepUnit]:
     """The units of a grid, validated (``validate_config``: ``UnknownNameError`` / ``ValueError`` before any
     work), one per distinct set of run ids, in grid order."""
@@ -142,7 +62,7 @@ def plan_sweep(points: Sequence[GridPoint]) -> list[SweepUnit]:
             cfg = p.config if len(runs) == 1 else replace(p.config, tasks=run.tasks, multitask=False)
             rids = tuple(run.run_ids.values())
             if rids not in units:
-                units[rids] = SweepUnit(_absolute(cfg), rids, (p.label(),))
+                units[rids] = SweepUnit(absolute_folders(cfg), rids, (p.label(),))
             elif p.label() not in units[rids].points:
                 units[rids] = replace(units[rids], points=(*units[rids].points, p.label()))
     return list(units.values())
@@ -158,13 +78,6 @@ def point_records(units: Sequence[SweepUnit], records: dict[str, RunRecord]) -> 
 
 
 # ----------------------------------------------------------------------------------------------------- run
-def thread_env(threads: int) -> dict[str, str]:
-    """Environment of a worker with ``threads`` threads for OpenMP, MKL, OpenBLAS and Mesa's llvmpipe rasteriser
-    (torch's own count is set by ``run_kitchen`` from ``config.threads``)."""
-    n = str(threads)
-    return {"OMP_NUM_THREADS": n, "MKL_NUM_THREADS": n, "OPENBLAS_NUM_THREADS": n, "LP_NUM_THREADS": n}
-
-
 def _run_unit(cfg: KitchenRunConfig) -> list[RunRecord]:
     """The body of a unit's Ray task (in the worker process)."""
     from rclip_policy.pipeline.run import run_kitchen  # noqa: PLC0415 - torch, in the worker
@@ -172,84 +85,11 @@ def _run_unit(cfg: KitchenRunConfig) -> list[RunRecord]:
     return run_kitchen(cfg, progress=False)
 
 
-def _start_ray(ray: Any, options: SweepOptions) -> bool:
-    """Start (or join) Ray unless this process already has; returns whether this call started it."""
-    if ray.is_initialized():
-        return False
-    quiet = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING}
-    if options.address is None:  # "local": a fresh instance, never someone's `ray start` cluster on this machine
-        ray.init(address="local", num_cpus=options.workers or _cores(), object_store_memory=200 * 2**20, **quiet)
-    else:
-        quiet.pop("include_dashboard")
-        ray.init(address=options.address, **quiet)
-    return True
-
-
-def _task_options(cfg: KitchenRunConfig, options: SweepOptions) -> dict[str, Any]:
-    env = thread_env(cfg.threads)
-    if options.address is None:  # local workers import this very package (a checkout may shadow an install)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_SOURCE_ROOT), os.environ.get("PYTHONPATH")) if p)
-    return {"num_cpus": options.cpus_per_run, "num_gpus": options.gpus_per_run, "max_retries": options.retries,
-            "retry_exceptions": True, "runtime_env": {"env_vars": env}}
-
-
-def _failure(unit: SweepUnit, err: Exception) -> UnitFailure:
-    cause = getattr(err, "cause", None) or err  # RayTaskError wraps the unit's own exception
-    lines = str(cause).strip().splitlines() or [""]
-    return UnitFailure(unit, f"{type(cause).__name__}: {lines[0]}", _ANSI.sub("", str(err)))  # Ray colours it
-
-
 def run_sweep(units: Sequence[SweepUnit], options: SweepOptions = SweepOptions(),
               on_done: Callable[[SweepUnit, list[RunRecord] | None], None] | None = None) -> SweepResult:
-    """Run the units that are not finished as Ray tasks; returns every unit's records and the failures.
+    """Run the units that are not finished as Ray tasks (``ray_units.run_units``); returns every unit's records
+    and the failures.
 
     ``on_done(unit, records or None)`` is called as each unit finishes (None: it failed). KeyboardInterrupt
     cancels the outstanding units and propagates (finished records are on disk already)."""
-    options.check()
-    result = SweepResult()
-    todo = []
-    for u in units:
-        if u.done():
-            result.records |= {rid: read_record(record_path(u.config.out / "records", rid)) for rid in u.run_ids}
-            result.reused |= set(u.run_ids)
-        else:
-            todo.append(u)
-    if not todo:
-        return result
-    import ray  # noqa: PLC0415 - only the sweep needs Ray
-
-    owns = _start_ray(ray, options)
-    remote = ray.remote(_run_unit)
-    refs = {remote.options(name=u.label(), **_task_options(u.config, options)).remote(u.config): u for u in todo}
-    bar = tqdm(total=len(refs), desc="sweep", unit="unit", disable=not options.progress)
-    try:
-        while refs:
-            ready, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)  # a timeout keeps Ctrl-C responsive
-            for ref in ready:
-                unit = refs.pop(ref)
-                try:
-                    records = ray.get(ref)
-                except ray.exceptions.RayError as err:  # the unit raised on every try, or its worker died
-                    result.failures.append(_failure(unit, err))
-                    records = None
-                else:
-                    result.records |= {r.run_id: r for r in records}
-                if on_done is not None:
-                    on_done(unit, records)
-                bar.update(1)
-                bar.set_postfix_str(f"{len(result.failures)} failed" if result.failures else unit.label())
-    except KeyboardInterrupt:
-        for ref in refs:
-            ray.cancel(ref)
-        raise
-    finally:
-        bar.close()
-        if owns:
-            ray.shutdown()
-    return result
-
-
-def write_failures(path: Path, failures: Sequence[UnitFailure]) -> Path:
-    """Write the failed units with their full error text (tracebacks) to ``path``; returns it."""
-    text = "\n\n".join(f"== {f.unit.label()} (run ids: {', '.join(f.unit.run_ids)})\n{f.details}" for f in failures)
-    return atomic_write_text(path, text + "\n")
+    return run_units(units, _run_unit, options, on_done, desc="sweep")
