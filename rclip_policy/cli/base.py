@@ -1,5 +1,6 @@
 """The ``rclip-bench`` app and what every command shares: the typer app, the console, clean failures, listings
-that never cut names, record loading.
+that never cut names, record loading, and what the commands that run units on Ray (``sweep``, ``plan --workers``)
+share: their Ray options, the unit counts and Ctrl-C message, the failure report.
 in-process (``tests/test_cli.py``).
 
 ``kitchen``'s options are generated from ``KitchenRunConfig``'s field settings (``pipeline.config.settings``), so
@@ -9,8 +10,9 @@ checks that need no torch run first, so a typo is refused in a second or two, no
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
+from typing import Annotated, Any, Optional, TypeVar
 
 import typer
 from rich.console import Console
@@ -32,6 +34,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, help=APP_HELP)
 encoders_app = typer.Typer(help="List the registered encoders, or build the offline default checkpoints.")
 app.add_typer(encoders_app, name="encoders")
 console = Console()
+T = TypeVar("T")
 
 
 def _fail(message: str, code: int = 2) -> None:
@@ -81,3 +84,37 @@ def _load(paths: Sequence[Path]) -> list:
     return []  # not reached: _fail raises
 
 
+
+
+# ------------------------------------------------------------- units as Ray tasks: `sweep`, `plan --workers`
+ADDRESS = Annotated[Optional[str], typer.Option(  # noqa: UP045 - typer
+    help="join this Ray cluster instead (e.g. ray://head:10001); --out, --data-dir, --cache-dir must then be "
+         "shared folders")]
+CPUS_PER_RUN = Annotated[float, typer.Option(min=0.01, help="CPUs each unit reserves")]
+GPUS_PER_RUN = Annotated[float, typer.Option(min=0.0, help="GPUs each unit reserves (fractional: 0.25 = four units "
+                                                           "per GPU)")]
+RETRIES = Annotated[int, typer.Option(min=0, help="further tries of a unit that fails")]
+
+
+def run_units_cli(units: Sequence[Any], run: Callable[[], T]) -> T:
+    """Say how many ``units`` are finished (reused) and how many run, then ``run()`` them; on Ctrl-C say what is
+    kept and exit 130."""
+    done = sum(u.done() for u in units)
+    console.print(f"{len(units)} unit(s): {done} finished earlier (reused), {len(units) - done} to run",
+                  highlight=False)
+    try:
+        return run()
+    except KeyboardInterrupt:
+        console.print("interrupted: outstanding units cancelled; finished records are kept; rerun the same command "
+                      "to resume")
+        raise typer.Exit(130) from None
+
+
+def fail_units(failures: Sequence[Any], n_units: int, log: Path) -> None:
+    """List the failed units with their errors, write their tracebacks to ``log``, and exit 1."""
+    from rclip_policy.pipeline.ray_units import write_failures  # noqa: PLC0415
+
+    write_failures(log, failures)
+    console.print(listing(("failed unit", "error"), [(f.unit.label(), f.error) for f in failures]))
+    _fail(f"{len(failures)} of {n_units} unit(s) failed (tracebacks: {log}); the others finished; fix the cause "
+          "and rerun the same command to run only what is missing", 1)

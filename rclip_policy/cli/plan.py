@@ -1,5 +1,9 @@
 """`rclip-bench plan`: language-conditioned planning with the LIV reward (MPPI over the simulator), one row per
-(encoder, head), plus the oracle-reward ceiling and the warm-start floor (``rclip_policy.planning``)."""
+(encoder, head), plus the oracle-reward ceiling and the warm-start floor (``rclip_policy.planning``).
+
+``--workers 1`` (the default) plans in this process, one unit after another, and never imports Ray;
+``--workers N`` / ``--address`` runs each (row, task, planner seed) as a Ray task (``planning.parallel``), with
+the same records."""
 
 from __future__ import annotations
 
@@ -9,7 +13,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import _fail, app, console, expand_tasks, listing, print_listing
+from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, console, expand_tasks, \
+    fail_units, listing, print_listing, run_units_cli
 from rclip_policy.envs.tasks import UnknownNameError
 
 __all__ = ["plan_configs", "plan_cmd"]
@@ -79,36 +84,70 @@ def plan_cmd(
     out: Annotated[Path, typer.Option(help="records in OUT/records/<run_id>/record.json")] = Path("runs"),
     data_dir: Annotated[Path, typer.Option(help="demonstration datasets (for --head liv)")] = Path("data/demos"),
     cache_dir: Annotated[Path, typer.Option(help="encoded demo features (for --head liv)")] = Path("cache"),
-    threads: Annotated[int, typer.Option(help="torch threads while it lasts")] = 1,
+    threads: Annotated[int, typer.Option(help="torch threads of each unit (and OpenMP / llvmpipe threads of "
+                                              "each Ray worker)")] = 1,
+    workers: Annotated[int, typer.Option(help="units side by side: 1 plans here, one unit after another; N > 1 "
+                                              "runs each (row, task, seed) as a task on a local N-CPU Ray instance")
+                       ] = 1,
+    address: ADDRESS = None,
+    cpus_per_run: CPUS_PER_RUN = 1.0,
+    gpus_per_run: GPUS_PER_RUN = 0.0,
+    retries: RETRIES = 1,
+    progress: Annotated[bool, typer.Option(help="progress bars")] = True,
 ) -> None:
     """Plan with the LIV reward (MPPI over the ground-truth simulator, from a warm start) and record the
-    successes; `rclip-bench table OUT` builds the planning table. Finished runs are reused: rerun to resume."""
+    successes; `rclip-bench table OUT` builds the planning table. Finished runs are reused: rerun to resume.
+
+    With --workers N (or --address) each (row, task, planner seed) unit is a Ray task: the same records and run
+    ids; a failing unit is retried (--retries), then reported while the others go on (exit 1); Ctrl-C keeps what
+    finished. --cpus-per-run, --gpus-per-run and --retries apply to Ray runs only."""
     try:
         cfgs = plan_configs(encoder, head, reward, task, seeds=seeds, episodes=episodes, samples=samples,
                             horizon=horizon, iterations=iterations, episode_length=episode_length,
                             temperature=temperature, noise_std=noise_std, warm_start_kind=warm_start, demos=demos,
                             liv_steps=liv_steps,
                             device=device, out=out, data_dir=data_dir, cache_dir=cache_dir, threads=threads)
+        options = _ray_options(workers, address, cpus_per_run, gpus_per_run, retries, progress)
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))
-    _run(cfgs)
+    if options is None:
+        _run(cfgs, progress)
+    else:
+        _run_on_ray(cfgs, options)
     console.print(f"`rclip-bench table {out}` builds the planning table", highlight=False)
 
 
-def _run(cfgs: list[Any]) -> None:
-    from rclip_policy.common.errors import (  # noqa: PLC0415
-        CheckpointError,
-        EncoderContractError,
-        MissingWeightsError,
-        WeightsUnavailableError,
-    )
+def _ray_options(workers: int, address: str | None, cpus_per_run: float, gpus_per_run: float, retries: int,
+                 progress: bool) -> Any:
+    """The Ray options (checked), or None for the in-process path (one worker, no cluster)."""
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}: 1 plans in this process, one unit after another; "
+                         "N > 1 runs N units side by side on a local Ray instance")
+    if workers == 1 and address is None:
+        return None
+    from rclip_policy.pipeline.ray_units import SweepOptions  # noqa: PLC0415 - no Ray, no torch
+
+    options = SweepOptions(workers=workers, address=address, cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run,
+                           retries=retries, progress=progress)
+    options.check()
+    return options
+
+
+def _weight_errors() -> tuple[type[Exception], ...]:
+    from rclip_policy.common import errors  # noqa: PLC0415
+
+    return (errors.MissingWeightsError, errors.WeightsUnavailableError, errors.CheckpointError,
+            errors.EncoderContractError)
+
+
+def _run(cfgs: list[Any], progress: bool) -> None:
     from rclip_policy.planning.run import plan_kitchen  # noqa: PLC0415
 
     records = []
     try:
         for cfg in cfgs:
-            records += plan_kitchen(cfg)
-    except (MissingWeightsError, WeightsUnavailableError, CheckpointError, EncoderContractError) as err:
+            records += plan_kitchen(cfg, progress=progress)
+    except _weight_errors() as err:
         _fail(str(err), 1)
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))
@@ -116,3 +155,16 @@ def _run(cfgs: list[Any]) -> None:
         console.print("interrupted: finished runs are kept; rerun the same command to resume")
         raise typer.Exit(130) from None
     _summary(records)
+
+
+def _run_on_ray(cfgs: list[Any], options: Any) -> None:
+    from rclip_policy.planning import parallel  # noqa: PLC0415 - torch
+
+    try:
+        units = parallel.plan_units(cfgs)  # names and local checkpoints checked, finished units found: before Ray
+    except _weight_errors() as err:
+        _fail(str(err), 1)
+    result = run_units_cli(units, lambda: parallel.run_plan_units(units, options))
+    _summary(parallel.unit_records(units, result.records))
+    if result.failures:
+        fail_units(result.failures, len(units), cfgs[0].out / "plan-failures.log")

@@ -10,7 +10,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import _fail, app, console, listing, print_listing
+from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, console, fail_units, \
+    listing, print_listing, run_units_cli
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -44,10 +45,10 @@ def sweep_grid_options() -> list[inspect.Parameter]:
 def sweep_cmd(
     grid: Annotated[Optional[Path], typer.Option(help="TOML grid file: `setting = value` or a list of values per setting (format: rclip_policy/pipeline/grid.py); options override it")] = None,
     workers: Annotated[Optional[int], typer.Option(min=1, help="units side by side on the local Ray instance (default: every core)")] = None,
-    address: Annotated[Optional[str], typer.Option(help="join this Ray cluster instead (e.g. ray://head:10001); --out, --data-dir, --cache-dir must then be shared folders")] = None,
-    cpus_per_run: Annotated[float, typer.Option(min=0.01, help="CPUs each unit reserves")] = 1.0,
-    gpus_per_run: Annotated[float, typer.Option(min=0.0, help="GPUs each unit reserves (fractional: 0.25 = four units per GPU)")] = 0.0,
-    retries: Annotated[int, typer.Option(min=0, help="further tries of a unit that fails")] = 1,
+    address: ADDRESS = None,
+    cpus_per_run: CPUS_PER_RUN = 1.0,
+    gpus_per_run: GPUS_PER_RUN = 0.0,
+    retries: RETRIES = 1,
     dry_run: Annotated[bool, typer.Option(help="list the units and which are finished; run nothing")] = False,
     progress: Annotated[bool, typer.Option(help="a progress bar over the units")] = True,
     **values: Any,
@@ -87,14 +88,7 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
         rows = [(u.label(), "finished" if f else "to run", ", ".join(u.run_ids)) for u, f in zip(units, finished)]
         print_listing(listing(("unit", "status", "run ids"), rows, names=(0, 2)))
         return
-    console.print(f"{len(units)} unit(s): {sum(finished)} finished earlier (reused), "
-                  f"{len(units) - sum(finished)} to run", highlight=False)
-    try:
-        result = sweep.run_sweep(units, options)
-    except KeyboardInterrupt:
-        console.print("interrupted: outstanding units cancelled; finished records are kept; rerun the same command "
-                      "to resume")
-        raise typer.Exit(130) from None
+    result = run_units_cli(units, lambda: sweep.run_sweep(units, options))
     for label, records in sweep.point_records(units, result.records).items():
         if label:
             console.print(f"\n[bold]{label}[/]", highlight=False)
@@ -105,10 +99,7 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
     console.print(f"records: {', '.join(f'{o}/records/' for o in outs)} ({new} new, {len(result.reused)} reused); "
                   f"tables: rclip-bench table {outs[0]}", highlight=False)
     if result.failures:
-        log = sweep.write_failures(Path(outs[0]) / "sweep-failures.log", result.failures)
-        console.print(listing(("failed unit", "error"), [(f.unit.label(), f.error) for f in result.failures]))
-        _fail(f"{len(result.failures)} of {len(units)} unit(s) failed (tracebacks: {log}); the others finished; "
-              "fix the cause and rerun the same command to run only what is missing", 1)
+        fail_units(result.failures, len(units), Path(outs[0]) / "sweep-failures.log")
 
 
 def _register_sweep() -> None:

@@ -26,7 +26,7 @@ from rclip_policy.planning.episode import EpisodeOutcome, Timer, plan_episode
 from rclip_policy.planning.mppi import MPPIParams
 from rclip_policy.planning.warmstart import CANONICAL_SEED, WARM_STARTS, prior_sequence
 
-__all__ = ["PLAN_PROTOCOL", "plan_settings", "planned_ids", "plan_kitchen", "mppi_params"]
+__all__ = ["PLAN_PROTOCOL", "plan_settings", "planned_ids", "plan_row", "plan_kitchen", "mppi_params"]
 
 PLAN_PROTOCOL = 1  # bump when planning results change for an unchanged config
 _REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -78,14 +78,15 @@ def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
     return d
 
 
-def _row(cfg: PlanConfig) -> str:
+def plan_row(cfg: PlanConfig) -> str:
+    """The row ``cfg``'s records belong to (their ``encoder`` field), e.g. ``robotic (pre-trained)``."""
     return row_label(cfg, _encoder_label(cfg) if cfg.reward == "liv" else "")
 
 
 def planned_ids(cfg: PlanConfig) -> dict[tuple[str, int], str]:
     """(task, seed) -> run id of every record ``cfg`` produces (validated first)."""
     tasks = check_plan_config(cfg)
-    label = _row(cfg)
+    label = plan_row(cfg)
     return {(t, s): run_id(label, t, s, config_hash(plan_settings(cfg, t))) for t in tasks for s in cfg.seeds}
 
 
@@ -131,7 +132,7 @@ def _record(cfg: PlanConfig, task: str, seed: int, rid: str, outcomes: list[Epis
                "final_distances": [o.distance for o in outcomes], "episode_seconds": [o.seconds for o in outcomes],
                "part_seconds": dict(timer.seconds), "part_counts": dict(timer.counts)}
     config = plan_settings(cfg, task) | {"seed": seed, "details": details}
-    rec = RunRecord(encoder=_row(cfg), task=task,
+    rec = RunRecord(encoder=plan_row(cfg), task=task,
                     seed=seed, config=config, commit=provenance[0], versions=provenance[1],
                     outcomes=[o.success for o in outcomes], timings={"plan_episodes": total, "total": total},
                     run_id=rid)
