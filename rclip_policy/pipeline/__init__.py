@@ -39,8 +39,9 @@ expert and BC units), ``run`` (``run_kitchen``), ``summary`` (what the CLI print
 policy, best and final checkpoint, and LIV head, saved beside its record: ``policy.safetensors`` +
 ``policy.json``), ``evaluate`` (``evaluate_runs``: re-test saved policies on more test episodes without
 retraining; ``rclip-bench evaluate``, merged into the tables by ``eval.evaluations``), ``grid`` (sweep grids:
-TOML files and flags -> one config per unit) and ``sweep`` (those units as Ray tasks, each a ``run_kitchen``
-call: ``rclip-bench sweep``; Ray is imported there only).
+TOML files and flags -> one config per unit), ``sweep`` (those units as Ray tasks, each a ``run_kitchen``
+call: ``rclip-bench sweep``) and ``ray_units`` (the Ray engine under it and ``rclip-bench plan --workers``; Ray is
+imported there only).
 
 The names below are imported on first use, so ``rclip_policy.pipeline.config`` (the CLI's argument checks)
 loads without torch or an encoder.

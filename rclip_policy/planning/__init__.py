@@ -12,5 +12,6 @@ task's object. Modules:
   oracle (negative joint distance to the goal);
 - ``warmstart``: the open-loop warm start from the scripted expert's first approach phase;
 - ``heads``: the "LIV fine-tuned" head, trained on the task's demos as the kitchen pipeline does;
-- ``episode``: one planned episode; ``run``: ``plan_kitchen`` (records, resume, run ids).
+- ``episode``: one planned episode; ``run``: ``plan_kitchen`` (records, resume, run ids);
+- ``parallel``: ``plan --workers N`` / ``--address``: one Ray task per (row, task, planner seed), the same records.
 """
