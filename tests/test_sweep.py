@@ -168,14 +168,23 @@ def make(device="cpu", weights=None, seed=0):
     from fakes import FakeEncoder
     return FakeEncoder()
 '''
+BROKEN_PLUGIN = '''
+"""A plug-in encoder whose every build fails."""
+
+
+def make(device="cpu", weights=None, seed=0):
+    raise RuntimeError("broken plug-in: every build fails")
+'''
 
 
 @pytest.fixture
 def flaky_plugin(tmp_path: Path, monkeypatch) -> str:
-    """``flaky_enc:make`` importable here and in Ray workers (their PYTHONPATH follows this process's)."""
+    """``flaky_enc:make`` (and ``broken_enc:make``) importable here and in Ray workers (their PYTHONPATH follows
+    this process's)."""
     plugins = tmp_path / "plugins"
     plugins.mkdir()
     (plugins / "flaky_enc.py").write_text(FLAKY_PLUGIN)
+    (plugins / "broken_enc.py").write_text(BROKEN_PLUGIN)
     tests_dir = Path(__file__).resolve().parent  # for `fakes`
     monkeypatch.syspath_prepend(str(plugins))
     monkeypatch.setenv("PYTHONPATH", f"{plugins}:{tests_dir}")
@@ -185,24 +194,23 @@ def flaky_plugin(tmp_path: Path, monkeypatch) -> str:
 @pytest.mark.heavy
 @pytest.mark.timeout(900)
 def test_sweep_on_ray_writes_kitchens_records_retries_and_reports_failures(tmp_path: Path, flaky_plugin) -> None:
-    weights = f"file:{tmp_path}/absent.safetensors"  # only clip reads them: its units fail on every try
-    lines = [f'encoder = ["proprio", "{flaky_plugin}", "clip"]', f"task = {TASKS}", "seeds = [0, 1]",
-             f'weights = "{weights}"']
+    # broken_enc's units fail on every try (a missing weight file would be refused before Ray: plan_sweep checks)
+    lines = [f'encoder = ["proprio", "{flaky_plugin}", "broken_enc:make"]', f"task = {TASKS}", "seeds = [0, 1]"]
     lines += [f"{k} = {v}" for k, v in TINY.items()] + [f'{k} = "{v}"' for k, v in _folders(tmp_path).items()]
     grid = _grid(tmp_path, "\n".join(lines).replace("'", '"'))
     res = _invoke(["sweep", "--grid", str(grid), "--workers", "2", "--retries", "1", "--no-progress"])
     assert res.exit_code == 1, res.output
-    assert "4 of 12 unit(s) failed" in res.output and res.output.count("MissingWeightsError") >= 4
+    assert "4 of 12 unit(s) failed" in res.output and res.output.count("RuntimeError") >= 4
     assert (tmp_path / "plugins" / "failed_once").exists()  # a flaky unit failed once (its records exist: retried)
     assert not any("flaky" in line for line in res.output.split("failed unit")[1].splitlines())
     log = (tmp_path / "runs" / "sweep-failures.log").read_text()
-    assert log.count("== clip ") == 4 and 'session.py", line' in log and "\x1b[" not in log  # plain tracebacks
+    assert log.count("== broken_enc:make ") == 4 and "every build fails" in log and 'session.py", line' in log and "\x1b[" not in log  # plain tracebacks
 
     swept = {r.run_id: r for r in load_records([tmp_path / "runs" / "records"])}
     assert len(swept) == 8 and {r.encoder for r in swept.values()} == {"proprio", flaky_plugin}
     # The equivalent kitchen commands (--task each --seeds 0-1) find the same run ids with the same results.
     for encoder in ("proprio", flaky_plugin):
-        cfg = KitchenRunConfig(encoder=encoder, tasks=tuple(TASKS), seeds=(0, 1), weights=weights, **TINY,
+        cfg = KitchenRunConfig(encoder=encoder, tasks=tuple(TASKS), seeds=(0, 1), **TINY,
                                **(_folders(tmp_path) | {"out": tmp_path / "kitchen"}))
         for rec in run_kitchen(cfg, progress=False):
             mine = swept[rec.run_id]
