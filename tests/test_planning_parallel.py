@@ -66,7 +66,8 @@ def test_units_are_rows_x_tasks_x_seeds_with_the_sequential_run_ids(tmp_path: Pa
     assert [u.label() for u in units[:3]] == ["plan-par-fake (pre-trained) open_microwave s0",
                                              "plan-par-fake (pre-trained) open_microwave s1",
                                              "plan-par-fake (pre-trained) open_left_door s0"]
-    assert units[-1].label() == "oracle turn_on_stove s1" and units[-1].run_ids[0].startswith("oracle__turn_on_stove__s1__")
+    last = units[-1]
+    assert last.label() == "oracle turn_on_stove s1" and last.run_ids[0].startswith("oracle__turn_on_stove__s1__")
     for u in units:  # each unit alone gives its own run id: one task, one seed, folders valid in any worker
         (task,), (seed,) = u.config.tasks, u.config.seeds
         assert planned_ids(u.config) == {(task, seed): u.run_ids[0]}

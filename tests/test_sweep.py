@@ -204,7 +204,8 @@ def test_sweep_on_ray_writes_kitchens_records_retries_and_reports_failures(tmp_p
     assert (tmp_path / "plugins" / "failed_once").exists()  # a flaky unit failed once (its records exist: retried)
     assert not any("flaky" in line for line in res.output.split("failed unit")[1].splitlines())
     log = (tmp_path / "runs" / "sweep-failures.log").read_text()
-    assert log.count("== broken_enc:make ") == 4 and "every build fails" in log and 'session.py", line' in log and "\x1b[" not in log  # plain tracebacks
+    assert log.count("== broken_enc:make ") == 4 and "every build fails" in log
+    assert 'session.py", line' in log and "\x1b[" not in log  # plain tracebacks
 
     swept = {r.run_id: r for r in load_records([tmp_path / "runs" / "records"])}
     assert len(swept) == 8 and {r.encoder for r in swept.values()} == {"proprio", flaky_plugin}

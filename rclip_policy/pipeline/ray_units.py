@@ -32,7 +32,8 @@ from tqdm.auto import tqdm
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.eval.records import RunRecord, is_done, read_record, record_path
 
-__all__ = ["RayUnit", "absolute_folders", "SweepOptions", "UnitFailure", "SweepResult", "run_units", "thread_env", "write_failures"]
+__all__ = ["RayUnit", "absolute_folders", "SweepOptions", "UnitFailure", "SweepResult", "run_units", "thread_env",
+           "write_failures"]
 
 _SOURCE_ROOT = Path(__file__).resolve().parents[2]  # the folder holding this rclip_policy package
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
