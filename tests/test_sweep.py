@@ -256,3 +256,52 @@ def test_missing_local_weights_fail_before_ray(tmp_path: Path) -> None:
     res = runner.invoke(app, ["sweep", "--encoder", "clip", "--task", "slide_cabinet", "--out",
                               str(tmp_path / "runs"), "--dry-run"], env={"COLUMNS": "200"})
     assert res.exit_code == 0 and "to run" in res.output  # the shipped clip-mini is there
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.heavy
+@pytest.mark.timeout(600)
+def test_sweep_joins_an_existing_ray_cluster_with_address(tmp_path: Path) -> None:
+    """``--address``: a sweep joins a Ray head started apart (``ray start --head --block``, as on a cluster's head
+    node), its units run in that cluster's workers, and the records equal a kitchen run's."""
+    import shutil
+    import tempfile
+    import time
+
+    ray_cli = shutil.which("ray")
+    if ray_cli is None:
+        pytest.skip("the `ray` command is not on PATH")
+    port = _free_port()
+    temp = tempfile.mkdtemp(prefix="/tmp/rayc")  # short: Ray's socket paths must stay under ~107 characters
+    head = subprocess.Popen([ray_cli, "start", "--head", "--block", "--port", str(port), "--num-cpus", "2",
+                             "--temp-dir", temp, "--include-dashboard", "false", "--disable-usage-stats"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        args = ["sweep", "--encoder", "proprio", "--task", "slide_cabinet", "--seeds", "0-1", "--no-progress",
+                "--address", f"127.0.0.1:{port}"] + [f"--{k.replace('_', '-')}={v}" for k, v in TINY.items()]
+        args += [f"--{k.replace('_', '-')}={v}" for k, v in _folders(tmp_path).items()]
+        for _ in range(60):  # the head takes a few seconds to listen
+            res = _invoke(args)
+            if res.exit_code == 0 or "ConnectionError" not in repr(res.exception) + res.output:
+                break
+            time.sleep(1)
+        assert res.exit_code == 0, res.output
+        assert "(2 new, 0 reused)" in res.output
+        logs = list(Path(temp).glob("session_*/logs/worker-*.out"))
+        assert any("proprio slide_cabinet s1" in p.read_text(errors="replace") for p in logs)  # ran in the cluster
+    finally:
+        head.terminate()
+        head.wait(timeout=60)
+        shutil.rmtree(temp, ignore_errors=True)
+    swept = {r.run_id: r for r in load_records([tmp_path / "runs" / "records"])}
+    cfg = KitchenRunConfig(encoder="proprio", tasks=("slide_cabinet",), seeds=(0, 1), **TINY,
+                           **(_folders(tmp_path) | {"out": tmp_path / "kitchen"}))
+    for rec in run_kitchen(cfg, progress=False):
+        assert swept[rec.run_id].outcomes == rec.outcomes
