@@ -149,10 +149,24 @@ def test_build_tables_puts_the_paired_columns_next_to_the_unpaired(tmp_path) -> 
     assert "paired Bonferroni CI, 1 pairs" in md and "not paired: alpha - proprio, clip - proprio" in md
     assert "| alpha | proprio (floor) | 2 | +40.0 |" in md and "| 0 | – | – | – | – | – |" in md
     assert pair_order(recs) == ["alpha", "clip", "proprio"]
-    # the plain statement names the pairs whose Bonferroni CI excludes 0, winner first, per kind of interval
+    # the plain statement names the pairs whose Bonferroni CI excludes 0, winner first, per kind of interval; with
+    # 2 seeds per row the unpaired (seed) bootstrap is a point here, so it judges no pair by it
     paired_hit = "alpha > clip" if float(ac["paired_bonferroni_ci_low_pp"]) > 0 else "none"
-    assert ("Separated family-wise (3 pairs, Bonferroni): unpaired over training seeds: alpha > clip, "
-            f"alpha > proprio (floor), clip > proprio (floor); paired over test episodes: {paired_hit}.") in md
+    assert ac["min_seeds"] == "2" and ac["separated_bonferroni"] == "yes"
+    assert ("Separated family-wise (3 pairs, Bonferroni): unpaired over training seeds: not judged (fewer than 5 "
+            "training seeds per row and task, too few for a bootstrap over seeds); paired over test episodes: "
+            f"{paired_hit}.") in md
+
+
+def test_the_statement_judges_seed_intervals_from_five_seeds_on(tmp_path) -> None:
+    """Five seeds per row and task: the unpaired pairs are judged; a row with four seeds on a task is not."""
+    tasks = ("open_microwave", "slide_cabinet")
+    recs = [record("alpha", t, s, [i < 6 + s % 2 for i in range(10)], TEST_SEEDS) for t in tasks for s in range(5)]
+    recs += [record("clip", t, s, [i < 2 + s % 2 for i in range(10)], TEST_SEEDS) for t in tasks for s in range(5)]
+    recs += [record("proprio", t, s, [i < 1 for i in range(10)], TEST_SEEDS) for t in tasks for s in range(4)]
+    md = build_tables(recs, tmp_path, n_resamples=999)["pairwise_md"].read_text()
+    assert ("unpaired over training seeds: alpha > clip (2 pair(s) not judged: fewer than 5 training seeds per "
+            "row and task, too few for a bootstrap over seeds); paired over test episodes:") in md
 
 
 def test_row_components_by_hand() -> None:

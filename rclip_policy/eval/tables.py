@@ -43,7 +43,7 @@ from rclip_policy.eval.stats import (
     pairwise_differences,
 )
 
-__all__ = ["CEILING", "FLOOR", "ABLATION", "Summary", "summarize", "format_cell", "final_checkpoint_records",
+__all__ = ["CEILING", "FLOOR", "ABLATION", "MIN_SEEDS_TO_JUDGE", "Summary", "summarize", "format_cell", "final_checkpoint_records",
            "order_tasks", "episode_cells", "pair_order", "pair_columns", "separation_statement", "write_csv",
            "build_tables"]
 
@@ -243,6 +243,9 @@ def _ablation(s: Summary) -> tuple[list[list[str]], list[dict[str, object]]]:
 _PAIRWISE_FIELDS = ["a", "b", "common_tasks", "diff_pp", "ci_low_pp", "ci_high_pp", "separated",
                     "bonferroni_ci_low_pp", "bonferroni_ci_high_pp", "separated_bonferroni"]
 _PAIRED_FIELDS = ["paired_tasks", "paired_units", "paired_unmatched"] + [f"paired_{f}" for f in _PAIRWISE_FIELDS[3:]]
+# A bootstrap over fewer training seeds than this per (row, task) understates the seed spread (two seeds that score
+# alike give a point interval), so the separation statement does not judge a pair by it below this count.
+MIN_SEEDS_TO_JUDGE = 5
 
 
 def _signed_pp(x: float) -> str:
@@ -300,6 +303,8 @@ def _pairwise(s: Summary, records: Sequence[RunRecord] = ()) -> list[dict[str, o
     rows = []
     for p in pairwise_differences(scores, s.confidence, s.n_resamples, s.seed):
         row = {"a": p.a, "b": p.b, "common_tasks": p.common_tasks} | pair_columns(p)
+        row["min_seeds"] = min((len(s.runs[(e, t)]) for t in s.tasks for e in (p.a, p.b)
+                                if (p.a, t) in s.runs and (p.b, t) in s.runs), default=0)
         q = paired[(p.a, p.b)]
         row |= {"paired_tasks": q.common_tasks, "paired_units": q.units, "paired_unmatched": q.unmatched}
         rows.append(row | (pair_columns(q, "paired_") if q.units else {}))
@@ -343,17 +348,22 @@ def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
 
 def separation_statement(rows: Sequence[dict[str, object]]) -> str:
     """One plain paragraph: which pairs of ``_pairwise`` rows are separated family-wise (Bonferroni CI excludes
-    0), by the unpaired bootstrap over training seeds and by the paired one over test episodes."""
+    0), by the unpaired bootstrap over training seeds (only pairs with ``MIN_SEEDS_TO_JUDGE`` seeds per row and
+    task) and by the paired one over test episodes."""
     def label(r: dict[str, object]) -> str:
         a, b = (_ROLE_LABEL.get(str(r[k]), str(r[k])) for k in ("a", "b"))
         return f"{a} > {b}" if str(r["diff_pp"]).startswith("+") else f"{b} > {a}"
 
-    def listed(key: str) -> str:
-        hits = [label(r) for r in rows if r.get(key) == "yes"]
+    def listed(key: str, judged: Sequence[dict[str, object]]) -> str:
+        hits = [label(r) for r in judged if r.get(key) == "yes"]
         return ", ".join(hits) if hits else "none"
 
-    return (f"\nSeparated family-wise ({len(rows)} pairs, Bonferroni): unpaired over training seeds: "
-            f"{listed('separated_bonferroni')}; paired over test episodes: {listed('paired_separated_bonferroni')}."
+    judged = [r for r in rows if int(r.get("min_seeds", MIN_SEEDS_TO_JUDGE)) >= MIN_SEEDS_TO_JUDGE]
+    few = (f"fewer than {MIN_SEEDS_TO_JUDGE} training seeds per row and task, too few for a bootstrap over seeds")
+    unpaired = (f"not judged ({few})" if not judged else listed("separated_bonferroni", judged)
+                + (f" ({len(rows) - len(judged)} pair(s) not judged: {few})" if len(judged) < len(rows) else ""))
+    return (f"\nSeparated family-wise ({len(rows)} pairs, Bonferroni): unpaired over training seeds: {unpaired}; "
+            f"paired over test episodes: {listed('paired_separated_bonferroni', rows)}."
             " Every other pair is not resolved by these runs.\n")
 
 
@@ -421,7 +431,7 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         paths["pairwise_md"], paths["pairwise_csv"] = out / "pairwise.md", out / "pairwise.csv"
         paths["pairwise_md"].write_text(_header(records) + _pairwise_markdown(s, pairs),
                                         encoding="utf-8")
-        write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS, pairs)
+        write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS + ["min_seeds"], pairs)
     paths["plot"] = plot_success_bars(s, out / "success_bars.png", "best checkpoint (selected on validation seeds)",
                                       _label)
     paths["records"] = write_bundle(out / BUNDLE_NAME, records)
