@@ -64,6 +64,9 @@ def test_cli_refuses_bad_shifts_before_any_work(tmp_path) -> None:
     assert bad.exit_code == 2 and "unknown shift 'fog'" in bad.output and "camera" in bad.output
     bad_cfg = runner.invoke(app, ["kitchen", "--task", "switch_on_light", "--eval-shift", "camera=-1"])
     assert bad_cfg.exit_code == 2 and "--eval-shift" in bad_cfg.output and "finite number >= 0" in bad_cfg.output
+    bad_ckpt = runner.invoke(app, ["kitchen", "--task", "switch_on_light", "--eval-shift", "light",
+                                   "--eval-shift-checkpoint", "middle"])
+    assert bad_ckpt.exit_code == 2 and "eval_shift_checkpoint must be one of best, final, both" in bad_ckpt.output
     listed = runner.invoke(app, ["shifts"])
     assert listed.exit_code == 0 and all(n in listed.output for n in ("camera", "light", "texture", "distractor",
                                                                      "kettle", "outside"))
@@ -88,6 +91,12 @@ def test_cli_evaluate_shift_and_kitchen_eval_shift(tmp_path, fake_demos, monkeyp
                                                                      "eval-0-2-final-kettle0.05.json"]
     assert (run_dir / "eval-0-2-best-light0.3.json").read_text() == light  # the same path: reused, not redone
     assert set(shifted_records([tmp_path / "runs"])) == {"kettle=0.05", "light=0.3"}
+    # a smaller budget: the first test episode, best checkpoint only; still the same run id
+    small = _tiny(tmp_path, encoder="random", eval_shift="camera=0.01", eval_shift_episodes=1,
+                  eval_shift_checkpoint="best")
+    assert planned_runs(small)[0].run_ids == planned_runs(cfg)[0].run_ids
+    run_kitchen(small, progress=False)
+    assert sorted(p.name for p in run_dir.glob("eval-*-camera*")) == ["eval-0-1-best-camera0.01.json"]
 
 
 # ------------------------------------------------------------------------------------------------- tables

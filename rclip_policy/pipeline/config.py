@@ -23,13 +23,14 @@ from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.eval.records import CEILING, FLOOR
 from rclip_policy.pipeline.encoder_source import encoder_label
 
-__all__ = ["KitchenRunConfig", "Setting", "setting", "settings", "SPECIAL_ENCODERS", "ALL_TASKS", "CEILING",
+__all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "SPECIAL_ENCODERS", "ALL_TASKS", "CEILING",
            "FLOOR", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
            "resolve_tasks", "check_device", "resolve_device", "encoder_dtype"]
 
 SPECIAL_ENCODERS = (CEILING, FLOOR)
 ALL_TASKS = "all"
 AUTO_DEVICE = "auto"
+CHECKPOINT_CHOICES = ("best", "final", "both")  # what `evaluate` / --eval-shift re-test
 _DEVICE_RE = re.compile(r"^(auto|cpu|mps|cuda(:\d+)?)$")
 
 
@@ -171,6 +172,11 @@ class KitchenRunConfig:
                                                "``rclip-bench evaluate --shift``): not part of the run id; the "
                                                "results go to their own evaluation files beside the record.",
                                           parse=parse_shift_sets, show=format_shift_sets)
+    eval_shift_episodes: int = setting(0, "test episodes per --eval-shift set (0: the run's own --episodes)",
+                                       note="the first N of the run's test seeds, so the shifted and canonical "
+                                            "outcomes stay paired. Evaluation only: not part of the run id.", min=0)
+    eval_shift_checkpoint: str = setting("both", "checkpoint(s) --eval-shift re-tests: best, final or both",
+                                         note="one checkpoint halves the cost. Evaluation only.")
 
     def __post_init__(self) -> None:
         self.tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
@@ -231,6 +237,9 @@ def check_settings(cfg: KitchenRunConfig) -> list[str]:
         value = getattr(cfg, name)
         if s.min is not None and value is not None and not value >= s.min:  # `not >=` also refuses NaN
             raise ValueError(f"{name} must be >= {s.min:g}, got {value}")
+    if cfg.eval_shift_checkpoint not in CHECKPOINT_CHOICES:
+        raise ValueError(f"eval_shift_checkpoint must be one of {', '.join(CHECKPOINT_CHOICES)}, "
+                         f"got {cfg.eval_shift_checkpoint!r}")
     if not cfg.bc_hidden or min(cfg.bc_hidden) < 1:
         raise ValueError(f"bc_hidden must be one or more layer widths >= 1, got {cfg.bc_hidden}")
     check_device(cfg.device)

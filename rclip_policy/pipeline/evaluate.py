@@ -40,7 +40,7 @@ from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, mer
 from rclip_policy.eval.records import (CEILING, RECORD_NAME, RecordError, RunRecord, read_record, record_path,
                                        write_record)
 from rclip_policy.eval.rollout import ExpertAgent, RolloutResult
-from rclip_policy.pipeline.config import KitchenRunConfig, encoder_dtype
+from rclip_policy.pipeline.config import CHECKPOINT_CHOICES, KitchenRunConfig, encoder_dtype
 from rclip_policy.pipeline.encoder_source import encoder_identity
 from rclip_policy.pipeline.saved import SavedPolicy, load_run_policy
 from rclip_policy.pipeline.session import Session
@@ -48,7 +48,6 @@ from rclip_policy.pipeline.session import Session
 __all__ = ["CHECKPOINT_CHOICES", "Evaluation", "EncoderMismatchError", "resolve_runs", "evaluate_runs",
            "evaluate_shifts"]
 
-CHECKPOINT_CHOICES = ("best", "final", "both")
 
 
 class EncoderMismatchError(CheckpointError):
@@ -275,13 +274,15 @@ def _one_run(runner: _Runner, run_dir: Path, todo: Sequence[str], seeds: list[in
 
 def evaluate_shifts(cfg: KitchenRunConfig, records: Sequence[RunRecord], progress: bool = True) -> list[Evaluation]:
     """``rclip-bench kitchen --eval-shift``: re-test the finished runs of ``records`` (their saved policies) under
-    each of ``cfg.eval_shift`` on the run's own test seeds, both checkpoints; finished files are reused."""
+    each of ``cfg.eval_shift`` on the first ``cfg.eval_shift_episodes`` (0: all) of the run's own test seeds, the
+    checkpoint(s) ``cfg.eval_shift_checkpoint``; finished files are reused."""
     if not cfg.eval_shift:
         return []
     dirs = [record_path(cfg.out / "records", r.run_id).parent for r in records]
     out = []
     for shift in cfg.eval_shift:
-        out += evaluate_runs(dirs, episodes=cfg.episodes, checkpoint="both", out=cfg.out, threads=cfg.threads,
+        out += evaluate_runs(dirs, episodes=cfg.eval_shift_episodes or cfg.episodes,
+                             checkpoint=cfg.eval_shift_checkpoint, out=cfg.out, threads=cfg.threads,
                              progress=progress, encoder=None if isinstance(cfg.encoder, str) else cfg.encoder,
                              shift=shift)
     return out
