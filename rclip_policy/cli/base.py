@@ -84,8 +84,6 @@ def _load(paths: Sequence[Path]) -> list:
     return []  # not reached: _fail raises
 
 
-
-
 # ------------------------------------------------------------- units as Ray tasks: `sweep`, `plan --workers`
 ADDRESS = Annotated[Optional[str], typer.Option(  # noqa: UP045 - typer
     help="join this Ray cluster instead (e.g. ray://head:10001); --out, --data-dir, --cache-dir must then be "

@@ -28,8 +28,8 @@ import numpy as np
 
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.eval.evaluations import shifted_evaluation_files
-from rclip_policy.eval.records import CEILING, FLOOR, RECORD_NAME, RecordError, RunRecord, load_records, \
-    read_bundle, read_record, write_bundle
+from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, RECORD_NAME, RecordError, RunRecord, \
+    load_records, read_bundle, read_record, write_bundle
 from rclip_policy.eval.robustness import (
     ROBUSTNESS_FIELDS,
     compared_encoders,
@@ -40,7 +40,8 @@ from rclip_policy.eval.robustness import (
 from rclip_policy.eval.stats import Cell, PairedDifference, episode_means, paired_difference
 from rclip_policy.eval.tables import episode_cells, final_checkpoint_records, write_csv
 
-__all__ = ["SHIFTED_BUNDLE", "ShiftCell", "shifted_records", "shift_cells", "shift_drop_differences", "build_shift_tables"]
+__all__ = ["SHIFTED_BUNDLE", "ShiftCell", "shifted_records", "shift_cells", "shift_drop_differences",
+           "build_shift_tables"]
 
 
 SHIFTED_BUNDLE = "shifted.jsonl"  # a shift table folder's shifted records (its records.jsonl: the canonical ones)
@@ -110,14 +111,16 @@ def shifted_records(sources: Iterable[str | Path], checkpoint: str = "best") -> 
     return out
 
 
-def _write_bundles(out: Path, sources: Sequence[str | Path], canonical: Sequence[RunRecord]) -> dict[str, Path]:
+def _write_bundles(out: Path, sources: Sequence[str | Path], canonical: Sequence[RunRecord],
+                   shifted: dict[str, list[RunRecord]], checkpoint: str) -> dict[str, Path]:
     """The table's inputs beside it: ``records.jsonl`` (canonical, both checkpoints' outcomes inside) and
     ``shifted.jsonl`` (each run's merged shifted records of both checkpoints; the ceiling's once), so the folder
-    alone rebuilds the tables (``rclip-bench shifts --table FOLDER``) once the run folders are gone."""
-    shifted = [r for recs in shifted_records(sources, "best").values() for r in recs]
-    shifted += [r for recs in shifted_records(sources, "final").values() for r in recs if r.encoder != CEILING]
-    return {"records": write_bundle(out / "records.jsonl", canonical),
-            "shifted": write_bundle(out / SHIFTED_BUNDLE, shifted)}
+    alone rebuilds the tables (``rclip-bench shifts --table FOLDER``) once the run folders are gone. ``shifted``:
+    the records of ``checkpoint``, already read; only the other checkpoint's are read here."""
+    other = shifted_records(sources, "final" if checkpoint == "best" else "best")
+    both = [r for recs in shifted.values() for r in recs]
+    both += [r for recs in other.values() for r in recs if r.encoder != CEILING]  # the ceiling: in both
+    return {"records": write_bundle(out / BUNDLE_NAME, canonical), "shifted": write_bundle(out / SHIFTED_BUNDLE, both)}
 
 
 @dataclass(frozen=True)
@@ -272,4 +275,4 @@ def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, check
     paths["robustness_md"] = atomic_write_text(out / "robustness.md",
                                                robustness_markdown(pairs, cells, confidence, checkpoint))
     paths["robustness_csv"] = write_csv(out / "robustness.csv", ROBUSTNESS_FIELDS, robustness_rows(pairs, cells))
-    return paths | _write_bundles(out, sources, all_canonical)
+    return paths | _write_bundles(out, sources, all_canonical, shifted, checkpoint)
