@@ -11,6 +11,8 @@
   for claims about all pairs at once. Next to it, the paired comparison (``stats.paired_differences``): per
   (task, test seed) differences of the seed-averaged outcomes, bootstrapped over test episodes within tasks,
   from the records' ``details.test_seeds`` (``episode_cells``).
+* Planning progress (``progress.md`` / ``.csv``, planning records only; ``eval.plan_progress``): how far each
+  row's planner moved the task's object toward its goal, where success alone is 0.
 * Checkpoints: the main table shows the BEST checkpoint (selected on validation seeds, tested on the test seeds);
   ``main_final.md`` / ``.csv`` the same table for the FINAL checkpoint (``details.final_outcomes``).
 * Plots (``eval.plots``): ``success_bars.png`` (best checkpoint, error bars = the tables' CIs) and
@@ -29,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rclip_policy.eval.plan_progress import progress_markdown, progress_rows
 from rclip_policy.eval.plots import plot_curves, plot_success_bars
 from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, PLAN_CEILING, PLAN_FLOOR, RunRecord, write_bundle
 from rclip_policy.eval.stats import (
@@ -402,7 +405,8 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         ``curve`` (when records have validation curves), ``records`` (the bundle ``records.jsonl`` of every
         record tabulated, so the published tables can be rebuilt from the output folder alone) and, when both
         ablation encoders have records, ``ablation_md`` and ``ablation_csv``; with two or more non-ceiling rows,
-        ``pairwise_md`` and ``pairwise_csv``: name -> written path.
+        ``pairwise_md`` and ``pairwise_csv``; for planning records with final distances, ``progress_md`` and
+        ``progress_csv`` (``eval.plan_progress``): name -> written path.
     """
     if not records:
         raise ValueError("no records to tabulate")
@@ -432,6 +436,12 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         paths["pairwise_md"].write_text(_header(records) + _pairwise_markdown(s, pairs),
                                         encoding="utf-8")
         write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS + ["min_seeds"], pairs)
+    progress = progress_rows(records, _label) if _is_planning(records) else []
+    if progress:
+        paths["progress_md"], paths["progress_csv"] = out / "progress.md", out / "progress.csv"
+        paths["progress_md"].write_text(_header(records) + progress_markdown(progress, s.encoders, s.tasks),
+                                        encoding="utf-8")
+        write_csv(paths["progress_csv"], list(progress[0]), progress)
     paths["plot"] = plot_success_bars(s, out / "success_bars.png", "best checkpoint (selected on validation seeds)",
                                       _label)
     paths["records"] = write_bundle(out / BUNDLE_NAME, records)
