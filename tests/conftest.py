@@ -1,6 +1,7 @@
 """Shared test settings and fixtures: one torch thread (the CI machine has 2 cores that tests share), the
 shared fakes of ``fakes.py`` as fixtures, the built-in encoders on random RCLIP-Tiny weights (once per module),
-synthetic demos in place of collected ones, and one small rendered kitchen env.
+synthetic demos in place of collected ones, one small rendered kitchen env, and the tiny saved runs that several
+tests re-evaluate (each trained once per session; every test gets its own copy of the folder).
 
 The GL backend is NOT set here: ``rclip_policy.gl`` chooses it when the package is imported (test_gl.py tests
 that choice in a fresh process).
@@ -14,13 +15,16 @@ at collection (empty now).
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+import shutil
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 import torch
 
-from fakes import TINY, FakeEncoder, FakeKitchenEnv, episode
+from fakes import TINY, FakeEncoder, FakeKitchenEnv, episode, fake_saved_run
 
 torch.set_num_threads(1)
 
@@ -64,9 +68,8 @@ def encoders():
     return {k: build_encoder(k, weights=TINY) for k in ("clip", "alpha", "robotic")}
 
 
-@pytest.fixture
-def fake_demos(monkeypatch):
-    """Replace demo collection by synthetic episodes (no rendering); counts collections."""
+def _fake_demos(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """Patch demo collection (``fake_demos``) through ``monkeypatch``; return the list of collected tasks."""
     from rclip_policy.pipeline import session as session_mod  # noqa: PLC0415
 
     calls: list[str] = []
@@ -89,8 +92,13 @@ def fake_demos(monkeypatch):
 
 
 @pytest.fixture
-def action_log(monkeypatch):
-    """Every action a ``FeatureAgent`` takes, in order."""
+def fake_demos(monkeypatch):
+    """Replace demo collection by synthetic episodes (no rendering); counts collections."""
+    return _fake_demos(monkeypatch)
+
+
+def _action_log(monkeypatch: pytest.MonkeyPatch) -> list[np.ndarray]:
+    """Patch ``FeatureAgent.act`` (``action_log``) through ``monkeypatch``; return the list it appends to."""
     from rclip_policy.eval import rollout  # noqa: PLC0415
 
     log = []
@@ -105,6 +113,12 @@ def action_log(monkeypatch):
     return log
 
 
+@pytest.fixture
+def action_log(monkeypatch):
+    """Every action a ``FeatureAgent`` takes, in order."""
+    return _action_log(monkeypatch)
+
+
 @pytest.fixture(scope="session")
 def microwave_env():
     """One small rendered env shared by the env tests (creating a GL context costs ~0.5 s)."""
@@ -113,3 +127,60 @@ def microwave_env():
     env = make_kitchen_env("open_microwave", image_size=64)
     yield env
     env.close()
+
+
+# ------------------------------------------------------------------------------------------ shared saved runs
+@dataclass(frozen=True)
+class SavedRun:
+    """A copy of a tiny saved run (``fakes.fake_saved_run``) under a test's ``tmp_path``: its record, its run
+    folder (record, saved policy), and every action its ``FeatureAgent`` took while it ran (validation, then the
+    best and the final checkpoint's test episodes)."""
+
+    record: Any
+    run_dir: Path
+    actions: list[np.ndarray]
+
+
+def _make_saved_run(tmp_path_factory: pytest.TempPathFactory, **kw: Any) -> tuple[Any, Path, list[np.ndarray]]:
+    """Train one tiny saved run under a fresh session folder: (record, that folder, the run's actions)."""
+    root = tmp_path_factory.mktemp("saved-run")
+    with pytest.MonkeyPatch.context() as mp:  # session scope: the patches end with the run
+        _fake_demos(mp)
+        log = _action_log(mp)
+        rec, _ = fake_saved_run(root, mp, **kw)
+    return rec, root, log
+
+
+def _copy_saved_run(made: tuple[Any, Path, list[np.ndarray]], tmp_path: Path, monkeypatch) -> SavedRun:
+    """The session's run copied into ``tmp_path`` (runs/, demos/, cache/: the test may change them), with
+    ``build_encoder`` giving the run's fake encoder again (re-evaluation rebuilds it)."""
+    import rclip_policy.encoders as encoders  # noqa: PLC0415
+    from rclip_policy.eval.records import record_path  # noqa: PLC0415
+
+    rec, root, log = made
+    shutil.copytree(root, tmp_path, dirs_exist_ok=True)
+    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
+    run_dir = record_path(tmp_path / "runs" / "records", rec.run_id).parent
+    return SavedRun(rec, run_dir, [a.copy() for a in log])
+
+
+@pytest.fixture(scope="session")
+def _saved_run_made(tmp_path_factory):
+    return _make_saved_run(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def _saved_run_no_val_made(tmp_path_factory):
+    return _make_saved_run(tmp_path_factory, val_episodes=0)
+
+
+@pytest.fixture
+def saved_run(_saved_run_made, tmp_path: Path, monkeypatch) -> SavedRun:
+    """``fake_saved_run(tmp_path, monkeypatch)``, trained once per session and copied into ``tmp_path``."""
+    return _copy_saved_run(_saved_run_made, tmp_path, monkeypatch)
+
+
+@pytest.fixture
+def saved_run_no_val(_saved_run_no_val_made, tmp_path: Path, monkeypatch) -> SavedRun:
+    """``fake_saved_run(tmp_path, monkeypatch, val_episodes=0)`` (best = final), trained once per session."""
+    return _copy_saved_run(_saved_run_no_val_made, tmp_path, monkeypatch)

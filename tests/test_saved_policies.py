@@ -4,7 +4,8 @@
 A saved policy loads back bit-identical (both checkpoints, the head); ``evaluate_runs`` on a tiny run gives the
 same actions and outcomes as the run itself on the same seeds and, with K = N, the episodes a longer run would
 have had; the merged record feeds the tables. Bad saved files and a changed encoder are refused clearly. Tiny:
-the fake encoder, synthetic demos (conftest's ``fake_demos``), evaluation horizons of a few steps.
+the fake encoder, synthetic demos (conftest's ``fake_demos``), evaluation horizons of a few steps; the tests that
+only re-evaluate a saved run get their own copy of one trained once per session (conftest's ``saved_run``).
 """
 
 from __future__ import annotations
@@ -84,7 +85,8 @@ def test_missing_or_damaged_policy_files_are_clear_errors(tmp_path: Path) -> Non
 
 
 # ------------------------------------------------------------------------------------------- re-evaluation
-# ``action_log`` (conftest) records every FeatureAgent action; ``fake_saved_run`` (fakes) trains a tiny saved run.
+# ``action_log`` (conftest) records every FeatureAgent action; ``fake_saved_run`` (fakes) trains a tiny saved run;
+# ``saved_run`` / ``saved_run_no_val`` (conftest) are a copy of one, with the actions it took while it ran.
 _fake_run = fake_saved_run
 
 
@@ -101,12 +103,11 @@ def test_record_is_written_after_its_policy(tmp_path: Path, fake_demos, monkeypa
     assert seen == [True] and load_run_policy(run_dir).meta["run_id"] == rec.run_id
 
 
-def test_evaluate_reproduces_the_run_and_extends_it(tmp_path: Path, fake_demos, monkeypatch, action_log) -> None:
-    rec, run_dir = _fake_run(tmp_path / "a", monkeypatch)
+def test_evaluate_reproduces_the_run_and_extends_it(tmp_path: Path, fake_demos, saved_run, action_log) -> None:
+    rec, run_dir = saved_run.record, saved_run.run_dir
     d = rec.config["details"]
     assert d["best_step"] != d["final_step"]  # two checkpoints to re-test
-    run_actions = action_log[6:]  # after 2 validation episodes of 3 steps: best, then final test episodes
-    action_log.clear()
+    run_actions = saved_run.actions[6:]  # after 2 validation episodes of 3 steps: best, then final test episodes
     same = evaluate_runs([run_dir], episodes=2, first_episode=0, progress=False)
     assert [(e.checkpoint, e.overlap, e.agree, e.reused) for e in same] == [("best", 2, 2, False),
                                                                            ("final", 2, 2, False)]
@@ -114,22 +115,22 @@ def test_evaluate_reproduces_the_run_and_extends_it(tmp_path: Path, fake_demos, 
     assert same[0].record.outcomes == rec.outcomes and same[1].record.outcomes == d["final_outcomes"]
     assert same[0].record.config["details"]["episode_lengths"] == d["episode_lengths"]
 
-    more = evaluate_runs([rec.run_id], episodes=2, first_episode=2, out=tmp_path / "a" / "runs", progress=False)
+    more = evaluate_runs([rec.run_id], episodes=2, first_episode=2, out=tmp_path / "runs", progress=False)
     assert more[0].record.config["details"]["test_seeds"] == [EVAL0 + 2, EVAL0 + 3] and more[0].overlap == 0
-    (merged,) = load_records([tmp_path / "a" / "runs"])
+    (merged,) = load_records([tmp_path / "runs"])
     md = merged.config["details"]
     assert md["test_seeds"] == md["final_test_seeds"] == [EVAL0 + i for i in range(4)]
     assert merged.outcomes[:2] == rec.outcomes and md["recorded_episodes"] == 2 and len(md["evaluations"]) == 4
     assert merged.config["episodes"] == 2 and merged.run_id == rec.run_id  # the run's settings are unchanged
     # the same policy tested on 4 episodes from the start: what the merged record says
-    (longer,) = run_kitchen(_tiny(tmp_path / "b", encoder="random", episodes=4, data_dir=tmp_path / "a" / "demos",
-                                  cache_dir=tmp_path / "a" / "cache"), progress=False)
+    (longer,) = run_kitchen(_tiny(tmp_path / "b", encoder="random", episodes=4, data_dir=tmp_path / "demos",
+                                  cache_dir=tmp_path / "cache"), progress=False)
     assert longer.outcomes == merged.outcomes and longer.config["details"]["final_outcomes"] == md["final_outcomes"]
     assert longer.config["details"]["episode_lengths"] == md["episode_lengths"]
 
 
-def test_evaluate_skips_finished_files_and_redoes_damaged_ones(tmp_path: Path, fake_demos, monkeypatch) -> None:
-    rec, run_dir = _fake_run(tmp_path, monkeypatch, val_episodes=0)  # best = final: evaluated once
+def test_evaluate_skips_finished_files_and_redoes_damaged_ones(fake_demos, monkeypatch, saved_run_no_val) -> None:
+    run_dir = saved_run_no_val.run_dir  # val_episodes=0: best = final, evaluated once
     first = evaluate_runs([run_dir], episodes=1, first_episode=2, progress=False)
     assert [e.record.outcomes for e in first][0] == [e.record.outcomes for e in first][1]
     session = evaluate_mod.Session
@@ -147,8 +148,8 @@ def test_evaluate_skips_finished_files_and_redoes_damaged_ones(tmp_path: Path, f
     assert [p.name for p in evaluation_files(run_dir)] == ["eval-2-1-best.json", "eval-2-1-final.json"]
 
 
-def test_evaluate_refuses_a_changed_encoder(tmp_path: Path, fake_demos, monkeypatch) -> None:
-    _, run_dir = _fake_run(tmp_path, monkeypatch)
+def test_evaluate_refuses_a_changed_encoder(fake_demos, monkeypatch, saved_run) -> None:
+    run_dir = saved_run.run_dir
     monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True, seed=1))
     with pytest.raises(EncoderMismatchError, match="rebuilt encoder 'random' has fingerprint .* trained on"):
         evaluate_runs([run_dir], episodes=1, progress=False)
@@ -182,9 +183,9 @@ def test_expert_and_floor_rows_grow_too(tmp_path: Path, fake_demos) -> None:
     assert "n=5" in tables["main_md"].read_text()
 
 
-def test_final_checkpoint_table_follows_its_own_seeds(tmp_path: Path, fake_demos, monkeypatch) -> None:
+def test_final_checkpoint_table_follows_its_own_seeds(fake_demos, saved_run) -> None:
     """Extending only the best checkpoint: the final table keeps its own (fewer) episodes, paired by seed."""
-    rec, run_dir = _fake_run(tmp_path, monkeypatch)
+    rec, run_dir = saved_run.record, saved_run.run_dir
     evaluate_runs([run_dir], episodes=1, first_episode=2, checkpoint="best", progress=False)
     (merged,) = load_records([run_dir])
     (final,) = final_checkpoint_records([merged])
@@ -193,8 +194,8 @@ def test_final_checkpoint_table_follows_its_own_seeds(tmp_path: Path, fake_demos
     assert list(cells[merged.seed]) == [EVAL0, EVAL0 + 1]
 
 
-def test_evaluate_command(tmp_path: Path, fake_demos, monkeypatch) -> None:
-    rec, run_dir = _fake_run(tmp_path, monkeypatch)
+def test_evaluate_command(tmp_path: Path, fake_demos, saved_run) -> None:
+    rec, run_dir = saved_run.record, saved_run.run_dir
     cli = CliRunner()
     res = cli.invoke(app, ["evaluate", str(run_dir), "--episodes", "1", "--first-episode", "2", "--checkpoint",
                            "best"], env={"COLUMNS": "200"})
@@ -225,8 +226,8 @@ def test_device_auto_resolves_to_cpu_here_and_keeps_cpu_run_ids(tmp_path: Path) 
         validate_config(_tiny(tmp_path, device="gpu"))
 
 
-def test_saved_json_is_plain_and_complete(tmp_path: Path, fake_demos, monkeypatch) -> None:
-    rec, run_dir = _fake_run(tmp_path, monkeypatch)
+def test_saved_json_is_plain_and_complete(saved_run) -> None:
+    rec, run_dir = saved_run.record, saved_run.run_dir
     meta = json.loads((run_dir / POLICY_JSON).read_text())
     assert meta["config"] | {"encoder_object": False} == meta["config"]
     assert {k: meta["config"][k] for k in ("encoder", "image_size", "horizon", "device")} == {

@@ -24,9 +24,9 @@ from fakes import tiny_run_config as _tiny
 _fake_run = fake_saved_run  # (record, run folder) of a tiny saved run on the fake encoder
 
 
-def test_evaluate_shift_writes_its_own_file_and_leaves_the_table(tmp_path, fake_demos, monkeypatch,
+def test_evaluate_shift_writes_its_own_file_and_leaves_the_table(tmp_path, fake_demos, saved_run_no_val,
                                                                  action_log) -> None:
-    rec, run_dir = _fake_run(tmp_path, monkeypatch, val_episodes=0)
+    rec, run_dir = saved_run_no_val.record, saved_run_no_val.run_dir  # a copy of a run trained once (conftest)
     table_before = build_tables(load_records([tmp_path / "runs"]), tmp_path / "t0", n_resamples=99)
     canonical = evaluate_runs([run_dir], episodes=2, checkpoint="best", progress=False)
     plain_actions = [a.copy() for a in action_log]

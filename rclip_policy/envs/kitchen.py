@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from rclip_policy.envs.render import CAMERAS, FreeCamera, SceneRenderer, object_geom_ids
+from rclip_policy.envs.render import FreeCamera, SceneRenderer, VisualGeom, object_geom_ids, resolve_camera
 from rclip_policy.envs.shifts import ShiftScene, ShiftSet, VisualSnapshot, as_shift_set
 from rclip_policy.envs.tasks import TaskSpec, get_task
 
@@ -87,6 +87,10 @@ class KitchenPixelEnv(gym.Env):
       ``"camera=0.05,light=0.5"``, or None), applied at every reset with draws seeded by the reset seed (an unseeded
       reset uses the previous one's + 1) and never from ``np_random``: the arm / mount reset equals the canonical
       episode's of the same seed. The model's visual fields are restored at every reset.
+
+    The offscreen renderer (``renderer``, one GL context: ~0.7 s to make on llvmpipe) is made on first use, so a
+    state-only env (``render_observations=False``: expert scoring, proprio rollouts, planning) that never draws
+    never pays for it.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
@@ -120,9 +124,12 @@ class KitchenPixelEnv(gym.Env):
         self._mount_pos0 = self.model.body_pos[ROBOT_MOUNT_BODY].copy()
         self._init_qpos = np.array(self._robot.init_qpos, dtype=np.float64)
         self._geoms = object_geom_ids(self.model, self.task.object_bodies)
-        self.renderer = SceneRenderer(self.model, self.image_size, self.image_size, camera)
         self.shift = shift  # parsed by the setter
-        self._camera = CAMERAS.get(camera, camera) if isinstance(camera, str) else camera
+        self._camera = resolve_camera(camera)  # an unknown name fails here, not at the first frame
+        # What the renderer draws from (this episode's camera and decorations); handed to it when it is made.
+        self._view_camera: FreeCamera | str = self._camera
+        self._decorations: list[VisualGeom] = []
+        self._renderer: SceneRenderer | None = None
         self._visuals = VisualSnapshot(self.model)
         self._shift_seed: int | None = None
         s = self.image_size
@@ -167,6 +174,14 @@ class KitchenPixelEnv(gym.Env):
         return self.renderer.rgb(self.data)
 
     @property
+    def renderer(self) -> SceneRenderer:
+        """The offscreen renderer of this env's model, made on first use, set to the episode's camera."""
+        if self._renderer is None:
+            self._renderer = SceneRenderer(self.model, self.image_size, self.image_size, self._view_camera)
+            self._renderer.decorations = self._decorations
+        return self._renderer
+
+    @property
     def shift(self) -> ShiftSet | None:
         """The shift applied from the next reset on (set a ``ShiftSet``, its text, or None)."""
         return self._shift
@@ -182,7 +197,8 @@ class KitchenPixelEnv(gym.Env):
         return pos.copy()
 
     def close(self) -> None:
-        self.renderer.close()
+        if self._renderer is not None:
+            self._renderer.close()
         self._robot.close()
 
     # -- helpers -------------------------------------------------------------------------------------------
@@ -205,8 +221,11 @@ class KitchenPixelEnv(gym.Env):
         scene = ShiftScene(self.model, qpos, cam)
         if self.shift is not None:
             self.shift.apply(scene, int(self._shift_seed))
-        self.renderer.set_camera(scene.camera if scene.camera is not None else self._camera)
-        self.renderer.decorations = scene.decorations
+        self._view_camera = scene.camera if scene.camera is not None else self._camera
+        self._decorations = scene.decorations
+        if self._renderer is not None:
+            self._renderer.set_camera(self._view_camera)
+            self._renderer.decorations = self._decorations
         return scene.qpos
 
     def _observe(self) -> dict[str, np.ndarray]:

@@ -19,7 +19,8 @@ import numpy as np
 
 from rclip_policy.envs.tasks import UnknownNameError
 
-__all__ = ["FreeCamera", "VisualGeom", "CAMERAS", "camera_names", "SceneRenderer", "object_geom_ids"]
+__all__ = ["FreeCamera", "VisualGeom", "CAMERAS", "camera_names", "resolve_camera", "SceneRenderer",
+           "object_geom_ids"]
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,16 @@ CAMERAS: dict[str, FreeCamera | str] = {
 
 def camera_names() -> list[str]:
     return list(CAMERAS)
+
+
+def resolve_camera(camera: str | FreeCamera) -> FreeCamera | str:
+    """A free camera, or the name of a camera defined in the model, for a name of :data:`CAMERAS` or a
+    ``FreeCamera``; an unknown name is an error that lists the valid ones."""
+    if not isinstance(camera, str):
+        return camera
+    if camera not in CAMERAS:
+        raise UnknownNameError(f"unknown camera {camera!r}; valid cameras: {', '.join(CAMERAS)}")
+    return CAMERAS[camera]
 
 
 def object_geom_ids(model: mujoco.MjModel, root_bodies: tuple[str, ...]) -> np.ndarray:
@@ -128,10 +139,7 @@ class SceneRenderer:
             _EXIT_HOOK = True
 
     def set_camera(self, camera: str | FreeCamera) -> None:
-        if isinstance(camera, str):
-            if camera not in CAMERAS:
-                raise UnknownNameError(f"unknown camera {camera!r}; valid cameras: {', '.join(CAMERAS)}")
-            camera = CAMERAS[camera]
+        camera = resolve_camera(camera)
         if isinstance(camera, str):  # a camera defined in the model
             self._camera: mujoco.MjvCamera | str = camera
             return
