@@ -40,10 +40,15 @@ def test_loaded_episode_replays_to_success(dataset):
     env = make_kitchen_env("switch_on_light", image_size=32)
     obs, _ = env.reset(seed=ep.seed)
     assert np.array_equal(obs["pixels"], ep.rgb[0])
-    for a in ep.actions:
-        obs, _, terminated, _, info = env.step(a)
+    # Frames are a function of the state: only the first and the last are drawn (~50 ms each on llvmpipe).
+    env.render_observations = False
+    for a in ep.actions[:-1]:
+        _, _, terminated, _, _ = env.step(a)
+        assert not terminated
+    env.render_observations = True
+    obs, _, terminated, _, info = env.step(ep.actions[-1])
     assert info["success"] and terminated
-    assert np.array_equal(obs["mask"], ep.mask[-1])
+    assert np.array_equal(obs["mask"], ep.mask[-1]) and np.array_equal(obs["pixels"], ep.rgb[-1])
     env.close()
 
 
