@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
-from rclip_policy.encoders.base import state_digest
+from rclip_policy.encoders.digest import state_digest
 
 if TYPE_CHECKING:
     from rclip_policy.data.episodes import Episode

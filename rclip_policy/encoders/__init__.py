@@ -8,8 +8,8 @@ Everything else in rclip-bench uses :func:`build_encoder` and the encoder contra
     t = enc.encode_text_with_frames(texts, f0, m0, ft, mt)  # (B, D') for frame-dependent text (Robotic-CLIP)
 
 Modules, in import order (each imports only modules before it; ``tests/test_plugins.py`` checks it): ``contract``
-(what the benchmark calls; the probe), ``configs`` (open_clip configs RCLIP-Tiny / RCLIP-Mini, adapter config),
-``query`` (action/object extraction), ``losses``, ``base`` (the shipped encoders' base class), ``clip`` / ``alpha``
+(what the benchmark calls; the probe), ``digest`` (``state_digest``, weights hashing without open_clip),
+``configs`` (open_clip configs RCLIP-Tiny / RCLIP-Mini, adapter config), ``query`` (action/object extraction), ``losses``, ``base`` (the shipped encoders' base class), ``clip`` / ``alpha``
 / ``robotic`` (the three families), ``kinds`` (kind -> class), ``checkpoint`` (safetensors + JSON), ``weights``
 (weight sources), ``registry`` (built-in names), ``plugins`` (register_encoder, entry points,
 ``module:factory``), ``names`` (what a name means; no torch), ``adapters`` (timm / plain modules), ``text`` (text

@@ -28,7 +28,7 @@ from torch import nn
 from rclip_policy.common.errors import CheckpointError, UnknownNameError, WeightsUnavailableError
 from rclip_policy.common.hashing import config_hash
 
-from .base import state_digest
+from .digest import state_digest
 from .names import TIMM_PREFIX, parse_timm_name
 
 __all__ = ["ImagePreprocess", "ModuleEncoder", "timm_encoder", "parse_timm_name", "TIMM_PREFIX"]

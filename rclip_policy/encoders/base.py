@@ -16,8 +16,6 @@ never read from global state. Subclasses override :meth:`_image_features` (Alpha
 
 from __future__ import annotations
 
-import hashlib
-import weakref
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any, Sequence
 
@@ -30,6 +28,7 @@ from torch import nn
 from rclip_policy.common.hashing import config_hash
 
 from .configs import CLIP_MEAN, CLIP_STD, MASK_MEAN, MASK_STD
+from .digest import state_digest
 
 if TYPE_CHECKING:
     from open_clip.model import CLIP
@@ -41,27 +40,6 @@ __all__ = ["FrozenEncoder", "get_tokenizer", "state_digest"]
 def get_tokenizer(context_length: int) -> SimpleTokenizer:
     """open_clip's CLIP BPE tokenizer for a context length (cached: reading the BPE merges takes ~0.3 s)."""
     return SimpleTokenizer(context_length=context_length)
-
-
-_DIGESTS: "weakref.WeakKeyDictionary[nn.Module, str]" = weakref.WeakKeyDictionary()
-
-
-def state_digest(module: nn.Module) -> str:
-    """SHA-1 over a module's ``state_dict`` (names, dtypes, shapes, bytes); memoised per module object.
-
-    Frozen encoders never change after building, so memoising on the object is safe (and saves ~0.2 s of
-    hashing ~70 MB per look-up).
-    """
-    if module in _DIGESTS:
-        return _DIGESTS[module]
-    h = hashlib.sha1()
-    for name, tensor in sorted(module.state_dict().items()):
-        t = tensor.detach().to("cpu").contiguous()
-        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
-        # view as bytes: numpy has no bfloat16, and the raw bytes are what we want to compare anyway
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-    _DIGESTS[module] = h.hexdigest()
-    return _DIGESTS[module]
 
 
 def _as_tensor(x: Any, device: torch.device) -> torch.Tensor:

@@ -35,7 +35,7 @@ from rclip_policy.common.hashing import config_hash
 from rclip_policy.common.io import atomic_path
 from rclip_policy.common.locks import entry_lock
 from rclip_policy.data.episodes import Episode
-from rclip_policy.encoders.base import state_digest
+from rclip_policy.encoders.digest import state_digest
 from rclip_policy.encoders.featurize import TEXT_FIRST_CURRENT, TEXT_INSTRUCTION, encode_episode, text_mode
 from rclip_policy.encoders.text import needs_mask
 
