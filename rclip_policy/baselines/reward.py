@@ -20,7 +20,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from scipy import stats
 
 from rclip_policy.baselines.liv import liv_similarity
 from rclip_policy.encoders.featurize import StepFeaturizer
@@ -142,6 +141,10 @@ def reward_quality(img_feats: Sequence[np.ndarray],
 
     A constant similarity curve has no defined rank correlation and gives NaN.
     """
+    # Imported here: scipy.stats takes ~1 s to import, and every pipeline process imports this module (through
+    # rclip_policy.baselines) while only the reward report calls this function.
+    from scipy import stats  # noqa: PLC0415
+
     rhos = []
     for curve in similarity_curves(img_feats, text_feats):
         with warnings.catch_warnings():  # constant curves: NaN is the documented answer, not a warning
