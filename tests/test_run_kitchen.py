@@ -19,7 +19,6 @@ from rclip_policy.eval.records import RecordError, RunRecord, load_records, reco
 from rclip_policy.eval.rollout import ExpertAgent, KitchenEvaluator, eval_seeds, val_seeds
 from rclip_policy.pipeline import KitchenRunConfig, print_summary, run_kitchen, train_policy
 
-from fakes import FakeEncoder
 from fakes import episode_features as _features
 from fakes import tiny_run_config as _tiny
 
@@ -50,12 +49,11 @@ def _same_results(a: RunRecord, b: RunRecord) -> None:
         assert a.config["details"][key] == b.config["details"][key]
 
 
-def test_run_kitchen_deterministic_with_features(tmp_path: Path, fake_demos, monkeypatch) -> None:
-    import rclip_policy.encoders as encoders
-
-    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
+def test_run_kitchen_deterministic_with_features(tmp_path: Path, fake_demos, saved_run) -> None:
+    """Run a is conftest's saved run (this tiny config on the frame-dependent fake encoder, made earlier in the
+    session on an empty feature cache); run b repeats it here on a copy of a's cache."""
+    a = saved_run.record
     shared = dict(encoder="random", cache_dir=tmp_path / "cache", data_dir=tmp_path / "demos")
-    (a,) = run_kitchen(_tiny(tmp_path / "a", **shared), progress=False)
     (b,) = run_kitchen(_tiny(tmp_path / "b", **shared), progress=False)
     _same_results(a, b)
     assert a.config["details"]["feature_cache_hit"] == {"switch_on_light": False}
@@ -115,7 +113,9 @@ def test_lockstep_evaluation_matches_sequential_and_writes_video(tmp_path: Path)
     for n_envs in (1, 2):
         with KitchenEvaluator(image_size=32, n_envs=n_envs, horizon=60) as ev:
             results.append(ev.evaluate(ExpertAgent(), "switch_on_light", seeds))
-            assert len(ev.envs("switch_on_light", n_envs, render=False)) == n_envs  # built once, reused
+            # the expert's pool (no frames, no masks): built once, reused (a new pool would build new envs)
+            assert len(ev.envs("switch_on_light", n_envs, render=False, mask=False)) == n_envs == len(ev._pools[
+                ("switch_on_light", False, False)]) and len(ev._pools) == 1
     (a, b) = results
     assert (a.successes, a.lengths) == (b.successes, b.lengths) and len(set(a.lengths)) == 3
     with KitchenEvaluator(image_size=32, horizon=3) as ev:
