@@ -1,7 +1,8 @@
 """Shared test settings and fixtures: one torch thread (the CI machine has 2 cores that tests share), the
 shared fakes of ``fakes.py`` as fixtures, the built-in encoders on random RCLIP-Tiny weights (once per module),
-synthetic demos in place of collected ones, one small rendered kitchen env, and the tiny saved runs that several
-tests re-evaluate (each trained once per session; every test gets its own copy of the folder).
+synthetic demos in place of collected ones, one small rendered kitchen env, one real demo dataset (collected once
+per session), and the tiny saved runs that several tests re-evaluate (each trained once per session; every test
+gets its own copy of the folder).
 
 The GL backend is NOT set here: ``rclip_policy.gl`` chooses it when the package is imported (test_gl.py tests
 that choice in a fresh process).
@@ -117,6 +118,16 @@ def _action_log(monkeypatch: pytest.MonkeyPatch) -> list[np.ndarray]:
 def action_log(monkeypatch):
     """Every action a ``FeatureAgent`` takes, in order."""
     return _action_log(monkeypatch)
+
+
+@pytest.fixture(scope="session")
+def demo_dataset(tmp_path_factory):
+    """A real demo dataset (the scripted expert, rendered): ``DemoConfig("switch_on_light", episodes=2,
+    image_size=32)``, collected once per session. (its out folder, the dataset folder): read it, never change it."""
+    from rclip_policy.data.demos import DemoConfig, collect_demos  # noqa: PLC0415
+
+    out = tmp_path_factory.mktemp("demos")
+    return out, collect_demos(DemoConfig("switch_on_light", episodes=2, image_size=32), out, progress=False)
 
 
 @pytest.fixture(scope="session")

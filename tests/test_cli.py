@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+import numpy as np
+
 from typer.testing import CliRunner
 
 from rclip_policy.cli import app
@@ -28,12 +30,21 @@ def test_unknown_camera_is_a_clear_error():
     assert res.exit_code == 2 and "valid cameras" in res.output
 
 
-def test_demos_command_writes_a_dataset(tmp_path):
+def test_demos_command_writes_a_dataset(tmp_path, demo_dataset, monkeypatch):
+    # The expert's episode is replayed from conftest's dataset (same task, size and noise; seed 0): the command,
+    # staging and the Minari writing run for real; test_demos.py tests the real rollouts.
+    import rclip_policy.data.demos as demos
+
+    stored = {e.seed: e for e in demos.load_demos(demo_dataset[1])}
+    monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise: stored[seed])
     res = runner.invoke(
         app, ["demos", "--task", "switch_on_light", "--episodes", "1", "--image-size", "32", "--out", str(tmp_path)]
     )
     assert res.exit_code == 0, res.output
-    assert list((tmp_path / "rclip").glob("switch_on_light-*-v0/rclip.json"))
+    (meta,) = (tmp_path / "rclip").glob("switch_on_light-*-v0/rclip.json")
+    assert meta.parent.name == "switch_on_light-default-32px-noise010-seed0-n1-v0"  # the options reached it
+    (ep,) = demos.load_demos(meta.parent)
+    assert ep.seed == 0 and np.array_equal(ep.rgb, stored[0].rgb) and np.array_equal(ep.actions, stored[0].actions)
 
 
 def test_encoders_lists_the_registry():

@@ -12,10 +12,12 @@ from rclip_policy.envs import UnknownNameError
 CFG = DemoConfig("switch_on_light", episodes=2, image_size=32)
 
 
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demos")
-    return out, collect_demos(CFG, out, progress=False)
+@pytest.fixture
+def dataset(demo_dataset):
+    """``CFG``'s dataset, collected for real once per session (conftest's ``demo_dataset``)."""
+    out, path = demo_dataset
+    assert path == demos.dataset_dir(CFG, out)
+    return out, path
 
 
 def test_round_trip(dataset):

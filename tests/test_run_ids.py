@@ -52,16 +52,17 @@ def test_rebuilt_shipped_weights_give_new_run_ids(tmp_path: Path, monkeypatch) -
 def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path) -> None:
     from rclip_policy.pipeline import Session, run_config, validate_config
 
-    default, wide = _tiny(tmp_path), _tiny(tmp_path, mount_shift=0.1)
+    # one demo (the real expert, rendered, on the shifted mount) is enough to see the shift reach the dataset
+    default, wide = _tiny(tmp_path, demos=1), _tiny(tmp_path, mount_shift=0.1, demos=1)
     assert "mount_shift" not in run_config(default, "proprio", ["switch_on_light"])  # earlier run ids stay valid
     assert run_config(wide, "proprio", ["switch_on_light"])["mount_shift"] == 0.1
     assert planned_runs(wide)[0].run_ids != planned_runs(default)[0].run_ids
     s = Session(wide, progress=False)
     assert s.evaluator.randomization.mount_xy == 0.1
-    assert len(s.features("switch_on_light")) == 2
+    assert len(s.features("switch_on_light")) == 1
     s.close()
     assert [d.name for d in (tmp_path / "demos" / "rclip").iterdir() if d.is_dir()] == [
-        "switch_on_light-default-32px-noise010-seed0-n2-mount100mm-v0"]
+        "switch_on_light-default-32px-noise010-seed0-n1-mount100mm-v0"]
     with pytest.raises(ValueError, match="mount_shift must be >= 0"):
         validate_config(_tiny(tmp_path, mount_shift=-0.1))
 
