@@ -37,17 +37,16 @@ def test_round_trip(dataset):
 def test_loaded_episode_replays_to_success(dataset):
     """The stored actions, replayed from the stored seed, reproduce the stored frames and the success."""
     from rclip_policy.envs import make_kitchen_env
+    from rclip_policy.planning.sim import no_rendering
 
     ep = load_demos(dataset[1])[0]
     env = make_kitchen_env("switch_on_light", image_size=32)
     obs, _ = env.reset(seed=ep.seed)
     assert np.array_equal(obs["pixels"], ep.rgb[0])
-    # Frames are a function of the state: only the first and the last are drawn (~50 ms each on llvmpipe).
-    env.render_observations = False
-    for a in ep.actions[:-1]:
-        _, _, terminated, _, _ = env.step(a)
-        assert not terminated
-    env.render_observations = True
+    with no_rendering(env):  # frames are a function of the state: only the first and the last are drawn
+        for a in ep.actions[:-1]:
+            _, _, terminated, _, _ = env.step(a)
+            assert not terminated
     obs, _, terminated, _, info = env.step(ep.actions[-1])
     assert info["success"] and terminated
     assert np.array_equal(obs["mask"], ep.mask[-1]) and np.array_equal(obs["pixels"], ep.rgb[-1])

@@ -16,7 +16,7 @@ from rclip_policy.encoders.text import with_text_source
 from rclip_policy.planning.episode import Timer, plan_episode, score_sequences
 from rclip_policy.planning.mppi import MPPIParams
 from rclip_policy.planning.rewards import LIVScorer, OracleScorer, check_reward_encoder
-from rclip_policy.planning.sim import restore_state, rollout, save_state
+from rclip_policy.planning.sim import no_rendering, restore_state, rollout, save_state
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.planning.warmstart import CANONICAL_SEED, warm_start
 
@@ -30,20 +30,21 @@ def _walk(env, steps: int, seed: int = 0) -> dict:
 
 def test_restore_and_replay_reproduce_qpos_exactly(microwave_env):
     env = microwave_env
-    _walk(env, 3)
-    state = save_state(env)
-    actions = np.random.default_rng(1).uniform(-1, 1, (6, 9))
-    rollout(env, state, actions)
-    first = env.data.qpos.copy(), env._proprio.copy()
-    rollout(env, state, actions[::-1])  # another sample in between
-    rollout(env, state, actions)
-    assert np.array_equal(env.data.qpos, first[0]) and np.array_equal(env._proprio, first[1])
-    _walk(env, 3)  # the same path executed without any snapshot
-    for a in actions:
-        env.step(a)
-    assert np.array_equal(env.data.qpos, first[0])
-    restore_state(env, state)
-    assert env._t == 3
+    with no_rendering(env):  # states only: frames are not looked at (and are a function of the state)
+        _walk(env, 3)
+        state = save_state(env)
+        actions = np.random.default_rng(1).uniform(-1, 1, (6, 9))
+        rollout(env, state, actions)
+        first = env.data.qpos.copy(), env._proprio.copy()
+        rollout(env, state, actions[::-1])  # another sample in between
+        rollout(env, state, actions)
+        assert np.array_equal(env.data.qpos, first[0]) and np.array_equal(env._proprio, first[1])
+        _walk(env, 3)  # the same path executed without any snapshot
+        for a in actions:
+            env.step(a)
+        assert np.array_equal(env.data.qpos, first[0])
+        restore_state(env, state)
+        assert env._t == 3
 
 
 def test_telescoped_liv_score_equals_the_per_step_reward_sum(microwave_env):
@@ -94,8 +95,9 @@ def test_warm_start_brings_the_gripper_near_the_object(microwave_env):
     ee = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_SITE, "end_effector")
     before = np.linalg.norm(env.data.site_xpos[ee] - env.data.site_xpos[site])
     ws = warm_start("open_microwave", image_size=64)
-    for a in ws.sequence(len(ws.approach) + 10):  # the approach, then ten hold steps
-        env.step(a)
+    with no_rendering(env):  # site positions only
+        for a in ws.sequence(len(ws.approach) + 10):  # the approach, then ten hold steps
+            env.step(a)
     after = np.linalg.norm(env.data.site_xpos[ee] - env.data.site_xpos[site])
     assert after < 0.25 < before and after < 0.5 * before
 
@@ -127,7 +129,8 @@ def test_planned_episode_is_deterministic_per_seed(microwave_env):
     prior = warm_start("open_microwave", image_size=64).sequence(3)
 
     def final_qpos(seed: int) -> np.ndarray:
-        plan_episode(env, eval_seeds(1)[0], 3, prior, OracleScorer(), params, np.random.default_rng(seed))
+        with no_rendering(env):  # the oracle scores states; `plan` gives it a state-only env too
+            plan_episode(env, eval_seeds(1)[0], 3, prior, OracleScorer(), params, np.random.default_rng(seed))
         return env.data.qpos.copy()
 
     a, b, c = final_qpos(0), final_qpos(0), final_qpos(1)
