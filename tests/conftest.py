@@ -15,17 +15,21 @@ at collection (empty now).
 
 from __future__ import annotations
 
+import copy
 import json
 import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
 import torch
 
 from fakes import TINY, FakeEncoder, FakeKitchenEnv, episode, fake_saved_run
+
+if TYPE_CHECKING:
+    from rclip_policy.eval.records import RunRecord
 
 torch.set_num_threads(1)
 
@@ -147,12 +151,12 @@ class SavedRun:
     folder (record, saved policy), and every action its ``FeatureAgent`` took while it ran (validation, then the
     best and the final checkpoint's test episodes)."""
 
-    record: Any
+    record: RunRecord
     run_dir: Path
     actions: list[np.ndarray]
 
 
-def _make_saved_run(tmp_path_factory: pytest.TempPathFactory, **kw: Any) -> tuple[Any, Path, list[np.ndarray]]:
+def _make_saved_run(tmp_path_factory: pytest.TempPathFactory, **kw: Any) -> tuple[RunRecord, Path, list[np.ndarray]]:
     """Train one tiny saved run under a fresh session folder: (record, that folder, the run's actions)."""
     root = tmp_path_factory.mktemp("saved-run")
     with pytest.MonkeyPatch.context() as mp:  # session scope: the patches end with the run
@@ -162,7 +166,7 @@ def _make_saved_run(tmp_path_factory: pytest.TempPathFactory, **kw: Any) -> tupl
     return rec, root, log
 
 
-def _copy_saved_run(made: tuple[Any, Path, list[np.ndarray]], tmp_path: Path, monkeypatch) -> SavedRun:
+def _copy_saved_run(made: tuple[RunRecord, Path, list[np.ndarray]], tmp_path: Path, monkeypatch) -> SavedRun:
     """The session's run copied into ``tmp_path`` (runs/, demos/, cache/: the test may change them), with
     ``build_encoder`` giving the run's fake encoder again (re-evaluation rebuilds it)."""
     import rclip_policy.encoders as encoders  # noqa: PLC0415
@@ -172,7 +176,7 @@ def _copy_saved_run(made: tuple[Any, Path, list[np.ndarray]], tmp_path: Path, mo
     shutil.copytree(root, tmp_path, dirs_exist_ok=True)
     monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
     run_dir = record_path(tmp_path / "runs" / "records", rec.run_id).parent
-    return SavedRun(rec, run_dir, [a.copy() for a in log])
+    return SavedRun(copy.deepcopy(rec), run_dir, [a.copy() for a in log])  # the test's own copies
 
 
 @pytest.fixture(scope="session")

@@ -113,9 +113,9 @@ def test_lockstep_evaluation_matches_sequential_and_writes_video(tmp_path: Path)
     for n_envs in (1, 2):
         with KitchenEvaluator(image_size=32, n_envs=n_envs, horizon=60) as ev:
             results.append(ev.evaluate(ExpertAgent(), "switch_on_light", seeds))
-            # the expert's pool (no frames, no masks): built once, reused (a new pool would build new envs)
-            assert len(ev.envs("switch_on_light", n_envs, render=False, mask=False)) == n_envs == len(ev._pools[
-                ("switch_on_light", False, False)]) and len(ev._pools) == 1
+            pool = list(ev._pools[("switch_on_light", False, False)])  # the expert's: no frames, no masks
+            assert len(ev._pools) == 1 and len(pool) == n_envs
+            assert ev.envs("switch_on_light", n_envs, render=False, mask=False) == pool  # built once, reused
     (a, b) = results
     assert (a.successes, a.lengths) == (b.successes, b.lengths) and len(set(a.lengths)) == 3
     with KitchenEvaluator(image_size=32, horizon=3) as ev:
