@@ -12,10 +12,12 @@ from rclip_policy.envs import UnknownNameError
 CFG = DemoConfig("switch_on_light", episodes=2, image_size=32)
 
 
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demos")
-    return out, collect_demos(CFG, out, progress=False)
+@pytest.fixture
+def dataset(demo_dataset):
+    """``CFG``'s dataset, collected for real once per session (conftest's ``demo_dataset``)."""
+    out, path = demo_dataset
+    assert path == demos.dataset_dir(CFG, out)
+    return out, path
 
 
 def test_round_trip(dataset):
@@ -35,15 +37,19 @@ def test_round_trip(dataset):
 def test_loaded_episode_replays_to_success(dataset):
     """The stored actions, replayed from the stored seed, reproduce the stored frames and the success."""
     from rclip_policy.envs import make_kitchen_env
+    from rclip_policy.planning.sim import no_rendering
 
     ep = load_demos(dataset[1])[0]
     env = make_kitchen_env("switch_on_light", image_size=32)
     obs, _ = env.reset(seed=ep.seed)
     assert np.array_equal(obs["pixels"], ep.rgb[0])
-    for a in ep.actions:
-        obs, _, terminated, _, info = env.step(a)
+    with no_rendering(env):  # frames are a function of the state: only the first and the last are drawn
+        for a in ep.actions[:-1]:
+            _, _, terminated, _, _ = env.step(a)
+            assert not terminated
+    obs, _, terminated, _, info = env.step(ep.actions[-1])
     assert info["success"] and terminated
-    assert np.array_equal(obs["mask"], ep.mask[-1])
+    assert np.array_equal(obs["mask"], ep.mask[-1]) and np.array_equal(obs["pixels"], ep.rgb[-1])
     env.close()
 
 
