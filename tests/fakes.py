@@ -16,15 +16,20 @@ Plain helpers of the encoder and pipeline tests: :data:`TINY` (the random RCLIP-
 :func:`frames` (random frames and square masks), :func:`randomize_alpha`; :func:`episode` (a synthetic demo
 episode), :func:`episode_features` (cached-feature episodes of :data:`FEATURE_DIM`), :func:`tiny_run_config`
 (a ``KitchenRunConfig`` of a few steps under a tmp dir), :func:`fake_saved_run`; :func:`seeded_record` (a
-hand-made run record on test seeds from :data:`EVAL0`, canonical or shifted, for the table tests).
+hand-made run record on test seeds from :data:`EVAL0`, canonical or shifted, for the table tests);
+:func:`experiment_module` (an ``experiments/`` script imported as a module, for its tests).
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
-from collections.abc import Sequence
+import sys
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
+from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
@@ -44,7 +49,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FakeEncoder", "SceneStateEncoder", "FakeKitchenEnv", "FakePixelEnv", "TINY", "TEXTS", "frames",
            "randomize_alpha", "FEATURE_DIM", "episode", "episode_features", "tiny_run_config", "fake_saved_run",
-           "EVAL0", "seeded_record"]
+           "EVAL0", "seeded_record", "experiment_module"]
 
 
 class FakeEncoder(nn.Module):
@@ -347,3 +352,21 @@ def seeded_record(encoder: str, seed: int, outcomes: Sequence[bool], task: str =
         details["shift"] = shift
     return RunRecord(encoder=encoder, task=task, seed=seed, config={"details": details}, commit="x", versions={},
                      outcomes=[bool(o) for o in outcomes], run_id=f"{encoder}-{task}-s{seed}")
+
+
+# ------------------------------------------------------------------------------------------ experiment scripts
+_EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+@contextmanager
+def experiment_module(script: str, name: str) -> Iterator[ModuleType]:
+    """``experiments/<script>`` imported as module ``name``, registered in ``sys.modules`` while in use (dataclasses
+    look their module up) and removed afterwards."""
+    spec = importlib.util.spec_from_file_location(name, _EXPERIMENTS / script)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    try:
+        spec.loader.exec_module(mod)
+        yield mod
+    finally:
+        sys.modules.pop(name, None)

@@ -3,26 +3,17 @@ premise (a shifted view is the same simulator state, re-rendered) on one short e
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from fakes import experiment_module
 from rclip_policy.common.errors import UnknownNameError
-
-_PATH = Path(__file__).resolve().parents[1] / "experiments" / "shift-feature-drift" / "drift.py"
 
 
 @pytest.fixture(scope="module")
 def drift():
-    spec = importlib.util.spec_from_file_location("drift_experiment", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
-    yield mod
-    sys.modules.pop(spec.name, None)
+    with experiment_module("shift-feature-drift/drift.py", "drift_experiment") as mod:
+        yield mod
 
 
 def test_kept_steps_are_evenly_spaced_with_both_ends(drift) -> None:
