@@ -17,8 +17,8 @@ moved the object (when at least ``MIN_MOVED`` did), the fraction of samples that
 (``mppi.mppi_weights``, the row's temperature) the encoder puts on the oracle's top ``--top`` samples against the
 oracle's own (NaN when ties leave that set undefined), the fraction of samples that brought the task closer to
 its goal (moved it, oracle score > 0) and the weight the encoder puts on them, the encoder weights' effective
-sample size, the oracle score the encoder's weights average to (``oracle_w``; ``oracle_mean``: uniform weights), and rho of
-the encoder's score against the end-effector's displacement and its approach to the site.
+sample size, the oracle score the encoder's weights average to (``oracle_w``; ``oracle_mean``: uniform weights),
+and rho of the encoder's score against the end-effector's displacement and its approach to the site.
 
 Reused (not reimplemented): ``PlanConfig`` / ``run.mppi_params`` / ``run._env`` / ``run._build_encoder`` /
 ``run._scorer`` (env, encoder and scorers as ``plan`` builds them), ``warmstart.prior_sequence`` and the RNG
