@@ -46,14 +46,16 @@ def test_progress_rows_pool_seeds_and_count_moved_episodes() -> None:
 
 def test_build_tables_writes_progress_for_planning_records_only(tmp_path) -> None:
     plan = [_plan_record("oracle", "slide_cabinet", [0.185, 0.37], [True, False]),
-            _plan_record("robotic (pre-trained)", "slide_cabinet", [0.37, 0.37], [False, False])]
+            _plan_record("robotic (pre-trained)", "slide_cabinet", [0.37, 0.37], [False, False]),
+            _plan_record("clip (pre-trained)", "slide_cabinet", [0.3701, 0.37], [False, False])]  # pushed 0.01% back
     paths = build_tables(plan, tmp_path / "plan", n_resamples=99)
     text = paths["progress_md"].read_text()
     assert text.startswith("Planned episodes") and "start: slide_cabinet 0.37" in text
     assert "| robotic (pre-trained) | 0.0% (0/2) |" in text
     assert "| oracle reward (ceiling) | 25.0% (1/2) |" in text  # (0.5 + 0) / 2
+    assert "| clip (pre-trained) | 0.0% (0/2) |" in text  # rounds to zero without a sign
     with paths["progress_csv"].open() as f:
         assert {r["encoder"]: float(r["mean_progress"]) for r in csv.DictReader(f)} == {
-            "oracle": 0.25, "robotic (pre-trained)": 0.0}
+            "oracle": 0.25, "robotic (pre-trained)": 0.0, "clip (pre-trained)": -0.0001}
     bc = RunRecord("clip", "slide_cabinet", 0, {"details": {}}, "c", {}, [True], run_id="bc")
     assert "progress_md" not in build_tables([bc], tmp_path / "bc", n_resamples=99)

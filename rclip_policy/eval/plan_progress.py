@@ -70,7 +70,8 @@ def progress_markdown(rows: Sequence[dict[str, object]], row_order: Sequence[str
         out = []
         for t in tasks:
             c = cells.get((enc, t))
-            out.append("–" if c is None else f"{100 * c['mean_progress']:.1f}% ({c['moved']}/{c['episodes']})")
+            pct = round(100 * float(c["mean_progress"]), 1) + 0.0 if c is not None else 0.0  # + 0.0: no "-0.0"
+            out.append("–" if c is None else f"{pct:.1f}% ({c['moved']}/{c['episodes']})")
         lines.append(f"| {labels[enc]} | " + " | ".join(out) + " |")
     starts = ", ".join(f"{t} {next(r['start_distance'] for r in rows if r['task'] == t):g}" for t in tasks)
     return ("Progress toward the goal (%): the mean over episodes of 1 - final / start joint distance "
