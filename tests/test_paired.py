@@ -155,7 +155,24 @@ def test_build_tables_puts_the_paired_columns_next_to_the_unpaired(tmp_path) -> 
     assert ac["min_seeds"] == "2" and ac["separated_bonferroni"] == "yes"
     assert ("Separated family-wise (3 pairs, Bonferroni): unpaired over training seeds: not judged (fewer than 5 "
             "training seeds per row and task, too few for a bootstrap over seeds); paired over test episodes: "
-            f"{paired_hit}.") in md
+            f"{paired_hit} (2 pair(s) not judged: fewer than 10 paired test episodes on a task, too few for a "
+            "bootstrap over them).") in md  # proprio has no test seeds: nothing paired to judge
+    assert (ac["min_paired_episodes"], ap["min_paired_episodes"]) == ("10", "0")
+
+
+def test_the_statement_judges_paired_intervals_from_ten_shared_episodes_on(tmp_path) -> None:
+    """3 of 10 episodes against none on one task: with 2 episodes on each of 5 tasks (as in a small planning
+    table) the paired bootstrap is not trusted (a sign-flip test gives p = 1/8); with 10 episodes a task it is."""
+    tasks = ("open_microwave", "open_left_door", "slide_cabinet", "switch_on_light", "turn_on_stove")
+    few = [record("oracle", t, 0, [t == "slide_cabinet", t in ("slide_cabinet", "turn_on_stove")][::-1],
+                  TEST_SEEDS[:2]) for t in tasks]
+    few += [record("clip", t, 0, [False, False], TEST_SEEDS[:2]) for t in tasks]
+    md = build_tables(few, tmp_path / "few", n_resamples=999)["pairwise_md"].read_text()
+    assert "paired over test episodes: not judged (fewer than 10 paired test episodes on a task" in md
+    many = [record("oracle", t, 0, [i < 6 for i in range(10)], TEST_SEEDS) for t in tasks]
+    many += [record("clip", t, 0, [False] * 10, TEST_SEEDS) for t in tasks]
+    md = build_tables(many, tmp_path / "many", n_resamples=999)["pairwise_md"].read_text()
+    assert "paired over test episodes: oracle reward (ceiling) > clip." in md
 
 
 def test_the_statement_judges_seed_intervals_from_five_seeds_on(tmp_path) -> None:

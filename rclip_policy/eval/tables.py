@@ -46,7 +46,7 @@ from rclip_policy.eval.stats import (
     pairwise_differences,
 )
 
-__all__ = ["CEILING", "FLOOR", "ABLATION", "MIN_SEEDS_TO_JUDGE", "Summary", "summarize", "format_cell", "final_checkpoint_records",
+__all__ = ["CEILING", "FLOOR", "ABLATION", "MIN_SEEDS_TO_JUDGE", "MIN_EPISODES_TO_JUDGE", "Summary", "summarize", "format_cell", "final_checkpoint_records",
            "order_tasks", "episode_cells", "pair_order", "pair_columns", "separation_statement", "write_csv",
            "build_tables"]
 
@@ -249,6 +249,9 @@ _PAIRED_FIELDS = ["paired_tasks", "paired_units", "paired_unmatched"] + [f"paire
 # A bootstrap over fewer training seeds than this per (row, task) understates the seed spread (two seeds that score
 # alike give a point interval), so the separation statement does not judge a pair by it below this count.
 MIN_SEEDS_TO_JUDGE = 5
+# The paired statement likewise needs enough test episodes per task: with 2 episodes a task, a bootstrap over them
+# calls 3 successes against 0 "separated" although an exact sign-flip test gives p = 2**-3 = 0.125 for it.
+MIN_EPISODES_TO_JUDGE = 10
 
 
 def _signed_pp(x: float) -> str:
@@ -308,10 +311,20 @@ def _pairwise(s: Summary, records: Sequence[RunRecord] = ()) -> list[dict[str, o
         row = {"a": p.a, "b": p.b, "common_tasks": p.common_tasks} | pair_columns(p)
         row["min_seeds"] = min((len(s.runs[(e, t)]) for t in s.tasks for e in (p.a, p.b)
                                 if (p.a, t) in s.runs and (p.b, t) in s.runs), default=0)
+        row["min_paired_episodes"] = _min_common_episodes(cells.get(p.a, {}), cells.get(p.b, {}))
         q = paired[(p.a, p.b)]
         row |= {"paired_tasks": q.common_tasks, "paired_units": q.units, "paired_unmatched": q.unmatched}
         rows.append(row | (pair_columns(q, "paired_") if q.units else {}))
     return rows
+
+
+def _min_common_episodes(a: dict[str, Cell], b: dict[str, Cell]) -> int:
+    """The fewest test seeds two rows share on one of their common tasks (0 when they share none)."""
+    def seeds(cell: Cell) -> set[int]:
+        return set().union(*(set(run) for run in cell.values())) if cell else set()
+
+    counts = [len(seeds(a[t]) & seeds(b[t])) for t in a.keys() & b.keys()]
+    return min(counts, default=0)
 
 
 def _interval(r: dict[str, object], key: str) -> str:
@@ -352,7 +365,8 @@ def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
 def separation_statement(rows: Sequence[dict[str, object]]) -> str:
     """One plain paragraph: which pairs of ``_pairwise`` rows are separated family-wise (Bonferroni CI excludes
     0), by the unpaired bootstrap over training seeds (only pairs with ``MIN_SEEDS_TO_JUDGE`` seeds per row and
-    task) and by the paired one over test episodes."""
+    task) and by the paired one over test episodes (only pairs sharing ``MIN_EPISODES_TO_JUDGE`` test episodes on
+    each common task)."""
     def label(r: dict[str, object]) -> str:
         a, b = (_ROLE_LABEL.get(str(r[k]), str(r[k])) for k in ("a", "b"))
         return f"{a} > {b}" if str(r["diff_pp"]).startswith("+") else f"{b} > {a}"
@@ -365,9 +379,12 @@ def separation_statement(rows: Sequence[dict[str, object]]) -> str:
     few = (f"fewer than {MIN_SEEDS_TO_JUDGE} training seeds per row and task, too few for a bootstrap over seeds")
     unpaired = (f"not judged ({few})" if not judged else listed("separated_bonferroni", judged)
                 + (f" ({len(rows) - len(judged)} pair(s) not judged: {few})" if len(judged) < len(rows) else ""))
+    judged_p = [r for r in rows if int(r.get("min_paired_episodes", MIN_EPISODES_TO_JUDGE)) >= MIN_EPISODES_TO_JUDGE]
+    few_p = f"fewer than {MIN_EPISODES_TO_JUDGE} paired test episodes on a task, too few for a bootstrap over them"
+    paired = (f"not judged ({few_p})" if not judged_p else listed("paired_separated_bonferroni", judged_p)
+              + (f" ({len(rows) - len(judged_p)} pair(s) not judged: {few_p})" if len(judged_p) < len(rows) else ""))
     return (f"\nSeparated family-wise ({len(rows)} pairs, Bonferroni): unpaired over training seeds: {unpaired}; "
-            f"paired over test episodes: {listed('paired_separated_bonferroni', rows)}."
-            " Every other pair is not resolved by these runs.\n")
+            f"paired over test episodes: {paired}. Every other pair is not resolved by these runs.\n")
 
 
 def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
@@ -435,7 +452,8 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
         paths["pairwise_md"], paths["pairwise_csv"] = out / "pairwise.md", out / "pairwise.csv"
         paths["pairwise_md"].write_text(_header(records) + _pairwise_markdown(s, pairs),
                                         encoding="utf-8")
-        write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS + ["min_seeds"], pairs)
+        write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS + ["min_seeds", "min_paired_episodes"],
+                  pairs)
     progress = progress_rows(records, _label) if _is_planning(records) else []
     if progress:
         paths["progress_md"], paths["progress_csv"] = out / "progress.md", out / "progress.csv"
