@@ -22,7 +22,7 @@ import numpy as np
 
 from rclip_policy.eval.records import RunRecord
 
-__all__ = ["MOVED", "start_distance", "episode_progress", "progress_rows", "progress_markdown"]
+__all__ = ["MOVED", "start_distance", "episode_progress", "progress_rows", "progress_cell", "progress_caption"]
 
 MOVED = 0.05  # an episode "moved" the object when it covered at least this fraction of the way to the goal
 
@@ -59,21 +59,16 @@ def progress_rows(records: Sequence[RunRecord], label=str) -> list[dict[str, obj
     return rows
 
 
-def progress_markdown(rows: Sequence[dict[str, object]], row_order: Sequence[str],
-                      task_order: Sequence[str]) -> str:
-    """Rows x tasks, each cell ``mean progress % (moved/episodes)``."""
-    cells = {(r["encoder"], r["task"]): r for r in rows}
-    tasks = [t for t in task_order if any(k[1] == t for k in cells)]
-    labels = {r["encoder"]: r["row"] for r in rows}
-    lines = ["| row | " + " | ".join(tasks) + " |", "|---" * (len(tasks) + 1) + "|"]
-    for enc in (e for e in row_order if e in labels):
-        out = []
-        for t in tasks:
-            c = cells.get((enc, t))
-            pct = round(100 * float(c["mean_progress"]), 1) + 0.0 if c is not None else 0.0  # + 0.0: no "-0.0"
-            out.append("–" if c is None else f"{pct:.1f}% ({c['moved']}/{c['episodes']})")
-        lines.append(f"| {labels[enc]} | " + " | ".join(out) + " |")
+def progress_cell(row: dict[str, object] | None) -> str:
+    """One table cell: ``mean progress % (moved/episodes)``, or a dash for no row."""
+    if row is None:
+        return "–"
+    pct = round(100 * float(row["mean_progress"]), 1) + 0.0  # + 0.0 turns -0.0 into 0.0
+    return f"{pct:.1f}% ({row['moved']}/{row['episodes']})"
+
+
+def progress_caption(rows: Sequence[dict[str, object]], tasks: Sequence[str]) -> str:
+    """The line above the progress table: what a cell means and each task's start distance."""
     starts = ", ".join(f"{t} {next(r['start_distance'] for r in rows if r['task'] == t):g}" for t in tasks)
     return ("Progress toward the goal (%): the mean over episodes of 1 - final / start joint distance "
-            f"(start: {starts}); (moved/episodes): episodes that covered >= {100 * MOVED:.0f}% of the way.\n\n"
-            + "\n".join(lines) + "\n")
+            f"(start: {starts}); (moved/episodes): episodes that covered >= {100 * MOVED:.0f}% of the way.\n\n")

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rclip_policy.eval.plan_progress import progress_markdown, progress_rows
+from rclip_policy.eval.plan_progress import progress_caption, progress_cell, progress_rows
 from rclip_policy.eval.plots import plot_curves, plot_success_bars
 from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, PLAN_CEILING, PLAN_FLOOR, RunRecord, write_bundle
 from rclip_policy.eval.stats import (
@@ -387,6 +387,15 @@ def separation_statement(rows: Sequence[dict[str, object]]) -> str:
             f"paired over test episodes: {paired}. Every other pair is not resolved by these runs.\n")
 
 
+def _progress_markdown(rows: Sequence[dict[str, object]], s: Summary) -> str:
+    """Rows x tasks of ``plan_progress.progress_rows``, in the success table's order."""
+    cells = {(r["encoder"], r["task"]): r for r in rows}
+    tasks = [t for t in s.tasks if any(k[1] == t for k in cells)]
+    encs = [e for e in s.encoders if any(k[0] == e for k in cells)]
+    body = [[_label(e)] + [progress_cell(cells.get((e, t))) for t in tasks] for e in encs]
+    return progress_caption(rows, tasks) + _md_table(["row", *tasks], body)
+
+
 def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
     """The records with ``outcomes`` of their FINAL checkpoint (``details.final_outcomes``, on
     ``details.final_test_seeds`` when a merged evaluation gave it other seeds than the best's); records without
@@ -457,8 +466,7 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
     progress = progress_rows(records, _label) if _is_planning(records) else []
     if progress:
         paths["progress_md"], paths["progress_csv"] = out / "progress.md", out / "progress.csv"
-        paths["progress_md"].write_text(_header(records) + progress_markdown(progress, s.encoders, s.tasks),
-                                        encoding="utf-8")
+        paths["progress_md"].write_text(_header(records) + _progress_markdown(progress, s), encoding="utf-8")
         write_csv(paths["progress_csv"], list(progress[0]), progress)
     paths["plot"] = plot_success_bars(s, out / "success_bars.png", "best checkpoint (selected on validation seeds)",
                                       _label)
