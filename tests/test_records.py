@@ -319,3 +319,19 @@ def test_restore_cli_then_sweep_dry_run_counts_the_restored_run_as_finished(tmp_
     assert [("finished" in line, rid in line) for line in lines] == [(True, True), (False, False)]
     res = runner.invoke(app, ["restore", str(tmp_path / "absent.jsonl")], env={"COLUMNS": "200"})
     assert res.exit_code == 1 and "absent.jsonl: no such bundle" in res.output
+
+
+def test_versions_name_the_machine_cpu_cores_os_and_gl(monkeypatch) -> None:
+    """Records say which machine made them: llvmpipe rendering and planning differ across CPUs."""
+    from rclip_policy.common.provenance import cpu_model
+    from rclip_policy.eval.records import collect_versions
+
+    text = "processor\t: 0\nvendor_id\t: GenuineIntel\nmodel name\t: Intel(R) Xeon(R) Gold 6140 @ 2.30GHz\n" \
+           "processor\t: 1\nmodel name\t: something else\n"
+    assert cpu_model(text) == "Intel(R) Xeon(R) Gold 6140 @ 2.30GHz"  # the first one, stripped
+    monkeypatch.setattr("platform.processor", lambda: "arm")
+    assert cpu_model("processor\t: 0\nmodel name\t:   \n") == "arm"  # empty names fall back to platform
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    versions = collect_versions(["torch"])
+    assert versions["gl"] == "osmesa" and int(versions["cpu_count"]) >= 1
+    assert versions["cpu"] and versions["os"] and versions["torch"] != "absent"

@@ -22,7 +22,7 @@ from typing import Any
 
 from rclip_policy.common.hashing import config_hash as _config_hash
 from rclip_policy.common.io import atomic_write_text
-from rclip_policy.common.provenance import git_commit  # re-exported: records have always offered it
+from rclip_policy.common.provenance import git_commit, machine_facts  # git_commit re-exported: records have always offered it
 
 __all__ = ["CEILING", "FLOOR", "PLAN_CEILING", "PLAN_FLOOR", "RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
            "write_bundle", "read_bundle", "restore_bundle", "load_records", "run_id", "config_hash", "record_path", "is_done",
@@ -55,7 +55,7 @@ class RunRecord:
         seed: training seed.
         config: the full run configuration (JSON-able).
         commit: git commit of the code that produced the run.
-        versions: package versions (``collect_versions``).
+        versions: package versions and the machine (CPU model and cores, OS, GL backend: ``collect_versions``).
         outcomes: per evaluation episode, success or not (of the checkpoint named in ``which_checkpoint``).
         eval_curve: (step, success rate) pairs during training.
         timings: wall-clock seconds per phase (e.g. ``encode``, ``train``, ``eval``).
@@ -243,8 +243,9 @@ def is_done(out_dir: str | Path, run_id: str) -> bool:
 
 
 def collect_versions(packages: Iterable[str] = _VERSIONED) -> dict[str, str]:
-    """Python and package versions (``"absent"`` for packages not installed)."""
-    out = {"python": platform.python_version()}
+    """Python and package versions (``"absent"`` for packages not installed), and the machine
+    (``provenance.machine_facts``: CPU model and cores, OS, GL backend)."""
+    out = {"python": platform.python_version()} | machine_facts()
     for name in packages:
         try:
             out[name] = metadata.version(name)
