@@ -133,6 +133,25 @@ def _split_credit(scores: torch.Tensor, target: int) -> tuple[float, bool]:
     return (1.0 / len(tied) if target in tied else 0.0), len(tied) > 1
 
 
+def _scores(encoder: FrozenEncoder, cands: list[str], target: int, v: torch.Tensor, s: torch.Tensor | None,
+            t_plain: torch.Tensor | None, order: list[int], image_mode: str) -> tuple[torch.Tensor, torch.Tensor,
+                                                                                      torch.Tensor]:
+    """One clip in one direction: (candidate scores, the target text p, similarities along the clip).
+
+    ``v``: (T, D) image features of the clip; ``s``: its (T, E) frame embeddings (Robotic-CLIP) or None, when
+    ``t_plain`` holds the frame-independent candidate texts."""
+    first, last = order[0], order[-1]
+    if s is not None:
+        k, t_len = len(cands), len(order)
+        p_all = encoder.encode_text_with_frame_embeddings(cands, s[first].expand(k, -1), s[last].expand(k, -1))
+        # along the clip: the text of the deployment-time query (first frame, frame t)
+        p_t = encoder.encode_text_with_frame_embeddings([cands[target]] * t_len, s[first].expand(t_len, -1),
+                                                         s[order])
+        return p_all @ v[last], p_all[target], (p_t * v[order]).sum(-1)
+    f = v[last] if image_mode == "last" else torch.nn.functional.normalize(v[last] - v[first], dim=-1)
+    return t_plain @ f, t_plain[target], v[order] @ t_plain[target]
+
+
 def robotic_gates(encoder: FrozenEncoder, clips: ClipSet, *, image_mode: str = "last", choice_gate: float = 0.8,
                   order_gate: float = 0.9) -> dict[str, Any]:
     """The instruction-choice, later-frame-closer and similarity-along-clip measurements (module docstring)."""
@@ -144,11 +163,9 @@ def robotic_gates(encoder: FrozenEncoder, clips: ClipSet, *, image_mode: str = "
     flat_mask = clips.mask.reshape(n * t_len, *clips.mask.shape[2:])
     v = encode_images(encoder, flat_rgb, flat_mask).view(n, t_len, -1)
     robotic = bool(encoder.text_depends_on_frames)
-    if robotic:
-        s = torch.cat([encoder.encode_frame_embedding(flat_rgb[i:i + 128], flat_mask[i:i + 128])
-                       for i in range(0, len(flat_rgb), 128)]).view(n, t_len, -1)
-    else:
-        t_plain = encoder.encode_text(cands)
+    s = torch.cat([encoder.encode_frame_embedding(flat_rgb[i:i + 128], flat_mask[i:i + 128])
+                   for i in range(0, len(flat_rgb), 128)]).view(n, t_len, -1) if robotic else None
+    t_plain = None if robotic else encoder.encode_text(cands)
     rows: dict[str, list] = {"choice": [], "object": [], "ties": [], "later": [], "rho": []}
     by_dir: dict[str, dict[str, list]] = {d: {"choice": [], "later": [], "rho": []} for d in ("forward", "reverse")}
     curves: dict[str, list[np.ndarray]] = {"forward": [], "reverse": []}
@@ -158,36 +175,26 @@ def robotic_gates(encoder: FrozenEncoder, clips: ClipSet, *, image_mode: str = "
             order = list(range(t_len)) if direction == "forward" else list(range(t_len))[::-1]
             instr = ACTIONS[a].forward if direction == "forward" else ACTIONS[a].reverse
             target = cands.index(instr)
-            first, last = order[0], order[-1]
-            if robotic:
-                k = len(cands)
-                p_all = encoder.encode_text_with_frame_embeddings(
-                    cands, s[c, first].expand(k, -1), s[c, last].expand(k, -1))
-                scores = p_all @ v[c, last]
-                p = p_all[target]
-                # along the clip: the text of the deployment-time query (first frame, frame t)
-                p_t = encoder.encode_text_with_frame_embeddings(
-                    [instr] * t_len, s[c, first].expand(t_len, -1), s[c, order])
-                sims = (p_t * v[c, order]).sum(-1)
-            else:
-                f = v[c, last] if image_mode == "last" else torch.nn.functional.normalize(
-                    v[c, last] - v[c, first], dim=-1)
-                scores = t_plain @ f
-                p = t_plain[target]
-                sims = v[c, order] @ p
+            scores, p, sims = _scores(encoder, cands, target, v[c], None if s is None else s[c], t_plain, order,
+                                      image_mode)
             credit, tie = _split_credit(scores, target)
-            pred = int(scores.argmax())
-            later = bool(float(v[c, last] @ p) > float(v[c, first] @ p))
+            later = bool(float(v[c, order[-1]] @ p) > float(v[c, order[0]] @ p))
             rho = spearman_rho(np.arange(t_len), sims.numpy())
             rows["choice"].append(credit)
             rows["ties"].append(tie)
-            rows["object"].append(cands[pred].split()[-1] == instr.split()[-1])
+            rows["object"].append(cands[int(scores.argmax())].split()[-1] == instr.split()[-1])
             rows["later"].append(later)
             rows["rho"].append(rho)
-            by_dir[direction]["choice"].append(credit)
-            by_dir[direction]["later"].append(later)
-            by_dir[direction]["rho"].append(rho)
+            for key, value in (("choice", credit), ("later", later), ("rho", rho)):
+                by_dir[direction][key].append(value)
             curves[direction].append(sims.numpy())
+    return _gate_summary(rows, by_dir, curves, choice_gate, order_gate, n, len(cands), robotic, image_mode)
+
+
+def _gate_summary(rows: dict[str, list], by_dir: dict[str, dict[str, list]], curves: dict[str, list[np.ndarray]],
+                  choice_gate: float, order_gate: float, n_clips: int, n_cands: int, robotic: bool,
+                  image_mode: str) -> dict[str, Any]:
+    """``robotic_gates``' result from its per-item rows."""
     mean = lambda x: float(np.nanmean(np.asarray(x, float))) if len(x) else float("nan")  # noqa: E731
     return {
         "choice": mean(rows["choice"]), "choice_gate": choice_gate,
@@ -197,7 +204,7 @@ def robotic_gates(encoder: FrozenEncoder, clips: ClipSet, *, image_mode: str = "
         "by_direction": {d: {k: mean(x) for k, x in r.items()} for d, r in by_dir.items()},
         "curves": {d: np.stack(x).mean(0).tolist() if x else [] for d, x in curves.items()},
         "curves_rise": {d: (np.stack(x) - np.stack(x)[:, :1]).mean(0).tolist() if x else [] for d, x in curves.items()},
-        "n_items": len(rows["choice"]), "n_clips": n, "candidates": len(cands),
+        "n_items": len(rows["choice"]), "n_clips": n_clips, "candidates": n_cands,
         "image_features": "v_last with p(first, last)" if robotic else
         ("v_last" if image_mode == "last" else "normalise(v_last - v_first)"),
     }
