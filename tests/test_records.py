@@ -335,3 +335,18 @@ def test_versions_name_the_machine_cpu_cores_os_and_gl(monkeypatch) -> None:
     versions = collect_versions(["torch"])
     assert versions["gl"] == "osmesa" and int(versions["cpu_count"]) >= 1
     assert versions["cpu"] and versions["os"] and versions["torch"] != "absent"
+
+
+def test_tables_say_which_code_and_machines_made_them(tmp_path) -> None:
+    """main.md names the records' commits and CPUs with counts, and warns when code versions are pooled."""
+    from rclip_policy.eval.tables import provenance_line
+
+    cpu = {"torch": "2.14.1", "cpu": "Xeon X"}
+    recs = [make("clip", "open_microwave", 0, [True]), make("clip", "open_microwave", 1, [False]),
+            replace(make("alpha", "open_microwave", 0, [True]), commit="f00dfeedbeef-dirty", versions=cpu)]
+    line = provenance_line(recs)
+    assert line == ("Made from 3 run records; code: abc123 (2), f00dfee-dirty (1); "
+                    "CPU: not recorded (2), Xeon X (1). The records pool several code versions.\n\n")
+    assert provenance_line(recs[:2]) == "Made from 2 run records; code: abc123 (2); CPU: not recorded (2).\n\n"
+    paths = build_tables(recs[:2], tmp_path / "t", n_resamples=99)
+    assert paths["main_md"].read_text().splitlines()[2] == "Made from 2 run records; code: abc123 (2); CPU: not recorded (2)."

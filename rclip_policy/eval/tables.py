@@ -24,7 +24,7 @@ Nothing is recomputed from checkpoints: the tables depend only on the records' p
 from __future__ import annotations
 
 import csv
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -48,7 +48,7 @@ from rclip_policy.eval.stats import (
 
 __all__ = ["CEILING", "FLOOR", "ABLATION", "MIN_SEEDS_TO_JUDGE", "MIN_EPISODES_TO_JUDGE", "Summary", "summarize", "format_cell", "final_checkpoint_records",
            "order_tasks", "episode_cells", "pair_order", "pair_columns", "separation_statement", "write_csv",
-           "build_tables"]
+           "provenance_line", "build_tables"]
 
 ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
 _ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)", PLAN_CEILING: "oracle reward (ceiling)",
@@ -414,12 +414,33 @@ def _is_planning(records: Sequence[RunRecord]) -> bool:
     return all(str(r.config.get("protocol", "")).startswith("plan-") for r in records)
 
 
+def _counted(values: Sequence[str]) -> str:
+    """``a (3), b (1)``: each distinct value with its count, the most frequent first."""
+    counts = Counter(values)
+    return ", ".join(f"{v} ({n})" for v, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def provenance_line(records: Sequence[RunRecord]) -> str:
+    """Which code and machines made the records: their commits (short; ``-dirty`` kept: uncommitted changes) and
+    CPU models, with counts, and a warning when the records pool several code versions."""
+    commits = [r.commit[:7] + ("-dirty" if r.commit.endswith("-dirty") else "") if r.commit != "unknown"
+               else "unknown" for r in records]
+    cpus = [r.versions.get("cpu", "not recorded") for r in records]
+    line = f"Made from {len(records)} run records; code: {_counted(commits)}; CPU: {_counted(cpus)}."
+    if len(set(commits)) > 1:
+        line += " The records pool several code versions."
+    return line + "\n\n"
+
+
 def _header(records: Sequence[RunRecord], which: str = "best") -> str:
-    """The line above a table: which checkpoint, or for planning records (``rclip-bench plan``) that there is none."""
+    """The lines above a table: which checkpoint (for planning records, ``rclip-bench plan``: that there is none)
+    and which code and machines made the records (:func:`provenance_line`)."""
     if _is_planning(records):
-        return "Planned episodes (MPPI with the row's reward; no trained policy, no checkpoint).\n\n"
-    return {"best": "Checkpoint: best on the validation seeds.\n\n",
-            "final": "Checkpoint: final (last BC step).\n\n"}[which]
+        kind = "Planned episodes (MPPI with the row's reward; no trained policy, no checkpoint).\n\n"
+    else:
+        kind = {"best": "Checkpoint: best on the validation seeds.\n\n",
+                "final": "Checkpoint: final (last BC step).\n\n"}[which]
+    return kind + provenance_line(records)
 
 
 def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: float = 0.95,
