@@ -97,9 +97,29 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
     outs = sorted({str(u.config.out) for u in units})
     new = len(result.records) - len(result.reused)
     console.print(f"records: {', '.join(f'{o}/records/' for o in outs)} ({new} new, {len(result.reused)} reused); "
-                  f"tables: rclip-bench table {outs[0]}", highlight=False)
+                  f"tables: {_table_hint(outs, sweep.point_records(units, result.records))}", highlight=False)
     if result.failures:
         fail_units(result.failures, len(units), Path(outs[0]) / "sweep-failures.log")
+
+
+def _table_hint(outs: Sequence[str], points: dict[str, list[Any]]) -> str:
+    """The ``rclip-bench table`` command(s) for the sweep's records: one per grid point when several points share
+    a run folder (a table holds one setting per cell), each with the ``--where`` clauses that pick its records."""
+    from rclip_policy.eval.select import distinguishing_settings, where_flags  # noqa: PLC0415
+
+    filled = {label: recs for label, recs in points.items() if recs}
+    if len(outs) != 1 or len(filled) < 2:
+        return f"rclip-bench table {outs[0]}"
+    clauses = distinguishing_settings(filled)
+    if not all(clauses.values()):  # points that no setting tells apart (units shared by every point)
+        return f"rclip-bench table {outs[0]} --where SETTING=VALUE (one table per grid point)"
+    return "; ".join(f"rclip-bench table {outs[0]} {where_flags(w)} --out {outs[0]}/tables-{_slug(label)}"
+                     for label, w in clauses.items())
+
+
+def _slug(label: str) -> str:
+    """``mount_shift=0.1 demos=10`` -> ``mount_shift-0.1_demos-10`` (a folder name)."""
+    return "_".join(part.replace("=", "-") for part in label.split()) or "all"
 
 
 def _register_sweep() -> None:

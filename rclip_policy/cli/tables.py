@@ -47,6 +47,24 @@ def reward_cmd(
 
 
 # -------------------------------------------------------------------------------------------- tables, compare
+WHERE = Annotated[Optional[list[str]], typer.Option(  # noqa: UP045 - typer
+    help="keep only records with this setting, SETTING=VALUE (a config key, dotted for nested ones: "
+         "mount_shift=0.1, demos=50, bc.steps=20000); repeat for several")]
+
+
+def _selected(records: list, where: Sequence[str] | None) -> list:
+    """``records`` filtered by the ``--where`` clauses (``eval.select``); a bad clause exits with its error."""
+    if not where:
+        return records
+    from rclip_policy.eval.select import parse_where, select_records  # noqa: PLC0415
+
+    try:
+        return select_records(records, parse_where(where))
+    except ValueError as err:
+        _fail(str(err))
+    return []  # not reached: _fail raises
+
+
 def table_inputs(run_dirs: Sequence[Path], out: Path | None) -> tuple[list[Path], Path]:
     """The record sources and the output folder of ``rclip-bench table``. Without ``--out`` the tables go to
     ``RUNS/tables`` (one run folder) and that folder's own bundle is not read back as input; with several
@@ -68,6 +86,7 @@ def table_inputs(run_dirs: Sequence[Path], out: Path | None) -> tuple[list[Path]
 def table_cmd(
     run_dirs: Annotated[Optional[list[Path]], typer.Argument(help="run folders, record files or records.jsonl bundles (default: runs)")] = None,
     out: Annotated[Optional[Path], typer.Option(help="where the tables go (default: RUNS/tables)")] = None,
+    where: WHERE = None,
 ) -> None:
     """Build the success-rate tables (Markdown, CSV, plots, records.jsonl bundle) from stored run records."""
     from rclip_policy.eval.tables import build_tables  # noqa: PLC0415
@@ -77,10 +96,14 @@ def table_cmd(
     if missing:
         _fail(f"no run records at {', '.join(map(str, missing))}; run `rclip-bench kitchen` first", 1)
     inputs, out = table_inputs(sources, out)
-    records = _load(inputs)
+    records = _selected(_load(inputs), where)
     if not records:
         _fail(f"no run records under {', '.join(map(str, sources))}; run `rclip-bench kitchen` first", 1)
-    for kind, path in build_tables(records, out).items():
+    try:
+        paths = build_tables(records, out)
+    except ValueError as err:  # two settings in one cell, a record without outcomes
+        _fail(str(err), 1)
+    for kind, path in paths.items():
         console.print(f"{kind}: {path}", highlight=False)
 
 
@@ -113,6 +136,7 @@ def power_cmd(
     alpha: Annotated[float, typer.Option(min=1e-6, max=0.5, help="family-wise error rate (Bonferroni over the pairs)")] = 0.05,
     power: Annotated[float, typer.Option(min=0.5, max=0.999, help="power to resolve each pair's observed difference")] = 0.8,
     seeds: Annotated[str, typer.Option(help="seed counts per row to plan for, e.g. '5,10,20'")] = "5,10,20",
+    where: WHERE = None,
 ) -> None:
     """How many seeds x test episodes per task each pair of rows needs to resolve its observed difference
     family-wise (from the records' per-episode variances; the model is in rclip_policy.eval.power)."""
@@ -123,7 +147,7 @@ def power_cmd(
         counts = parse_seeds(seeds)
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="--seeds") from None
-    records = _load(run_dirs)
+    records = _selected(_load(run_dirs), where)
     if out is not None:
         try:
             paths = write_power_tables(records, out, alpha, power, counts)
@@ -131,7 +155,10 @@ def power_cmd(
             _fail(str(err), 1)
         typer.echo(paths["power_md"].read_text(encoding="utf-8"))
         return
-    rows = power_from_records(records, alpha, power, counts)
+    try:
+        rows = power_from_records(records, alpha, power, counts)
+    except ValueError as err:  # two settings in one cell
+        _fail(str(err), 1)
     if not rows:
         _fail("no two rows share a (task, test seed): nothing to plan (records need details.test_seeds)", 1)
     typer.echo(power_markdown(rows, alpha, power))

@@ -34,6 +34,7 @@ import numpy as np
 from rclip_policy.eval.plan_progress import progress_caption, progress_cell, progress_rows
 from rclip_policy.eval.plots import plot_curves, plot_success_bars
 from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, PLAN_CEILING, PLAN_FLOOR, RunRecord, write_bundle
+from rclip_policy.eval.select import distinguishing_settings, where_flags
 from rclip_policy.eval.stats import (
     AggregateStats,
     Cell,
@@ -83,15 +84,24 @@ class Summary:
     seed: int = 0
 
 
+def _collision(a: RunRecord, b: RunRecord) -> str:
+    """The error for two records in one (encoder, task, seed) cell: the settings that differ, as ``--where``."""
+    differ = distinguishing_settings({"a": [a], "b": [b]})
+    text = f"two records for encoder={a.encoder} task={a.task} seed={a.seed}: {a.run_id or '?'} and {b.run_id or '?'}"
+    if not differ["a"]:
+        return text + "; they have the same settings (the same run stored twice?): keep one"
+    return (f"{text}, with different settings; one table per setting: add {where_flags(differ['a'])} or "
+            f"{where_flags(differ['b'])} (rclip-bench table / power)")
+
+
 def _group(records: Sequence[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
-    seen: dict[tuple[str, str, int], str] = {}
+    seen: dict[tuple[str, str, int], RunRecord] = {}
     for r in records:
         key = (r.encoder, r.task, r.seed)
         if key in seen:  # mixing two configs in one cell would silently average them
-            raise ValueError(f"two records for encoder={r.encoder} task={r.task} seed={r.seed}: "
-                             f"{seen[key] or '?'} and {r.run_id or '?'}; filter the records first")
-        seen[key] = r.run_id
+            raise ValueError(_collision(seen[key], r))
+        seen[key] = r
         if not r.outcomes:
             raise ValueError(f"record {r.run_id or key} has no evaluation outcomes")
         groups[(r.encoder, r.task)].append(r)
