@@ -143,6 +143,38 @@ def test_cli_bad_names_fail_before_ray_and_dry_run_lists_the_units(tmp_path: Pat
     assert len(lines) == 4 and sum("finished" in line for line in lines) == 1
     assert rid in next(line for line in lines if "finished" in line)
     assert not (tmp_path / "runs" / "sweep-failures.log").exists()
+    assert "3 of 4 unit(s) to run; no finished unit of their encoders" in res.output  # that record has no timings
+
+
+def test_dry_run_estimates_the_units_to_run_from_the_finished_ones(tmp_path: Path) -> None:
+    """Medians per (encoder, task), the encoder's median on a task it has not run yet, nothing without any."""
+    from rclip_policy.pipeline.sweep import SweepUnit, estimate_sweep
+
+    def rec(encoder: str, task: str, seed: int, total: float) -> RunRecord:
+        return RunRecord(encoder, task, seed, {}, "c", {}, [True], timings={"total": total})
+
+    done = [rec("clip", "slide_cabinet", 0, 100.0), rec("clip", "slide_cabinet", 1, 300.0),
+            rec("clip", "slide_cabinet", 2, 110.0), rec("clip", "open_microwave", 0, 1000.0)]
+    unit = lambda enc, *tasks: SweepUnit(KitchenRunConfig(encoder=enc, tasks=tasks), ("rid",))  # noqa: E731
+    est = estimate_sweep([unit("clip", "slide_cabinet"), unit("clip", "switch_on_light"), unit("proprio", "slide_cabinet"),
+                          unit("clip", "slide_cabinet", "open_microwave")], done)
+    # clip on slide_cabinet: median(100, 110, 300) = 110; on switch_on_light (never run): clip's median over its
+    # four records, (110 + 300) / 2 = 205; the two-task unit: 110 + 1000; proprio: nothing to go by
+    assert est.estimated == 3 and est.unknown == 1
+    assert est.seconds == pytest.approx(110.0 + 205.0 + (110.0 + 1000.0))
+
+    for seed, total in ((0, 600.0), (1, 1200.0)):
+        cfg = KitchenRunConfig(encoder="proprio", tasks=("switch_on_light",), seeds=(seed,), out=tmp_path / "runs")
+        (rid,) = planned_runs(cfg)[0].run_ids.values()
+        write_record(record_path(cfg.out / "records", rid),
+                     RunRecord("proprio", "switch_on_light", seed, {}, "c", {}, [True], timings={"total": total},
+                               run_id=rid))
+    res = _invoke(["sweep", "--encoder", "proprio", "--task", "switch_on_light", "--seeds", "0-3", "--workers", "2",
+                   "--out", str(tmp_path / "runs"), "--dry-run"])
+    assert res.exit_code == 0, res.output
+    # two units to run at the median 900 s: 0.5 unit-hours, 0.25 h on 2 workers
+    assert "2 of 4 unit(s) to run; estimated 0.5 unit-hours for 2 of them, about 0.2 h on 2 local workers" \
+        in res.output, res.output
 
 
 def test_ray_is_imported_by_the_sweep_only() -> None:

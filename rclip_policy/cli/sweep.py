@@ -87,6 +87,7 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
     if dry_run:
         rows = [(u.label(), "finished" if f else "to run", ", ".join(u.run_ids)) for u, f in zip(units, finished)]
         print_listing(listing(("unit", "status", "run ids"), rows, names=(0, 2)))
+        console.print(_estimate_line(units, finished, options), highlight=False)
         return
     result = run_units_cli(units, lambda: sweep.run_sweep(units, options))
     for label, records in sweep.point_records(units, result.records).items():
@@ -100,6 +101,30 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
                   f"tables: {_table_hint(outs, sweep.point_records(units, result.records))}", highlight=False)
     if result.failures:
         fail_units(result.failures, len(units), Path(outs[0]) / "sweep-failures.log")
+
+
+def _estimate_line(units: Sequence[Any], finished: Sequence[bool], options: Any) -> str:
+    """The dry run's cost line: the units to run, estimated from this grid's finished units (their records'
+    ``timings.total``, medians per encoder and task), and divided over the local workers."""
+    import os  # noqa: PLC0415
+
+    from rclip_policy.eval.records import read_record, record_path  # noqa: PLC0415
+    from rclip_policy.pipeline.sweep import estimate_sweep  # noqa: PLC0415
+
+    todo = [u for u, f in zip(units, finished) if not f]
+    done = [read_record(record_path(u.config.out / "records", rid))
+            for u, f in zip(units, finished) if f for rid in u.run_ids]
+    head = f"{len(todo)} of {len(units)} unit(s) to run"
+    if not todo:
+        return head + "."
+    est = estimate_sweep(todo, done)
+    if not est.estimated:
+        return f"{head}; no finished unit of their encoders to estimate the time from."
+    workers = options.workers or (None if options.address else os.cpu_count())
+    wall = f", about {est.seconds / 3600 / workers:.1f} h on {workers} local workers" if workers else ""
+    rest = f" ({est.unknown} more without an estimate: no finished unit of their encoder)" if est.unknown else ""
+    return (f"{head}; estimated {est.seconds / 3600:.1f} unit-hours for {est.estimated} of them{wall}{rest}, "
+            "from the wall times of this grid's finished units (the same machine and load assumed).")
 
 
 def _table_hint(outs: Sequence[str], points: dict[str, list[Any]]) -> str:

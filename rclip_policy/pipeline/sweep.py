@@ -19,6 +19,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from rclip_policy.eval.records import RunRecord
 from rclip_policy.pipeline.encoder_source import check_local_weights
 from rclip_policy.pipeline.config import KitchenRunConfig, validate_config
@@ -27,8 +29,8 @@ from rclip_policy.pipeline.identity import planned_runs
 from rclip_policy.pipeline.ray_units import RayUnit, SweepOptions, SweepResult, UnitFailure, absolute_folders, \
     run_units, thread_env, write_failures
 
-__all__ = ["SweepUnit", "SweepOptions", "UnitFailure", "SweepResult", "plan_sweep", "run_sweep", "thread_env",
-           "point_records", "write_failures"]
+__all__ = ["SweepUnit", "SweepOptions", "UnitFailure", "SweepResult", "SweepEstimate", "plan_sweep", "run_sweep",
+           "estimate_sweep", "thread_env", "point_records", "write_failures"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,45 @@ def point_records(units: Sequence[SweepUnit], records: dict[str, RunRecord]) -> 
         for label in u.points:
             out.setdefault(label, []).extend(records[rid] for rid in u.run_ids if rid in records)
     return {k: sorted(v, key=lambda r: (r.encoder, r.task, r.seed)) for k, v in out.items()}
+
+
+@dataclass(frozen=True)
+class SweepEstimate:
+    """What the units to run will cost, from the wall times of finished records (``timings.total``).
+
+    Attributes:
+        seconds: the summed estimate of the units that have one.
+        estimated: how many units have one (a finished record of the same encoder, by task where possible).
+        unknown: how many units have none (no finished record of their encoder yet).
+    """
+
+    seconds: float
+    estimated: int
+    unknown: int
+
+
+def estimate_sweep(todo: Sequence[SweepUnit], finished: Sequence[RunRecord]) -> SweepEstimate:
+    """Each unit to run costs the median ``timings.total`` of the finished records of its encoder on its tasks,
+    else of its encoder on any task (a unit of several tasks: the sum over them). Times from one machine's load
+    and speed: an estimate for the same machine."""
+    by_task: dict[tuple[str, str], list[float]] = {}
+    by_encoder: dict[str, list[float]] = {}
+    for r in finished:
+        total = (r.timings or {}).get("total")
+        if isinstance(total, (int, float)) and total > 0:
+            by_task.setdefault((r.encoder, r.task), []).append(float(total))
+            by_encoder.setdefault(r.encoder, []).append(float(total))
+    seconds, estimated, unknown = 0.0, 0, 0
+    for u in todo:
+        name = u.config.encoder_name_or_label()
+        times = [float(np.median(by_task[(name, t)])) for t in u.config.tasks if (name, t) in by_task]
+        if len(times) == len(u.config.tasks):
+            seconds, estimated = seconds + sum(times), estimated + 1
+        elif name in by_encoder:
+            seconds, estimated = seconds + float(np.median(by_encoder[name])) * len(u.config.tasks), estimated + 1
+        else:
+            unknown += 1
+    return SweepEstimate(seconds, estimated, unknown)
 
 
 # ----------------------------------------------------------------------------------------------------- run
