@@ -350,3 +350,18 @@ def test_tables_say_which_code_and_machines_made_them(tmp_path) -> None:
     assert provenance_line(recs[:2]) == "Made from 2 run records; code: abc123 (2); CPU: not recorded (2).\n\n"
     paths = build_tables(recs[:2], tmp_path / "t", n_resamples=99)
     assert paths["main_md"].read_text().splitlines()[2] == "Made from 2 run records; code: abc123 (2); CPU: not recorded (2)."
+
+
+def test_main_table_warns_when_cells_have_different_seed_counts(tmp_path) -> None:
+    """A growing table (one task at 2 seeds, another at 1) says its aggregates are not comparable; a balanced one
+    says nothing."""
+    balanced = [make(e, t, s, [True, s == 0]) for e in ("clip", "alpha") for t in ("open_microwave", "slide_cabinet")
+                for s in (0, 1)]
+    text = build_tables(balanced, tmp_path / "b", n_resamples=99)["main_md"].read_text()
+    assert "Unbalanced" not in text
+    growing = [r for r in balanced if not (r.task == "slide_cabinet" and r.seed == 1)]
+    text = build_tables(growing, tmp_path / "g", n_resamples=99)["main_md"].read_text()
+    note = next(line for line in text.splitlines() if line.startswith("**Unbalanced:**"))
+    assert "clip (1-2 seeds)" in note and "alpha (1-2 seeds)" in note
+    fewer = [r for r in balanced if not (r.encoder == "alpha" and r.seed == 1)]  # alpha: 1 seed on every task
+    assert "Unbalanced" not in build_tables(fewer, tmp_path / "f", n_resamples=99)["main_md"].read_text()

@@ -175,7 +175,22 @@ def _main_markdown(s: Summary) -> str:
     note = (f"Success rate (%): mean ± std over seeds, [{100 * s.confidence:g}% bootstrap CI over episodes], "
             "n = evaluation episodes. Aggregates: mean / IQM over (seed, task) runs, CI from a bootstrap over "
             "runs stratified by task (it collapses to the point with one run per task).\n\n")
-    return note + _md_table(header, rows)
+    return note + _balance_note(s) + _md_table(header, rows)
+
+
+def _balance_note(s: Summary) -> str:
+    """A warning when a row has different seed counts on different tasks (a table still growing): its aggregate
+    pools runs, so it weighs the tasks with more seeds more and is not the mean of its task means. Empty when
+    every row is balanced (rows may differ from each other: each aggregate is then its task means' mean)."""
+    by_row: dict[str, set[int]] = defaultdict(set)
+    for (e, _t), c in s.cells.items():
+        by_row[e].add(c.n_seeds)
+    uneven = [e for e in s.encoders if len(by_row.get(e, ())) > 1]
+    if not uneven:
+        return ""
+    names = ", ".join(f"{_ROLE_LABEL.get(e, e)} ({min(by_row[e])}-{max(by_row[e])} seeds)" for e in uneven)
+    return (f"**Unbalanced:** {names} per task, so those aggregates weigh the tasks with more seeds more; "
+            "compare rows task by task (and in `pairwise.md`, over their common tasks).\n\n")
 
 
 _CSV_FIELDS = ["encoder", "role", "task", "n_seeds", "n_runs", "n_episodes", "mean_pct", "std_pct", "ci_low_pct",
