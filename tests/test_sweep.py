@@ -233,6 +233,8 @@ def test_sweep_on_ray_writes_kitchens_records_retries_and_reports_failures(tmp_p
     res = _invoke(["sweep", "--grid", str(grid), "--workers", "2", "--retries", "1", "--no-progress"])
     assert res.exit_code == 1, res.output
     assert "4 of 12 unit(s) failed" in res.output and res.output.count("RuntimeError") >= 4
+    logged = [line for line in res.output.splitlines() if line.startswith("[") and "/12 " in line]
+    assert len(logged) == 12 and sum(line.endswith("FAILED (its error is listed at the end)") for line in logged) == 4
     assert (tmp_path / "plugins" / "failed_once").exists()  # a flaky unit failed once (its records exist: retried)
     assert not any("flaky" in line for line in res.output.split("failed unit")[1].splitlines())
     log = (tmp_path / "runs" / "sweep-failures.log").read_text()
@@ -337,3 +339,39 @@ def test_sweep_joins_an_existing_ray_cluster_with_address(tmp_path: Path) -> Non
                            **(_folders(tmp_path) | {"out": tmp_path / "kitchen"}))
     for rec in run_kitchen(cfg, progress=False):
         assert swept[rec.run_id].outcomes == rec.outcomes
+
+
+def test_without_a_progress_bar_each_finished_unit_gets_a_log_line(capsys) -> None:
+    """`--no-progress` (a sweep in the background, logging to a file): one line per unit, with its outcome."""
+    from rclip_policy.cli.base import run_units_cli, unit_line
+
+    rec = RunRecord("clip", "open_left_door", 1, {}, "c", {}, [True] * 7 + [False] * 13, timings={"total": 411.6})
+    assert unit_line(3, 36, "clip open_left_door s1", [rec], "01:23:45Z") == \
+        "[3/36 01:23:45Z] clip open_left_door s1: 7/20 (35%), 412 s"
+    two = [rec, RunRecord("clip", "slide_cabinet", 1, {}, "c", {}, [True, True], timings={"total": 30.0})]
+    assert unit_line(1, 2, "clip all s1", two, "t").endswith(": 7/20 open_left_door, 2/2 slide_cabinet (41%), 412 s")
+    assert unit_line(2, 2, "u", None, "t").endswith("u: FAILED (its error is listed at the end)")
+
+    class Unit:
+        def __init__(self, name: str, finished: bool) -> None:
+            self.name, self.finished = name, finished
+
+        def done(self) -> bool:
+            return self.finished
+
+        def label(self) -> str:
+            return self.name
+
+    units = [Unit("a", True), Unit("b", False), Unit("c", False)]
+
+    def run(on_done):
+        for u, recs in ((units[1], [rec]), (units[2], None)):
+            if on_done is not None:
+                on_done(u, recs)
+        return "ran"
+
+    assert run_units_cli(units, run, log_units=True) == "ran"
+    out = capsys.readouterr().out
+    assert "3 unit(s): 1 finished earlier (reused), 2 to run" in out
+    assert "[1/2 " in out and "b: 7/20 (35%), 412 s" in out and "[2/2 " in out and "c: FAILED" in out
+    assert run_units_cli(units, run) == "ran" and "7/20" not in capsys.readouterr().out  # with a bar: no lines

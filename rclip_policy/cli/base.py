@@ -94,14 +94,38 @@ GPUS_PER_RUN = Annotated[float, typer.Option(min=0.0, help="GPUs each unit reser
 RETRIES = Annotated[int, typer.Option(min=0, help="further tries of a unit that fails")]
 
 
-def run_units_cli(units: Sequence[Any], run: Callable[[], T]) -> T:
-    """Say how many ``units`` are finished (reused) and how many run, then ``run()`` them; on Ctrl-C say what is
-    kept and exit 130."""
+def unit_line(k: int, total: int, label: str, records: Sequence[Any] | None, now: str) -> str:
+    """One finished unit, for logs: ``[3/36 01:23:45Z] clip open_left_door s1: 7/20 (35%), 412 s`` (a unit of
+    several tasks: one count per task, the percentage over all; the wall time is its records' longest)."""
+    head = f"[{k}/{total} {now}] {label}: "
+    if records is None:
+        return head + "FAILED (its error is listed at the end)"
+    wins = [sum(map(bool, r.outcomes)) for r in records]
+    counts = [f"{w}/{len(r.outcomes)}" + (f" {r.task}" if len(records) > 1 else "") for w, r in zip(wins, records)]
+    episodes = sum(len(r.outcomes) for r in records)
+    secs = max(float((r.timings or {}).get("total") or 0.0) for r in records) if records else 0.0
+    return head + ", ".join(counts) + f" ({100 * sum(wins) / max(1, episodes):.0f}%), {secs:.0f} s"
+
+
+def run_units_cli(units: Sequence[Any], run: Callable[[Callable[[Any, Any], None] | None], T],
+                  log_units: bool = False) -> T:
+    """Say how many ``units`` are finished (reused) and how many run, then ``run(on_done)`` them; with
+    ``log_units`` (no progress bar: a log file) ``on_done`` prints one :func:`unit_line` per finished unit. On
+    Ctrl-C say what is kept and exit 130."""
+    import datetime  # noqa: PLC0415
+
     done = sum(u.done() for u in units)
     console.print(f"{len(units)} unit(s): {done} finished earlier (reused), {len(units) - done} to run",
                   highlight=False)
+    count = [0]
+
+    def on_done(unit: Any, records: Any) -> None:
+        count[0] += 1
+        now = datetime.datetime.now(datetime.timezone.utc).strftime("%H:%M:%SZ")
+        console.print(unit_line(count[0], len(units) - done, unit.label(), records, now), highlight=False)
+
     try:
-        return run()
+        return run(on_done if log_units else None)
     except KeyboardInterrupt:
         console.print("interrupted: outstanding units cancelled; finished records are kept; rerun the same command "
                       "to resume")

@@ -164,7 +164,8 @@ def _run_on_ray(cfgs: list[Any], options: Any) -> None:
         units = parallel.plan_units(cfgs)  # names and local checkpoints checked, finished units found: before Ray
     except _weight_errors() as err:
         _fail(str(err), 1)
-    result = run_units_cli(units, lambda: parallel.run_plan_units(units, options))
+    result = run_units_cli(units, lambda on_done: parallel.run_plan_units(units, options, on_done),
+                           log_units=not options.progress)
     _summary(parallel.unit_records(units, result.records))
     if result.failures:
         fail_units(result.failures, len(units), cfgs[0].out / "plan-failures.log")

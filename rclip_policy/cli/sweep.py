@@ -89,7 +89,8 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
         print_listing(listing(("unit", "status", "run ids"), rows, names=(0, 2)))
         console.print(_estimate_line(units, finished, options), highlight=False)
         return
-    result = run_units_cli(units, lambda: sweep.run_sweep(units, options))
+    result = run_units_cli(units, lambda on_done: sweep.run_sweep(units, options, on_done),
+                           log_units=not options.progress)
     for label, records in sweep.point_records(units, result.records).items():
         if label:
             console.print(f"\n[bold]{label}[/]", highlight=False)
