@@ -339,7 +339,7 @@ def test_versions_name_the_machine_cpu_cores_os_and_gl(monkeypatch) -> None:
 
 def test_tables_say_which_code_and_machines_made_them(tmp_path) -> None:
     """main.md names the records' commits and CPUs with counts, and warns when code versions are pooled."""
-    from rclip_policy.eval.tables import provenance_line
+    from rclip_policy.eval.table_notes import provenance_line
 
     cpu = {"torch": "2.14.1", "cpu": "Xeon X"}
     recs = [make("clip", "open_microwave", 0, [True]), make("clip", "open_microwave", 1, [False]),

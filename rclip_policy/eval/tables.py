@@ -24,7 +24,7 @@ Nothing is recomputed from checkpoints: the tables depend only on the records' p
 from __future__ import annotations
 
 import csv
-from collections import Counter, defaultdict
+from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -34,7 +34,7 @@ import numpy as np
 from rclip_policy.eval.plan_progress import progress_caption, progress_cell, progress_rows
 from rclip_policy.eval.plots import plot_curves, plot_success_bars
 from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, PLAN_CEILING, PLAN_FLOOR, RunRecord, write_bundle
-from rclip_policy.eval.select import distinguishing_settings, where_flags
+from rclip_policy.eval.table_notes import balance_note, collision_message, provenance_line
 from rclip_policy.eval.stats import (
     AggregateStats,
     Cell,
@@ -49,7 +49,7 @@ from rclip_policy.eval.stats import (
 
 __all__ = ["CEILING", "FLOOR", "ABLATION", "MIN_SEEDS_TO_JUDGE", "MIN_EPISODES_TO_JUDGE", "Summary", "summarize", "format_cell", "final_checkpoint_records",
            "order_tasks", "episode_cells", "pair_order", "pair_columns", "separation_statement", "write_csv",
-           "provenance_line", "build_tables"]
+           "build_tables"]
 
 ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
 _ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)", PLAN_CEILING: "oracle reward (ceiling)",
@@ -84,23 +84,13 @@ class Summary:
     seed: int = 0
 
 
-def _collision(a: RunRecord, b: RunRecord) -> str:
-    """The error for two records in one (encoder, task, seed) cell: the settings that differ, as ``--where``."""
-    differ = distinguishing_settings({"a": [a], "b": [b]})
-    text = f"two records for encoder={a.encoder} task={a.task} seed={a.seed}: {a.run_id or '?'} and {b.run_id or '?'}"
-    if not differ["a"]:
-        return text + "; they have the same settings (the same run stored twice?): keep one"
-    return (f"{text}, with different settings; one table per setting: add {where_flags(differ['a'])} or "
-            f"{where_flags(differ['b'])} (rclip-bench table / power)")
-
-
 def _group(records: Sequence[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     seen: dict[tuple[str, str, int], RunRecord] = {}
     for r in records:
         key = (r.encoder, r.task, r.seed)
         if key in seen:  # mixing two configs in one cell would silently average them
-            raise ValueError(_collision(seen[key], r))
+            raise ValueError(collision_message(seen[key], r))
         seen[key] = r
         if not r.outcomes:
             raise ValueError(f"record {r.run_id or key} has no evaluation outcomes")
@@ -175,22 +165,7 @@ def _main_markdown(s: Summary) -> str:
     note = (f"Success rate (%): mean ± std over seeds, [{100 * s.confidence:g}% bootstrap CI over episodes], "
             "n = evaluation episodes. Aggregates: mean / IQM over (seed, task) runs, CI from a bootstrap over "
             "runs stratified by task (it collapses to the point with one run per task).\n\n")
-    return note + _balance_note(s) + _md_table(header, rows)
-
-
-def _balance_note(s: Summary) -> str:
-    """A warning when a row has different seed counts on different tasks (a table still growing): its aggregate
-    pools runs, so it weighs the tasks with more seeds more and is not the mean of its task means. Empty when
-    every row is balanced (rows may differ from each other: each aggregate is then its task means' mean)."""
-    by_row: dict[str, set[int]] = defaultdict(set)
-    for (e, _t), c in s.cells.items():
-        by_row[e].add(c.n_seeds)
-    uneven = [e for e in s.encoders if len(by_row.get(e, ())) > 1]
-    if not uneven:
-        return ""
-    names = ", ".join(f"{_ROLE_LABEL.get(e, e)} ({min(by_row[e])}-{max(by_row[e])} seeds)" for e in uneven)
-    return (f"**Unbalanced:** {names} per task, so those aggregates weigh the tasks with more seeds more; "
-            "compare rows task by task (and in `pairwise.md`, over their common tasks).\n\n")
+    return note + balance_note(s.cells, s.encoders, _label) + _md_table(header, rows)
 
 
 _CSV_FIELDS = ["encoder", "role", "task", "n_seeds", "n_runs", "n_episodes", "mean_pct", "std_pct", "ci_low_pct",
@@ -437,24 +412,6 @@ def final_checkpoint_records(records: Sequence[RunRecord]) -> list[RunRecord]:
 
 def _is_planning(records: Sequence[RunRecord]) -> bool:
     return all(str(r.config.get("protocol", "")).startswith("plan-") for r in records)
-
-
-def _counted(values: Sequence[str]) -> str:
-    """``a (3), b (1)``: each distinct value with its count, the most frequent first."""
-    counts = Counter(values)
-    return ", ".join(f"{v} ({n})" for v, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
-
-
-def provenance_line(records: Sequence[RunRecord]) -> str:
-    """Which code and machines made the records: their commits (short; ``-dirty`` kept: uncommitted changes) and
-    CPU models, with counts, and a warning when the records pool several code versions."""
-    commits = [r.commit[:7] + ("-dirty" if r.commit.endswith("-dirty") else "") if r.commit != "unknown"
-               else "unknown" for r in records]
-    cpus = [r.versions.get("cpu", "not recorded") for r in records]
-    line = f"Made from {len(records)} run records; code: {_counted(commits)}; CPU: {_counted(cpus)}."
-    if len(set(commits)) > 1:
-        line += " The records pool several code versions."
-    return line + "\n\n"
 
 
 def _header(records: Sequence[RunRecord], which: str = "best") -> str:
