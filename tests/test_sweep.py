@@ -147,21 +147,27 @@ def test_cli_bad_names_fail_before_ray_and_dry_run_lists_the_units(tmp_path: Pat
 
 
 def test_dry_run_estimates_the_units_to_run_from_the_finished_ones(tmp_path: Path) -> None:
-    """Medians per (encoder, task), the encoder's median on a task it has not run yet, nothing without any."""
+    """Medians per (encoder, tasks), the encoder's median over units of the same shape on other tasks, nothing
+    without any; a multi-task unit costs its records' longest total (they share the training), not their sum."""
     from rclip_policy.pipeline.sweep import SweepUnit, estimate_sweep
 
-    def rec(encoder: str, task: str, seed: int, total: float) -> RunRecord:
-        return RunRecord(encoder, task, seed, {}, "c", {}, [True], timings={"total": total})
+    def unit(enc: str, *tasks: str, multi: bool = False) -> SweepUnit:
+        return SweepUnit(KitchenRunConfig(encoder=enc, tasks=tasks, multitask=multi), ("rid",))
 
-    done = [rec("clip", "slide_cabinet", 0, 100.0), rec("clip", "slide_cabinet", 1, 300.0),
-            rec("clip", "slide_cabinet", 2, 110.0), rec("clip", "open_microwave", 0, 1000.0)]
-    unit = lambda enc, *tasks: SweepUnit(KitchenRunConfig(encoder=enc, tasks=tasks), ("rid",))  # noqa: E731
+    def rec(task: str, total: float) -> RunRecord:
+        return RunRecord("clip", task, 0, {}, "c", {}, [True], timings={"total": total})
+
+    done = [(unit("clip", "slide_cabinet"), [rec("slide_cabinet", t)]) for t in (100.0, 300.0, 110.0)]
+    done += [(unit("clip", "open_microwave"), [rec("open_microwave", 1000.0)])]
+    done += [(unit("clip", "slide_cabinet", "open_microwave", multi=True),
+              [rec("slide_cabinet", 50.0), rec("open_microwave", 2000.0)])]
     est = estimate_sweep([unit("clip", "slide_cabinet"), unit("clip", "switch_on_light"), unit("proprio", "slide_cabinet"),
-                          unit("clip", "slide_cabinet", "open_microwave")], done)
-    # clip on slide_cabinet: median(100, 110, 300) = 110; on switch_on_light (never run): clip's median over its
-    # four records, (110 + 300) / 2 = 205; the two-task unit: 110 + 1000; proprio: nothing to go by
-    assert est.estimated == 3 and est.unknown == 1
-    assert est.seconds == pytest.approx(110.0 + 205.0 + (110.0 + 1000.0))
+                          unit("clip", "slide_cabinet", "open_microwave", multi=True),
+                          unit("clip", "switch_on_light", "turn_on_stove", multi=True)], done)
+    # slide_cabinet: median(100, 110, 300) = 110; switch_on_light (never run): the median of clip's single-task
+    # units, (110 + 300) / 2 = 205; both multi-task units: the finished one's longest record, 2000; proprio: none
+    assert est.estimated == 4 and est.unknown == 1
+    assert est.seconds == pytest.approx(110.0 + 205.0 + 2000.0 + 2000.0)
 
     for seed, total in ((0, 600.0), (1, 1200.0)):
         cfg = KitchenRunConfig(encoder="proprio", tasks=("switch_on_light",), seeds=(seed,), out=tmp_path / "runs")

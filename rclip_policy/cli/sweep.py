@@ -106,15 +106,15 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
 
 def _estimate_line(units: Sequence[Any], finished: Sequence[bool], options: Any) -> str:
     """The dry run's cost line: the units to run, estimated from this grid's finished units (their records'
-    ``timings.total``, medians per encoder and task), and divided over the local workers."""
+    ``timings.total``, medians per encoder and tasks), and divided over the local workers."""
     import os  # noqa: PLC0415
 
     from rclip_policy.eval.records import read_record, record_path  # noqa: PLC0415
     from rclip_policy.pipeline.sweep import estimate_sweep  # noqa: PLC0415
 
     todo = [u for u, f in zip(units, finished) if not f]
-    done = [read_record(record_path(u.config.out / "records", rid))
-            for u, f in zip(units, finished) if f for rid in u.run_ids]
+    done = [(u, [read_record(record_path(u.config.out / "records", rid)) for rid in u.run_ids])
+            for u, f in zip(units, finished) if f]
     head = f"{len(todo)} of {len(units)} unit(s) to run"
     if not todo:
         return head + "."

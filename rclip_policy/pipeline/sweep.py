@@ -81,12 +81,12 @@ def point_records(units: Sequence[SweepUnit], records: dict[str, RunRecord]) -> 
 
 @dataclass(frozen=True)
 class SweepEstimate:
-    """What the units to run will cost, from the wall times of finished records (``timings.total``).
+    """What the units to run will cost, from the wall times of finished units (their records' ``timings.total``).
 
     Attributes:
         seconds: the summed estimate of the units that have one.
-        estimated: how many units have one (a finished record of the same encoder, by task where possible).
-        unknown: how many units have none (no finished record of their encoder yet).
+        estimated: how many units have one (a finished unit of the same encoder and shape).
+        unknown: how many units have none (no finished unit of their encoder and shape yet).
     """
 
     seconds: float
@@ -94,25 +94,32 @@ class SweepEstimate:
     unknown: int
 
 
-def estimate_sweep(todo: Sequence[SweepUnit], finished: Sequence[RunRecord]) -> SweepEstimate:
-    """Each unit to run costs the median ``timings.total`` of the finished records of its encoder on its tasks,
-    else of its encoder on any task (a unit of several tasks: the sum over them). Times from one machine's load
+def _unit_seconds(records: Sequence[RunRecord]) -> float | None:
+    """A finished unit's wall time: its records' longest ``timings.total`` (a multi-task unit's records share
+    the training, so the total is the unit's, not a sum); None without one."""
+    totals = [float(t) for r in records if isinstance(t := (r.timings or {}).get("total"), (int, float)) and t > 0]
+    return max(totals) if totals else None
+
+
+def estimate_sweep(todo: Sequence[SweepUnit], finished: Sequence[tuple[SweepUnit, Sequence[RunRecord]]]) -> SweepEstimate:
+    """Each unit to run costs the median wall time of the finished units of its encoder on the same tasks, else of
+    its encoder on any tasks of the same shape (as many tasks, multi-task or not). Times from one machine's load
     and speed: an estimate for the same machine."""
-    by_task: dict[tuple[str, str], list[float]] = {}
-    by_encoder: dict[str, list[float]] = {}
-    for r in finished:
-        total = (r.timings or {}).get("total")
-        if isinstance(total, (int, float)) and total > 0:
-            by_task.setdefault((r.encoder, r.task), []).append(float(total))
-            by_encoder.setdefault(r.encoder, []).append(float(total))
+    exact: dict[tuple, list[float]] = {}
+    shaped: dict[tuple, list[float]] = {}
+    for unit, records in finished:
+        secs = _unit_seconds(records)
+        if secs is not None:
+            cfg = unit.config
+            exact.setdefault((cfg.encoder_name_or_label(), cfg.tasks, cfg.multitask), []).append(secs)
+            shaped.setdefault((cfg.encoder_name_or_label(), len(cfg.tasks), cfg.multitask), []).append(secs)
     seconds, estimated, unknown = 0.0, 0, 0
     for u in todo:
-        name = u.config.encoder_name_or_label()
-        times = [float(np.median(by_task[(name, t)])) for t in u.config.tasks if (name, t) in by_task]
-        if len(times) == len(u.config.tasks):
-            seconds, estimated = seconds + sum(times), estimated + 1
-        elif name in by_encoder:
-            seconds, estimated = seconds + float(np.median(by_encoder[name])) * len(u.config.tasks), estimated + 1
+        cfg = u.config
+        name = cfg.encoder_name_or_label()
+        times = exact.get((name, cfg.tasks, cfg.multitask)) or shaped.get((name, len(cfg.tasks), cfg.multitask))
+        if times:
+            seconds, estimated = seconds + float(np.median(times)), estimated + 1
         else:
             unknown += 1
     return SweepEstimate(seconds, estimated, unknown)
