@@ -19,17 +19,16 @@ from pathlib import Path
 import numpy as np
 
 from rclip_policy.eval.records import CEILING, RunRecord, load_records
+from rclip_policy.eval.stats import episode_means
+from rclip_policy.eval.tables import episode_cells
 
 
 def per_seed_rates(records: Sequence[RunRecord], task: str) -> tuple[list[int], dict[str, np.ndarray]]:
-    """The test seeds every row of ``task`` shares, and per row its success on each, averaged over training seeds."""
-    rows: dict[str, list[dict[int, bool]]] = {}
-    for r in records:
-        if r.task == task:
-            seeds = (r.config.get("details") or {}).get("test_seeds") or []
-            rows.setdefault(r.encoder, []).append(dict(zip(seeds, r.outcomes)))
-    shared = sorted(set.intersection(*(set(d) for runs in rows.values() for d in runs))) if rows else []
-    return shared, {e: np.array([[d[s] for s in shared] for d in runs], float).mean(0) for e, runs in rows.items()}
+    """The test seeds every row of ``task`` shares, and per row its success on each, averaged over training seeds
+    (``tables.episode_cells`` + ``stats.episode_means``, the paired statistic's own inputs)."""
+    means = {row: episode_means(tasks[task]) for row, tasks in episode_cells(records).items() if task in tasks}
+    shared = sorted(set.intersection(*(set(m) for m in means.values()))) if means else []
+    return shared, {row: np.array([m[t] for t in shared]) for row, m in means.items()}
 
 
 def pair_stats(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
