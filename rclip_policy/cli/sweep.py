@@ -91,7 +91,8 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
         return
     result = run_units_cli(units, lambda on_done: sweep.run_sweep(units, options, on_done),
                            log_units=not options.progress)
-    for label, records in sweep.point_records(units, result.records).items():
+    points = sweep.point_records(units, result.records)
+    for label, records in points.items():
         if label:
             console.print(f"\n[bold]{label}[/]", highlight=False)
         if records:
@@ -99,7 +100,7 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
     outs = sorted({str(u.config.out) for u in units})
     new = len(result.records) - len(result.reused)
     console.print(f"records: {', '.join(f'{o}/records/' for o in outs)} ({new} new, {len(result.reused)} reused); "
-                  f"tables: {_table_hint(outs, sweep.point_records(units, result.records))}", highlight=False)
+                  f"tables: {_table_hint(outs, points)}", highlight=False)
     if result.failures:
         fail_units(result.failures, len(units), Path(outs[0]) / "sweep-failures.log")
 
