@@ -68,10 +68,9 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
-def matches(record: RunRecord, where: Sequence[Where]) -> bool:
-    """Whether the record has every clause's value (a record without the path does not match)."""
-    s = settings_of(record)
-    return all(path in s and _same(s[path], value) for path, value in where)
+def matches(settings: Mapping[str, Any], where: Sequence[Where]) -> bool:
+    """Whether ``settings`` (a record's :func:`settings_of`) has every clause's value (a missing path: no)."""
+    return all(path in settings and _same(settings[path], value) for path, value in where)
 
 
 def select_records(records: Sequence[RunRecord], where: Sequence[Where]) -> list[RunRecord]:
@@ -88,7 +87,7 @@ def select_records(records: Sequence[RunRecord], where: Sequence[Where]) -> list
             present = sorted({json.dumps(v) for v in values})
             raise ValueError(f"--where {path}={json.dumps(value)}: no record has it; "
                              f"values of {path} in these records: {', '.join(present)}")
-    kept = [r for r in records if matches(r, where)]
+    kept = [r for r, settings in zip(records, seen) if matches(settings, where)]
     if not kept:
         raise ValueError(f"no record matches every --where clause together ({where_flags(where)})")
     return kept
