@@ -104,7 +104,7 @@ def fake_demos(monkeypatch):
 
 def _action_log(monkeypatch: pytest.MonkeyPatch) -> list[np.ndarray]:
     """Patch ``FeatureAgent.act`` (``action_log``) through ``monkeypatch``; return the list it appends to."""
-    from rclip_policy.eval import rollout  # noqa: PLC0415
+    from rclip_policy.rollouts import rollout  # noqa: PLC0415
 
     log = []
     act = rollout.FeatureAgent.act

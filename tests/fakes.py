@@ -43,7 +43,7 @@ from rclip_policy.encoders.digest import state_digest
 
 if TYPE_CHECKING:
     from rclip_policy.data.episodes import Episode
-    from rclip_policy.eval.feature_cache import EpisodeFeatures
+    from rclip_policy.rollouts.feature_cache import EpisodeFeatures
     from rclip_policy.eval.records import RunRecord
     from rclip_policy.pipeline import KitchenRunConfig
 
@@ -303,7 +303,7 @@ def episode(seed: int, t: int = 5, size: int = 16, task: str = "switch_on_light"
 
 
 def episode_features(n: int = 3, t: int = 8) -> list[EpisodeFeatures]:
-    from rclip_policy.eval.feature_cache import EpisodeFeatures  # noqa: PLC0415
+    from rclip_policy.rollouts.feature_cache import EpisodeFeatures  # noqa: PLC0415
 
     rng = np.random.default_rng(0)
 

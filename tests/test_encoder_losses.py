@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from rclip_policy.encoders.losses import robotic_clip_loss, triplet_loss, two_frame_contrastive_loss
+from rclip_policy.pretrain.adapter_losses import robotic_clip_loss, triplet_loss, two_frame_contrastive_loss
 
 # Case A (tau = 1):
 #   p  = [[1, 0], [0, 1]],  v1 = [[1, 0], [0, 1]],  v2 = [[1, 0], [1, 0]]

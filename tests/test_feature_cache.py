@@ -15,8 +15,8 @@ import torch
 from rclip_policy import pipeline
 from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.data.episodes import Episode
-from rclip_policy.eval.feature_cache import CacheWarning, cached_features, encoder_digest
-from rclip_policy.eval.rollout import FeatureAgent
+from rclip_policy.rollouts.feature_cache import CacheWarning, cached_features, encoder_digest
+from rclip_policy.rollouts.rollout import FeatureAgent
 
 from fakes import FEATURE_DIM as D
 from fakes import FakeEncoder

@@ -17,8 +17,8 @@ from rclip_policy.baselines.reward import LIVReward
 from rclip_policy.data.episodes import Episode
 from rclip_policy.encoders import build_encoder
 from rclip_policy.envs.features import EncoderObservation
-from rclip_policy.eval.feature_cache import encode_episodes
-from rclip_policy.eval.rollout import FeatureAgent
+from rclip_policy.rollouts.feature_cache import encode_episodes
+from rclip_policy.rollouts.rollout import FeatureAgent
 
 STEPS = 4
 ATOL = 2e-5  # batch-size dependent float rounding of the ViT on CPU (frames are encoded 1 vs 5 at a time)

@@ -48,7 +48,7 @@ def _episodes() -> list[Episode]:
 def _encode_worker(barrier, cache_dir: Path, count_file: Path, result_file: Path) -> None:
     import torch
 
-    from rclip_policy.eval.feature_cache import cached_features
+    from rclip_policy.rollouts.feature_cache import cached_features
 
     torch.set_num_threads(1)
     barrier.wait()

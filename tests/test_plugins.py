@@ -294,9 +294,8 @@ def test_importing_encoders_pulls_in_no_simulator():
     assert res.returncode == 0, res.stdout + res.stderr
 
 
-LAYERS = ["contract", "digest", "configs", "query", "losses", "base", "clip", "alpha", "robotic", "kinds",
-          "checkpoint", "weights", "registry", "plugins", "names", "adapters", "text", "featurize", "factory", "loop",
-          "adapter_training"]
+LAYERS = ["contract", "digest", "configs", "query", "base", "clip", "alpha", "robotic", "kinds",
+          "checkpoint", "weights", "registry", "plugins", "names", "adapters", "text", "featurize", "factory"]
 
 
 def test_encoder_modules_import_one_way():

@@ -11,7 +11,7 @@ import torch
 
 import rclip_policy.encoders as encoders
 from rclip_policy.data.episodes import Episode
-from rclip_policy.eval import reward_report as rr
+from rclip_policy.rollouts import reward_report as rr
 
 from fakes import FakeEncoder
 

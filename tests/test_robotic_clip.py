@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from rclip_policy.encoders import AdapterBatch, AdapterTrainConfig, build_encoder, train_adapter
-from rclip_policy.encoders.loop import TrainingStateError
+from rclip_policy.encoders import build_encoder
+from rclip_policy.pretrain.adapter_training import AdapterBatch, AdapterTrainConfig, train_adapter
+from rclip_policy.pretrain.loop import TrainingStateError
 from rclip_policy.encoders.robotic import substitute_action_tokens, text_features_from_embeddings
 
 from fakes import TEXTS, TINY, frames

@@ -16,7 +16,7 @@ from rclip_policy import pipeline
 from rclip_policy.pipeline import run as run_mod
 from rclip_policy.envs.tasks import UnknownNameError
 from rclip_policy.eval.records import RecordError, RunRecord, load_records, record_path
-from rclip_policy.eval.rollout import ExpertAgent, KitchenEvaluator, eval_seeds, val_seeds
+from rclip_policy.rollouts.rollout import ExpertAgent, KitchenEvaluator, eval_seeds, val_seeds
 from rclip_policy.pipeline import KitchenRunConfig, print_summary, run_kitchen, train_policy
 
 from fakes import episode_features as _features

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from rclip_policy.encoders import build_encoder
-from rclip_policy.encoders.loop import LoopConfig, TrainingStateError, tag_changes, train_loop, warmup_cosine
+from rclip_policy.pretrain.loop import LoopConfig, TrainingStateError, tag_changes, train_loop, warmup_cosine
 from rclip_policy.pretrain.captions import Caption, caption_positives
 from rclip_policy.pretrain.clips import ACTIONS
 from rclip_policy.pretrain.datasets import ClipSet, SceneSet

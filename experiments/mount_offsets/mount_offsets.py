@@ -23,7 +23,7 @@ from scipy import stats
 
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT, KitchenPixelEnv, ResetRandomization
 from rclip_policy.eval.records import load_records
-from rclip_policy.eval.rollout import eval_seeds
+from rclip_policy.rollouts.rollout import eval_seeds
 from rclip_policy.eval.tables import final_checkpoint_records
 
 

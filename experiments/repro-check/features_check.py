@@ -4,7 +4,7 @@ import sys, numpy as np, torch
 torch.set_num_threads(1)
 from rclip_policy.data.demos import load_demos
 from rclip_policy.encoders.registry import build_encoder
-from rclip_policy.eval.feature_cache import encode_episodes
+from rclip_policy.rollouts.feature_cache import encode_episodes
 enc_name, ds, npz = sys.argv[1:4]
 eps = load_demos(ds)[:2]
 enc = build_encoder(enc_name)

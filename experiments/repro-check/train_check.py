@@ -5,7 +5,7 @@ old checkout (imports adjusted: see README), with the old one; compare the two .
 """
 import sys, torch, numpy as np
 from rclip_policy.encoders.factory import build_encoder
-from rclip_policy.eval.feature_cache import cached_dataset_features
+from rclip_policy.rollouts.feature_cache import cached_dataset_features
 from rclip_policy.pipeline.config import KitchenRunConfig
 from rclip_policy.pipeline.training import train_policy
 torch.set_num_threads(int(sys.argv[1]))

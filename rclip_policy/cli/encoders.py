@@ -51,7 +51,7 @@ def encoders_build_cmd(
     from rclip_policy.encoders import CheckpointError, MissingWeightsError  # noqa: PLC0415
     from rclip_policy.pretrain.build import build_encoders  # noqa: PLC0415
     from rclip_policy.pretrain.gates import gates_markdown  # noqa: PLC0415
-    from rclip_policy.encoders.loop import TrainingStateError  # noqa: PLC0415
+    from rclip_policy.pretrain.loop import TrainingStateError  # noqa: PLC0415
 
     cfg = BuildConfig(stage=stage, out=out, work=work, data_root=data_root, smoke=smoke, seed=seed, device=device,
                       threads=threads, render_workers=render_workers, camera_jitter=camera_jitter,

@@ -40,7 +40,7 @@ def shifts_cmd(
     print_listing(listing(("shift", "magnitude", "default", "max", "pretraining randomisation"), rows))
     console.print("compose them: --shift camera=0.05,light=0.5 (a bare name takes its default)", highlight=False)
     if picture is not None:
-        from rclip_policy.eval.shift_views import shift_picture  # noqa: PLC0415
+        from rclip_policy.rollouts.shift_views import shift_picture  # noqa: PLC0415
 
         try:
             get_task(task)

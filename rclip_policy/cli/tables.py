@@ -30,7 +30,7 @@ def reward_cmd(
         WeightsUnavailableError,
     )
     from rclip_policy.encoders.names import canonical_name  # noqa: PLC0415
-    from rclip_policy.eval.reward_report import report_markdown, reward_report  # noqa: PLC0415
+    from rclip_policy.rollouts.reward_report import report_markdown, reward_report  # noqa: PLC0415
 
     try:
         tasks = expand_tasks(task)

@@ -66,12 +66,6 @@ _EXPORTS = {
     "Query": "query",
     "extract_query": "query",
     "action_token_positions": "query",
-    "two_frame_contrastive_loss": "losses",
-    "triplet_loss": "losses",
-    "robotic_clip_loss": "losses",
-    "AdapterBatch": "adapter_training",
-    "AdapterTrainConfig": "adapter_training",
-    "train_adapter": "adapter_training",
     "UnknownNameError": "errors",
     "MissingWeightsError": "errors",
     "WeightsUnavailableError": "errors",
@@ -90,13 +84,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from .contract import Encoder, FrameTextEncoder, TextEncoder, check_encoder
     from .errors import CheckpointError, EncoderContractError, MissingWeightsError, UnknownNameError, WeightsUnavailableError
     from .factory import build_encoder, list_encoders, resolve_any
-    from .losses import robotic_clip_loss, triplet_loss, two_frame_contrastive_loss
     from .plugins import ENTRY_POINT_GROUP, register_encoder, unregister_encoder
     from .query import Query, action_token_positions, extract_query
     from .registry import ENCODERS, encoder_names, resolve_encoder
     from .robotic import RoboticCLIP, robotic_from_alpha
     from .text import OneHotText, PairedEncoder, with_text_source
-    from .adapter_training import AdapterBatch, AdapterTrainConfig, train_adapter
     from .weights import SHIPPED, parse_weights, weights_available
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

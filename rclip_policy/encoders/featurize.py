@@ -6,7 +6,7 @@
 
 :class:`StepFeaturizer` applies it online to a batch of episode slots (one per env); :func:`encode_episode`
 applies it offline to a whole recorded episode (in batches of frames). The gymnasium observation wrappers
-(``envs.features``), the demo feature cache (``eval.feature_cache``), the evaluation agent (``eval.rollout``) and
+(``envs.features``), the demo feature cache (``rollouts.feature_cache``), the evaluation agent (``rollouts.rollout``) and
 the LIV reward (``baselines.reward``) all go through these two, so training and evaluation see the same features.
 
 Frame-dependent encoders may offer ``first_frame_state`` / ``encode_text_from_state`` (Robotic-CLIP: the first

@@ -3,7 +3,7 @@
 ``run_kitchen(KitchenRunConfig(encoder="robotic", tasks=("open_microwave",)))`` runs, per seed:
 
 1. collect (or reuse) ``demos`` scripted-expert demonstrations per task (``collect_demos``, resumable);
-2. encode every demo frame once with the frozen encoder (``eval.feature_cache``, on-disk cache);
+2. encode every demo frame once with the frozen encoder (``rollouts.feature_cache``, on-disk cache);
 3. train a LIV head on those features (``baselines.heads``; ``head="identity"`` keeps the raw features);
 4. train language-conditioned BC (``baselines.bc``; LIV Table 5 / R3M settings) and evaluate it every
    ``eval_every`` steps on ``val_episodes`` VALIDATION resets (seeds 2_000_000 + i) to pick the best checkpoint;

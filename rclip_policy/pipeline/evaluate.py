@@ -39,7 +39,7 @@ from rclip_policy.envs.shifts import ShiftSet, as_shift_set
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
 from rclip_policy.eval.records import (CEILING, RECORD_NAME, RecordError, RunRecord, read_record, record_path,
                                        write_record)
-from rclip_policy.eval.rollout import ExpertAgent, RolloutResult
+from rclip_policy.rollouts.rollout import ExpertAgent, RolloutResult
 from rclip_policy.pipeline.config import CHECKPOINT_CHOICES, KitchenRunConfig, encoder_dtype
 from rclip_policy.pipeline.encoder_source import encoder_identity
 from rclip_policy.pipeline.saved import SavedPolicy, load_run_policy

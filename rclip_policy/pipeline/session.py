@@ -17,9 +17,9 @@ from rclip_policy.common.seeds import eval_seeds, val_seeds
 from rclip_policy.data.demos import DemoConfig, collect_demos, load_demos
 from rclip_policy.envs.kitchen import ResetRandomization
 from rclip_policy.envs.shifts import ShiftSet
-from rclip_policy.eval.feature_cache import EpisodeFeatures, cached_features, dataset_identity
+from rclip_policy.rollouts.feature_cache import EpisodeFeatures, cached_features, dataset_identity
 from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, record_path, write_record
-from rclip_policy.eval.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator, RolloutResult
+from rclip_policy.rollouts.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator, RolloutResult
 from rclip_policy.pipeline.config import SPECIAL_ENCODERS, KitchenRunConfig, validate_config
 from rclip_policy.pipeline.encoder_source import build_run_encoder
 from rclip_policy.pipeline.identity import RunUnit, run_config

@@ -13,7 +13,7 @@ import torch
 
 from rclip_policy.baselines.bc import BCConfig, BCDataset, BCPolicy, BCResult, train_bc
 from rclip_policy.baselines.heads import LIVHead, LIVHeadConfig, train_liv_head
-from rclip_policy.eval.feature_cache import EpisodeFeatures
+from rclip_policy.rollouts.feature_cache import EpisodeFeatures
 from rclip_policy.pipeline.config import KitchenRunConfig
 
 __all__ = ["TrainedPolicy", "train_policy", "bc_dataset"]

@@ -1,7 +1,7 @@
 """The "LIV fine-tuned" rows: the LIV head trained on the task's demonstrations, as ``rclip-bench kitchen`` does.
 
 Same demos (``pipeline.session.demo_config``: demos, noise, image size, camera, mount shift; collected or found
-under ``data_dir``), same cached features (``eval.feature_cache``), same trainer and settings
+under ``data_dir``), same cached features (``rollouts.feature_cache``), same trainer and settings
 (``baselines.heads.train_liv_head`` with the pipeline's default ``mlp`` head, ``liv_steps`` steps, the run's
 seed). Only the LIV head is trained: planning needs no policy.
 """
@@ -14,7 +14,7 @@ import torch
 
 from rclip_policy.baselines.heads import LIVHead, LIVHeadConfig, train_liv_head
 from rclip_policy.data.demos import collect_demos
-from rclip_policy.eval.feature_cache import cached_dataset_features
+from rclip_policy.rollouts.feature_cache import cached_dataset_features
 from rclip_policy.pipeline.session import demo_config
 
 __all__ = ["HEAD_KIND", "head_config", "train_task_head"]

@@ -8,7 +8,7 @@ seed and test episode; the LIV head seeded by the planner seed) depend on the co
 Finished units are read back before Ray starts; a rerun runs only what is missing.
 
 ``--head liv`` units train their head on the task's demos and their features through the locked caches
-(``data.demos.collect_demos``, ``eval.feature_cache.cached_dataset_features``, ``common.locks``): workers that
+(``data.demos.collect_demos``, ``rollouts.feature_cache.cached_dataset_features``, ``common.locks``): workers that
 need the same demos or features wait for the one that makes them, then read them.
 """
 

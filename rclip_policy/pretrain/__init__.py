@@ -5,7 +5,7 @@ state), ``clips`` (short expert action clips, both directions of each action), `
 resumable on-disk shards), ``data`` (the build's recipe: what is rendered), ``datasets`` (the shards as arrays).
 
 Training: ``captions`` / ``crops`` / ``losses`` / ``towers`` (the pieces of stages 1-2), the one resumable
-training loop of all three stages is ``rclip_policy.encoders.loop``; ``stage1_clip`` / ``stage2_alpha`` / ``stage3_robotic``.
+training loop of all three stages is ``rclip_policy.pretrain.loop``; ``stage1_clip`` / ``stage2_alpha`` / ``stage3_robotic``.
 
 Build (``rclip-bench encoders build``): ``config`` (``BuildConfig``, the options), ``presets`` (the stage
 settings), ``tags`` (staleness), ``provenance``, ``build``; then ``gates`` (quality gates) and ``probes`` (linear

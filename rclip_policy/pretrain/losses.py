@@ -1,7 +1,7 @@
 """The contrastive loss of stages 1 and 2: symmetric InfoNCE with several positives per image and caption.
 
 A pure function of features and the positives matrix (:func:`.captions.caption_positives`); the adapter's loss
-(stage 3) is :func:`rclip_policy.encoders.losses.robotic_clip_loss`.
+(stage 3) is :func:`rclip_policy.pretrain.adapter_losses.robotic_clip_loss`.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ from rclip_policy.pretrain.captions import caption_positives, counterfactual, sc
 from rclip_policy.pretrain.crops import crop_positives, sample_object_crops
 from rclip_policy.pretrain.datasets import SceneSet
 from rclip_policy.pretrain.losses import multi_positive_contrastive_loss
-from rclip_policy.encoders.loop import train_stage
+from rclip_policy.pretrain.loop import train_stage
 from rclip_policy.pretrain.towers import encode_captions, preprocess_all
 
 __all__ = ["ClipStageConfig", "train_clip_stage"]

@@ -29,7 +29,7 @@ from rclip_policy.pretrain.captions import (
 )
 from rclip_policy.pretrain.datasets import SceneSet, min_mask_pixels, object_masks
 from rclip_policy.pretrain.losses import multi_positive_contrastive_loss
-from rclip_policy.encoders.loop import train_stage
+from rclip_policy.pretrain.loop import train_stage
 from rclip_policy.pretrain.objects import OBJECTS
 from rclip_policy.pretrain.towers import TextCache, preprocess_all
 

@@ -16,7 +16,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from rclip_policy.encoders import AdapterBatch, AdapterTrainConfig, robotic_from_alpha, train_adapter
+from rclip_policy.encoders import robotic_from_alpha
+from rclip_policy.pretrain.adapter_training import AdapterBatch, AdapterTrainConfig, train_adapter
 from rclip_policy.encoders.alpha import AlphaCLIPEncoder
 from rclip_policy.encoders.configs import default_adapter_config
 from rclip_policy.encoders.robotic import RoboticCLIP

@@ -24,7 +24,7 @@ import numpy as np
 from rclip_policy.baselines.reward import reward_quality, similarity_curves
 from rclip_policy.common.seeds import HELDOUT_DEMO_SEED_OFFSET
 from rclip_policy.data.demos import DemoConfig, collect_demos, load_demos
-from rclip_policy.eval.feature_cache import cached_features, dataset_identity
+from rclip_policy.rollouts.feature_cache import cached_features, dataset_identity
 
 __all__ = ["HELDOUT_DEMO_SEED", "RewardReport", "reward_report", "report_markdown"]
 

@@ -1,5 +1,5 @@
 """Training of the Robotic-CLIP adapter (the image and text towers stay frozen), on the build's one loop
-(:func:`rclip_policy.encoders.loop.train_loop`).
+(:func:`rclip_policy.pretrain.loop.train_loop`).
 
 Each :class:`AdapterBatch` holds B videos' two frames t1 < t2 with object masks and the instructions. The loop
 minimises ``lam * L_con + L_tri`` (:mod:`.losses`) over the adapter's parameters with AdamW (constant lr), shows a
@@ -11,7 +11,7 @@ tqdm bar, logs every ``log_every`` steps and checkpoints every ``ckpt_every`` st
   exists the loop resumes from it and skips the first ``step`` batches of ``batches``, so that a deterministic
   batch stream continues where it stopped. A state saved with other settings (any :class:`AdapterTrainConfig`
   field but ``steps`` and the logging ones, or another ``tag``) is refused with
-  :class:`~rclip_policy.encoders.loop.TrainingStateError` naming what changed; ``restart=True`` starts over.
+  :class:`~rclip_policy.pretrain.loop.TrainingStateError` naming what changed; ``restart=True`` starts over.
 """
 
 from __future__ import annotations
@@ -24,11 +24,10 @@ from typing import Any, Iterable, Iterator, Sequence
 import numpy as np
 import torch
 
-from .loop import LoopConfig, train_loop
-
-from .checkpoint import checkpoint_paths, save_encoder
-from .losses import robotic_clip_loss
-from .robotic import RoboticCLIP
+from rclip_policy.encoders.checkpoint import checkpoint_paths, save_encoder
+from rclip_policy.encoders.robotic import RoboticCLIP
+from rclip_policy.pretrain.adapter_losses import robotic_clip_loss
+from rclip_policy.pretrain.loop import LoopConfig, train_loop
 
 __all__ = ["AdapterBatch", "AdapterTrainConfig", "train_adapter", "train_state_path"]
 
