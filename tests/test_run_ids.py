@@ -147,3 +147,83 @@ def test_file_weights_enter_the_run_id_by_content(tmp_path: Path) -> None:
         for enc in ("clip", "timm:test_vit"):
             ids.append(planned_runs(_tiny(tmp_path, encoder=enc, weights=f"file:{ckpt}"))[0].run_ids["switch_on_light"])
     assert ids[0] != ids[2] and ids[1] != ids[3]  # same path, new content: new run ids
+
+
+# ------------------------------------------------------------------------- identity from named fields
+def _with_new_field(cls: type) -> type:
+    """A subclass of config dataclass ``cls`` with one more field (default given): a later version of it."""
+    from dataclasses import field, make_dataclass
+
+    return make_dataclass(f"{cls.__name__}Plus", [("added_later", int, field(default=7))], bases=(cls,),
+                          frozen=cls.__dataclass_params__.frozen)
+
+
+def test_identity_fields_take_the_named_fields_and_set_extras() -> None:
+    from rclip_policy.baselines.bc import BCConfig
+    from rclip_policy.common.hashing import identity_fields
+
+    assert identity_fields(BCConfig(seed=3)) == {"hidden": [256, 256], "lr": 0.001, "batch_size": 32,
+                                                  "steps": 20_000, "eval_every": 1000, "min_std": 0.001,
+                                                  "log_every": 100}  # the seed never: the run id holds it
+    plus = _with_new_field(BCConfig)
+    assert identity_fields(plus()) == identity_fields(BCConfig())  # at its default: not hashed
+    assert identity_fields(plus(added_later=8))["added_later"] == 8  # set: hashed, a new run id
+
+
+@pytest.mark.parametrize("which", ["bc", "liv_head", "liv_loss", "run_config"])
+def test_adding_a_config_field_with_a_default_keeps_every_run_id(which, tmp_path: Path, monkeypatch) -> None:
+    """A field added (with a default) to BCConfig, LIVHeadConfig, its LIVLossConfig or the run config leaves the
+    run ids of every row unchanged, so no stored record is orphaned."""
+    from dataclasses import field
+
+    from rclip_policy.baselines.heads import LIVHeadConfig
+    from rclip_policy.baselines.liv import LIVLossConfig
+    from rclip_policy.pipeline import identity
+
+    configs = [KitchenRunConfig(encoder=e, tasks=("slide_cabinet", "turn_on_stove"), seeds=(0, 1), out=tmp_path)
+               for e in ("random", "proprio", "expert")]
+    configs.append(KitchenRunConfig(encoder="random", head="identity", tasks=("slide_cabinet",), multitask=True))
+    before = [[u.run_ids for u in planned_runs(c)] for c in configs]
+    if which == "bc":
+        monkeypatch.setattr(identity, "BCConfig", _with_new_field(identity.BCConfig))
+    elif which == "liv_head":
+        monkeypatch.setattr(identity, "LIVHeadConfig", _with_new_field(LIVHeadConfig))
+    elif which == "liv_loss":
+        loss = _with_new_field(LIVLossConfig)
+        head = _with_new_field(LIVHeadConfig)
+        monkeypatch.setattr(identity, "LIVHeadConfig", lambda **kw: head(**kw, loss=loss()))
+    else:
+        plus = _with_new_field(KitchenRunConfig)
+        configs = [plus(**{f: getattr(c, f) for f in c.__dataclass_fields__}) for c in configs]
+    assert [[u.run_ids for u in planned_runs(c)] for c in configs] == before
+
+
+def test_adding_an_mppi_field_with_a_default_keeps_planning_run_ids(monkeypatch) -> None:
+    from rclip_policy.planning import run as plan_run
+    from rclip_policy.planning.config import PlanConfig
+    from rclip_policy.planning.mppi import MPPIParams
+
+    cfg = PlanConfig(reward="oracle", tasks=("slide_cabinet",), seeds=(0, 1))
+    before = plan_run.planned_ids(cfg)
+    plus = _with_new_field(MPPIParams)
+    monkeypatch.setattr(plan_run, "MPPIParams", plus)
+    assert plan_run.planned_ids(cfg) == before
+
+
+def test_every_committed_record_keeps_its_run_id() -> None:
+    """Each committed record's run id is the hash of its stored settings, so the records of results/ are found
+    again by the configs that made them."""
+    from rclip_policy.eval.records import run_id
+    from rclip_policy.common.hashing import config_hash
+
+    results = Path(__file__).resolve().parents[1] / "results"
+    bundles = sorted(results.rglob("records.jsonl"))
+    assert len(bundles) >= 7
+    n = 0
+    for rec in load_records(bundles):
+        settings = {k: v for k, v in rec.config.items() if k not in ("details", "seed")}
+        if not str(settings.get("protocol", "")).startswith("plan-"):  # planning settings keep the task
+            settings.pop("task", None)
+        assert run_id(rec.encoder, rec.task, rec.seed, config_hash(settings)) == rec.run_id, rec.run_id
+        n += 1
+    assert n > 500

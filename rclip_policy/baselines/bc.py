@@ -19,6 +19,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +59,12 @@ class BCConfig:
     seed: int = 0
     min_std: float = 1e-3
     log_every: int = 100
+
+    # What run ids hash (``common.hashing.identity_fields``): these fields always, the seed never (the run id holds
+    # it), a field added later only when set away from its default.
+    IDENTITY: ClassVar[tuple[str, ...]] = ("hidden", "lr", "batch_size", "steps", "eval_every", "min_std",
+                                           "log_every")
+    NOT_IDENTITY: ClassVar[tuple[str, ...]] = ("seed",)
 
 
 def _rows(x: np.ndarray | None, n_obs: int, t: int, what: str) -> np.ndarray:

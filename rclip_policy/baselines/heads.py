@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,12 @@ class LIVHeadConfig:
     dedupe_clip: bool = True
     seed: int = 0
     log_every: int = 50
+
+    # What run ids hash (``common.hashing.identity_fields``): these always, the seed never, later fields only
+    # when set away from their default.
+    IDENTITY: ClassVar[tuple[str, ...]] = ("kind", "steps", "batch_size", "lr", "weight_decay", "hidden", "normalize",
+                                           "loss", "dedupe_clip", "log_every")
+    NOT_IDENTITY: ClassVar[tuple[str, ...]] = ("seed",)
 
 
 class ResidualProjection(nn.Module):

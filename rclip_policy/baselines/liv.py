@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -62,6 +63,9 @@ class LIVLossConfig:
     num_negatives: int = 0
     reward: float = -1.0
     eps: float = 1e-8
+
+    # What run ids hash (``common.hashing.identity_fields``); later fields only when set away from their default.
+    IDENTITY: ClassVar[tuple[str, ...]] = ("gamma", "clip_w", "vision_w", "lang_w", "num_negatives", "reward", "eps")
 
 
 def liv_similarity(a: torch.Tensor, b: torch.Tensor, gamma: float = 0.98) -> torch.Tensor:

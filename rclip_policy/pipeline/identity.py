@@ -3,18 +3,20 @@ training units of a config with the run id of every record they produce (``plann
 
 Run ids name stored records: a change here that alters ``run_config`` for an unchanged config orphans every
 record (a sweep redoes them); ``tests/test_run_ids.py::test_run_id_of_a_fixed_config_is_pinned`` guards it.
-Bump ``PROTOCOL_VERSION`` instead when results change on purpose.
+Bump ``PROTOCOL_VERSION`` instead when results change on purpose. The settings are named field by field: the
+run config's here, the BC and LIV-head configs' by their ``IDENTITY`` (``common.hashing.identity_fields``), so a
+field added to any of them with a default keeps every run id (``tests/test_run_ids.py`` adds one and checks).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 from rclip_policy.baselines.bc import BCConfig
 from rclip_policy.baselines.heads import LIVHeadConfig
-from rclip_policy.common.hashing import config_hash
+from rclip_policy.common.hashing import config_hash, identity_fields
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, VAL_SEED_OFFSET
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.eval.records import run_id
@@ -39,20 +41,19 @@ def run_config(cfg: KitchenRunConfig, encoder: str, tasks: Sequence[str]) -> dic
         d["mount_shift"] = cfg.mount_shift
     if encoder == CEILING:
         return d | {"expert_noise": 0.0}
-    bc = asdict(BCConfig(steps=cfg.steps, eval_every=cfg.eval_every, hidden=cfg.bc_hidden))
+    bc = identity_fields(BCConfig(steps=cfg.steps, eval_every=cfg.eval_every, hidden=cfg.bc_hidden))
     d |= {"camera": cfg.camera, "image_size": cfg.image_size, "demos": cfg.demos, "noise": cfg.noise,
           "val_episodes": cfg.val_episodes, "val_seed_offset": VAL_SEED_OFFSET, "multitask": cfg.multitask,
           "train_tasks": list(tasks) if cfg.multitask else None, "device": cfg.device, "eval_envs": cfg.eval_envs,
-          "bc": {k: list(v) if isinstance(v, tuple) else v for k, v in bc.items() if k != "seed"}}
+          "bc": bc}
     if encoder != FLOOR:
         d |= _encoder_settings(cfg)
     return d
 
 
 def _encoder_settings(cfg: KitchenRunConfig) -> dict[str, Any]:
-    liv = asdict(LIVHeadConfig(kind=cfg.head, steps=cfg.liv_steps if cfg.head != "identity" else 0))
-    return encoder_identity(cfg) | {"head": cfg.head, "liv_steps": liv["steps"],
-                                    "liv": {k: v for k, v in liv.items() if k != "seed"}}
+    liv = identity_fields(LIVHeadConfig(kind=cfg.head, steps=cfg.liv_steps if cfg.head != "identity" else 0))
+    return encoder_identity(cfg) | {"head": cfg.head, "liv_steps": liv["steps"], "liv": liv}
 
 
 @dataclass(frozen=True)

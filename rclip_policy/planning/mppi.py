@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -33,6 +34,11 @@ class MPPIParams:
     smoothing: tuple[float, float, float]
     low: float = -1.0
     high: float = 1.0
+
+    # What planning run ids hash (``common.hashing.identity_fields``); later fields only when set away from
+    # their default.
+    IDENTITY: ClassVar[tuple[str, ...]] = ("samples", "horizon", "iterations", "temperature", "noise_std",
+                                           "smoothing", "low", "high")
 
 
 def perturb(mean: np.ndarray, n: int, rng: np.random.Generator, noise_std: float,

@@ -8,7 +8,6 @@ Run ids: ``run_id(row, task, seed, config_hash(plan_settings(...)))``.
 
 from __future__ import annotations
 
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +15,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from rclip_policy.common.hashing import config_hash
+from rclip_policy.common.hashing import config_hash, identity_fields
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, is_done, read_record, record_path, \
@@ -62,7 +61,7 @@ def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
                          "warm_start": _warm_start_settings(cfg)}
     if cfg.reward == "none":
         return d
-    d["mppi"] = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(mppi_params(cfg)).items()}
+    d["mppi"] = identity_fields(mppi_params(cfg))
     d["gamma"] = cfg.gamma
     if cfg.reward == "oracle":
         return d
@@ -73,8 +72,7 @@ def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
     if cfg.head == "liv":
         from rclip_policy.planning.heads import head_config  # noqa: PLC0415
 
-        liv = asdict(head_config(cfg.liv_steps, 0))
-        d |= {"demos": cfg.demos, "noise": cfg.noise, "liv": {k: v for k, v in liv.items() if k != "seed"}}
+        d |= {"demos": cfg.demos, "noise": cfg.noise, "liv": identity_fields(head_config(cfg.liv_steps, 0))}
     return d
 
 
