@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rclip_policy.eval.records import CEILING, RunRecord, load_records
+from rclip_policy.common.rows import CEILING
+from rclip_policy.eval.records import RunRecord, load_records
 from rclip_policy.eval.stats import episode_means
 from rclip_policy.eval.tables import episode_cells
 

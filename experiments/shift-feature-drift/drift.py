@@ -57,11 +57,12 @@ from rclip_policy.encoders.featurize import encode_episode
 from rclip_policy.encoders.text import needs_mask
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.envs.render import object_geom_ids
+from rclip_policy.common.rows import KITCHEN_BASELINES
 from rclip_policy.envs.shifts import KettleShift, ShiftSet
 from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.experts.scripted import make_expert
 from rclip_policy.pipeline.config import KitchenRunConfig
-from rclip_policy.pipeline.encoder_source import (SPECIAL_ENCODERS, build_run_encoder,
+from rclip_policy.pipeline.encoder_source import (build_run_encoder,
                                                    check_local_weights, encoder_label)
 
 __all__ = ["DriftConfig", "Views", "kept_steps", "episode_views", "cosine_distance", "bc_normalisation",
@@ -100,7 +101,7 @@ class DriftConfig:
             raise ValueError("give at least one task and one encoder")
         for name in self.encoders:  # before minutes of rendering: unknown names, missing weight files
             run = KitchenRunConfig(encoder=name)
-            if encoder_label(run) in SPECIAL_ENCODERS:
+            if encoder_label(run) in KITCHEN_BASELINES:
                 raise ValueError(f"{name!r} has no image features; give frozen encoders ({', '.join(ENCODERS)})")
             check_local_weights(run)
         if self.roll < 0 or self.roll >= self.image_size:

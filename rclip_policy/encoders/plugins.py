@@ -34,6 +34,7 @@ from rclip_policy.common.errors import (
     UnknownNameError,
     WeightsUnavailableError,
 )
+from rclip_policy.common.rows import KITCHEN_BASELINES
 
 from .registry import encoder_names
 
@@ -58,7 +59,7 @@ PLUGINS: dict[str, PluginSpec] = {}
 
 
 def _builtin_names() -> set[str]:
-    return set(encoder_names(include_aliases=True)) | {"proprio", "expert"}
+    return set(encoder_names(include_aliases=True)) | set(KITCHEN_BASELINES)
 
 
 def register_encoder(name: str, *, description: str = "", overwrite: bool = False) -> Callable:

@@ -24,14 +24,10 @@ from rclip_policy.common.hashing import config_hash as _config_hash
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.common.provenance import git_commit, machine_facts  # git_commit re-exported: records have always offered it
 
-__all__ = ["CEILING", "FLOOR", "PLAN_CEILING", "PLAN_FLOOR", "RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
+__all__ = ["RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
            "write_bundle", "read_bundle", "restore_bundle", "load_records", "run_id", "config_hash", "record_path", "is_done",
            "collect_versions", "git_commit"]
 
-CEILING = "expert"  # encoder name of the scripted expert's records (the ceiling row)
-FLOOR = "proprio"  # encoder name of proprioception-only BC records (the floor row)
-PLAN_CEILING = "oracle"  # encoder name of planning records with the oracle reward (`rclip-bench plan`'s ceiling)
-PLAN_FLOOR = "warm-start"  # encoder name of planning records that execute the warm start alone (its floor)
 RECORD_NAME = "record.json"
 BUNDLE_NAME = "records.jsonl"  # the bundle a published table folder holds
 BUNDLE_SUFFIX = ".jsonl"

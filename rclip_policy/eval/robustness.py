@@ -22,7 +22,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 
-from rclip_policy.eval.records import CEILING, FLOOR
+from rclip_policy.common.rows import CEILING, FLOOR
 from rclip_policy.eval.stats import Cell, PairedDifference, episode_means, paired_differences
 from rclip_policy.eval.tables import pair_columns
 

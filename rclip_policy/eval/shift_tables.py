@@ -27,8 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from rclip_policy.common.io import atomic_write_text
+from rclip_policy.common.rows import CEILING, FLOOR, row_label, row_role
 from rclip_policy.eval.evaluations import shifted_evaluation_files
-from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, RECORD_NAME, RecordError, RunRecord, \
+from rclip_policy.eval.records import BUNDLE_NAME, RECORD_NAME, RecordError, RunRecord, \
     load_records, read_bundle, read_record, write_bundle
 from rclip_policy.eval.robustness import (
     ROBUSTNESS_FIELDS,
@@ -217,16 +218,12 @@ def _pp(x: float) -> str:
     return "–" if math.isnan(x) else f"{round(100 * x, 1) + 0.0:+.1f}"
 
 
-def _role(enc: str) -> str:
-    return {FLOOR: "floor", CEILING: "ceiling"}.get(enc, "encoder")
-
-
 def _markdown(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str], ShiftCell],
               canonical: dict[str, list[RunRecord]], confidence: float) -> str:
     head = ["encoder", "canonical", *shifts]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for enc in encoders:
-        row = [enc + (" (floor)" if enc == FLOOR else " (ceiling)" if enc == CEILING else ""),
+        row = [row_label(enc),
                f"{_pct(_mean_success(canonical[enc]))} (n={len(canonical[enc])})"]
         for sh in shifts:
             c = cells.get((enc, sh))
@@ -264,7 +261,7 @@ def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, check
                            + _markdown(encoders, shifts, cells, by_enc, confidence))
     fields = ["encoder", "role", "shift", "runs", "episodes", "success", "canonical_success",
               "canonical_success_same_episodes", "retained", "drop_pp", "ci_low_pp", "ci_high_pp", "separated"]
-    rows = [{"encoder": c.encoder, "role": _role(c.encoder), "shift": c.shift, "runs": c.runs, "episodes": c.episodes,
+    rows = [{"encoder": c.encoder, "role": row_role(c.encoder), "shift": c.shift, "runs": c.runs, "episodes": c.episodes,
              "success": f"{c.success:.4f}", "canonical_success": f"{c.canonical:.4f}",
              "canonical_success_same_episodes": f"{c.canonical_paired:.4f}", "retained": f"{c.retained:.4f}",
              "drop_pp": _pp(c.drop), "ci_low_pp": _pp(c.ci[0]), "ci_high_pp": _pp(c.ci[1]),

@@ -33,7 +33,8 @@ import numpy as np
 
 from rclip_policy.eval.plan_progress import progress_caption, progress_cell, progress_rows
 from rclip_policy.eval.plots import plot_curves, plot_success_bars
-from rclip_policy.eval.records import BUNDLE_NAME, CEILING, FLOOR, PLAN_CEILING, PLAN_FLOOR, RunRecord, write_bundle
+from rclip_policy.common.rows import CEILING, SPECIAL_ROWS, row_label, row_role
+from rclip_policy.eval.records import BUNDLE_NAME, RunRecord, write_bundle
 from rclip_policy.eval.table_notes import balance_note, collision_message, provenance_line
 from rclip_policy.eval.stats import (
     AggregateStats,
@@ -47,18 +48,11 @@ from rclip_policy.eval.stats import (
     pairwise_differences,
 )
 
-__all__ = ["CEILING", "FLOOR", "ABLATION", "MIN_SEEDS_TO_JUDGE", "MIN_EPISODES_TO_JUDGE", "Summary", "summarize", "format_cell", "final_checkpoint_records",
+__all__ = ["ABLATION", "MIN_SEEDS_TO_JUDGE", "MIN_EPISODES_TO_JUDGE", "Summary", "summarize", "format_cell", "final_checkpoint_records",
            "order_tasks", "episode_cells", "pair_order", "pair_columns", "separation_statement", "write_csv",
            "build_tables"]
 
 ABLATION = ("robotic-notriplet", "robotic")  # (without triplet loss, with triplet loss)
-_ROLE_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)", PLAN_CEILING: "oracle reward (ceiling)",
-               PLAN_FLOOR: "warm start only (floor)"}
-_LAST_ROWS = (CEILING, PLAN_CEILING, FLOOR, PLAN_FLOOR)  # after the encoder rows, in this order
-
-
-def _label(encoder: str) -> str:
-    return _ROLE_LABEL.get(encoder, encoder)
 
 
 @dataclass
@@ -116,7 +110,7 @@ def order_tasks(tasks: Iterable[str]) -> list[str]:
 
 def _order(groups: dict[tuple[str, str], list[RunRecord]]) -> tuple[list[str], list[str]]:
     encs = {e for e, _ in groups}
-    enc_order = sorted(encs - set(_LAST_ROWS)) + [e for e in _LAST_ROWS if e in encs]
+    enc_order = sorted(encs - set(SPECIAL_ROWS)) + [e for e in SPECIAL_ROWS if e in encs]
     return enc_order, order_tasks(t for _, t in groups)
 
 
@@ -159,21 +153,17 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
 
 def _main_markdown(s: Summary) -> str:
     header = ["encoder", *s.tasks, "aggregate mean", "aggregate IQM"]
-    rows = [[_ROLE_LABEL.get(e, e), *(format_cell(s.cells.get((e, t))) for t in s.tasks),
+    rows = [[row_label(e), *(format_cell(s.cells.get((e, t))) for t in s.tasks),
              _format_agg(s.aggregates[e], len(s.tasks), "mean"), _format_agg(s.aggregates[e], len(s.tasks), "iqm")]
             for e in s.encoders]
     note = (f"Success rate (%): mean ± std over seeds, [{100 * s.confidence:g}% bootstrap CI over episodes], "
             "n = evaluation episodes. Aggregates: mean / IQM over (seed, task) runs, CI from a bootstrap over "
             "runs stratified by task (it collapses to the point with one run per task).\n\n")
-    return note + balance_note(s.cells, s.encoders, _label) + _md_table(header, rows)
+    return note + balance_note(s.cells, s.encoders, row_label) + _md_table(header, rows)
 
 
 _CSV_FIELDS = ["encoder", "role", "task", "n_seeds", "n_runs", "n_episodes", "mean_pct", "std_pct", "ci_low_pct",
                "ci_high_pct", "iqm_pct", "iqm_ci_low_pct", "iqm_ci_high_pct"]
-
-
-def _role(enc: str) -> str:
-    return {CEILING: "ceiling", FLOOR: "floor", PLAN_CEILING: "ceiling", PLAN_FLOOR: "floor"}.get(enc, "encoder")
 
 
 def _main_csv_rows(s: Summary) -> list[dict[str, object]]:
@@ -182,11 +172,11 @@ def _main_csv_rows(s: Summary) -> list[dict[str, object]]:
         for t in s.tasks:
             c = s.cells.get((e, t))
             if c is not None:
-                rows.append({"encoder": e, "role": _role(e), "task": t, "n_seeds": c.n_seeds,
+                rows.append({"encoder": e, "role": row_role(e), "task": t, "n_seeds": c.n_seeds,
                              "n_episodes": c.n_episodes, "mean_pct": _pct(c.mean), "std_pct": _pct(c.std),
                              "ci_low_pct": _pct(c.ci_low), "ci_high_pct": _pct(c.ci_high)})
         a = s.aggregates[e]
-        rows.append({"encoder": e, "role": _role(e), "task": "aggregate", "n_runs": a.n_runs,
+        rows.append({"encoder": e, "role": row_role(e), "task": "aggregate", "n_runs": a.n_runs,
                      "n_episodes": sum(s.cells[(e, t)].n_episodes for t in s.tasks if (e, t) in s.cells),
                      "mean_pct": _pct(a.mean), "ci_low_pct": _pct(a.mean_ci[0]), "ci_high_pct": _pct(a.mean_ci[1]),
                      "iqm_pct": _pct(a.iqm), "iqm_ci_low_pct": _pct(a.iqm_ci[0]),
@@ -339,7 +329,7 @@ def _pairwise_markdown(s: Summary, rows: list[dict[str, object]]) -> str:
             f"Bonferroni CI, {m} pairs (pp)", "excludes 0 (Bonferroni)", "paired units", "paired A - B (pp)",
             f"paired {100 * s.confidence:.0f}% CI (pp)", "excludes 0 (paired)",
             f"paired Bonferroni CI, {m_paired} pairs (pp)", "excludes 0 (paired, Bonferroni)"]
-    md = [[_ROLE_LABEL.get(str(r["a"]), str(r["a"])), _ROLE_LABEL.get(str(r["b"]), str(r["b"])),
+    md = [[row_label(str(r["a"])), row_label(str(r["b"])),
            str(r["common_tasks"]), str(r["diff_pp"]), f"[{r['ci_low_pp']}, {r['ci_high_pp']}]", str(r["separated"]),
            f"[{r['bonferroni_ci_low_pp']}, {r['bonferroni_ci_high_pp']}]", str(r["separated_bonferroni"]),
            str(r["paired_units"]), str(r.get("paired_diff_pp", "–")), _interval(r, "paired_ci"),
@@ -368,7 +358,7 @@ def separation_statement(rows: Sequence[dict[str, object]]) -> str:
     task) and by the paired one over test episodes (only pairs sharing ``MIN_EPISODES_TO_JUDGE`` test episodes on
     each common task)."""
     def label(r: dict[str, object]) -> str:
-        a, b = (_ROLE_LABEL.get(str(r[k]), str(r[k])) for k in ("a", "b"))
+        a, b = (row_label(str(r[k])) for k in ("a", "b"))
         return f"{a} > {b}" if str(r["diff_pp"]).startswith("+") else f"{b} > {a}"
 
     def listed(key: str, judged: Sequence[dict[str, object]]) -> str:
@@ -392,7 +382,7 @@ def _progress_markdown(rows: Sequence[dict[str, object]], s: Summary) -> str:
     cells = {(r["encoder"], r["task"]): r for r in rows}
     tasks = [t for t in s.tasks if any(k[1] == t for k in cells)]
     encs = [e for e in s.encoders if any(k[0] == e for k in cells)]
-    body = [[_label(e)] + [progress_cell(cells.get((e, t))) for t in tasks] for e in encs]
+    body = [[row_label(e)] + [progress_cell(cells.get((e, t))) for t in tasks] for e in encs]
     return progress_caption(rows, tasks) + _md_table(["row", *tasks], body)
 
 
@@ -449,7 +439,7 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
     paths["final_md"], paths["final_csv"] = out / "main_final.md", out / "main_final.csv"
     paths["final_md"].write_text(_header(records, "final") + _main_markdown(final), encoding="utf-8")
     write_csv(paths["final_csv"], _CSV_FIELDS, _main_csv_rows(final))
-    curve = plot_curves(records, out / "success_curve.png", _label)
+    curve = plot_curves(records, out / "success_curve.png", row_label)
     if curve is not None:
         paths["curve"] = curve
     if all(e in s.aggregates for e in ABLATION):
@@ -466,12 +456,12 @@ def build_tables(records: Sequence[RunRecord], out_dir: str | Path, confidence: 
                                         encoding="utf-8")
         write_csv(paths["pairwise_csv"], _PAIRWISE_FIELDS + _PAIRED_FIELDS + ["min_seeds", "min_paired_episodes"],
                   pairs)
-    progress = progress_rows(records, _label) if _is_planning(records) else []
+    progress = progress_rows(records, row_label) if _is_planning(records) else []
     if progress:
         paths["progress_md"], paths["progress_csv"] = out / "progress.md", out / "progress.csv"
         paths["progress_md"].write_text(_header(records) + _progress_markdown(progress, s), encoding="utf-8")
         write_csv(paths["progress_csv"], list(progress[0]), progress)
     paths["plot"] = plot_success_bars(s, out / "success_bars.png", "best checkpoint (selected on validation seeds)",
-                                      _label)
+                                      row_label)
     paths["records"] = write_bundle(out / BUNDLE_NAME, records)
     return paths

@@ -54,7 +54,7 @@ from typing import TYPE_CHECKING
 from rclip_policy.common.lazy import lazy_exports
 
 _EXPORTS = {
-    "KitchenRunConfig": "config", "SPECIAL_ENCODERS": "config", "ALL_TASKS": "config", "validate_config": "config",
+    "KitchenRunConfig": "config", "ALL_TASKS": "config", "validate_config": "config",
     "check_settings": "config", "resolve_tasks": "config", "settings": "config",
     "PROTOCOL_VERSION": "identity", "run_config": "identity", "planned_runs": "identity", "RunUnit": "identity",
     "TrainedPolicy": "training", "train_policy": "training", "bc_dataset": "training",
@@ -72,7 +72,7 @@ _EXPORTS = {
 __all__ = list(_EXPORTS)
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports on first use
-    from rclip_policy.pipeline.config import (ALL_TASKS, SPECIAL_ENCODERS, KitchenRunConfig, check_settings,
+    from rclip_policy.pipeline.config import (ALL_TASKS, KitchenRunConfig, check_settings,
                                               encoder_dtype, resolve_device, resolve_tasks, settings,
                                               validate_config)
     from rclip_policy.pipeline.evaluate import EncoderMismatchError, Evaluation, evaluate_runs

@@ -20,14 +20,11 @@ from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
-from rclip_policy.eval.records import CEILING, FLOOR
 from rclip_policy.pipeline.encoder_source import encoder_label
 
-__all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "SPECIAL_ENCODERS", "ALL_TASKS", "CEILING",
-           "FLOOR", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
+__all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "ALL_TASKS", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
            "resolve_tasks", "check_device", "resolve_device", "encoder_dtype"]
 
-SPECIAL_ENCODERS = (CEILING, FLOOR)
 ALL_TASKS = "all"
 AUTO_DEVICE = "auto"
 CHECKPOINT_CHOICES = ("best", "final", "both")  # what `evaluate` / --eval-shift re-test

@@ -16,25 +16,25 @@ from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
+from rclip_policy.common.rows import KITCHEN_BASELINES
 
-__all__ = ["SPECIAL_ENCODERS", "encoder_label", "encoder_identity", "check_local_weights", "build_run_encoder",
+__all__ = ["encoder_label", "encoder_identity", "check_local_weights", "build_run_encoder",
            "text_terms_note"]
 
-SPECIAL_ENCODERS = ("expert", "proprio")  # the ceiling and floor rows (eval.records.CEILING / FLOOR)
 
 
 def _base_label(encoder: Any) -> str:
     if not isinstance(encoder, str):
         return str(getattr(encoder, "name", type(encoder).__name__))
     key = encoder.strip().lower()
-    if key in SPECIAL_ENCODERS:
+    if key in KITCHEN_BASELINES:
         return key
     from rclip_policy.encoders.names import canonical_name  # noqa: PLC0415 - no torch: names only
 
     try:
         return canonical_name(encoder)
     except UnknownNameError as err:
-        raise UnknownNameError(f"{err}; or the baselines {', '.join(SPECIAL_ENCODERS)}") from None
+        raise UnknownNameError(f"{err}; or the baselines {', '.join(KITCHEN_BASELINES)}") from None
 
 
 def encoder_label(cfg: Any) -> str:
@@ -47,14 +47,14 @@ def encoder_label(cfg: Any) -> str:
                                "(or --text-encoder NAME for another encoder's text tower)")
     if cfg.text_encoder is None and cfg.text == "encoder":
         return base
-    if base in SPECIAL_ENCODERS:
+    if base in KITCHEN_BASELINES:
         raise ValueError(f"--text-encoder / --text apply to encoders, not to the {base!r} baseline")
     if cfg.text_encoder is not None and cfg.text == "onehot":
         raise ValueError("give either --text onehot or --text-encoder NAME, not both")
     if cfg.text == "onehot":
         return f"{base}+text:onehot"
     text = _base_label(cfg.text_encoder)
-    if text in SPECIAL_ENCODERS:
+    if text in KITCHEN_BASELINES:
         raise ValueError(f"--text-encoder must name an encoder with a text tower, not {text!r}")
     return f"{base}+text:{text}"
 
@@ -94,7 +94,7 @@ def check_local_weights(cfg: Any) -> None:
 
     pairs = [(cfg.encoder, cfg.weights), (cfg.text_encoder, None)]
     for name, weights in pairs:
-        if not isinstance(name, str) or name.strip().lower() in SPECIAL_ENCODERS:
+        if not isinstance(name, str) or name.strip().lower() in KITCHEN_BASELINES:
             continue
         spec = weight_spec(name, weights)
         if not spec:

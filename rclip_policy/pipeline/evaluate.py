@@ -37,7 +37,8 @@ from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import ShiftSet, as_shift_set
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
-from rclip_policy.eval.records import (CEILING, RECORD_NAME, RecordError, RunRecord, read_record, record_path,
+from rclip_policy.common.rows import CEILING
+from rclip_policy.eval.records import (RECORD_NAME, RecordError, RunRecord, read_record, record_path,
                                        write_record)
 from rclip_policy.rollouts.rollout import ExpertAgent, RolloutResult
 from rclip_policy.pipeline.config import CHECKPOINT_CHOICES, KitchenRunConfig, encoder_dtype

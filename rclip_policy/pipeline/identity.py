@@ -17,10 +17,11 @@ from typing import Any
 from rclip_policy.baselines.bc import BCConfig
 from rclip_policy.baselines.heads import LIVHeadConfig
 from rclip_policy.common.hashing import config_hash, identity_fields
+from rclip_policy.common.rows import CEILING, FLOOR
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, VAL_SEED_OFFSET
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.eval.records import run_id
-from rclip_policy.pipeline.config import CEILING, FLOOR, KitchenRunConfig, validate_config
+from rclip_policy.pipeline.config import KitchenRunConfig, validate_config
 from rclip_policy.pipeline.encoder_source import encoder_identity
 
 __all__ = ["PROTOCOL_VERSION", "run_config", "RunUnit", "planned_runs"]

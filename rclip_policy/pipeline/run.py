@@ -10,7 +10,8 @@ import torch
 from tqdm.auto import tqdm
 
 from rclip_policy.eval.records import RunRecord, is_done, read_record, record_path
-from rclip_policy.pipeline.config import CEILING, KitchenRunConfig, validate_config
+from rclip_policy.common.rows import CEILING
+from rclip_policy.pipeline.config import KitchenRunConfig, validate_config
 from rclip_policy.pipeline.evaluate import evaluate_shifts
 from rclip_policy.pipeline.identity import RunUnit, planned_runs
 from rclip_policy.pipeline.session import Session

@@ -20,7 +20,8 @@ from rclip_policy.envs.shifts import ShiftSet
 from rclip_policy.rollouts.feature_cache import EpisodeFeatures, cached_features, dataset_identity
 from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, record_path, write_record
 from rclip_policy.rollouts.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator, RolloutResult
-from rclip_policy.pipeline.config import SPECIAL_ENCODERS, KitchenRunConfig, validate_config
+from rclip_policy.common.rows import KITCHEN_BASELINES
+from rclip_policy.pipeline.config import KitchenRunConfig, validate_config
 from rclip_policy.pipeline.encoder_source import build_run_encoder
 from rclip_policy.pipeline.identity import RunUnit, run_config
 from rclip_policy.pipeline.saved import save_run_policy
@@ -66,7 +67,7 @@ class Session:
     def build_encoder(self) -> None:
         """Build the frozen encoder with its text source and probe it (first, so missing weights or a broken
         plug-in fail before minutes of demo collection, and write no cache entry or record)."""
-        if self.encoder_name in SPECIAL_ENCODERS or self.encoder is not None:
+        if self.encoder_name in KITCHEN_BASELINES or self.encoder is not None:
             return
         t0 = time.perf_counter()
         self.encoder = build_run_encoder(self.cfg)

@@ -8,13 +8,13 @@ from collections.abc import Collection, Sequence
 from rclip_policy.data.demos import dataset_dir
 from rclip_policy.eval.records import RunRecord
 from rclip_policy.eval.stats import CellStats
-from rclip_policy.eval.tables import CEILING, FLOOR, Summary, final_checkpoint_records, format_cell, summarize
+from rclip_policy.common.rows import CEILING, FLOOR, row_label
+from rclip_policy.eval.tables import Summary, final_checkpoint_records, format_cell, summarize
 from rclip_policy.pipeline.config import KitchenRunConfig, check_settings
 from rclip_policy.pipeline.session import demo_config
 
 __all__ = ["print_summary", "summary_text", "describe_outputs"]
 
-_LABEL = {CEILING: "expert (ceiling)", FLOOR: "proprio (floor)"}
 
 
 def _cell(c: CellStats | None) -> str:
@@ -29,7 +29,7 @@ def _table(s: Summary) -> str:
         if len(s.tasks) > 1:
             a = s.aggregates[e]
             cells.append(f"{100 * a.mean:.1f} [{100 * a.mean_ci[0]:.1f}, {100 * a.mean_ci[1]:.1f}]")
-        lines.append("| " + " | ".join([_LABEL.get(e, e), *cells]) + " |")
+        lines.append("| " + " | ".join([row_label(e), *cells]) + " |")
     return "\n".join(lines) + "\n"
 
 

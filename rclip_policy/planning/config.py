@@ -13,16 +13,14 @@ from pathlib import Path
 
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import get_task
-from rclip_policy.eval.records import PLAN_CEILING, PLAN_FLOOR
+from rclip_policy.common.rows import PLAN_CEILING, PLAN_FLOOR
 from rclip_policy.planning.warmstart import check_warm_start
 
-__all__ = ["PlanConfig", "HEADS", "REWARDS", "ORACLE", "WARM_START", "PUBLISHED_BUDGET", "check_plan_config",
+__all__ = ["PlanConfig", "HEADS", "REWARDS", "PUBLISHED_BUDGET", "check_plan_config",
            "row_label"]
 
 HEADS = ("identity", "liv")  # raw frozen features ("pre-trained"), or the LIV head trained on the task's demos
 REWARDS = ("liv", "oracle", "none")  # none: the warm start alone (the floor row)
-ORACLE = PLAN_CEILING  # encoder field of the oracle-reward records (the planner's ceiling)
-WARM_START = PLAN_FLOOR  # encoder field of the warm-start-only records (the floor)
 PUBLISHED_BUDGET = {"samples": 128, "iterations": 1, "horizon": 50}  # LIV Table 10
 
 
@@ -135,7 +133,7 @@ def row_label(cfg: PlanConfig, encoder_label: str) -> str:
     """The table row (the records' ``encoder`` field): ``robotic (pre-trained)``, ``robotic (LIV fine-tuned)``,
     ``oracle`` or ``warm-start``."""
     if cfg.reward == "oracle":
-        return ORACLE
+        return PLAN_CEILING
     if cfg.reward == "none":
-        return WARM_START
+        return PLAN_FLOOR
     return f"{encoder_label} ({'pre-trained' if cfg.head == 'identity' else 'LIV fine-tuned'})"
