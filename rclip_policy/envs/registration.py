@@ -13,15 +13,11 @@ the id: ``gym.make("rclip_policy.envs:rclip_bench/OpenMicrowave-v0")``.
 
 from __future__ import annotations
 
-import inspect
-from typing import Any
-
 import gymnasium as gym
 
-from rclip_policy.envs.kitchen import KitchenPixelEnv
 from rclip_policy.envs.tasks import TASKS, get_task
 
-__all__ = ["NAMESPACE", "VERSION", "env_id", "env_ids", "make_task_env", "register_envs"]
+__all__ = ["NAMESPACE", "VERSION", "env_id", "env_ids", "register_envs", "unregister_env"]
 
 NAMESPACE = "rclip_bench"
 VERSION = 0  # bump when a task's dynamics, success rule or observations change
@@ -38,27 +34,16 @@ def env_ids() -> dict[str, str]:
     return {slug: env_id(slug) for slug in TASKS}
 
 
-def _options() -> list[str]:
-    """The keyword arguments an id takes: ``KitchenPixelEnv``'s, less the task the id fixes."""
-    return [p for p in inspect.signature(KitchenPixelEnv.__init__).parameters if p not in ("self", "task")]
-
-
-def make_task_env(task: str, **options: Any) -> gym.Env:
-    """The entry point of every id: the task's ``KitchenPixelEnv`` with ``options``; unknown options fail."""
-    unknown = sorted(set(options) - set(_options()))
-    if unknown:
-        raise TypeError(f"{env_id(task)} has no option {', '.join(map(repr, unknown))}; "
-                        f"its options are {', '.join(_options())} (see rclip_policy.envs.kitchen.KitchenPixelEnv)")
-    return KitchenPixelEnv(task, **options)
-
-
-make_task_env.metadata = KitchenPixelEnv.metadata  # gym.make checks a requested render_mode against it
-
-
 def register_envs() -> list[str]:
     """Register every task's id with gymnasium (idempotent); returns the ids."""
     for slug, spec_id in env_ids().items():
         if spec_id not in gym.registry:
-            gym.register(id=spec_id, entry_point=f"{__name__}:make_task_env", kwargs={"task": slug},
+            # the entry point is imported by gym.make only: registering needs no MuJoCo
+            gym.register(id=spec_id, entry_point="rclip_policy.envs.entry:make_task_env", kwargs={"task": slug},
                          max_episode_steps=TASKS[slug].horizon)
     return list(env_ids().values())
+
+
+def unregister_env(slug: str) -> None:
+    """Drop a task's id from gymnasium's registry (``envs.tasks.unregister_task``)."""
+    gym.registry.pop(env_id(slug), None)

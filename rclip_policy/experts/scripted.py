@@ -20,7 +20,9 @@ from typing import Callable
 import mujoco
 import numpy as np
 
+from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.kitchen import KitchenPixelEnv
+from rclip_policy.envs.tasks import TaskSpec
 from rclip_policy.experts.ik import IKController, rot_axis, rot_z
 
 __all__ = ["Phase", "ScriptedExpert", "make_expert"]
@@ -48,7 +50,7 @@ class ScriptedExpert:
         self.noise = float(noise)
         self.rng = np.random.default_rng(seed)
         self.ik = IKController(self.model, self.data, self.env._init_qpos)
-        self.phases = _SCRIPTS[self.env.task.slug](self)
+        self.phases = script(self.env.task)(self)
         self.reset()
 
     # -- state helpers used by the scripts ----------------------------------------------------------------
@@ -193,12 +195,18 @@ def _door(site: str, joint: str, yaw_gain: float = 0.0, direction: float = -1.0)
     return build
 
 
-_SCRIPTS: dict[str, Callable[[ScriptedExpert], list[Phase]]] = {
-    "slide_cabinet": _slide,
-    "switch_on_light": _light,
-    "turn_on_stove": _knob,
-    "open_microwave": _door("microhandle_site", "microwave"),
-    "open_left_door": _door("hinge_site1", "left_hinge_cabinet"),
-    # Not a benchmark task: used for the Robotic-CLIP action clips (rclip_policy.pretrain.clips).
-    "open_right_door": _door("hinge_site2", "right_hinge_cabinet", direction=1.0),
+# A task's ``expert`` names its script; each entry makes the script from the task and its ``expert_options``.
+SCRIPTS: dict[str, Callable[..., Callable[[ScriptedExpert], list[Phase]]]] = {
+    "slide": lambda task: _slide,
+    "light": lambda task: _light,
+    "knob": lambda task: _knob,
+    "door": lambda task, **options: _door(task.site, **options),  # grasps the task's site, pulls about `joint`
 }
+
+
+def script(task: TaskSpec) -> Callable[[ScriptedExpert], list[Phase]]:
+    """The phases builder of ``task``'s expert (``task.expert``; an unknown script lists the valid ones)."""
+    if task.expert not in SCRIPTS:
+        raise UnknownNameError(f"task {task.slug!r}: unknown expert script {task.expert!r}; valid scripts: "
+                               f"{', '.join(SCRIPTS)}")
+    return SCRIPTS[task.expert](task, **dict(task.expert_options))

@@ -24,18 +24,11 @@ import numpy as np
 from rclip_policy.common.seeds import CLIP_SEED_OFFSET
 from rclip_policy.envs.kitchen import KitchenPixelEnv
 from rclip_policy.envs.render import CAMERAS, SceneRenderer, object_geom_ids
-from rclip_policy.envs.tasks import TASKS, TaskSpec
+from rclip_policy.envs.tasks import TaskSpec, get_task, pretraining_tasks
 from rclip_policy.experts.scripted import make_expert
 from rclip_policy.pretrain.scenes import SceneRecipe, randomize_appearance
 
-__all__ = ["ActionSpec", "ACTIONS", "ClipRecipe", "CLIP_SEED_OFFSET", "clip_shard_maker", "all_instructions"]
-
-
-RIGHT_DOOR = TaskSpec(
-    slug="open_right_door", instruction="open right door", env_key="hinge cabinet", object_name="right door",
-    object_bodies=("hingerightdoor",), site="hinge_site2", qpos_indices=(20, 21), goal=(0.0, 1.45), horizon=200,
-    robot_offset=(-0.15, 0.0),  # 10/10 at sigma 0.15 from the stock mount too, but ~20 steps faster
-)
+__all__ = ["ActionSpec", "ACTIONS", "pretraining_actions", "ClipRecipe", "CLIP_SEED_OFFSET", "clip_shard_maker", "all_instructions"]
 
 
 @dataclass(frozen=True)
@@ -47,14 +40,16 @@ class ActionSpec:
     reverse: str
 
 
-ACTIONS: tuple[ActionSpec, ...] = (
-    ActionSpec(TASKS["open_microwave"], "open microwave", "close microwave"),
-    ActionSpec(TASKS["open_left_door"], "open left door", "close left door"),
-    ActionSpec(RIGHT_DOOR, "open right door", "close right door"),
-    ActionSpec(TASKS["slide_cabinet"], "slide cabinet", "close cabinet"),
-    ActionSpec(TASKS["switch_on_light"], "switch on light", "switch off light"),
-    ActionSpec(TASKS["turn_on_stove"], "turn on stove", "turn off stove"),
-)
+def pretraining_actions() -> tuple[ActionSpec, ...]:
+    """The registry's clip actions now: each pretraining task's instruction forward, ``reverse_instruction``
+    backward (``envs.tasks.pretraining_tasks``)."""
+    tasks = [get_task(s) for s in pretraining_tasks()]
+    return tuple(ActionSpec(t, t.instruction, t.reverse_instruction) for t in tasks)  # type: ignore[arg-type]
+
+
+# A clip's action index points into this tuple: fixed at import, so the shards of a build keep their meaning
+# while tasks are registered later.
+ACTIONS: tuple[ActionSpec, ...] = pretraining_actions()
 
 
 def all_instructions() -> list[str]:
