@@ -87,7 +87,7 @@ def test_every_task_entry_names_its_expert_and_its_pretraining_captions():
 @pytest.fixture
 def new_task():
     """A sixth benchmark task registered in one place (the right door, the env's own hinge-cabinet task)."""
-    from rclip_policy.envs.tasks import register_task, unregister_task
+    from rclip_policy.envs import register_task, unregister_task
 
     task = TaskSpec(slug="open_right_door_bench", instruction="open the right door", env_key="hinge cabinet",
                     object_name="right door", object_bodies=("hingerightdoor",), site="hinge_site2",

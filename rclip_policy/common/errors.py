@@ -5,7 +5,7 @@ The CLI maps them to exit codes: ``UnknownNameError`` -> 2 (a typo), the weight 
 
 from __future__ import annotations
 
-__all__ = ["UnknownNameError", "MissingWeightsError", "WeightsUnavailableError", "CheckpointError",
+__all__ = ["RecordError", "UnknownNameError", "MissingWeightsError", "WeightsUnavailableError", "CheckpointError",
            "EncoderContractError"]
 
 
@@ -31,3 +31,7 @@ class CheckpointError(ValueError):
 class EncoderContractError(TypeError):
     """A (plug-in) encoder that breaks the encoder contract: it raised, or returned the wrong shape, dtype,
     size or NaN on the probe batch. The message names the encoder and what was wrong."""
+
+
+class RecordError(ValueError):
+    """A record file that cannot be read: corrupt JSON, missing or mistyped fields. Names the file."""

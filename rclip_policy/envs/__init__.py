@@ -10,12 +10,12 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from rclip_policy.common.lazy import lazy_exports
-from rclip_policy.envs.registration import env_id, env_ids, register_envs
-from rclip_policy.envs.tasks import TASKS, TaskSpec, UnknownNameError, get_task, register_task, task_names
+from rclip_policy.envs.registration import env_id, env_ids, register_envs, register_task, unregister_task
+from rclip_policy.envs.tasks import TASKS, TaskSpec, UnknownNameError, get_task, task_names
 
 _EXPORTS = {"KitchenPixelEnv": "kitchen", "ResetRandomization": "kitchen", "make_kitchen_env": "kitchen"}
-__all__ = [*_EXPORTS, "TASKS", "TaskSpec", "UnknownNameError", "get_task", "task_names", "register_task", "env_id",
-           "env_ids", "register_envs"]
+__all__ = [*_EXPORTS, "TASKS", "TaskSpec", "UnknownNameError", "get_task", "task_names", "register_task", "unregister_task",
+           "env_id", "env_ids", "register_envs"]
 
 if TYPE_CHECKING:
     from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization, make_kitchen_env

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from rclip_policy.envs.tasks import TASKS, get_task
+from rclip_policy.envs.tasks import TASKS, TaskSpec, add_task, get_task, remove_task
 
-__all__ = ["NAMESPACE", "VERSION", "env_id", "env_ids", "register_envs", "unregister_env"]
+__all__ = ["NAMESPACE", "VERSION", "env_id", "env_ids", "register_envs", "register_task", "unregister_task"]
 
 NAMESPACE = "rclip_bench"
 VERSION = 0  # bump when a task's dynamics, success rule or observations change
@@ -44,6 +44,17 @@ def register_envs() -> list[str]:
     return list(env_ids().values())
 
 
-def unregister_env(slug: str) -> None:
-    """Drop a task's id from gymnasium's registry (``envs.tasks.unregister_task``)."""
-    gym.registry.pop(env_id(slug), None)
+def register_task(task: TaskSpec, *, overwrite: bool = False) -> TaskSpec:
+    """Add a task in one place: the registry (``--task``, the demos, the tables) and its gymnasium id.
+
+    Re-registering a slug needs ``overwrite=True``; see ``envs.tasks.add_task``."""
+    add_task(task, overwrite=overwrite)
+    register_envs()
+    return task
+
+
+def unregister_task(slug: str) -> None:
+    """Remove a task added by ``register_task``, with its gymnasium id."""
+    if slug in TASKS:
+        gym.registry.pop(env_id(slug), None)
+    remove_task(slug)

@@ -4,7 +4,8 @@ A task is one ``TaskSpec`` entry: the env task (object bodies, scored joints and
 instruction and object, the scripted expert that demonstrates it (``expert``: a script of
 ``rclip_policy.experts.scripted.SCRIPTS``, with ``expert_options``) and its pretraining captions (the instruction
 and ``reverse_instruction``: the Robotic-CLIP build renders the expert's clip both ways). Benchmark tasks are
-``TASKS`` (what ``--task`` takes); ``register_task`` adds one at run time (a plug-in, a test). This module
+``TASKS`` (what ``--task`` takes); ``envs.registration.register_task`` adds one at run time (a plug-in, a
+test). This module
 imports numpy only (no MuJoCo), so the CLI's checks and the tables read it anywhere.
 
 Success follows gymnasium-robotics' FrankaKitchen definition (``BONUS_THRESH``): the L2 distance between the
@@ -21,7 +22,7 @@ import numpy as np
 
 from rclip_policy.common.errors import UnknownNameError
 
-__all__ = ["TaskSpec", "TASKS", "get_task", "task_names", "pretraining_tasks", "register_task", "unregister_task",
+__all__ = ["TaskSpec", "TASKS", "get_task", "task_names", "pretraining_tasks", "add_task", "remove_task",
            "UnknownNameError", "OBJECT_BODIES"]
 
 
@@ -217,28 +218,21 @@ def get_task(slug: str) -> TaskSpec:
         raise UnknownNameError(f"unknown task {slug!r}; valid tasks: {', '.join(TASKS)}") from None
 
 
-def register_task(task: TaskSpec, *, overwrite: bool = False) -> TaskSpec:
-    """Add ``task`` to the registry: ``--task``, the gymnasium ids, the demos and the tables see it from now on.
+def add_task(task: TaskSpec, *, overwrite: bool = False) -> TaskSpec:
+    """Add ``task`` to the registry (``envs.registration.register_task`` also gives it its gymnasium id).
 
     Its pretraining clips (``reverse_instruction``) are for a rebuild of the encoders: the shipped clip shards
-    keep the order fixed when ``rclip_policy.pretrain.clips`` was imported (its ``ACTIONS``).
-    Re-registering a slug needs ``overwrite=True``."""
+    keep the order fixed when ``rclip_policy.pretrain.clips`` was imported (its ``ACTIONS``). Re-adding a slug
+    needs ``overwrite=True``."""
     if task.slug in _REGISTRY and not overwrite:
         raise ValueError(f"task {task.slug!r} is registered already; pass overwrite=True to replace it")
     _REGISTRY[task.slug] = task
     if task.benchmark:
         TASKS[task.slug] = task
-    from rclip_policy.envs.registration import register_envs  # noqa: PLC0415 - registration imports this module
-
-    register_envs()
     return task
 
 
-def unregister_task(slug: str) -> None:
-    """Remove a task added by ``register_task``, with its gymnasium id."""
-    from rclip_policy.envs.registration import unregister_env  # noqa: PLC0415
-
-    if slug in TASKS:
-        unregister_env(slug)
+def remove_task(slug: str) -> None:
+    """Remove a task from the registry (a test's, a plug-in's)."""
     _REGISTRY.pop(slug, None)
     TASKS.pop(slug, None)

@@ -32,12 +32,14 @@ import re
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rclip_policy.eval.records import RecordError, RunRecord, read_record
+from rclip_policy.common.errors import RecordError
 
-__all__ = ["EVAL_GLOB", "evaluation_name", "evaluation_files", "shifted_evaluation_files", "merge_evaluations",
-           "with_evaluations"]
+if TYPE_CHECKING:  # records imports this module (load_records merges the evaluations)
+    from rclip_policy.eval.records import RunRecord
+
+__all__ = ["EVAL_GLOB", "evaluation_name", "evaluation_files", "shifted_evaluation_files", "merge_evaluations"]
 
 EVAL_GLOB = "eval-*-*-*.json"
 _NAME = re.compile(r"^eval-(\d+)-(\d+)-(best|final)\.json$")
@@ -120,9 +122,3 @@ def merge_evaluations(rec: RunRecord, evals: Sequence[tuple[str, RunRecord]]) ->
               "final_episode_lengths": [lengths["final"].get(s) for s in final],
               "final_test_success": sum(out["final"][s] for s in final) / len(final)}
     return replace(rec, config=rec.config | {"details": d}, outcomes=[bool(out["best"][s]) for s in best])
-
-
-def with_evaluations(rec: RunRecord, record_file: str | Path) -> RunRecord:
-    """``rec`` (read from ``record_file``) merged with the evaluation records beside that file."""
-    files = evaluation_files(Path(record_file).parent)
-    return merge_evaluations(rec, [(str(p), read_record(p)) for p in files])

@@ -20,12 +20,14 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from rclip_policy.common.errors import RecordError
 from rclip_policy.common.hashing import config_hash as _config_hash
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.common.provenance import git_commit, machine_facts  # git_commit re-exported: records have always offered it
+from rclip_policy.eval.evaluations import evaluation_files, merge_evaluations
 
 __all__ = ["RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
-           "write_bundle", "read_bundle", "restore_bundle", "load_records", "run_id", "config_hash", "record_path", "is_done",
+           "write_bundle", "read_bundle", "restore_bundle", "load_records", "with_evaluations", "run_id", "config_hash", "record_path", "is_done",
            "collect_versions", "git_commit"]
 
 RECORD_NAME = "record.json"
@@ -35,10 +37,6 @@ SCHEMA_VERSION = 1
 _REQUIRED = ("encoder", "task", "seed", "config", "commit", "versions", "outcomes")
 _VERSIONED = ("torch", "numpy", "scipy", "gymnasium", "gymnasium-robotics", "mujoco", "stable-baselines3",
               "open-clip-torch", "rclip-bench")
-
-
-class RecordError(ValueError):
-    """A record file that cannot be read: corrupt JSON, missing or mistyped fields. Names the file."""
 
 
 @dataclass
@@ -200,10 +198,14 @@ def load_records(run_dirs: Iterable[str | Path]) -> list[RunRecord]:
                 by_id.update((r.run_id, r) for r in read_bundle(bundle))
         else:
             raise RecordError(f"{entry}: no such record file or directory")
-    from rclip_policy.eval.evaluations import with_evaluations  # noqa: PLC0415 - it imports this module
-
     by_id.update((r.run_id, r) for r in (with_evaluations(read_record(f), f) for f in sorted(files)))
     return sorted(by_id.values(), key=lambda r: (r.encoder, r.task, r.seed, r.run_id))
+
+
+def with_evaluations(rec: RunRecord, record_file: str | Path) -> RunRecord:
+    """``rec`` (read from ``record_file``) merged with the evaluation records beside that file."""
+    files = evaluation_files(Path(record_file).parent)
+    return merge_evaluations(rec, [(str(p), read_record(p)) for p in files])
 
 
 def config_hash(config: dict[str, Any], length: int = 10) -> str:

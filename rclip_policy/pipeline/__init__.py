@@ -63,7 +63,7 @@ _EXPORTS = {
     "print_summary": "summary", "summary_text": "summary", "describe_outputs": "summary",
     "SavedPolicy": "saved", "PolicyFileError": "saved", "save_run_policy": "saved", "load_run_policy": "saved",
     "evaluate_runs": "evaluate", "Evaluation": "evaluate", "EncoderMismatchError": "evaluate",
-    "resolve_device": "config", "encoder_dtype": "config",
+    "resolve_device": "config", "encoder_dtype": "encoder_source",
     "GridPoint": "grid", "read_grid": "grid", "axes_from_toml": "grid", "axes_from_text": "grid",
     "expand_grid": "grid",
     "SweepUnit": "sweep", "SweepOptions": "sweep", "SweepResult": "sweep", "plan_sweep": "sweep",
@@ -73,8 +73,9 @@ __all__ = list(_EXPORTS)
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports on first use
     from rclip_policy.pipeline.config import (ALL_TASKS, KitchenRunConfig, check_settings,
-                                              encoder_dtype, resolve_device, resolve_tasks, settings,
+                                              resolve_device, resolve_tasks, settings,
                                               validate_config)
+    from rclip_policy.pipeline.encoder_source import encoder_dtype
     from rclip_policy.pipeline.evaluate import EncoderMismatchError, Evaluation, evaluate_runs
     from rclip_policy.pipeline.identity import PROTOCOL_VERSION, RunUnit, planned_runs, run_config
     from rclip_policy.pipeline.run import finished_runs, run_kitchen

@@ -23,7 +23,7 @@ from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.pipeline.encoder_source import encoder_label
 
 __all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "ALL_TASKS", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
-           "resolve_tasks", "check_device", "resolve_device", "encoder_dtype"]
+           "resolve_tasks", "check_device", "resolve_device"]
 
 ALL_TASKS = "all"
 AUTO_DEVICE = "auto"
@@ -150,7 +150,7 @@ class KitchenRunConfig:
                                  "(cuda when present, else cpu)",
                           note="``auto`` is resolved once, by ``validate_config``, so the run id holds the device "
                                "used (cpu runs keep their ids). On CUDA the frozen encoder runs in bfloat16 "
-                               "(``encoder_dtype``; the feature cache keys on the dtype); head and BC stay float32.")
+                               "(``encoder_source.encoder_dtype``; the feature cache keys on the dtype); head and BC stay float32.")
     video: bool = setting(False, "save a video of the first test episode of the best checkpoint",
                           note="mp4, GIF without ffmpeg.")
     eval_envs: int = setting(1, "envs per task stepped in lock-step during evaluation",
@@ -266,12 +266,6 @@ def resolve_device(device: str) -> str:
     if device.startswith("cuda:") and int(device.split(":")[1]) >= torch.cuda.device_count():
         raise ValueError(f"device {device!r}: only {torch.cuda.device_count()} CUDA device(s) here")
     return device
-
-
-def encoder_dtype(device: str) -> str:
-    """The frozen encoder's dtype on ``device``: bfloat16 on CUDA (tensor cores; ``benchmarks/gpu_check.sh``
-    measures both), float32 elsewhere (so cpu runs keep their results). Its outputs are cast to float32."""
-    return "bfloat16" if str(device).startswith("cuda") else "float32"
 
 
 def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:

@@ -19,7 +19,7 @@ from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.common.rows import KITCHEN_BASELINES
 
 __all__ = ["encoder_label", "encoder_identity", "check_local_weights", "build_run_encoder",
-           "text_terms_note"]
+           "encoder_dtype", "text_terms_note"]
 
 
 
@@ -111,10 +111,16 @@ def check_local_weights(cfg: Any) -> None:
                 raise MissingWeightsError(f"encoder {name!r}: weight file {part.target} does not exist")
 
 
+def encoder_dtype(device: str) -> str:
+    """The frozen encoder's dtype on ``device``: bfloat16 on CUDA (tensor cores; ``benchmarks/gpu_check.sh``
+    measures both), float32 elsewhere (so cpu runs keep their results). Its outputs are cast to float32."""
+    return "bfloat16" if str(device).startswith("cuda") else "float32"
+
+
 def build_run_encoder(cfg: Any) -> Any:
     """Build (or take) the run's encoder, pair it with its text source and probe it on a small batch.
 
-    Built on ``cfg.device`` in ``config.encoder_dtype(cfg.device)`` (bfloat16 on CUDA); an encoder object is taken
+    Built on ``cfg.device`` in ``encoder_dtype(cfg.device)`` (bfloat16 on CUDA); an encoder object is taken
     as it is.
 
     Raises ``EncoderContractError`` naming the encoder and the fault (it raised; wrong shape, dtype or size;
@@ -124,7 +130,6 @@ def build_run_encoder(cfg: Any) -> Any:
     import torch  # noqa: PLC0415
 
     from rclip_policy.encoders import build_encoder, check_encoder, with_text_source  # noqa: PLC0415
-    from rclip_policy.pipeline.config import encoder_dtype  # noqa: PLC0415 - config imports this module
 
     dtype = getattr(torch, encoder_dtype(cfg.device))  # bfloat16 on CUDA, float32 elsewhere
     if isinstance(cfg.encoder, str):

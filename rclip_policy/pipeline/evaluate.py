@@ -41,8 +41,8 @@ from rclip_policy.common.rows import CEILING
 from rclip_policy.eval.records import (RECORD_NAME, RecordError, RunRecord, read_record, record_path,
                                        write_record)
 from rclip_policy.rollouts.rollout import ExpertAgent, RolloutResult
-from rclip_policy.pipeline.config import CHECKPOINT_CHOICES, KitchenRunConfig, encoder_dtype
-from rclip_policy.pipeline.encoder_source import encoder_identity
+from rclip_policy.pipeline.config import CHECKPOINT_CHOICES, KitchenRunConfig
+from rclip_policy.pipeline.encoder_source import encoder_dtype, encoder_identity
 from rclip_policy.pipeline.saved import SavedPolicy, load_run_policy
 from rclip_policy.pipeline.session import Session
 

@@ -38,7 +38,8 @@ from rclip_policy.baselines.bc import BCPolicy
 from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.common.errors import CheckpointError
 from rclip_policy.common.io import atomic_write_bytes, atomic_write_json
-from rclip_policy.pipeline.config import KitchenRunConfig, encoder_dtype
+from rclip_policy.pipeline.config import KitchenRunConfig
+from rclip_policy.pipeline.encoder_source import encoder_dtype
 from rclip_policy.pipeline.encoder_source import encoder_identity
 from rclip_policy.pipeline.training import TrainedPolicy
 
