@@ -64,6 +64,7 @@ class FakeEncoder(nn.Module):
     weights = "test"
     uses_mask = True
     has_text = True
+    text_in_image_space = True  # a CLIP-like fake: its text shares the image space (declared, as the shipped ones)
 
     def __init__(self, frame_text: bool = False, seed: int = 0, embed_dim: int = 8) -> None:
         super().__init__()

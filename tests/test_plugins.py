@@ -35,7 +35,7 @@ from rclip_policy.encoders import (
     with_text_source,
 )
 from rclip_policy.encoders.contract import Encoder, FrameTextEncoder, probe_batch
-from rclip_policy.encoders.text import needs_mask, text_in_image_space
+from rclip_policy.encoders.contract import declared
 
 TINY = "random:RCLIP-Tiny"
 
@@ -106,7 +106,7 @@ def test_shipped_encoders_follow_the_contract():
     for name in ("clip", "alpha", "robotic"):
         enc = build_encoder(name, weights=TINY)
         check_encoder(enc)
-        assert isinstance(enc, Encoder) and enc.has_text and text_in_image_space(enc)
+        assert isinstance(enc, Encoder) and enc.has_text and declared(enc).text_in_image_space
     assert isinstance(build_encoder("robotic", weights=TINY), FrameTextEncoder)
 
 
@@ -257,12 +257,12 @@ def test_image_only_encoders_need_a_text_source():
         with_text_source(image)
     onehot = with_text_source(image, text="onehot")
     check_encoder(onehot)
-    assert onehot.name == "tiny-module+text:onehot" and onehot.text_dim == 5 and not text_in_image_space(onehot)
+    assert onehot.name == "tiny-module+text:onehot" and onehot.text_dim == 5 and not declared(onehot).text_in_image_space
     clip = build_encoder("clip", weights=TINY)
     paired = with_text_source(image, text_encoder=clip, text_encoder_name="clip")
     check_encoder(paired)
     torch.testing.assert_close(paired.encode_text(["open microwave"]), clip.encode_text(["open microwave"]))
-    assert paired.embed_dim == 6 and paired.text_dim == clip.embed_dim and not needs_mask(paired)
+    assert paired.embed_dim == 6 and paired.text_dim == clip.embed_dim and not declared(paired).needs_mask
     with pytest.raises(UnknownNameError, match="unknown text source 'bag-of-words'"):
         with_text_source(image, text="bag-of-words")
 
@@ -271,7 +271,7 @@ def test_pairing_with_robotic_text_keeps_frames_and_masks():
     robotic = build_encoder("robotic", weights=TINY)
     paired = PairedEncoder(tiny_module_encoder(), robotic, "robotic")
     check_encoder(paired)
-    assert paired.text_depends_on_frames and needs_mask(paired) and not paired.uses_mask
+    assert paired.text_depends_on_frames and declared(paired).needs_mask and not paired.uses_mask
     rgb, mask = probe_batch(2, 32)
     torch.testing.assert_close(paired.encode_text_with_frames(["open microwave"] * 2, rgb, mask, rgb[::-1], mask),
                                robotic.encode_text_with_frames(["open microwave"] * 2, rgb, mask, rgb[::-1], mask))
@@ -312,3 +312,53 @@ def test_encoder_modules_import_one_way():
                 dep = node.module.split(".")[0]
                 if dep != "errors":
                     assert LAYERS.index(dep) < LAYERS.index(name), f"{name} imports .{dep} (a later layer)"
+
+
+# ----------------------------------------------------------------------------------- the declared contract
+def test_declared_reads_the_contract_once_with_defaults():
+    from rclip_policy.encoders.contract import EncoderSpec
+
+    clip = build_encoder("clip", weights=TINY)
+    spec = declared(clip)
+    assert isinstance(spec, EncoderSpec) and spec.text_in_image_space and spec.text_source == "own"
+    assert spec.text_dim == spec.embed_dim and spec.normalized and not spec.needs_mask
+    robotic = declared(build_encoder("robotic", weights=TINY))
+    assert robotic.uses_mask and robotic.needs_mask and robotic.text_depends_on_frames
+    paired = declared(with_text_source(clip, text="onehot"))
+    assert paired.text_source == "onehot" and not paired.text_in_image_space
+
+
+def test_a_plugin_with_equal_text_and_image_sizes_does_not_share_a_space_unless_it_says_so():
+    """Same-size towers are not taken to share one space: LIV's image-text terms stay off for an undeclared
+    plug-in and come on when it declares ``text_in_image_space = True``."""
+    from rclip_policy.pipeline.encoder_source import text_terms_note
+
+    from fakes import FakeEncoder
+
+    class Undeclared:  # a plug-in with a text tower of the image size that declares nothing more
+        name, embed_dim, text_dim, uses_mask, has_text, text_depends_on_frames = "plain", 4, 4, False, True, False
+        device, fingerprint = torch.device("cpu"), "plain-0"
+
+        def encode_image(self, rgb, mask=None):
+            return torch.ones(len(rgb), 4)
+
+        def encode_text(self, texts):
+            return torch.ones(len(texts), 4)
+
+    undeclared = Undeclared()
+    check_encoder(undeclared, need_text=True)
+    assert not declared(undeclared).text_in_image_space and text_terms_note(undeclared).startswith("off")
+    assert declared(FakeEncoder()).text_in_image_space and text_terms_note(FakeEncoder()) == "on"
+
+
+def test_module_encoder_is_the_front_door():
+    """docs/plugins.md section 0: ``ModuleEncoder(model, preprocess, name)`` follows the contract as it is."""
+    from rclip_policy.encoders import ImagePreprocess, ModuleEncoder
+
+    model = torch.nn.Sequential(torch.nn.Flatten(), torch.nn.Linear(3 * 16 * 16, 5))
+    enc = ModuleEncoder(model, ImagePreprocess(size=16), "my-model")
+    check_encoder(enc)
+    spec = declared(enc)
+    assert (spec.name, spec.embed_dim, spec.has_text, spec.uses_mask, spec.text_in_image_space) == \
+        ("my-model", 5, False, False, False)
+    assert declared(with_text_source(enc, text="onehot")).text_source == "onehot"

@@ -54,7 +54,7 @@ from rclip_policy.baselines.bc import BCConfig, BCPolicy
 from rclip_policy.common.errors import MissingWeightsError, UnknownNameError
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
 from rclip_policy.encoders.featurize import encode_episode
-from rclip_policy.encoders.text import needs_mask
+from rclip_policy.encoders.contract import declared
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.envs.render import object_geom_ids
 from rclip_policy.common.rows import KITCHEN_BASELINES
@@ -241,7 +241,7 @@ def _features(encoder, views: Views) -> dict[str, tuple[np.ndarray, np.ndarray]]
     out = {}
     instruction = get_task(views.task).instruction
     for key, rgb in views.rgb.items():
-        image, text = encode_episode(encoder, instruction, rgb, views.mask[key] if needs_mask(encoder) else None)
+        image, text = encode_episode(encoder, instruction, rgb, views.mask[key] if declared(encoder).needs_mask else None)
         text = np.repeat(text, len(image), axis=0) if len(text) == 1 else text
         out[key] = (image.astype(np.float64), np.concatenate([image, text], axis=1).astype(np.float64))
     return out

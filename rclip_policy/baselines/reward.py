@@ -23,7 +23,7 @@ import torch
 
 from rclip_policy.baselines.liv import liv_similarity
 from rclip_policy.encoders.featurize import StepFeaturizer
-from rclip_policy.encoders.text import text_in_image_space, text_label
+from rclip_policy.encoders.contract import declared
 
 __all__ = [
     "liv_reward",
@@ -63,10 +63,10 @@ class LIVReward(gym.Wrapper):
                  text_mode: str = "current", scale: float = 1.0) -> None:
         if text_mode not in ("current", "reset"):
             raise ValueError(f"text_mode must be 'current' or 'reset', got {text_mode!r}")
-        if not text_in_image_space(encoder):
+        if not declared(encoder).text_in_image_space:
             raise ValueError(
                 f"the LIV reward cos(image, instruction) needs text features in the image features' space; encoder "
-                f"{getattr(encoder, 'name', encoder)!r} has text from {text_label(encoder)!r} (one-hot codes or "
+                f"{getattr(encoder, 'name', encoder)!r} has text from {declared(encoder).text_source!r} (one-hot codes or "
                 "another model's text tower have no image-text similarity)")
         super().__init__(env)
         self.encoder, self.head, self.device = encoder, head, torch.device(device)

@@ -7,14 +7,16 @@ Everything else in rclip-bench uses :func:`build_encoder` and the encoder contra
     v = enc.encode_image(frames_uint8, masks)           # (B, D)
     t = enc.encode_text_with_frames(texts, f0, m0, ft, mt)  # (B, D') for frame-dependent text (Robotic-CLIP)
 
-Modules, in import order (each imports only modules before it; ``tests/test_plugins.py`` checks it): ``contract``
-(what the benchmark calls; the probe), ``digest`` (``state_digest``, weights hashing without open_clip),
-``configs`` (open_clip configs RCLIP-Tiny / RCLIP-Mini, adapter config), ``query`` (action/object extraction), ``losses``, ``base`` (the shipped encoders' base class), ``clip`` / ``alpha``
-/ ``robotic`` (the three families), ``kinds`` (kind -> class), ``checkpoint`` (safetensors + JSON), ``weights``
-(weight sources), ``registry`` (built-in names), ``plugins`` (register_encoder, entry points,
-``module:factory``), ``names`` (what a name means; no torch), ``adapters`` (timm / plain modules), ``text`` (text
-sources for image-only encoders), ``featurize`` (the one frame-to-feature rule), ``factory`` (name -> encoder),
-``loop`` (the build's training loop), ``adapter_training`` (the Robotic-CLIP adapter).
+What a frozen encoder needs at run time, and nothing of its training (the build's loop, losses and adapter
+training are in :mod:`rclip_policy.pretrain`). Modules, in import order (each imports only modules before it;
+``tests/test_plugins.py`` checks it): ``contract`` (what the benchmark calls, ``declared``: what an encoder
+declares, read in one place; the probe), ``digest`` (``state_digest``, weights hashing without open_clip),
+``configs`` (open_clip configs RCLIP-Tiny / RCLIP-Mini, adapter config), ``query`` (action/object extraction),
+``base`` (the shipped encoders' base class), ``clip`` / ``alpha`` / ``robotic`` (the three families), ``kinds``
+(kind -> class), ``checkpoint`` (safetensors + JSON), ``weights`` (weight sources), ``registry`` (built-in
+names), ``plugins`` (register_encoder, entry points, ``module:factory``), ``names`` (what a name means; no
+torch), ``adapters`` (``ModuleEncoder``: the front door for your own model; timm), ``text`` (text sources for
+image-only encoders), ``featurize`` (the one frame-to-feature rule), ``factory`` (name -> encoder).
 Errors live in :mod:`rclip_policy.common.errors`.
 
 The names below are imported from their submodule on first use (PEP 562), so ``import rclip_policy.encoders``
@@ -32,6 +34,8 @@ _EXPORTS = {
     "TextEncoder": "contract",
     "FrameTextEncoder": "contract",
     "check_encoder": "contract",
+    "EncoderSpec": "contract",
+    "declared": "contract",
     "FrozenEncoder": "base",
     "CLIPEncoder": "clip",
     "AlphaCLIPEncoder": "alpha",
@@ -81,7 +85,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from .checkpoint import load_encoder, save_encoder
     from .clip import CLIPEncoder
     from .configs import PAPER_ADAPTER, AdapterConfig, register_model_configs
-    from .contract import Encoder, FrameTextEncoder, TextEncoder, check_encoder
+    from .contract import Encoder, EncoderSpec, FrameTextEncoder, TextEncoder, check_encoder, declared
     from .errors import CheckpointError, EncoderContractError, MissingWeightsError, UnknownNameError, WeightsUnavailableError
     from .factory import build_encoder, list_encoders, resolve_any
     from .plugins import ENTRY_POINT_GROUP, register_encoder, unregister_encoder

@@ -74,6 +74,9 @@ class ImagePreprocess:
 class ModuleEncoder(nn.Module):
     """An image-only encoder around a plain module or callable: ``features = model(preprocess(rgb))``.
 
+    The front door for your own model: ``ModuleEncoder(model, ImagePreprocess(size=224), "my-model")`` follows the
+    encoder contract (docs/plugins.md); pair it with a text source (``text_encoder`` / ``text="onehot"``).
+
     Args:
         model: maps a normalised (B, 3, S, S) batch to (B, D) features (a tuple/list output: its first element).
         preprocess: the frame preprocessing (resize, normalisation).
@@ -88,8 +91,8 @@ class ModuleEncoder(nn.Module):
     has_text = False
     text_depends_on_frames = False
 
-    def __init__(self, model: nn.Module | Callable[[torch.Tensor], Any], preprocess: ImagePreprocess, *,
-                 name: str = "module", embed_dim: int | None = None, weights: str = "user",
+    def __init__(self, model: nn.Module | Callable[[torch.Tensor], Any], preprocess: ImagePreprocess,
+                 name: str = "module", *, embed_dim: int | None = None, weights: str = "user",
                  normalize: bool = True, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32) -> None:
         super().__init__()
         self.name, self.preprocess, self.weights, self.normalize = name, preprocess, weights, normalize

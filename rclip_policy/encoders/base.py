@@ -71,6 +71,7 @@ class FrozenEncoder(nn.Module):
     has_text: bool = True
     text_depends_on_frames: bool = False
     normalized: bool = True  # encode_image / encode_text return unit vectors
+    text_in_image_space: bool = True  # CLIP-family towers: text and image features share one space
 
     def __init__(self, name: str, model: "CLIP", backbone: str, model_cfg: dict[str, Any]) -> None:
         super().__init__()

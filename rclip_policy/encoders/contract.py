@@ -31,14 +31,23 @@ Optional speed-up for frame-dependent encoders (Robotic-CLIP caches its adapter 
     first_frame_state(rgb, mask) -> tensor (B, ...)          # computed once per episode
     encode_text_from_state(texts, state, rgb, mask) -> (B, D')
 
-Outputs need not be normalised; an encoder whose outputs are unit vectors says so with ``normalized = True``
-(the shipped ones do; gymnasium wrappers then declare [-1, 1] bounds). :func:`check_encoder` probes a
-candidate on a small batch before any work and raises :class:`EncoderContractError` naming what is wrong.
+Optional declarations (absent: the default in brackets)::
+
+    normalized: bool               # outputs are unit vectors [False] (the shipped ones are; wrappers: [-1, 1])
+    text_in_image_space: bool      # text and image features share one space, as CLIP's towers do [False]: what
+                                   # LIV's image-text terms and the LIV reward need; declared, never inferred
+    needs_mask: bool               # masks needed at all, image or text side [uses_mask]
+    text_source: str               # where the text comes from: own / onehot / another encoder's name [own]
+
+:func:`declared` reads all of it in one place into an :class:`EncoderSpec`; the rest of the benchmark asks that
+object, not the encoder's attributes. :func:`check_encoder` probes a candidate on a small batch before any work
+and raises :class:`EncoderContractError` naming what is wrong.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -46,8 +55,8 @@ import torch
 
 from rclip_policy.common.errors import EncoderContractError
 
-__all__ = ["Encoder", "TextEncoder", "FrameTextEncoder", "REQUIRED_ATTRIBUTES", "check_encoder", "has_text",
-           "text_dim", "probe_batch"]
+__all__ = ["Encoder", "TextEncoder", "FrameTextEncoder", "REQUIRED_ATTRIBUTES", "EncoderSpec", "declared",
+           "check_encoder", "has_text", "text_dim", "probe_batch"]
 
 REQUIRED_ATTRIBUTES = ("name", "embed_dim", "uses_mask", "text_depends_on_frames", "device", "fingerprint")
 
@@ -97,6 +106,54 @@ def text_dim(encoder: Any) -> int:
     """Size of the encoder's text features (``text_dim``, else ``embed_dim``)."""
     dim = getattr(encoder, "text_dim", None)
     return int(dim if dim is not None else encoder.embed_dim)
+
+
+@dataclass(frozen=True)
+class EncoderSpec:
+    """What an encoder declares, read once by :func:`declared` (the module docstring names the members).
+
+    Attributes:
+        name: the encoder's name.
+        embed_dim: size D of the image features.
+        text_dim: size D' of the text features (0: no text tower).
+        uses_mask: ``encode_image`` reads the mask.
+        needs_mask: masks are needed at all (the image side or frame-dependent text).
+        text_depends_on_frames: text from (first frame, current frame), as Robotic-CLIP's.
+        text_source: ``own`` (its own tower), ``onehot``, another encoder's name, or ``none``.
+        text_in_image_space: text and image features share one space (declared; default off).
+        normalized: the outputs are unit vectors.
+    """
+
+    name: str
+    embed_dim: int
+    text_dim: int
+    uses_mask: bool
+    needs_mask: bool
+    text_depends_on_frames: bool
+    text_source: str
+    text_in_image_space: bool
+    normalized: bool
+
+    @property
+    def has_text(self) -> bool:
+        return self.text_dim > 0
+
+
+def declared(encoder: Any) -> EncoderSpec:
+    """The declarations of ``encoder`` (anything following the contract), defaults filled in.
+
+    A text tower of the image features' size is NOT taken to share their space: a plug-in says so with
+    ``text_in_image_space = True`` (the shipped CLIP-family encoders do), else LIV's image-text terms stay off."""
+    text = has_text(encoder)
+    uses_mask = bool(getattr(encoder, "uses_mask", False))
+    return EncoderSpec(
+        name=str(getattr(encoder, "name", type(encoder).__name__)), embed_dim=int(encoder.embed_dim),
+        text_dim=text_dim(encoder) if text else 0, uses_mask=uses_mask,
+        needs_mask=bool(getattr(encoder, "needs_mask", uses_mask)),
+        text_depends_on_frames=bool(getattr(encoder, "text_depends_on_frames", False)),
+        text_source=str(getattr(encoder, "text_source", "own")) if text else "none",
+        text_in_image_space=text and bool(getattr(encoder, "text_in_image_space", False)),
+        normalized=bool(getattr(encoder, "normalized", False)))
 
 
 def probe_batch(batch: int = 2, size: int = 64, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

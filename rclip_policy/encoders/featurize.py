@@ -22,8 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .contract import has_text
-from .text import needs_mask
+from .contract import declared, has_text
 
 __all__ = ["TEXT_INSTRUCTION", "TEXT_FIRST_CURRENT", "text_mode", "StepFeaturizer", "encode_episode"]
 
@@ -50,7 +49,7 @@ class StepFeaturizer:
         include_text: compute instruction features (False: image features only).
 
     Call :meth:`start` when episodes begin (with their first frames), then :meth:`features` every step.
-    Masks may be None for encoders that need none (:func:`~.text.needs_mask`).
+    Masks may be None for encoders that need none (``needs_mask`` of :func:`~.contract.declared`).
     """
 
     def __init__(self, encoder: Any, n_slots: int = 1, include_text: bool = True) -> None:
@@ -60,7 +59,7 @@ class StepFeaturizer:
         self.encoder, self.n_slots, self.include_text = encoder, int(n_slots), include_text
         self.frame_text = include_text and text_mode(encoder) == TEXT_FIRST_CURRENT
         self.cached_state = self.frame_text and _cached_state(encoder)
-        self.needs_mask = needs_mask(encoder)
+        self.needs_mask = declared(encoder).needs_mask
         self.instructions: list[str] = [""] * self.n_slots
         self._text_cache: dict[str, torch.Tensor] = {}
         self._state: torch.Tensor | None = None  # (n_slots, ...) first-frame state (cached_state encoders)

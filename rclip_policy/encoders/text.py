@@ -26,8 +26,7 @@ from rclip_policy.common.hashing import config_hash
 from .contract import has_text, text_dim
 from .names import TEXT_SOURCES
 
-__all__ = ["TEXT_SOURCES", "OneHotText", "PairedEncoder", "with_text_source", "text_in_image_space",
-           "needs_mask", "text_label"]
+__all__ = ["TEXT_SOURCES", "OneHotText", "PairedEncoder", "with_text_source"]
 
 
 
@@ -46,6 +45,7 @@ class OneHotText:
     has_text = True
     text_depends_on_frames = False
     text_in_image_space = False
+    text_source = "onehot"
     uses_mask = False
     normalized = True  # one-hot rows are unit vectors
 
@@ -93,6 +93,7 @@ class PairedEncoder:
         if not has_text(text):
             raise EncoderContractError(f"text source {label!r} has no text tower (has_text is False)")
         self.image, self.text, self.text_label = image, text, label
+        self.text_source = label  # the contract's declaration (contract.declared)
         self.name = f"{image.name}+text:{label}"
         self.embed_dim = int(image.embed_dim)
         self.text_dim = text_dim(text)
@@ -128,28 +129,6 @@ class PairedEncoder:
 
     def _text_from_state(self, texts: Sequence[str], state: Any, rgb: Any, mask: Any) -> torch.Tensor:
         return self._here(self.text.encode_text_from_state(list(texts), state, rgb, mask))
-
-
-def text_in_image_space(encoder: Any) -> bool:
-    """Whether text and image features share one space (CLIP-family towers): what LIV's image-text InfoNCE and
-    the LIV reward need. Plug-ins may say so with ``text_in_image_space``; otherwise: a text tower of the image
-    features' size."""
-    if not has_text(encoder):
-        return False
-    flag = getattr(encoder, "text_in_image_space", None)
-    return bool(flag) if flag is not None else text_dim(encoder) == int(encoder.embed_dim)
-
-
-def needs_mask(encoder: Any) -> bool:
-    """Whether the encoder needs segmentation masks at all (image features or frame-dependent text)."""
-    return bool(getattr(encoder, "needs_mask", getattr(encoder, "uses_mask", False)))
-
-
-def text_label(encoder: Any) -> str:
-    """Where an encoder's instruction features come from: its own tower, a paired one, one-hot, or none."""
-    if isinstance(encoder, PairedEncoder):
-        return encoder.text_label
-    return "own" if has_text(encoder) else "none"
 
 
 def with_text_source(image: Any, *, text_encoder: Any | None = None, text_encoder_name: str | None = None,

@@ -147,9 +147,10 @@ def build_run_encoder(cfg: Any) -> Any:
 
 def text_terms_note(encoder: Any) -> str:
     """What the record says about LIV's image-text terms (InfoNCE, language-goal VIP) for this encoder."""
-    from rclip_policy.encoders.text import text_in_image_space, text_label  # noqa: PLC0415
+    from rclip_policy.encoders.contract import declared  # noqa: PLC0415
 
-    if text_in_image_space(encoder):
+    spec = declared(encoder)
+    if spec.text_in_image_space:
         return "on"
-    return (f"off: the instruction features come from {text_label(encoder)!r}, not from the image encoder's own "
+    return (f"off: the instruction features come from {spec.text_source!r}, not from the image encoder's own "
             "text tower, so they have no similarity to the image features (image-only VIP term kept)")

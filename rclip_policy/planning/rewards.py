@@ -21,7 +21,7 @@ import torch
 
 from rclip_policy.baselines.liv import liv_similarity
 from rclip_policy.encoders.featurize import StepFeaturizer
-from rclip_policy.encoders.text import needs_mask, text_in_image_space, text_label
+from rclip_policy.encoders.contract import declared
 
 __all__ = ["Scorer", "LIVScorer", "OracleScorer", "check_reward_encoder"]
 
@@ -43,10 +43,10 @@ class Scorer(Protocol):
 
 def check_reward_encoder(encoder: Any) -> None:
     """``ValueError`` unless the encoder's text lives in its image space (the LIV reward is ``cos(image, text)``)."""
-    if not text_in_image_space(encoder):
+    if not declared(encoder).text_in_image_space:
         raise ValueError(
             f"the LIV planning reward cos(image, instruction) needs text features in the image features' space; "
-            f"encoder {getattr(encoder, 'name', encoder)!r} has text from {text_label(encoder)!r} (image-only "
+            f"encoder {getattr(encoder, 'name', encoder)!r} has text from {declared(encoder).text_source!r} (image-only "
             "encoders, one-hot codes and another model's text tower have no image-text similarity). Plan with a "
             "CLIP-family encoder (clip, alpha, robotic, ...) or --reward oracle")
 
@@ -67,7 +67,7 @@ class LIVScorer:
                  gamma: float = 0.98) -> None:
         check_reward_encoder(encoder)
         self.encoder, self.head, self.device, self.gamma = encoder, head, torch.device(device), gamma
-        self.needs_mask = needs_mask(encoder)
+        self.needs_mask = declared(encoder).needs_mask
         self._feat = StepFeaturizer(encoder, 1)
         self.text: torch.Tensor | None = None
         self.current = 0.0  # S(o_t) of the planning step's start frame

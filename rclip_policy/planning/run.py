@@ -115,12 +115,12 @@ def _scorer(cfg: PlanConfig, encoder: Any, task: str, seed: int, progress: bool)
 
 
 def _env(cfg: PlanConfig, task: str, encoder: Any) -> KitchenPixelEnv:
-    from rclip_policy.encoders.text import needs_mask  # noqa: PLC0415
+    from rclip_policy.encoders.contract import declared  # noqa: PLC0415
 
     frames = cfg.reward == "liv"
     return KitchenPixelEnv(task, image_size=cfg.image_size, camera=cfg.camera, horizon=cfg.episode_length,
                            randomization=ResetRandomization.with_mount_shift(cfg.mount_shift),
-                           render_observations=frames, render_mask=frames and needs_mask(encoder))
+                           render_observations=frames, render_mask=frames and declared(encoder).needs_mask)
 
 
 def _record(cfg: PlanConfig, task: str, seed: int, rid: str, outcomes: list[EpisodeOutcome], timer: Timer,

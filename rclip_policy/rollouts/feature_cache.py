@@ -37,7 +37,7 @@ from rclip_policy.common.locks import entry_lock
 from rclip_policy.data.episodes import Episode
 from rclip_policy.encoders.digest import state_digest
 from rclip_policy.encoders.featurize import TEXT_FIRST_CURRENT, TEXT_INSTRUCTION, encode_episode, text_mode
-from rclip_policy.encoders.text import needs_mask
+from rclip_policy.encoders.contract import declared
 
 __all__ = ["CACHE_FORMAT", "EpisodeFeatures", "CacheResult", "text_mode", "encoder_digest", "dataset_identity",
            "cache_key", "encode_episodes", "cached_features", "cached_dataset_features", "CacheWarning",
@@ -141,7 +141,7 @@ def cache_key(encoder: Any, dataset_id: str, image_size: int | None = None) -> s
 
 # ------------------------------------------------------------------------------------------------- encoding
 def _encode_one(encoder: Any, ep: Episode, batch_size: int, text_cache: dict[str, np.ndarray]) -> EpisodeFeatures:
-    image, text = encode_episode(encoder, ep.instruction, ep.rgb, ep.mask if needs_mask(encoder) else None,
+    image, text = encode_episode(encoder, ep.instruction, ep.rgb, ep.mask if declared(encoder).needs_mask else None,
                                  batch_size, text_cache)
     return EpisodeFeatures(ep.task, ep.instruction, int(ep.seed), image, text, np.asarray(ep.proprio, np.float32),
                            np.asarray(ep.actions, np.float32))

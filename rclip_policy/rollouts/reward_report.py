@@ -70,14 +70,14 @@ def reward_report(encoders: Sequence[str], tasks: Sequence[str], demos: int = 5,
     With ``out``, writes ``reward_quality.md``, ``reward_quality.json`` and ``reward_similarity.png`` there.
     """
     from rclip_policy.encoders import build_encoder, check_encoder  # noqa: PLC0415 - open_clip import only when needed
-    from rclip_policy.encoders.text import text_in_image_space  # noqa: PLC0415
+    from rclip_policy.encoders.contract import declared  # noqa: PLC0415
 
     report = RewardReport(demos=demos, first_seed=first_seed)
     built = {}
     for name in encoders:  # every encoder built and probed before minutes of demo collection
         built[name] = build_encoder(name, device=device, seed=0)
         check_encoder(built[name])
-        if not text_in_image_space(built[name]):
+        if not declared(built[name]).text_in_image_space:
             raise ValueError(f"the reward report scores cos(image, instruction); encoder {name!r} has no text "
                              "tower in its image space (image-only encoders have no LIV reward of their own)")
     datasets = {t: collect_demos(DemoConfig(t, episodes=demos, image_size=image_size, camera=camera,

@@ -32,7 +32,7 @@ from rclip_policy.common.seeds import VAL_SEED_OFFSET, eval_seeds, val_seeds
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.envs.shifts import ShiftSet, as_shift_set
 from rclip_policy.encoders.featurize import StepFeaturizer
-from rclip_policy.encoders.text import needs_mask
+from rclip_policy.encoders.contract import declared
 
 __all__ = ["VAL_SEED_OFFSET", "eval_seeds", "val_seeds", "Agent", "FeatureAgent", "ExpertAgent", "RolloutResult",
            "KitchenEvaluator", "write_video"]
@@ -66,7 +66,7 @@ class FeatureAgent:
                  device: torch.device | str = "cpu") -> None:
         self.policy, self.encoder, self.head, self.device = policy, encoder, head, torch.device(device)
         self.uses_pixels = encoder is not None
-        self.uses_mask = encoder is not None and needs_mask(encoder)
+        self.uses_mask = encoder is not None and declared(encoder).needs_mask
         self._feat: StepFeaturizer | None = None
 
     def _head(self, x: torch.Tensor, which: str) -> torch.Tensor:
