@@ -88,7 +88,7 @@ def test_kitchen_task_each_is_one_policy_per_task_with_the_per_task_run_ids(tmp_
     from rclip_policy import pipeline
 
     seen = []
-    monkeypatch.setattr(pipeline, "run_kitchen", lambda cfg: seen.append(cfg) or [])
+    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
     monkeypatch.setattr(pipeline, "print_summary", lambda records: "")
     for task in ("each", "all", "slide_cabinet"):
         res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--task", task, "--out", str(tmp_path)])
@@ -159,7 +159,7 @@ def _capture(monkeypatch, records=()):
     from rclip_policy import pipeline
 
     seen = []
-    monkeypatch.setattr(pipeline, "run_kitchen", lambda cfg: seen.append(cfg) or list(records))
+    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or list(records))
     return seen
 
 
@@ -321,7 +321,7 @@ def test_kitchen_passes_plugin_encoder_and_text_source(monkeypatch):
     from rclip_policy import pipeline
 
     seen = []
-    monkeypatch.setattr(pipeline, "run_kitchen", lambda cfg: seen.append(cfg) or [])
+    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
     monkeypatch.setattr(pipeline, "print_summary", lambda records: "")
     monkeypatch.setattr(pipeline, "describe_outputs", lambda cfg, records, reused: "")
     res = runner.invoke(app, ["kitchen", "--encoder", "timm:test_vit@32", "--weights", "random", "--text-encoder",

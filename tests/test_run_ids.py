@@ -176,22 +176,22 @@ def test_adding_a_config_field_with_a_default_keeps_every_run_id(which, tmp_path
     run ids of every row unchanged, so no stored record is orphaned."""
     from dataclasses import field
 
+    from rclip_policy.baselines import bc, heads
     from rclip_policy.baselines.heads import LIVHeadConfig
     from rclip_policy.baselines.liv import LIVLossConfig
-    from rclip_policy.pipeline import identity
 
     configs = [KitchenRunConfig(encoder=e, tasks=("slide_cabinet", "turn_on_stove"), seeds=(0, 1), out=tmp_path)
                for e in ("random", "proprio", "expert")]
     configs.append(KitchenRunConfig(encoder="random", head="identity", tasks=("slide_cabinet",), multitask=True))
     before = [[u.run_ids for u in planned_runs(c)] for c in configs]
     if which == "bc":
-        monkeypatch.setattr(identity, "BCConfig", _with_new_field(identity.BCConfig))
+        monkeypatch.setattr(bc, "BCConfig", _with_new_field(bc.BCConfig))
     elif which == "liv_head":
-        monkeypatch.setattr(identity, "LIVHeadConfig", _with_new_field(LIVHeadConfig))
+        monkeypatch.setattr(heads, "LIVHeadConfig", _with_new_field(LIVHeadConfig))
     elif which == "liv_loss":
         loss = _with_new_field(LIVLossConfig)
         head = _with_new_field(LIVHeadConfig)
-        monkeypatch.setattr(identity, "LIVHeadConfig", lambda **kw: head(**kw, loss=loss()))
+        monkeypatch.setattr(heads, "LIVHeadConfig", lambda **kw: head(**kw, loss=loss()))
     else:
         plus = _with_new_field(KitchenRunConfig)
         configs = [plus(**{f: getattr(c, f) for f in c.__dataclass_fields__}) for c in configs]

@@ -25,9 +25,9 @@ from rclip_policy.eval.records import load_records, read_record
 from rclip_policy.eval.tables import build_tables, episode_cells, final_checkpoint_records
 from rclip_policy.pipeline import (EncoderMismatchError, KitchenRunConfig, PolicyFileError, evaluate_runs,
                                    load_run_policy, planned_runs, run_kitchen, save_run_policy, train_policy,
-                                   validate_config)
+                                   resolve_run, validate_config)
 from rclip_policy.pipeline import evaluate as evaluate_mod
-from rclip_policy.pipeline import session as session_mod
+from rclip_policy.pipeline import pending as pending_mod
 from rclip_policy.pipeline.saved import POLICY_JSON, POLICY_WEIGHTS
 
 from fakes import FakeEncoder, fake_saved_run
@@ -92,13 +92,13 @@ _fake_run = fake_saved_run
 
 def test_record_is_written_after_its_policy(tmp_path: Path, fake_demos, monkeypatch) -> None:
     seen = []
-    write = session_mod.write_record
+    write = pending_mod.write_record
 
     def check(path, rec):
         seen.append((path.parent / POLICY_JSON).is_file() and (path.parent / POLICY_WEIGHTS).is_file())
         return write(path, rec)
 
-    monkeypatch.setattr(session_mod, "write_record", check)
+    monkeypatch.setattr(pending_mod, "write_record", check)
     rec, run_dir = _fake_run(tmp_path, monkeypatch)
     assert seen == [True] and load_run_policy(run_dir).meta["run_id"] == rec.run_id
 
@@ -216,8 +216,7 @@ def test_device_auto_resolves_to_cpu_here_and_keeps_cpu_run_ids(tmp_path: Path) 
     if torch.cuda.is_available():
         pytest.skip("a CUDA machine: auto means cuda there")
     cfg = _tiny(tmp_path, encoder="random", device="auto")
-    validate_config(cfg)
-    assert cfg.device == "cpu"
+    assert resolve_run(cfg).cfg.device == "cpu" and cfg.device == "auto"  # resolved into the run's own copy
     auto = planned_runs(_tiny(tmp_path, encoder="random", device="auto"))[0].run_ids
     assert auto == planned_runs(_tiny(tmp_path, encoder="random", device="cpu"))[0].run_ids
     with pytest.raises(ValueError, match="CUDA is not available here; use --device cpu or auto"):

@@ -96,14 +96,14 @@ def _run_kitchen(cfg: Any) -> None:
 
     try:
         try:
-            pipeline.validate_config(cfg)  # head and encoder names, text source
+            run = pipeline.resolve_run(cfg)  # once: head and encoder names, text source, device, run ids
         except ValueError as err:  # conflicting options (e.g. --text onehot with --text-encoder): the user's input
             _fail(str(err))
-        reused = pipeline.finished_runs(cfg)
+        reused = pipeline.finished_runs(run)
         if reused:
             console.print(f"reusing {len(reused)} finished run record(s) from {cfg.out / 'records'}/ "
                           "(same settings; delete a run's folder to redo it)")
-        records = pipeline.run_kitchen(cfg)
+        records = pipeline.run_kitchen(run)
     except UnknownNameError as err:
         _fail(str(err))
     except (MissingWeightsError, WeightsUnavailableError, CheckpointError, EncoderContractError) as err:

@@ -32,10 +32,16 @@ Resumable: a run whose record exists (same encoder, task, seed and config hash) 
 is collected or encoder built; an interrupted sweep keeps every record it finished. Deterministic: the same
 config, seed and CPU give the same records (outcomes, curves and losses; timings aside).
 
+The walk of one run, top-down: ``run`` (``run_kitchen``) resolves the config once (``identity.resolve_run`` ->
+``ResolvedRun``: label, tasks, device, settings, units with their run ids; everything below only reads it), hands
+its pending units to the one loop (``pending.run_pending``: finished records skipped, torch threads, provenance,
+records written; ``plan`` and ``evaluate`` use it too), whose work is a ``units`` function on a ``session``.
+
 Modules, one concern each: ``config`` (``KitchenRunConfig`` and its checks), ``encoder_source`` (which encoder
-and text source a run uses: label, run-id identity, build + probe), ``identity`` (run settings, run ids, units),
-``training`` (LIV head + BC on features), ``session`` (envs, encoder, demos, features, records), ``units`` (the
-expert and BC units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints), ``saved`` (each BC run's
+and text source a run uses: label, run-id identity, dtype, build + probe), ``identity`` (the resolved run, run
+settings, run ids, units), ``pending`` (the one loop over pending units), ``training`` (LIV head + BC on
+features), ``session`` (envs, encoder, demos, features, the records' contents), ``units`` (the expert and BC
+units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints), ``saved`` (each BC run's
 policy, best and final checkpoint, and LIV head, saved beside its record: ``policy.safetensors`` +
 ``policy.json``), ``evaluate`` (``evaluate_runs``: re-test saved policies on more test episodes without
 retraining; ``rclip-bench evaluate``, merged into the tables by ``eval.evaluations``), ``grid`` (sweep grids:
@@ -57,8 +63,9 @@ _EXPORTS = {
     "KitchenRunConfig": "config", "ALL_TASKS": "config", "validate_config": "config",
     "check_settings": "config", "resolve_tasks": "config", "settings": "config",
     "PROTOCOL_VERSION": "identity", "run_config": "identity", "planned_runs": "identity", "RunUnit": "identity",
+    "ResolvedRun": "identity", "resolve_run": "identity",
     "TrainedPolicy": "training", "train_policy": "training", "bc_dataset": "training",
-    "Session": "session", "demo_config": "session",
+    "Session": "session", "demo_config": "session", "run_pending": "pending",
     "run_kitchen": "run", "finished_runs": "run",
     "print_summary": "summary", "summary_text": "summary", "describe_outputs": "summary",
     "SavedPolicy": "saved", "PolicyFileError": "saved", "save_run_policy": "saved", "load_run_policy": "saved",
@@ -77,9 +84,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
                                               validate_config)
     from rclip_policy.pipeline.encoder_source import encoder_dtype
     from rclip_policy.pipeline.evaluate import EncoderMismatchError, Evaluation, evaluate_runs
-    from rclip_policy.pipeline.identity import PROTOCOL_VERSION, RunUnit, planned_runs, run_config
+    from rclip_policy.pipeline.identity import (PROTOCOL_VERSION, ResolvedRun, RunUnit, planned_runs, resolve_run,
+                                                run_config)
     from rclip_policy.pipeline.run import finished_runs, run_kitchen
     from rclip_policy.pipeline.saved import PolicyFileError, SavedPolicy, load_run_policy, save_run_policy
+    from rclip_policy.pipeline.pending import run_pending
     from rclip_policy.pipeline.session import Session, demo_config
     from rclip_policy.pipeline.summary import describe_outputs, print_summary, summary_text
     from rclip_policy.pipeline.grid import GridPoint, axes_from_text, axes_from_toml, expand_grid, read_grid

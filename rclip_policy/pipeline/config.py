@@ -148,7 +148,7 @@ class KitchenRunConfig:
                                   note="see ``rclip_policy.encoders.weights``.")
     device: str = setting("cpu", "torch device of the encoder, head and policy: cpu, cuda, cuda:N, or auto "
                                  "(cuda when present, else cpu)",
-                          note="``auto`` is resolved once, by ``validate_config``, so the run id holds the device "
+                          note="``auto`` is resolved once, by ``identity.resolve_run``, so the run id holds the device "
                                "used (cpu runs keep their ids). On CUDA the frozen encoder runs in bfloat16 "
                                "(``encoder_source.encoder_dtype``; the feature cache keys on the dtype); head and BC stay float32.")
     video: bool = setting(False, "save a video of the first test episode of the best checkpoint",
@@ -272,12 +272,12 @@ def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
     """Check names and budgets before any work; returns (the encoder's label, task slugs).
 
     The label is the canonical encoder name, plus ``+text:<source>`` with a text source (``encoder_source``).
-    Resolves ``cfg.device`` in place (``auto`` -> ``cuda`` / ``cpu``): afterwards it names the device used."""
+    ``cfg`` is not changed: ``identity.resolve_run`` (which calls this) resolves the device into its own copy."""
     tasks = check_settings(cfg)
     label = encoder_label(cfg)  # no torch for built-in / timm names (plug-in modules are imported)
     from rclip_policy.baselines.heads import HEAD_KINDS  # noqa: PLC0415 - torch, after the cheap checks
 
     if cfg.head not in HEAD_KINDS:
         raise UnknownNameError(f"unknown head {cfg.head!r}; valid heads: {', '.join(HEAD_KINDS)}")
-    cfg.device = resolve_device(cfg.device)
+    resolve_device(cfg.device)  # a CUDA device that is not there fails here
     return label, tasks

@@ -25,12 +25,10 @@ each finished evaluation file is written atomically and a rerun skips the files 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import torch
 
 from rclip_policy.common.errors import CheckpointError
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
@@ -38,12 +36,12 @@ from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import ShiftSet, as_shift_set
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
 from rclip_policy.common.rows import CEILING
-from rclip_policy.eval.records import (RECORD_NAME, RecordError, RunRecord, read_record, record_path,
-                                       write_record)
+from rclip_policy.eval.records import RECORD_NAME, RunRecord, read_record, record_path
 from rclip_policy.rollouts.rollout import ExpertAgent, RolloutResult
 from rclip_policy.pipeline.config import CHECKPOINT_CHOICES, KitchenRunConfig
 from rclip_policy.pipeline.encoder_source import encoder_dtype, encoder_identity
 from rclip_policy.pipeline.saved import SavedPolicy, load_run_policy
+from rclip_policy.pipeline.pending import finished, run_pending
 from rclip_policy.pipeline.session import Session
 
 __all__ = ["CHECKPOINT_CHOICES", "Evaluation", "EncoderMismatchError", "resolve_runs", "evaluate_runs",
@@ -97,16 +95,6 @@ def _checkpoints(checkpoint: str) -> tuple[str, ...]:
     if checkpoint not in CHECKPOINT_CHOICES:
         raise ValueError(f"unknown checkpoint {checkpoint!r}; valid: {', '.join(CHECKPOINT_CHOICES)}")
     return ("best", "final") if checkpoint == "both" else (checkpoint,)
-
-
-def _done(path: Path) -> RunRecord | None:
-    """The evaluation record at ``path`` when it exists and reads (a damaged one is redone)."""
-    if not path.is_file():
-        return None
-    try:
-        return read_record(path)
-    except RecordError:
-        return None
 
 
 class _Runner:
@@ -175,8 +163,9 @@ def _evaluation_record(rec: RunRecord, which: str, res: RolloutResult, first: in
         details["shift"] = s.evaluator.shift.label
     config = {k: v for k, v in rec.config.items() if k != "details"} | {"details": details}
     timings = {"encoder_build": build_seconds, "test_eval": res.seconds}
-    return RunRecord(encoder=rec.encoder, task=rec.task, seed=rec.seed, config=config, commit=s.commit,
-                     versions=s.versions, outcomes=[bool(o) for o in res.successes], eval_curve=rec.eval_curve,
+    # commit and versions: stamped by the loop (pending.run_pending) when it writes the record
+    return RunRecord(encoder=rec.encoder, task=rec.task, seed=rec.seed, config=config, commit="", versions={},
+                     outcomes=[bool(o) for o in res.successes], eval_curve=rec.eval_curve,
                      timings=timings, best_success=rec.best_success, final_success=rec.final_success,
                      which_checkpoint=which, run_id=rec.run_id)
 
@@ -227,50 +216,59 @@ def evaluate_runs(sources: Sequence[str | Path], *, episodes: int, first_episode
     present). ``encoder``: the encoder object of runs made with one (Python API). ``shift``: test in shifted envs
     (``envs.shifts``; its own evaluation files, never merged into the record). Raises ``ValueError`` (bad
     arguments, unknown run), ``PolicyFileError`` (missing / damaged saved policy) and ``EncoderMismatchError``,
-    each before anything of that run is evaluated; finished evaluation files are kept and reused on a rerun."""
+    each before anything of that run is evaluated; finished evaluation files are kept and reused on a rerun
+    (the runs go through the one loop, ``pending.run_pending``)."""
     if episodes < 1 or first_episode < 0:
         raise ValueError(f"need episodes >= 1 and first_episode >= 0, got {episodes} and {first_episode}")
     todo, dirs = _checkpoints(checkpoint), resolve_runs(sources, out)
     seeds = eval_seeds(episodes, EVAL_SEED_OFFSET + first_episode)
     shift = as_shift_set(shift)
-    runner, results = _Runner(Path(out), device, eval_envs, encoder, progress, shift), []
-    old_threads = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        for run_dir in dirs:
-            results += _one_run(runner, run_dir, todo, seeds, first_episode, episodes)
-    finally:
-        runner.close()
-        torch.set_num_threads(old_threads)
-    return results
+    runner = _Runner(Path(out), device, eval_envs, encoder, progress, shift)
+    slug = shift.slug if shift is not None else None
+    plans = [_plan(d, todo, first_episode, episodes, slug) for d in dirs]
+    before = {p for plan in plans for p in plan.paths.values() if finished(p) is not None}
+
+    def work(plan: _RunPlan, todo_paths: list[Path], status: Any) -> Iterator[tuple[Path, RunRecord]]:
+        t0 = time.perf_counter()
+        # what the run had before (its record and readable other evaluations), for the agreement on shared
+        # seeds; a shifted evaluation is compared with nothing (its episodes are meant to differ)
+        plan.known = None if slug else merge_evaluations(plan.rec, [
+            (str(p), r) for p in evaluation_files(plan.run_dir)
+            if p not in plan.paths.values() and (r := finished(p)) is not None])
+        missing = [w for w, p in plan.paths.items() if p in todo_paths]
+        new = _evaluate_run(runner, plan.run_dir, plan.rec, missing, seeds, first_episode)
+        for which in missing:
+            ev = new[which][0]
+            ev.timings["total"] = time.perf_counter() - t0
+            yield plan.paths[which], ev
+
+    done = run_pending(plans, lambda plan: list(plan.paths.values()), work, threads=threads, close=runner.close)
+    return [_evaluation(plan, which, path, done[path], path in before, seeds)
+            for plan in plans for which, path in plan.paths.items()]
 
 
-def _one_run(runner: _Runner, run_dir: Path, todo: Sequence[str], seeds: list[int], first: int,
-             episodes: int) -> list[Evaluation]:
+@dataclass
+class _RunPlan:
+    """One run to re-test: its folder, record, and the evaluation file of each checkpoint."""
+
+    run_dir: Path
+    rec: RunRecord
+    paths: dict[str, Path]
+    known: RunRecord | None = None
+
+
+def _plan(run_dir: Path, todo: Sequence[str], first: int, episodes: int, slug: str | None) -> _RunPlan:
     rec = read_record(run_dir / RECORD_NAME)
     todo = ("best",) if rec.encoder == CEILING else tuple(todo)  # the expert has one "checkpoint"
-    slug = runner.shift.slug if runner.shift is not None else None
-    paths = {w: run_dir / evaluation_name(first, episodes, w, slug) for w in todo}
-    found = {w: r for w, p in paths.items() if (r := _done(p)) is not None}
-    # what the run had before: its record and readable other evaluations (for the agreement on shared seeds);
-    # a shifted evaluation is compared with nothing (its episodes are meant to differ)
-    known = None if slug else merge_evaluations(rec, [(str(p), r) for p in evaluation_files(run_dir)
-                                                      if p not in paths.values() and (r := _done(p)) is not None])
-    t0 = time.perf_counter()
-    missing = [w for w in todo if w not in found]
-    new = _evaluate_run(runner, run_dir, rec, missing, seeds, first) if missing else {}
-    out = []
-    for which in todo:
-        if which in found:
-            out.append(Evaluation(rec.run_id, which, paths[which], found[which], reused=True))
-            continue
-        ev = new[which][0]
-        ev.timings["total"] = time.perf_counter() - t0
-        write_record(paths[which], ev)
-        had = _known(known, which) if known is not None else {}
-        same = [had[s] == o for s, o in zip(seeds, ev.outcomes) if s in had]
-        out.append(Evaluation(rec.run_id, which, paths[which], ev, reused=False, overlap=len(same), agree=sum(same)))
-    return out
+    return _RunPlan(run_dir, rec, {w: run_dir / evaluation_name(first, episodes, w, slug) for w in todo})
+
+
+def _evaluation(plan: _RunPlan, which: str, path: Path, ev: RunRecord, reused: bool, seeds: list[int]) -> Evaluation:
+    if reused:
+        return Evaluation(plan.rec.run_id, which, path, ev, reused=True)
+    had = _known(plan.known, which) if plan.known is not None else {}
+    same = [had[s] == o for s, o in zip(seeds, ev.outcomes) if s in had]
+    return Evaluation(plan.rec.run_id, which, path, ev, reused=False, overlap=len(same), agree=sum(same))
 
 
 def evaluate_shifts(cfg: KitchenRunConfig, records: Sequence[RunRecord], progress: bool = True) -> list[Evaluation]:

@@ -18,18 +18,16 @@ from rclip_policy.data.demos import DemoConfig, collect_demos, load_demos
 from rclip_policy.envs.kitchen import ResetRandomization
 from rclip_policy.envs.shifts import ShiftSet
 from rclip_policy.rollouts.feature_cache import EpisodeFeatures, cached_features, dataset_identity
-from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, record_path, write_record
+from rclip_policy.eval.records import RunRecord, record_path
 from rclip_policy.rollouts.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator, RolloutResult
 from rclip_policy.common.rows import KITCHEN_BASELINES
-from rclip_policy.pipeline.config import KitchenRunConfig, validate_config
+from rclip_policy.pipeline.config import KitchenRunConfig
 from rclip_policy.pipeline.encoder_source import build_run_encoder
-from rclip_policy.pipeline.identity import RunUnit, run_config
+from rclip_policy.pipeline.identity import ResolvedRun, RunUnit, resolve_run
 from rclip_policy.pipeline.saved import save_run_policy
 from rclip_policy.pipeline.training import TrainedPolicy
 
 __all__ = ["Session", "demo_config"]
-
-_REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 def demo_config(cfg: KitchenRunConfig, task: str) -> DemoConfig:
@@ -45,14 +43,13 @@ class Session:
     evaluation-time shift of the test envs (``envs.shifts``; re-evaluation only, ``pipeline.evaluate``).
     """
 
-    def __init__(self, cfg: KitchenRunConfig, progress: bool, shift: ShiftSet | None = None) -> None:
-        self.encoder_name, self.tasks = validate_config(cfg)
-        self.cfg, self.progress = cfg, progress
-        self.records_dir = cfg.out / "records"
+    def __init__(self, run: KitchenRunConfig | ResolvedRun, progress: bool, shift: ShiftSet | None = None) -> None:
+        self.run = run = resolve_run(run)  # a ResolvedRun is taken as it is
+        self.cfg, self.encoder_name, self.tasks, self.progress = run.cfg, run.encoder, run.tasks, progress
+        cfg, self.records_dir = run.cfg, run.records_dir
         self.evaluator = KitchenEvaluator(cfg.image_size, cfg.camera, n_envs=cfg.eval_envs, horizon=cfg.horizon,
                                           randomization=ResetRandomization.with_mount_shift(cfg.mount_shift),
                                           shift=shift)
-        self.commit, self.versions = git_commit(_REPO_ROOT), collect_versions()
         self.encoder: Any = None
         self.timings: dict[str, float] = {}
         self._feats: dict[str, list[EpisodeFeatures]] = {}
@@ -122,22 +119,22 @@ class Session:
 
     # -- records ---------------------------------------------------------------------------------------
     def record(self, unit: RunUnit, task: str, outcomes: list[bool], timings: dict[str, float],
-               details: dict[str, Any], trained: TrainedPolicy | None) -> RunRecord:
-        """Write the run's record (after its saved policy, ``pipeline.saved``, for a trained one)."""
+               details: dict[str, Any], trained: TrainedPolicy | None) -> tuple[Path, RunRecord]:
+        """The run's record and where it goes, after saving its policy (``pipeline.saved``) for a trained one;
+        the loop (``pending.run_pending``) stamps its provenance and writes it."""
         encoder = self.encoder_name
         if trained is not None:  # first: a record implies its policy
             save_run_policy(record_path(self.records_dir, unit.run_ids[task]).parent, run_id=unit.run_ids[task], encoder=encoder,
                             task=task, seed=unit.seed, cfg=self.cfg, train_tasks=unit.tasks, trained=trained,
                             encoder_obj=self.encoder)
-        config = run_config(self.cfg, encoder, self.tasks) | {"task": task, "seed": unit.seed, "details": details}
+        config = self.run.settings | {"task": task, "seed": unit.seed, "details": details}
         res = trained.result if trained is not None else None
         rec = RunRecord(
-            encoder=encoder, task=task, seed=unit.seed, config=config, commit=self.commit, versions=self.versions,
+            encoder=encoder, task=task, seed=unit.seed, config=config, commit="", versions={},  # stamped by the loop
             outcomes=[bool(o) for o in outcomes], eval_curve=list(res.eval_curve) if res else [],
             timings={k: float(v) for k, v in timings.items()},
             best_success=res.best_success if res else float("nan"),
             final_success=res.final_success if res else float("nan"),
             which_checkpoint="best", run_id=unit.run_ids[task],
         )
-        write_record(record_path(self.records_dir, rec.run_id), rec)
-        return rec
+        return record_path(self.records_dir, rec.run_id), rec

@@ -4,7 +4,8 @@ and BC (LIV head + BC on the unit's tasks, best checkpoint on validation seeds, 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 from rclip_policy.baselines.bc import BCPolicy
@@ -19,14 +20,12 @@ from rclip_policy.pipeline.training import TrainedPolicy, train_policy
 __all__ = ["run_expert_unit", "run_bc_unit", "evaluate_checkpoints"]
 
 
-def run_expert_unit(s: Session, unit: RunUnit, todo: Sequence[str]) -> list[RunRecord]:
-    """The noiseless scripted expert on the test seeds of every ``todo`` task."""
-    out = []
+def run_expert_unit(s: Session, unit: RunUnit, todo: Sequence[str]) -> Iterator[tuple[Path, RunRecord]]:
+    """The noiseless scripted expert on the test seeds of every ``todo`` task: (record file, record) each."""
     for task in todo:
         outcomes, secs = s.expert_outcomes(task)
         details = {"checkpoint": "scripted expert (noise 0)", "test_seeds": eval_seeds(s.cfg.episodes)}
-        out.append(s.record(unit, task, outcomes, {"test_eval": secs, "total": secs}, details, None))
-    return out
+        yield s.record(unit, task, outcomes, {"test_eval": secs, "total": secs}, details, None)
 
 
 def evaluate_checkpoints(s: Session, unit: RunUnit, task: str, trained: TrainedPolicy) -> tuple[list[bool], dict]:
@@ -64,8 +63,9 @@ def _validation(s: Session, unit: RunUnit,
 
 
 def run_bc_unit(s: Session, unit: RunUnit, todo: Sequence[str],
-                on_score: Callable[[str], None] | None = None) -> list[RunRecord]:
-    """Train the unit's policy (on all its tasks) and test it on the ``todo`` tasks (those not recorded yet)."""
+                on_score: Callable[[str], None] | None = None) -> Iterator[tuple[Path, RunRecord]]:
+    """Train the unit's policy (on all its tasks) and test it on the ``todo`` tasks (those not recorded yet);
+    yields (record file, record) per task, as each is tested."""
     t_start = time.perf_counter()
     feats = [f for t in unit.tasks for f in s.features(t)]
     trained = train_policy(feats, s.cfg, unit.seed, use_features=s.encoder is not None,
@@ -74,12 +74,10 @@ def run_bc_unit(s: Session, unit: RunUnit, todo: Sequence[str],
     shared: dict[str, Any] = {k: sum(s.task_timings[t][k] for t in unit.tasks) for k in ("demos", "encode")}
     shared |= trained.timings | s.timings
     hits = {t: s.cache_hits.get(t) for t in unit.tasks}
-    out = []
     for task in todo:
         outcomes, details = evaluate_checkpoints(s, unit, task, trained)
         timings = shared | {"test_eval": details.pop("test_seconds")}
         details |= {"feature_cache_hit": hits}
         if s.encoder is not None:
             details["liv_text_terms"] = text_terms_note(s.encoder)
-        out.append(s.record(unit, task, outcomes, timings | {"total": time.perf_counter() - t_start}, details, trained))
-    return out
+        yield s.record(unit, task, outcomes, timings | {"total": time.perf_counter() - t_start}, details, trained)

@@ -1,25 +1,25 @@
 """``plan_kitchen``: planned test episodes of one row on some tasks and seeds, written as ``RunRecord``s.
 
-Same record format, resume (a run id whose record exists is skipped) and atomic writes as ``run_kitchen``
-(``eval.records``), so ``rclip-bench table RUNS`` builds the planning table: one row per (encoder, head)
+Same record format, resume (a run id whose record exists is skipped) and atomic writes as ``run_kitchen``: the
+same loop (``pipeline.pending.run_pending``), so ``rclip-bench table RUNS`` builds the planning table: one row per (encoder, head)
 (``robotic (pre-trained)``, ``robotic (LIV fine-tuned)``), plus ``oracle`` (ceiling) and ``warm-start`` (floor).
 Run ids: ``run_id(row, task, seed, config_hash(plan_settings(...)))``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from tqdm.auto import tqdm
 
 from rclip_policy.common.hashing import config_hash, identity_fields
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
-from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, is_done, read_record, record_path, \
-    run_id, write_record
+from rclip_policy.eval.records import RunRecord, record_path, run_id
+from rclip_policy.pipeline.pending import run_pending
 from rclip_policy.planning.config import PlanConfig, check_plan_config, row_label
 from rclip_policy.planning.episode import EpisodeOutcome, Timer, plan_episode
 from rclip_policy.planning.mppi import MPPIParams
@@ -28,7 +28,6 @@ from rclip_policy.planning.warmstart import CANONICAL_SEED, WARM_STARTS, prior_s
 __all__ = ["PLAN_PROTOCOL", "plan_settings", "planned_ids", "plan_row", "plan_kitchen", "mppi_params"]
 
 PLAN_PROTOCOL = 1  # bump when planning results change for an unchanged config
-_REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 def _encoder_label(cfg: PlanConfig) -> str:
@@ -124,18 +123,16 @@ def _env(cfg: PlanConfig, task: str, encoder: Any) -> KitchenPixelEnv:
 
 
 def _record(cfg: PlanConfig, task: str, seed: int, rid: str, outcomes: list[EpisodeOutcome], timer: Timer,
-            seeds: list[int], provenance: tuple[str, dict]) -> RunRecord:
+            seeds: list[int]) -> RunRecord:
     total = sum(o.seconds for o in outcomes)
     details = {"test_seeds": seeds, "episode_lengths": [o.length for o in outcomes],
                "final_distances": [o.distance for o in outcomes], "episode_seconds": [o.seconds for o in outcomes],
                "part_seconds": dict(timer.seconds), "part_counts": dict(timer.counts)}
     config = plan_settings(cfg, task) | {"seed": seed, "details": details}
-    rec = RunRecord(encoder=plan_row(cfg), task=task,
-                    seed=seed, config=config, commit=provenance[0], versions=provenance[1],
-                    outcomes=[o.success for o in outcomes], timings={"plan_episodes": total, "total": total},
-                    run_id=rid)
-    write_record(record_path(cfg.out / "records", rid), rec)
-    return rec
+    # commit and versions: stamped by the loop (pipeline.pending.run_pending) when it writes the record
+    return RunRecord(encoder=plan_row(cfg), task=task, seed=seed, config=config, commit="", versions={},
+                     outcomes=[o.success for o in outcomes], timings={"plan_episodes": total, "total": total},
+                     run_id=rid)
 
 
 def _run_one(cfg: PlanConfig, env: KitchenPixelEnv, scorer: Any, task: str, seed: int, progress: bool
@@ -149,32 +146,43 @@ def _run_one(cfg: PlanConfig, env: KitchenPixelEnv, scorer: Any, task: str, seed
     return outcomes, timer, seeds
 
 
+class _Rows:
+    """What the loop needs of a planning row: each (task, seed)'s record file and the work that makes it; one env
+    at a time (the units come task by task)."""
+
+    def __init__(self, cfg: PlanConfig, ids: dict[tuple[str, int], str], progress: bool) -> None:
+        self.cfg, self.ids, self.progress = cfg, ids, progress
+        self.encoder: Any = None
+        self.env: tuple[str, KitchenPixelEnv] | None = None
+
+    def files(self, key: tuple[str, int]) -> list[Path]:
+        return [record_path(self.cfg.out / "records", self.ids[key])]
+
+    def start(self) -> None:
+        self.encoder = _build_encoder(self.cfg) if self.cfg.reward == "liv" else None
+
+    def close(self) -> None:
+        if self.env is not None:
+            self.env[1].close()
+            self.env = None
+
+    def work(self, key: tuple[str, int], todo: list[Path], status: Any) -> Iterator[tuple[Path, RunRecord]]:
+        task, seed = key
+        if self.env is None or self.env[0] != task:
+            self.close()
+            self.env = (task, _env(self.cfg, task, self.encoder))
+        scorer = _scorer(self.cfg, self.encoder, task, seed, self.progress)
+        outcomes, timer, seeds = _run_one(self.cfg, self.env[1], scorer, task, seed, self.progress)
+        yield todo[0], _record(self.cfg, task, seed, self.ids[key], outcomes, timer, seeds)
+
+
 def plan_kitchen(cfg: PlanConfig, progress: bool = True) -> list[RunRecord]:
     """Run (or resume) ``cfg``'s planned episodes; returns its records (finished earlier or now) in plan order.
 
     Raises ``UnknownNameError`` (task / encoder), ``ValueError`` (bad budget, an encoder without image-space text)
-    and weight errors before any episode is planned."""
+    and weight errors before any episode is planned. The rows go through the one loop
+    (``pipeline.pending.run_pending``: finished records skipped, threads, provenance, records written)."""
     ids = planned_ids(cfg)
-    records_dir = cfg.out / "records"
-    done = {rid: read_record(record_path(records_dir, rid)) for rid in ids.values() if is_done(records_dir, rid)}
-    pending = [k for k, rid in ids.items() if rid not in done]
-    if not pending:
-        return [done[rid] for rid in ids.values()]
-    threads = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads)
-    try:
-        encoder = _build_encoder(cfg) if cfg.reward == "liv" else None
-        provenance = git_commit(_REPO_ROOT), collect_versions()
-        for task in dict.fromkeys(t for t, _ in pending):
-            env = _env(cfg, task, encoder)
-            try:
-                for t, seed in (k for k in pending if k[0] == task):
-                    scorer = _scorer(cfg, encoder, task, seed, progress)
-                    outcomes, timer, seeds = _run_one(cfg, env, scorer, task, seed, progress)
-                    rid = ids[(task, seed)]
-                    done[rid] = _record(cfg, task, seed, rid, outcomes, timer, seeds, provenance)
-            finally:
-                env.close()
-    finally:
-        torch.set_num_threads(threads)
-    return [done[rid] for rid in ids.values()]
+    rows = _Rows(cfg, ids, progress)
+    done = run_pending(list(ids), rows.files, rows.work, threads=cfg.threads, start=rows.start, close=rows.close)
+    return [done[rows.files(k)[0]] for k in ids]
