@@ -1,8 +1,11 @@
-"""Evaluation bookkeeping: success statistics, per-run records, result tables.
+"""The reporting side of evaluation: per-run records, success statistics, result tables (neither torch nor MuJoCo,
+so a table rebuilds on a machine without them; ``tests/test_layers.py`` checks it). What runs episodes and caches
+features is :mod:`rclip_policy.rollouts`.
 
 Submodules: ``stats`` (bootstrap CIs, IQM, aggregates, pairwise differences; scipy only), ``records`` (atomic JSON
-run records for resumable sweeps), ``tables`` (Markdown / CSV rebuilt from records), ``plots`` (their figures),
-``compare`` (two record sets side by side), ``rollout`` and ``feature_cache`` (the kitchen evaluation).
+run records for resumable sweeps), ``evaluations`` (extra test episodes merged into a record), ``tables``
+(Markdown / CSV rebuilt from records), ``plots`` (their figures), ``compare`` (two record sets side by side),
+``power``, ``shift_tables`` / ``robustness``, ``plan_progress``, ``select``, ``table_notes``.
 
 The names below are imported on first use, so ``rclip_policy.eval.records`` loads without scipy (the CLI's
 argument checks import it).

@@ -1,6 +1,7 @@
-"""``Session``: what the units of one ``run_kitchen`` call (or of one ``evaluate_runs`` group) share: the
-evaluation envs, the frozen encoder, the demos and their features (collected / encoded once per task), and the
-record writer (which saves a trained policy beside its record first)."""
+"""``Session``: what the units of one ``run_kitchen`` call (or of one ``evaluate_runs`` group) share: the resolved
+run (``identity.ResolvedRun``, read only), the evaluation envs, the frozen encoder, the demos and their features
+(collected / encoded once per task), and the records' contents (a trained policy is saved beside its record
+first; the loop, ``pending.run_pending``, writes the record)."""
 
 from __future__ import annotations
 

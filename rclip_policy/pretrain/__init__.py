@@ -4,8 +4,10 @@ Data: ``scenes`` (randomised static kitchen renders with per-object masks and ca
 state), ``clips`` (short expert action clips, both directions of each action), ``cache`` (content-keyed,
 resumable on-disk shards), ``data`` (the build's recipe: what is rendered), ``datasets`` (the shards as arrays).
 
-Training: ``captions`` / ``crops`` / ``losses`` / ``towers`` (the pieces of stages 1-2), the one resumable
-training loop of all three stages is ``rclip_policy.pretrain.loop``; ``stage1_clip`` / ``stage2_alpha`` / ``stage3_robotic``.
+Training (all of the encoders' training code lives here; ``rclip_policy.encoders`` holds what a frozen encoder
+needs at run time): ``captions`` / ``crops`` / ``losses`` / ``towers`` (the pieces of stages 1-2), ``loop`` (the
+one resumable training loop of all three stages), ``adapter_losses`` / ``adapter_training`` (the Robotic-CLIP
+adapter's losses and training); ``stage1_clip`` / ``stage2_alpha`` / ``stage3_robotic``.
 
 Build (``rclip-bench encoders build``): ``config`` (``BuildConfig``, the options), ``presets`` (the stage
 settings), ``tags`` (staleness), ``provenance``, ``build``; then ``gates`` (quality gates) and ``probes`` (linear

@@ -2,7 +2,7 @@
 (:func:`rclip_policy.pretrain.loop.train_loop`).
 
 Each :class:`AdapterBatch` holds B videos' two frames t1 < t2 with object masks and the instructions. The loop
-minimises ``lam * L_con + L_tri`` (:mod:`.losses`) over the adapter's parameters with AdamW (constant lr), shows a
+minimises ``lam * L_con + L_tri`` (:mod:`.adapter_losses`) over the adapter's parameters with AdamW (constant lr), shows a
 tqdm bar, logs every ``log_every`` steps and checkpoints every ``ckpt_every`` steps:
 
 * ``checkpoint_path`` (``X.safetensors`` + ``X.json``): the whole encoder via :func:`save_encoder`, provenance =

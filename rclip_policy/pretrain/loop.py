@@ -1,6 +1,5 @@
-"""The one training loop of the encoder build (it lives here, below pretrain/, because the Robotic-CLIP
-adapter's training in this package uses it too): stages 1 and 2 (:func:`train_stage`) and the Robotic-CLIP adapter
-(:func:`rclip_policy.encoders.train_adapter`, stage 3) all run :func:`train_loop`.
+"""The one training loop of the encoder build: stages 1 and 2 (:func:`train_stage`) and the Robotic-CLIP adapter
+(:func:`rclip_policy.pretrain.adapter_training.train_adapter`, stage 3) all run :func:`train_loop`.
 
 The loop calls ``step_fn(step) -> metrics`` for ``step`` in ``[start, steps)`` (``step_fn`` returns None when its
 data ran out), setting every parameter group's lr to ``initial_lr * lr_factor(step)`` first (no ``lr_factor``:

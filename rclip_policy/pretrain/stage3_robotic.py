@@ -1,6 +1,6 @@
 """Stage 3: the Robotic-CLIP adapter on the frozen stage-2 encoder (:func:`train_robotic_stage`).
 
-Training is :func:`rclip_policy.encoders.train_adapter` (``lam * L_con + L_tri``, lam 0.1; ``use_triplet=False``
+Training is :func:`rclip_policy.pretrain.adapter_training.train_adapter` (``lam * L_con + L_tri``, lam 0.1; ``use_triplet=False``
 for the ablation) on a deterministic stream of frame pairs (:class:`ClipPairStream`): each batch holds, for every
 action, one clip forward (t1 < t2, forward instruction) and one clip time-reversed (reverse instruction), so the
 batch's instructions are all different (no false negatives in the in-batch contrastive loss). The adapter's
