@@ -227,3 +227,28 @@ def test_every_committed_record_keeps_its_run_id() -> None:
         assert run_id(rec.encoder, rec.task, rec.seed, config_hash(settings)) == rec.run_id, rec.run_id
         n += 1
     assert n > 500
+
+
+def test_committed_planning_records_keep_their_run_ids_from_their_configs() -> None:
+    """A ``PlanConfig`` with each committed planning record's settings plans that record's run id again."""
+    from rclip_policy.planning.config import PlanConfig
+    from rclip_policy.planning.run import planned_ids
+
+    bundle = Path(__file__).resolve().parents[1] / "results" / "kitchen-planning" / "records.jsonl"
+    recs = load_records([bundle])
+    assert len(recs) == 50 and len({r.encoder for r in recs}) == 10
+    for r in recs:
+        c, m = r.config, r.config.get("mppi", {})
+        kw = dict(reward=c["reward"], tasks=(r.task,), seeds=(r.seed,), episodes=c["episodes"],
+                  episode_length=c["episode_length"], mount_shift=c["mount_shift"],
+                  warm_start=c["warm_start"]["enabled"], warm_start_kind=c["warm_start"].get("kind", "approach"))
+        if m:
+            kw |= dict(samples=m["samples"], horizon=m["horizon"], iterations=m["iterations"],
+                       temperature=m["temperature"], noise_std=m["noise_std"], smoothing=tuple(m["smoothing"]),
+                       gamma=c["gamma"])
+        if c["reward"] == "liv":
+            kw |= dict(encoder=c["encoder"], head=c["head"], camera=c["camera"], image_size=c["image_size"],
+                       device=c["device"], weights=c.get("weights"))
+            if c["head"] == "liv":
+                kw |= dict(demos=c["demos"], noise=c["noise"], liv_steps=c["liv"]["steps"])
+        assert planned_ids(PlanConfig(**kw)) == {(r.task, r.seed): r.run_id}, r.run_id
