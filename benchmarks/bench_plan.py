@@ -67,7 +67,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     base = PlanConfig(encoder=args.encoder, tasks=(args.task,))
-    encoder = build_run_encoder(base)
+    encoder = build_run_encoder(base.encoder_choice())
     scorer = LIVScorer(encoder, None, "cpu")
     env = KitchenPixelEnv(args.task, horizon=10**6, render_mask=scorer.needs_mask)
     print(f"physics (env.step, no rendering): {physics_rate(env):6.1f} steps/s")

@@ -20,7 +20,7 @@ from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
-from rclip_policy.pipeline.encoder_source import encoder_label
+from rclip_policy.pipeline.encoder_source import EncoderChoice, encoder_label
 
 __all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "ALL_TASKS", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
            "resolve_tasks", "check_device", "resolve_device"]
@@ -188,6 +188,10 @@ class KitchenRunConfig:
         d = asdict(replace(self, encoder=self.encoder_name_or_label()))  # an encoder object: by its name
         return {k: (str(v) if isinstance(v, Path) else list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
+    def encoder_choice(self) -> EncoderChoice:
+        """The encoder part of these settings (``encoder_source``: label, identity, build)."""
+        return EncoderChoice(self.encoder, self.text_encoder, self.text, self.weights, self.device)
+
     def encoder_name_or_label(self) -> str:
         """``encoder`` as text: the name given, or an encoder object's ``name``."""
         return self.encoder if isinstance(self.encoder, str) else str(getattr(self.encoder, "name", "encoder"))
@@ -274,7 +278,7 @@ def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
     The label is the canonical encoder name, plus ``+text:<source>`` with a text source (``encoder_source``).
     ``cfg`` is not changed: ``identity.resolve_run`` (which calls this) resolves the device into its own copy."""
     tasks = check_settings(cfg)
-    label = encoder_label(cfg)  # no torch for built-in / timm names (plug-in modules are imported)
+    label = encoder_label(cfg.encoder_choice())  # no torch for built-in / timm names (plug-in modules are imported)
     from rclip_policy.baselines.heads import HEAD_KINDS  # noqa: PLC0415 - torch, after the cheap checks
 
     if cfg.head not in HEAD_KINDS:

@@ -1,4 +1,5 @@
-"""Which frozen encoder a run uses: its label (records, tables), its identity (run ids) and how it is built.
+"""Which frozen encoder a run uses (``EncoderChoice``, the encoder part of a kitchen or plan run's settings): its
+label (records, tables), its identity (run ids), its dtype and how it is built.
 
 ``KitchenRunConfig.encoder`` is a built-in name or alias, a plug-in name, ``timm:<model>[@size]``,
 ``package.module:factory`` or an encoder object (the encoder contract); ``text_encoder`` / ``text`` choose where the
@@ -12,15 +13,36 @@ of published tables are unchanged; text-source and plug-in keys are added only w
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.common.rows import KITCHEN_BASELINES
 
-__all__ = ["encoder_label", "encoder_identity", "check_local_weights", "build_run_encoder",
+__all__ = ["EncoderChoice", "encoder_label", "encoder_identity", "check_local_weights", "build_run_encoder",
            "encoder_dtype", "text_terms_note"]
 
+
+
+@dataclass(frozen=True)
+class EncoderChoice:
+    """The encoder part of a run's settings, shared by ``kitchen`` (``KitchenRunConfig.encoder_choice()``),
+    ``evaluate`` and ``plan`` (``PlanConfig.encoder_choice()``): what the functions below read, and nothing more.
+
+    Attributes:
+        encoder: a name (built-in, plug-in, ``timm:...``, ``module:factory``, a baseline) or an encoder object.
+        text_encoder: take the instruction features from this encoder's text tower (image-only encoders).
+        text: ``encoder`` (the encoder's own tower, or ``text_encoder``'s) or ``onehot``.
+        weights: weight source overriding the encoder's default.
+        device: torch device to build it on.
+    """
+
+    encoder: Any = "robotic"
+    text_encoder: str | None = None
+    text: str = "encoder"
+    weights: str | None = None
+    device: str = "cpu"
 
 
 def _base_label(encoder: Any) -> str:
@@ -37,7 +59,7 @@ def _base_label(encoder: Any) -> str:
         raise UnknownNameError(f"{err}; or the baselines {', '.join(KITCHEN_BASELINES)}") from None
 
 
-def encoder_label(cfg: Any) -> str:
+def encoder_label(cfg: EncoderChoice) -> str:
     """The run's encoder label (validated): ``clip``, ``timm:resnet50+text:onehot``, ``proprio``, ..."""
     from rclip_policy.encoders.names import TEXT_SOURCES  # noqa: PLC0415
 
@@ -68,7 +90,7 @@ def _weights_identity(name: str, weights: str | None) -> dict[str, Any]:
     return {"weights": spec, "weights_fingerprint": weights_fingerprint(spec)}
 
 
-def encoder_identity(cfg: Any) -> dict[str, Any]:
+def encoder_identity(cfg: EncoderChoice) -> dict[str, Any]:
     """The encoder's part of the run settings (hashed into the run id)."""
     if isinstance(cfg.encoder, str):
         out = _weights_identity(cfg.encoder, cfg.weights)
@@ -83,7 +105,7 @@ def encoder_identity(cfg: Any) -> dict[str, Any]:
     return out
 
 
-def check_local_weights(cfg: Any) -> None:
+def check_local_weights(cfg: EncoderChoice) -> None:
     """``MissingWeightsError`` when a ``shipped:`` or ``file:`` weight source of the run's encoders is not on disk.
 
     File checks only (no model library loaded), so a sweep refuses such a grid before starting any worker; hub
@@ -117,7 +139,7 @@ def encoder_dtype(device: str) -> str:
     return "bfloat16" if str(device).startswith("cuda") else "float32"
 
 
-def build_run_encoder(cfg: Any) -> Any:
+def build_run_encoder(cfg: EncoderChoice) -> Any:
     """Build (or take) the run's encoder, pair it with its text source and probe it on a small batch.
 
     Built on ``cfg.device`` in ``encoder_dtype(cfg.device)`` (bfloat16 on CUDA); an encoder object is taken

@@ -58,7 +58,7 @@ def _encoder_settings(cfg: KitchenRunConfig) -> dict[str, Any]:
     from rclip_policy.baselines.heads import LIVHeadConfig  # noqa: PLC0415 - torch
 
     liv = identity_fields(LIVHeadConfig(kind=cfg.head, steps=cfg.liv_steps if cfg.head != "identity" else 0))
-    return encoder_identity(cfg) | {"head": cfg.head, "liv_steps": liv["steps"], "liv": liv}
+    return encoder_identity(cfg.encoder_choice()) | {"head": cfg.head, "liv_steps": liv["steps"], "liv": liv}
 
 
 @dataclass(frozen=True)

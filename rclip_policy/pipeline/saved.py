@@ -87,7 +87,7 @@ def save_run_policy(run_dir: str | Path, *, run_id: str, encoder: str, task: str
         "head": trained.head.spec() if trained.head is not None else None,
         "best_step": trained.result.best_step, "final_step": cfg.steps,
         "config": {k: settings[k] for k in REBUILD_FIELDS} | {"encoder_object": not isinstance(cfg.encoder, str)},
-        "encoder_identity": encoder_identity(cfg) if encoder_obj is not None else None,
+        "encoder_identity": encoder_identity(cfg.encoder_choice()) if encoder_obj is not None else None,
         "encoder_fingerprint": str(encoder_obj.fingerprint) if encoder_obj is not None else None,
         "encoder_dtype": encoder_dtype(cfg.device) if encoder_obj is not None else None,
         "sha256": hashlib.sha256(blob).hexdigest(),

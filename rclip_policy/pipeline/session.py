@@ -68,7 +68,7 @@ class Session:
         if self.encoder_name in KITCHEN_BASELINES or self.encoder is not None:
             return
         t0 = time.perf_counter()
-        self.encoder = build_run_encoder(self.cfg)
+        self.encoder = build_run_encoder(self.cfg.encoder_choice())
         self.timings["encoder_build"] = time.perf_counter() - t0
 
     def features(self, task: str) -> list[EpisodeFeatures]:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import get_task
+from rclip_policy.pipeline.encoder_source import EncoderChoice
 from rclip_policy.common.rows import PLAN_CEILING, PLAN_FLOOR
 from rclip_policy.planning.warmstart import check_warm_start
 
@@ -88,9 +89,10 @@ class PlanConfig:
     data_dir: Path = field(default=Path("data/demos"))
     cache_dir: Path = field(default=Path("cache"))
     threads: int = 1
-    # duck-typed with KitchenRunConfig for ``pipeline.encoder_source`` (build and identity of the encoder)
-    text_encoder: str | None = None
-    text: str = "encoder"
+
+    def encoder_choice(self) -> EncoderChoice:
+        """The encoder part of these settings (``pipeline.encoder_source``: label, identity, build), as kitchen's."""
+        return EncoderChoice(self.encoder, weights=self.weights, device=self.device)
 
     def __post_init__(self) -> None:
         self.tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)

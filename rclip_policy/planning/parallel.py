@@ -48,7 +48,7 @@ def plan_units(cfgs: Sequence[PlanConfig]) -> list[PlanUnit]:
     for cfg in cfgs:
         ids = planned_ids(cfg)
         if cfg.reward == "liv":
-            check_local_weights(cfg)
+            check_local_weights(cfg.encoder_choice())
         row = plan_row(cfg)
         for (task, seed), rid in ids.items():
             if rid not in units:

@@ -36,7 +36,7 @@ def _encoder_label(cfg: PlanConfig) -> str:
     from rclip_policy.pipeline.encoder_source import encoder_label  # noqa: PLC0415
 
     canonical_name(cfg.encoder)  # its error lists the encoders (encoder_label's adds the BC baselines)
-    return encoder_label(cfg)
+    return encoder_label(cfg.encoder_choice())
 
 
 def mppi_params(cfg: PlanConfig) -> MPPIParams:
@@ -67,7 +67,7 @@ def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
     from rclip_policy.pipeline.encoder_source import encoder_identity  # noqa: PLC0415
 
     d |= {"encoder": _encoder_label(cfg), "head": cfg.head, "camera": cfg.camera, "image_size": cfg.image_size,
-          "device": cfg.device} | encoder_identity(cfg)
+          "device": cfg.device} | encoder_identity(cfg.encoder_choice())
     if cfg.head == "liv":
         from rclip_policy.planning.heads import head_config  # noqa: PLC0415
 
@@ -92,8 +92,8 @@ def _build_encoder(cfg: PlanConfig) -> Any:
     from rclip_policy.pipeline.encoder_source import build_run_encoder, check_local_weights  # noqa: PLC0415
     from rclip_policy.planning.rewards import check_reward_encoder  # noqa: PLC0415
 
-    check_local_weights(cfg)
-    encoder = build_run_encoder(cfg)
+    check_local_weights(cfg.encoder_choice())
+    encoder = build_run_encoder(cfg.encoder_choice())
     check_reward_encoder(encoder)
     return encoder
 
