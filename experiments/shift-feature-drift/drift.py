@@ -101,9 +101,9 @@ class DriftConfig:
             raise ValueError("give at least one task and one encoder")
         for name in self.encoders:  # before minutes of rendering: unknown names, missing weight files
             run = KitchenRunConfig(encoder=name)
-            if encoder_label(run.encoder_choice()) in KITCHEN_BASELINES:
+            if encoder_label(run) in KITCHEN_BASELINES:
                 raise ValueError(f"{name!r} has no image features; give frozen encoders ({', '.join(ENCODERS)})")
-            check_local_weights(run.encoder_choice())
+            check_local_weights(run)
         if self.roll < 0 or self.roll >= self.image_size:
             raise ValueError(f"--roll must be 0 .. {self.image_size - 1} pixels, got {self.roll}")
         if not self.shifts and not self.roll and len(self.seeds) < 2:
@@ -340,7 +340,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     with torch.no_grad():
         for name in cfg.encoders:
-            encoder = build_run_encoder(KitchenRunConfig(encoder=name).encoder_choice())
+            encoder = build_run_encoder(KitchenRunConfig(encoder=name))
             rows += drift_rows(name, [(v, _features(encoder, v)) for v in views], cfg.views)
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("w", newline="") as fh:

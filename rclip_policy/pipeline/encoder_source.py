@@ -28,7 +28,8 @@ __all__ = ["EncoderChoice", "encoder_label", "encoder_identity", "check_local_we
 @dataclass(frozen=True)
 class EncoderChoice:
     """The encoder part of a run's settings, shared by ``kitchen`` (``KitchenRunConfig.encoder_choice()``),
-    ``evaluate`` and ``plan`` (``PlanConfig.encoder_choice()``): what the functions below read, and nothing more.
+    ``evaluate`` and ``plan`` (``PlanConfig.encoder_choice()``): what the functions below read, and nothing more
+    (a ``KitchenRunConfig`` has these attributes too, so scripts may pass one as it is).
 
     Attributes:
         encoder: a name (built-in, plug-in, ``timm:...``, ``module:factory``, a baseline) or an encoder object.
