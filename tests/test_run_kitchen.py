@@ -177,3 +177,23 @@ def test_gymnasium_robotics_import_notice_is_not_printed() -> None:
     code = "from rclip_policy.envs.kitchen import _kitchen_robot\n_kitchen_robot('microwave').close()\n"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
     assert "AdroitHand" not in out.stderr + out.stdout
+
+
+def test_one_kitchen_command_resolves_its_run_once(tmp_path, monkeypatch):
+    """The CLI resolves the config once (``resolve_run``: one ``validate_config``) and passes the resolved run
+    down; a rerun reuses the record without running anything."""
+    from typer.testing import CliRunner
+
+    from rclip_policy.cli import app
+    from rclip_policy.pipeline import identity
+
+    calls = []
+    real = identity.validate_config
+    monkeypatch.setattr(identity, "validate_config", lambda cfg: calls.append(cfg.device) or real(cfg))
+    args = ["kitchen", "--encoder", "expert", "--task", "slide_cabinet", "--episodes", "1", "--horizon", "3",
+            "--out", str(tmp_path), "--device", "auto"]
+    for expected in (1, 2):
+        res = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+        assert res.exit_code == 0, res.output
+        assert calls == ["auto"] * expected  # once per command; the config's own device never rewritten
+    assert "reusing 1 finished run record" in res.output
