@@ -196,3 +196,19 @@ def test_image_only_encoder_with_onehot_text_needs_no_mask():
     obs, _ = env.reset(seed=0)
     np.testing.assert_array_equal(obs[-5:], [1, 0, 0, 0, 0])  # "open microwave" is the first task's code
     gym_check_env(env, skip_render_check=True)
+
+
+def test_mask_free_encoders_switch_off_the_mask_pass(encoders):
+    """Wrapping a kitchen env for an encoder without masks (clip) stops its segmentation pass; alpha keeps it."""
+    from rclip_policy.envs.kitchen import KitchenPixelEnv
+    from rclip_policy.envs.vector import make_vector_env
+
+    for kind, renders in (("clip", False), ("alpha", True)):
+        env = KitchenPixelEnv("open_microwave", image_size=32)
+        EncoderObservation(env, encoders[kind])
+        assert env.render_mask is renders, kind
+        env.close()
+    venv = make_vector_env("open_microwave", 2, asynchronous=False, image_size=32)
+    EncoderVectorObservation(venv, encoders["clip"])
+    assert venv.get_attr("render_mask") == (False, False)
+    venv.close()

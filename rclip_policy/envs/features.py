@@ -15,6 +15,9 @@ current frame.
 :class:`EncoderVectorObservation` is the vector-env version: it encodes the whole batch of sub-env observations
 in one forward pass per step (and handles gymnasium's NEXT_STEP autoreset: a sub-env that ended is reset inside
 the following ``step``, whose observation then starts its new episode).
+
+Both wrappers switch off the wrapped kitchen envs' mask rendering (``render_mask``) for encoders that need no
+mask, so those never pay for the segmentation pass.
 """
 
 from __future__ import annotations
@@ -108,6 +111,15 @@ def _frames(obs: dict[str, np.ndarray], batched: bool = False) -> tuple[np.ndarr
     return rgb, mask
 
 
+def _skip_masks(env: VectorEnv) -> None:
+    """Switch off the sub-envs' mask rendering (their segmentation pass) for an encoder that needs no mask."""
+    try:
+        env.get_attr("render_mask")
+    except AttributeError:  # not kitchen envs: nothing to switch off
+        return
+    env.set_attr("render_mask", False)
+
+
 def _instruction_of(env: gym.Env, override: str | None) -> str:
     if override is not None:
         return override
@@ -140,6 +152,8 @@ class EncoderObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
         proprio = check_kitchen_space(env.observation_space, need_mask=self._feat.needs_mask,
                                       need_proprio=include_proprio)
         self.observation_space = feature_space(self.encoder, proprio, include_text)
+        if not self._feat.needs_mask and hasattr(env.unwrapped, "render_mask"):
+            env.unwrapped.render_mask = False  # the mask is dropped here: skip its segmentation pass
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -171,6 +185,8 @@ class EncoderVectorObservation(VectorObservationWrapper):
         self.single_observation_space = feature_space(self.encoder, proprio, include_text)
         self.observation_space = batch_space(self.single_observation_space, env.num_envs)
         self._ended = np.zeros(env.num_envs, dtype=bool)
+        if not self._feat.needs_mask:
+            _skip_masks(env)
 
     def _instructions(self, idx: Sequence[int]) -> list[str]:
         if self._override is not None:

@@ -115,7 +115,7 @@ class KitchenPixelEnv(gym.Env):
         self.render_mode = render_mode
         # False: pixels and mask stay zero (state-only rollouts: expert scoring, raw step-rate benchmarks).
         self.render_observations = bool(render_observations)
-        # False: the mask stays zero (saves the segmentation pass, ~30 ms a step, for mask-free encoders).
+        # False: the mask stays zero (saves the segmentation pass, ~20 of a ~50 ms step, for mask-free encoders).
         self.render_mask = bool(render_mask)
         self._kitchen = _kitchen_robot(self.task.env_key)
         self._robot = self._kitchen.robot_env
@@ -233,11 +233,9 @@ class KitchenPixelEnv(gym.Env):
             s = self.image_size
             return {"pixels": np.zeros((s, s, 3), np.uint8), "mask": np.zeros((s, s), np.uint8), "proprio": self._proprio.copy()}
         s = self.image_size
-        return {
-            "pixels": self.renderer.rgb(self.data),
-            "mask": self.renderer.mask(self.data, self._geoms) if self.render_mask else np.zeros((s, s), np.uint8),
-            "proprio": self._proprio.copy(),
-        }
+        rgb, mask = self.renderer.observe(self.data, self._geoms if self.render_mask else None)
+        return {"pixels": rgb, "mask": mask if mask is not None else np.zeros((s, s), np.uint8),
+                "proprio": self._proprio.copy()}
 
     def _info(self, success: bool = False) -> dict[str, Any]:
         return {

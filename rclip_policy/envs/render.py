@@ -170,9 +170,13 @@ class SceneRenderer:
 
     def segmentation(self, data: mujoco.MjData) -> np.ndarray:
         """(H, W) int32 geom id per pixel, -1 where no geom (background or non-geom objects)."""
+        self._update_scene(data)
+        return self._segment()
+
+    def _segment(self) -> np.ndarray:
+        """The segmentation pass of the scene as it was last updated."""
         self._renderer.enable_segmentation_rendering()
         try:
-            self._update_scene(data)
             seg = self._renderer.render()
         finally:
             self._renderer.disable_segmentation_rendering()
@@ -183,6 +187,15 @@ class SceneRenderer:
     def mask(self, data: mujoco.MjData, geom_ids: np.ndarray) -> np.ndarray:
         """(H, W) uint8 {0, 1} mask of the given geoms."""
         return np.isin(self.segmentation(data), geom_ids).astype(np.uint8)
+
+    def observe(self, data: mujoco.MjData, geom_ids: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The RGB frame and, when ``geom_ids`` is given, the mask of those geoms, from ONE scene update (the
+        same pixels as ``rgb`` then ``mask``: both passes draw the same scene; ``benchmarks/frame_digest.py``)."""
+        self._update_scene(data)
+        rgb = self._renderer.render().copy()
+        if geom_ids is None:
+            return rgb, None
+        return rgb, np.isin(self._segment(), geom_ids).astype(np.uint8)
 
     def close(self) -> None:
         if self._renderer is not None:
