@@ -217,6 +217,13 @@ class BCResult:
     eval_curve: list[tuple[int, float]] = field(default_factory=list)
     loss_curve: list[tuple[int, float]] = field(default_factory=list)
 
+    def same_checkpoints(self) -> bool:
+        """Whether the best and the final weights are equal (then one test of them stands for both)."""
+        if self.best_state is self.final_state:
+            return True
+        return self.best_state.keys() == self.final_state.keys() and all(
+            torch.equal(self.best_state[k], self.final_state[k]) for k in self.best_state)
+
     def load(self, which: str = "best") -> BCPolicy:
         """A fresh policy (eval mode) with the ``best`` or ``final`` weights."""
         if which not in ("best", "final"):

@@ -33,8 +33,10 @@ def evaluate_checkpoints(s: Session, unit: RunUnit, task: str, trained: TrainedP
     res, cfg = trained.result, s.cfg
     video = cfg.out / "videos" / f"{unit.run_ids[task]}.mp4" if cfg.video else None
     best = s.test(task, res.load("best"), trained.head, video, which="best")
-    # The best checkpoint IS the final one when the last evaluation won (or there was none): evaluate once.
-    final = best if res.best_step == cfg.steps else s.test(task, res.load("final"), trained.head, which="final")
+    # The best checkpoint IS the final one when the last evaluation won, there was none, or the weights are
+    # equal: test once, record it for both.
+    same = res.best_step == cfg.steps or res.same_checkpoints()
+    final = best if same else s.test(task, res.load("final"), trained.head, which="final")
     details = {
         "checkpoint": "best", "best_step": res.best_step, "final_step": cfg.steps,
         "best_test_success": best.success_rate, "final_test_success": final.success_rate,
