@@ -45,6 +45,15 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.timeout(HEAVY_TIMEOUT_S))
 
 
+@pytest.fixture(autouse=True)
+def one_eval_process(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Runs evaluate in this process unless a test asks for workers (``eval_workers`` 0, the default, would start
+    one worker per core: seconds of start-up per run for a test's few tiny episodes)."""
+    from rclip_policy.rollouts import parallel  # noqa: PLC0415
+
+    monkeypatch.setattr(parallel, "usable_cores", lambda: 1)
+
+
 @pytest.fixture
 def fake_encoder() -> FakeEncoder:
     """A frame-free fake encoder (text features from the instruction only)."""

@@ -20,7 +20,8 @@ from rclip_policy.envs.kitchen import ResetRandomization
 from rclip_policy.envs.shifts import ShiftSet
 from rclip_policy.rollouts.feature_cache import EpisodeFeatures, cached_features, dataset_identity
 from rclip_policy.eval.records import RunRecord, record_path
-from rclip_policy.rollouts.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator, RolloutResult
+from rclip_policy.rollouts.parallel import make_evaluator
+from rclip_policy.rollouts.rollout import ExpertAgent, FeatureAgent, RolloutResult
 from rclip_policy.common.rows import KITCHEN_BASELINES
 from rclip_policy.pipeline.config import KitchenRunConfig
 from rclip_policy.pipeline.encoder_source import build_run_encoder
@@ -48,9 +49,9 @@ class Session:
         self.run = run = resolve_run(run)  # a ResolvedRun is taken as it is
         self.cfg, self.encoder_name, self.tasks, self.progress = run.cfg, run.encoder, run.tasks, progress
         cfg, self.records_dir = run.cfg, run.records_dir
-        self.evaluator = KitchenEvaluator(cfg.image_size, cfg.camera, n_envs=cfg.eval_envs, horizon=cfg.horizon,
-                                          randomization=ResetRandomization.with_mount_shift(cfg.mount_shift),
-                                          shift=shift)
+        self.evaluator = make_evaluator(cfg.eval_workers, cfg.threads, image_size=cfg.image_size, camera=cfg.camera,
+                                        n_envs=cfg.eval_envs, horizon=cfg.horizon, shift=shift,
+                                        randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
         self.encoder: Any = None
         self.timings: dict[str, float] = {}
         self._feats: dict[str, list[EpisodeFeatures]] = {}

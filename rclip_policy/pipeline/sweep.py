@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 
@@ -126,11 +127,11 @@ def estimate_sweep(todo: Sequence[SweepUnit], finished: Sequence[tuple[SweepUnit
 
 
 # ----------------------------------------------------------------------------------------------------- run
-def _run_unit(cfg: KitchenRunConfig) -> list[RunRecord]:
-    """The body of a unit's Ray task (in the worker process)."""
+def _run_unit(cfg: KitchenRunConfig, eval_workers: int = 1) -> list[RunRecord]:
+    """The body of a unit's Ray task (in the worker process); ``eval_workers`` stands in for a config's 0 (auto)."""
     from rclip_policy.pipeline.run import run_kitchen  # noqa: PLC0415 - torch, in the worker
 
-    return run_kitchen(cfg, progress=False)
+    return run_kitchen(cfg if cfg.eval_workers else replace(cfg, eval_workers=eval_workers), progress=False)
 
 
 def run_sweep(units: Sequence[SweepUnit], options: SweepOptions = SweepOptions(),
@@ -139,5 +140,7 @@ def run_sweep(units: Sequence[SweepUnit], options: SweepOptions = SweepOptions()
     and the failures.
 
     ``on_done(unit, records or None)`` is called as each unit finishes (None: it failed). KeyboardInterrupt
-    cancels the outstanding units and propagates (finished records are on disk already)."""
-    return run_units(units, _run_unit, options, on_done, desc="sweep")
+    cancels the outstanding units and propagates (finished records are on disk already). A unit's evaluation
+    uses the CPUs it reserves (``eval_workers`` 0 becomes ``cpus_per_run``)."""
+    body = partial(_run_unit, eval_workers=max(1, int(options.cpus_per_run)))
+    return run_units(units, body, options, on_done, desc="sweep")
