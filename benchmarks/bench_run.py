@@ -44,6 +44,11 @@ print("STEP_COST", out)
 """
 
 
+def _rev(rev: str) -> str:
+    return subprocess.run(["git", "rev-parse", "--short", rev], cwd=ROOT, capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
 def _env(tree: Path) -> dict[str, str]:
     return os.environ | {"PYTHONPATH": str(tree), "PYTHONWARNINGS": "ignore"}
 
@@ -83,10 +88,10 @@ def quick_start(tree: Path, work: Path, args: argparse.Namespace) -> dict[str, o
             "peak_rss_mb": usage.ru_maxrss / 1024}
 
 
-def bench_envs_rate(steps: int) -> str:
-    """``bench_envs.py --steps N``'s lines from this tree (the machine's rate at this moment)."""
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_envs.py"), "--steps", str(steps)],
-                         env=_env(ROOT), cwd=ROOT, capture_output=True, text=True, check=True).stdout
+def bench_envs_rate(tree: Path, steps: int) -> str:
+    """``bench_envs.py --steps N``'s lines from ``tree`` (the machine's rate at this moment)."""
+    out = subprocess.run([sys.executable, str(tree / "benchmarks" / "bench_envs.py"), "--steps", str(steps)],
+                         env=_env(tree), cwd=tree, capture_output=True, text=True, check=True).stdout
     return "\n".join("  " + x for x in out.splitlines() if "steps/s" in x)
 
 
@@ -111,6 +116,8 @@ def report(old: dict, new: dict, cost_old: dict, cost_new: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--old", default="main", help="the commit to compare with (a git revision)")
+    ap.add_argument("--new", default=None, help="a revision to check out as the new side (default: this working "
+                                                 "tree, as it is)")
     ap.add_argument("--encoder", default="robotic")
     ap.add_argument("--task", default="open_microwave")
     ap.add_argument("--full", action="store_true", help="the quick start's own budget (ignores the options below)")
@@ -122,27 +129,29 @@ def main() -> None:
     ap.add_argument("--step-cost-steps", type=int, default=40)
     ap.add_argument("--bench-envs-steps", type=int, default=40, help="0: skip bench_envs.py")
     args = ap.parse_args()
-    old_rev = subprocess.run(["git", "rev-parse", "--short", args.old], cwd=ROOT, capture_output=True, text=True,
-                             check=True).stdout.strip()
-    new_rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                             check=True).stdout.strip()
+    old_rev = _rev(args.old)
+    new_rev = _rev(args.new or "HEAD")
     with tempfile.TemporaryDirectory(prefix="bench_run_") as tmp:
         tmp = Path(tmp)
-        old_tree = tmp / "old-tree"
-        subprocess.run(["git", "worktree", "add", "--detach", str(old_tree), old_rev], cwd=ROOT, check=True,
-                       capture_output=True)
+        old_tree, new_tree = tmp / "old-tree", (tmp / "new-tree" if args.new else ROOT)
+        trees = [old_tree] + ([new_tree] if args.new else [])
+        for tree, rev in zip(trees, (old_rev, new_rev)):
+            subprocess.run(["git", "worktree", "add", "--detach", str(tree), rev], cwd=ROOT, check=True,
+                           capture_output=True)
         try:
-            print(f"old {old_rev} ({old_tree}), new {new_rev} + working tree ({ROOT}); cores {os.cpu_count()}")
-            cost_old, cost_new = step_cost(old_tree, args.step_cost_steps), step_cost(ROOT, args.step_cost_steps)
+            print(f"old {old_rev}, new {new_rev}{'' if args.new else ' + working tree'}; cores {os.cpu_count()}")
+            cost_old, cost_new = step_cost(old_tree, args.step_cost_steps), step_cost(new_tree, args.step_cost_steps)
             sides = {}
-            for name, tree in (("old", old_tree), ("new", ROOT)):
+            for name, tree in (("old", old_tree), ("new", new_tree)):
                 (tmp / name).mkdir()
                 sides[name] = quick_start(tree, tmp / name, args)
             report(sides["old"], sides["new"], cost_old, cost_new)
             if args.bench_envs_steps:
-                print(f"bench_envs.py --steps {args.bench_envs_steps} (new tree, now):\n{bench_envs_rate(args.bench_envs_steps)}")
+                rate = bench_envs_rate(new_tree, args.bench_envs_steps)
+                print(f"bench_envs.py --steps {args.bench_envs_steps} (new side, just after):\n{rate}")
         finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(old_tree)], cwd=ROOT, check=False)
+            for tree in trees:
+                subprocess.run(["git", "worktree", "remove", "--force", str(tree)], cwd=ROOT, check=False)
 
 
 if __name__ == "__main__":
