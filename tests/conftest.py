@@ -45,13 +45,16 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.timeout(HEAVY_TIMEOUT_S))
 
 
-@pytest.fixture(autouse=True)
-def one_eval_process(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Runs evaluate in this process unless a test asks for workers (``eval_workers`` 0, the default, would start
-    one worker per core: seconds of start-up per run for a test's few tiny episodes)."""
+@pytest.fixture(scope="session", autouse=True)
+def one_eval_process() -> None:
+    """Runs are evaluated (and demos collected) in the test's process unless a test asks for workers
+    (``eval_workers`` 0, the default, would start one worker per core: seconds of start-up per run for a test's
+    few tiny episodes). Session-wide, so the session's shared saved runs are made this way too."""
     from rclip_policy.rollouts import parallel  # noqa: PLC0415
 
-    monkeypatch.setattr(parallel, "usable_cores", lambda: 1)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(parallel, "usable_cores", lambda: 1)
+        yield
 
 
 @pytest.fixture
@@ -88,7 +91,7 @@ def _fake_demos(monkeypatch: pytest.MonkeyPatch) -> list[str]:
 
     calls: list[str] = []
 
-    def collect(cfg, out, progress=True):
+    def collect(cfg, out, progress=True, workers=1):
         calls.append(cfg.task)
         target = Path(out) / "rclip" / f"{cfg.name}-v0"
         target.mkdir(parents=True, exist_ok=True)

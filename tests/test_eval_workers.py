@@ -65,3 +65,21 @@ def test_worker_count_defaults_and_run_ids(monkeypatch, tmp_path) -> None:
     cfg = KitchenRunConfig(encoder="proprio", out=tmp_path)
     ids = [u.run_ids for u in planned_runs(cfg)]
     assert [u.run_ids for u in planned_runs(dataclasses.replace(cfg, eval_workers=4))] == ids
+
+
+@pytest.mark.heavy
+@pytest.mark.timeout(900)
+def test_demos_over_workers_are_the_same_dataset(tmp_path) -> None:
+    """Demo collection over 2 workers keeps the same seeds with the same frames, masks and actions."""
+    import numpy as np
+
+    from rclip_policy.data.demos import DemoConfig, collect_demos, load_demos
+
+    cfg = DemoConfig("slide_cabinet", episodes=3, image_size=32, noise=0.3)
+    one = load_demos(collect_demos(cfg, tmp_path / "one", progress=False))
+    two = load_demos(collect_demos(cfg, tmp_path / "two", progress=False, workers=2))
+    assert [e.seed for e in two] == [e.seed for e in one]
+    for a, b in zip(one, two):
+        for key in ("rgb", "mask", "proprio", "actions", "success"):
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+    assert not (tmp_path / "two" / ".staging" / cfg.name).exists()

@@ -124,7 +124,12 @@ def rollout_expert(env: KitchenPixelEnv, seed: int, noise: float) -> Episode:
     )
 
 
-def _save_staged(path: Path, ep: Episode) -> None:
+def stage_paths(staging: Path, seed: int) -> tuple[Path, Path]:
+    """The staging file of a kept episode of ``seed`` and the marker of a failed one."""
+    return staging / f"seed_{seed:07d}.npz", staging / f"seed_{seed:07d}.failed"
+
+
+def save_staged(path: Path, ep: Episode) -> None:
     with atomic_path(path, suffix=".npz") as tmp:  # np.savez appends .npz to names without it
         np.savez(tmp, rgb=ep.rgb, mask=ep.mask, proprio=ep.proprio, actions=ep.actions, rewards=ep.rewards,
                  success=ep.success)
@@ -146,7 +151,7 @@ def _stage(cfg: DemoConfig, staging: Path, progress: bool) -> list[Episode]:
         for seed in range(cfg.first_seed, cfg.first_seed + attempts):
             if len(kept) >= cfg.episodes:
                 break
-            npz, failed = staging / f"seed_{seed:07d}.npz", staging / f"seed_{seed:07d}.failed"
+            npz, failed = stage_paths(staging, seed)
             if npz.exists():
                 ep = _load_staged(npz, cfg, seed)
             elif failed.exists() and not cfg.keep_failures:
@@ -155,7 +160,7 @@ def _stage(cfg: DemoConfig, staging: Path, progress: bool) -> list[Episode]:
                 env = env or cfg.env()
                 ep = rollout_expert(env, seed, cfg.noise)
                 if ep.succeeded or cfg.keep_failures:
-                    _save_staged(npz, ep)
+                    save_staged(npz, ep)
                 else:
                     failed.touch()
             if ep.succeeded or cfg.keep_failures:
@@ -203,8 +208,9 @@ def _write_minari(cfg: DemoConfig, episodes: list[Episode], out: Path, seconds: 
     return target
 
 
-def collect_demos(cfg: DemoConfig, out: Path | str = "data/demos", progress: bool = True) -> Path:
-    """Collect ``cfg.episodes`` expert episodes (resuming staged ones) and return the Minari dataset folder.
+def collect_demos(cfg: DemoConfig, out: Path | str = "data/demos", progress: bool = True, workers: int = 1) -> Path:
+    """Collect ``cfg.episodes`` expert episodes (resuming staged ones) and return the Minari dataset folder;
+    ``workers`` > 1 rolls them out in that many processes (``data.parallel``: the same dataset).
 
     Safe to call from several processes at once: one collects (holding the dataset's lock,
     ``common.locks.entry_lock``), the others wait and return the same folder."""
@@ -219,7 +225,11 @@ def collect_demos(cfg: DemoConfig, out: Path | str = "data/demos", progress: boo
             return target
         t0 = time.perf_counter()
         staging = out / ".staging" / cfg.name
-        episodes = _stage(cfg, staging, progress)
+        if workers > 1:
+            from rclip_policy.data.parallel import prestage  # noqa: PLC0415 - process pools only when asked
+
+            prestage(cfg, staging, workers, progress)
+        episodes = _stage(cfg, staging, progress and workers <= 1)
         path = _write_minari(cfg, episodes, out, time.perf_counter() - t0)
         shutil.rmtree(staging, ignore_errors=True)
     return path

@@ -156,11 +156,11 @@ class KitchenRunConfig:
     eval_envs: int = setting(1, "envs per task stepped in lock-step during evaluation",
                              note="Rendering dominates a step, so batching saves only ~5% with the Mini encoders, "
                                   "while each env holds ~0.6 GB (MuJoCo kitchen + GL buffers).", min=1)
-    eval_workers: int = setting(0, "processes that run the validation and test episodes (0: one per CPU the run "
-                                   "may use; in a sweep: its --cpus-per-run)",
-                                note="Per-episode outcomes are the same for any count (``rollouts.parallel``), so it is "
-                                     "not part of the run id. Each worker holds its envs and the encoder "
-                                     "(~0.9 GB at 128 px with a Mini encoder).", min=0)
+    eval_workers: int = setting(0, "processes that collect the demos and run the validation and test episodes "
+                                   "(0: one per CPU the run may use; in a sweep: its --cpus-per-run)",
+                                note="Demos and per-episode outcomes are the same for any count (``data.parallel``, "
+                                     "``rollouts.parallel``), so it is not part of the run id. Each evaluation worker "
+                                     "holds its envs and the encoder.", min=0)
     horizon: int | None = setting(None, "evaluation episode length override (default: the task's horizon)",
                                   note="a budget knob for smoke tests.", min=1)
     threads: int = setting(1, "torch threads while the run lasts (1: run two sweeps side by side on 2 cores)",

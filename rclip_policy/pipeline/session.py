@@ -20,7 +20,7 @@ from rclip_policy.envs.kitchen import ResetRandomization
 from rclip_policy.envs.shifts import ShiftSet
 from rclip_policy.rollouts.feature_cache import EpisodeFeatures, cached_features, dataset_identity
 from rclip_policy.eval.records import RunRecord, record_path
-from rclip_policy.rollouts.parallel import make_evaluator
+from rclip_policy.rollouts.parallel import make_evaluator, resolve_workers
 from rclip_policy.rollouts.rollout import ExpertAgent, FeatureAgent, RolloutResult
 from rclip_policy.common.rows import KITCHEN_BASELINES
 from rclip_policy.pipeline.config import KitchenRunConfig
@@ -49,7 +49,8 @@ class Session:
         self.run = run = resolve_run(run)  # a ResolvedRun is taken as it is
         self.cfg, self.encoder_name, self.tasks, self.progress = run.cfg, run.encoder, run.tasks, progress
         cfg, self.records_dir = run.cfg, run.records_dir
-        self.evaluator = make_evaluator(cfg.eval_workers, cfg.threads, image_size=cfg.image_size, camera=cfg.camera,
+        self.workers = resolve_workers(cfg.eval_workers)  # demo collection, validation and test episodes
+        self.evaluator = make_evaluator(self.workers, cfg.threads, image_size=cfg.image_size, camera=cfg.camera,
                                         n_envs=cfg.eval_envs, horizon=cfg.horizon, shift=shift,
                                         randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
         self.encoder: Any = None
@@ -78,7 +79,7 @@ class Session:
             return self._feats[task]
         cfg = self.cfg
         t0 = time.perf_counter()
-        ds_dir = collect_demos(demo_config(cfg, task), cfg.data_dir, progress=self.progress)
+        ds_dir = collect_demos(demo_config(cfg, task), cfg.data_dir, progress=self.progress, workers=self.workers)
         t_demos, t0 = time.perf_counter() - t0, time.perf_counter()
         if self.encoder is None:  # proprio floor: no frames needed beyond proprio and actions
             feats = [EpisodeFeatures(e.task, e.instruction, e.seed, np.zeros((e.length + 1, 0), np.float32),

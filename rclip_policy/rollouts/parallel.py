@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 
 from rclip_policy.rollouts.rollout import Agent, FeatureAgent, KitchenEvaluator, RolloutResult, write_video
 
-__all__ = ["ParallelEvaluator", "make_evaluator", "usable_cores"]
+__all__ = ["ParallelEvaluator", "make_evaluator", "resolve_workers", "usable_cores"]
 
 
 def usable_cores() -> int:
@@ -42,6 +42,11 @@ def usable_cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
+
+
+def resolve_workers(workers: int) -> int:
+    """A worker count; 0 means one per usable core."""
+    return int(workers) or usable_cores()
 
 
 @dataclass(frozen=True)
@@ -168,7 +173,7 @@ def _split(agent: Agent) -> tuple[Any, Any]:
 def make_evaluator(workers: int, threads: int = 1, **evaluator_kwargs: Any) -> KitchenEvaluator | ParallelEvaluator:
     """One process (``workers`` 1: ``KitchenEvaluator``) or a pool of ``workers`` (``ParallelEvaluator``); 0: one
     worker per usable core (one process on a single core)."""
-    workers = int(workers) or usable_cores()
+    workers = resolve_workers(workers)
     if workers <= 1:
         return KitchenEvaluator(**evaluator_kwargs)
     return ParallelEvaluator(workers, threads, **evaluator_kwargs)
