@@ -100,18 +100,12 @@ def _ratio(new: float, old: float) -> str:
 
 
 def report(old: dict, new: dict, cost_old: dict, cost_new: dict) -> None:
-    # The same code's rendered-step time just before each side: how much faster the machine was for the new side.
-    drift = old["probe"] / new["probe"]
-    print(f"{'phase':16s} {'old s':>8s} {'new s':>8s} {'new/old':>8s} {'x drift':>8s}")
+    print(f"{'phase':16s} {'old s':>8s} {'new s':>8s} {'new/old':>8s}")
     for k in PHASES:
         a, b = float(old["timings"].get(k, 0.0)), float(new["timings"].get(k, 0.0))
-        norm = _ratio(b * drift, a) if a > 0 and b > 0 else "   - "
-        print(f"{k:16s} {a:8.1f} {b:8.1f} {_ratio(b, a):>8s} {norm:>8s}")
-    w = (old["wall"], new["wall"])
-    print(f"{'command wall':16s} {w[0]:8.1f} {w[1]:8.1f} {_ratio(w[1], w[0]):>8s} {_ratio(w[1] * drift, w[0]):>8s}")
-    print(f"load probe (new tree, one env, RGB + mask) just before each side: old {1000 * old['probe']:.1f} ms/step, "
-          f"new {1000 * new['probe']:.1f} ms/step; 'x drift' scales the new side's times by their ratio "
-          f"({drift:.2f}). encode, liv and bc are the same code on both sides: their ratios show the load's drift too.")
+        print(f"{k:16s} {a:8.1f} {b:8.1f} {_ratio(b, a):>8s}")
+    print(f"{'command wall':16s} {old['wall']:8.1f} {new['wall']:8.1f} {_ratio(new['wall'], old['wall']):>8s}")
+    print("(encode and liv are the same code on both sides: their ratio shows how the load moved between the sides)")
     for k in cost_old:
         print(f"{k + ' ms':16s} {1000 * cost_old[k]:8.1f} {1000 * cost_new[k]:8.1f} {_ratio(cost_new[k], cost_old[k]):>8s}")
     print(f"peak RSS of the largest process: old {old['peak_rss_mb']:.0f} MB, new {new['peak_rss_mb']:.0f} MB")
@@ -151,8 +145,7 @@ def main() -> None:
             sides = {}
             for name, tree in (("old", old_tree), ("new", new_tree)):
                 (tmp / name).mkdir()
-                probe = step_cost(new_tree, args.step_cost_steps)["step_rgb_mask"]
-                sides[name] = quick_start(tree, tmp / name, args) | {"probe": probe}
+                sides[name] = quick_start(tree, tmp / name, args)
             report(sides["old"], sides["new"], cost_old, cost_new)
             if args.bench_envs_steps:
                 rate = bench_envs_rate(new_tree, args.bench_envs_steps)
