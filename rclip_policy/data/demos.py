@@ -135,6 +135,30 @@ def save_staged(path: Path, ep: Episode) -> None:
                  success=ep.success)
 
 
+_WORKER_ENVS: dict[DemoConfig, KitchenPixelEnv] = {}
+
+
+def stage_seed(cfg: DemoConfig, staging: Path, seed: int) -> bool:
+    """Roll out ``seed`` and stage it (``data.parallel``'s worker body; the env is kept for the next seed); True
+    when the episode is kept."""
+    env = _WORKER_ENVS.get(cfg) or _WORKER_ENVS.setdefault(cfg, cfg.env())
+    ep = rollout_expert(env, seed, cfg.noise)
+    npz, failed = stage_paths(staging, seed)
+    if ep.succeeded or cfg.keep_failures:
+        save_staged(npz, ep)
+        return True
+    failed.touch()
+    return False
+
+
+def staged(cfg: DemoConfig, staging: Path, seed: int) -> bool | None:
+    """Whether ``seed`` is staged as kept (True), as failed (False, unless failures are kept), or not (None)."""
+    npz, failed = stage_paths(staging, seed)
+    if npz.exists():
+        return True
+    return False if failed.exists() and not cfg.keep_failures else None
+
+
 def _load_staged(path: Path, cfg: DemoConfig, seed: int) -> Episode:
     with np.load(path) as z:
         return Episode(cfg.task, get_task(cfg.task).instruction, seed, **{k: z[k] for k in z.files})
@@ -228,7 +252,7 @@ def collect_demos(cfg: DemoConfig, out: Path | str = "data/demos", progress: boo
         if workers > 1:
             from rclip_policy.data.parallel import prestage  # noqa: PLC0415 - process pools only when asked
 
-            prestage(cfg, staging, workers, progress)
+            prestage(cfg, staging, workers, stage_seed, staged, progress)
         episodes = _stage(cfg, staging, progress and workers <= 1)
         path = _write_minari(cfg, episodes, out, time.perf_counter() - t0)
         shutil.rmtree(staging, ignore_errors=True)

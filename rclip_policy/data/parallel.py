@@ -1,6 +1,6 @@
 """Demonstration episodes collected by worker processes: the same dataset as one process, sooner.
 
-``prestage(cfg, staging, workers)`` rolls the expert out for the attempt seeds in order, ``workers`` at a time
+``prestage(cfg, staging, workers, ...)`` rolls the expert out for the attempt seeds in order, ``workers`` at a time
 (a ``concurrent.futures.ProcessPoolExecutor``, ``spawn``: an EGL context cannot cross a fork), each into the
 staging file (or ``.failed`` marker) that ``data.demos`` writes itself, until the staged successes cover
 ``cfg.episodes``. ``data.demos``'s own sequential pass then packs the dataset from the staged files: an episode
@@ -11,6 +11,7 @@ one process. At most ``workers - 1`` seeds beyond the last kept one are rolled o
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
@@ -20,41 +21,17 @@ from tqdm.auto import tqdm
 
 __all__ = ["prestage"]
 
-_ENV: dict[Any, Any] = {}
-
-
 def _init_worker() -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")  # one rasteriser thread per worker: they run side by side
 
 
-def _stage_seed(cfg: Any, staging: Path, seed: int) -> bool:
-    """Roll out ``seed`` in this worker's env of ``cfg`` and stage it; True when it is kept."""
-    from rclip_policy.data.demos import rollout_expert, save_staged, stage_paths  # noqa: PLC0415 - no cycle
-
-    if cfg not in _ENV:
-        _ENV[cfg] = cfg.env()
-    ep = rollout_expert(_ENV[cfg], seed, cfg.noise)
-    npz, failed = stage_paths(staging, seed)
-    if ep.succeeded or cfg.keep_failures:
-        save_staged(npz, ep)
-        return True
-    failed.touch()
-    return False
-
-
-def _staged(cfg: Any, staging: Path, seed: int) -> bool | None:
-    """Whether ``seed`` is staged as kept (True), as failed (False), or not at all (None)."""
-    from rclip_policy.data.demos import stage_paths  # noqa: PLC0415
-
-    npz, failed = stage_paths(staging, seed)
-    if npz.exists():
-        return True
-    return False if failed.exists() and not cfg.keep_failures else None
-
-
-def prestage(cfg: Any, staging: Path, workers: int, progress: bool = False) -> None:
+def prestage(cfg: Any, staging: Path, workers: int, stage_seed: Callable[[Any, Path, int], bool],
+             staged: Callable[[Any, Path, int], bool | None], progress: bool = False) -> None:
     """Stage the attempt seeds of ``cfg`` (a ``DemoConfig``) over ``workers`` processes, in windows of
-    ``workers`` seeds, until enough are kept or the attempts run out (``data.demos`` then reports the shortfall)."""
+    ``workers`` seeds, until enough are kept or the attempts run out (``data.demos`` then reports the shortfall).
+
+    ``stage_seed(cfg, staging, seed)`` (picklable: it runs in a worker) rolls one seed out and stages it, True when
+    kept; ``staged(cfg, staging, seed)`` says what is staged already (True kept, False failed, None nothing)."""
     staging.mkdir(parents=True, exist_ok=True)
     attempts = cfg.max_attempts or 2 * cfg.episodes + 10
     seeds = list(range(cfg.first_seed, cfg.first_seed + attempts))
@@ -65,8 +42,8 @@ def prestage(cfg: Any, staging: Path, workers: int, progress: bool = False) -> N
             if kept >= cfg.episodes:
                 break
             window = seeds[lo:lo + workers]
-            known = {s: _staged(cfg, staging, s) for s in window}
-            todo = {s: pool.submit(_stage_seed, cfg, staging, s) for s, k in known.items() if k is None}
+            known = {s: staged(cfg, staging, s) for s in window}
+            todo = {s: pool.submit(stage_seed, cfg, staging, s) for s, k in known.items() if k is None}
             for s in window:
                 ok = known[s] if known[s] is not None else todo[s].result()
                 if ok and kept < cfg.episodes:
