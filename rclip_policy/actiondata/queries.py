@@ -37,7 +37,7 @@ class RecordQuery:
 
 def record_query(record: VideoRecord, tagger: str = "auto") -> RecordQuery:
     q = extract_query(record.instruction, tagger=tagger)
-    return RecordQuery(q, tuple(record.objects) if record.objects else tuple(q.object_phrases))
+    return RecordQuery(q, tuple(record.objects) if record.objects is not None else tuple(q.object_phrases))
 
 
 def query_report(records: Iterable[VideoRecord], tagger: str = "auto") -> dict[str, dict[str, object]]:

@@ -120,7 +120,7 @@ def read_jsonl(root: Path, **_: object) -> Iterator[VideoRecord]:
         row = json.loads(line)
         path = (manifest.parent / row["path"]).resolve()
         key = str(row.get("key", n))
-        objects = tuple(row.get("objects", ()))
+        objects = tuple(row["objects"]) if "objects" in row else None
         if path.is_dir():
             frames = _numeric_sorted([p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES])
             yield VideoRecord(key, "jsonl", str(row["instruction"]), "frames", path, frames=tuple(frames),

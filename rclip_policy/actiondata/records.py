@@ -14,7 +14,7 @@ over the kept frames. The paper masks every frame of every video; we keep ``k`` 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -41,7 +41,8 @@ class VideoRecord:
         path: the video file, the HDF5 file, or the frame folder.
         frames: the ordered image files ("frames" container only).
         h5_key: the dataset path inside the HDF5 file ("h5" only).
-        objects: object phrases the dataset itself names (SSv2's placeholders); empty when it names none.
+        objects: object phrases the dataset itself names (SSv2's placeholders; () when it names none there);
+            None for datasets that name no objects (the tagger's are used).
     """
 
     key: str
@@ -51,7 +52,7 @@ class VideoRecord:
     path: Path
     frames: tuple[Path, ...] = ()
     h5_key: str = ""
-    objects: tuple[str, ...] = field(default=())
+    objects: tuple[str, ...] | None = None
 
     @property
     def sample_key(self) -> str:

@@ -95,7 +95,7 @@ def _bridge(root: Path, n: int, t: int, seed: int, bad: bool) -> Path:
         (base / f"traj{n}" / "images0" / f"im_{t - 1}.jpg").write_bytes(b"broken jpeg")  # the last frame is always read
         (base / f"traj{n}" / "lang.txt").write_text("push the red block to the left\n")
         _write_images(base / f"traj{n + 1}" / "images0", synthetic_frames(0, t, seed)[0], "im_{}.jpg")
-        (base / f"traj{n + 1}" / "lang.txt").write_text("wait\n")
+        (base / f"traj{n + 1}" / "lang.txt").write_text("open it\n")  # an action, no object
     return root
 
 
