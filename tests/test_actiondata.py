@@ -167,3 +167,26 @@ def test_training_from_shards_resumes_and_loads_as_robotic_in_every_command(shar
 
     assert build_run_encoder(tiny_run_config(tmp_path, encoder="robotic", weights=weights)).kind == "robotic"
     assert _build_encoder(PlanConfig(encoder="robotic", weights=weights, tasks=("switch_on_light",))).kind == "robotic"
+
+
+def test_cli_synth_queries_and_clean_errors(tmp_path):
+    from typer.testing import CliRunner
+
+    from rclip_policy.cli import app
+
+    runner = CliRunner()
+    flat = lambda r: " ".join(r.output.split())  # noqa: E731 - rich wraps long lines
+    res = runner.invoke(app, ["actiondata", "synth", "bridge", str(tmp_path / "b"), "--videos", "2"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["actiondata", "queries", "--dataset", "bridge", "--root", str(tmp_path / "b"),
+                              "--tagger", "rules", "--json", str(tmp_path / "q.json")])
+    assert res.exit_code == 0, res.output
+    assert json.loads((tmp_path / "q.json").read_text())["bridge"]["usable"] == 3  # 2 + the unreadable one
+    res = runner.invoke(app, ["actiondata", "queries", "--dataset", "kinetics", "--root", str(tmp_path)])
+    assert res.exit_code == 2 and "valid layouts: ssv2, bridge, roboset, jsonl" in flat(res)
+    res = runner.invoke(app, ["actiondata", "masks", "--dataset", "bridge", "--root", str(tmp_path / "b"),
+                              "--out", str(tmp_path / "s")])
+    assert res.exit_code == 2 and "--tiny-models" in flat(res)
+    res = runner.invoke(app, ["actiondata", "train", "--shards", str(tmp_path / "none"), "--out", str(tmp_path / "x"),
+                              "--alpha", "random:RCLIP-Tiny", "--device", "cpu"])
+    assert res.exit_code == 2 and "no shard manifests" in flat(res)
