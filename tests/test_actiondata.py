@@ -190,3 +190,17 @@ def test_cli_synth_queries_and_clean_errors(tmp_path):
     res = runner.invoke(app, ["actiondata", "train", "--shards", str(tmp_path / "none"), "--out", str(tmp_path / "x"),
                               "--alpha", "random:RCLIP-Tiny", "--device", "cpu"])
     assert res.exit_code == 2 and "no shard manifests" in flat(res)
+
+
+def test_training_starts_from_a_registry_alpha_with_the_papers_adapter():
+    from rclip_policy.encoders import build_encoder
+    from rclip_policy.encoders.configs import PAPER_ADAPTER
+    from rclip_policy.pretrain.robotic_scale import ScaleTrainConfig, make_encoder_for_training
+
+    enc = make_encoder_for_training(ScaleTrainConfig(alpha="shipped:alpha-mini", adapter="paper"), torch.device("cpu"))
+    assert enc.adapter_cfg == PAPER_ADAPTER and enc.provenance["alpha_weights"] == "shipped:alpha-mini"
+    assert sum(p.numel() for p in enc.adapter.parameters()) > 80e6  # the 12-layer ViT-B/16-sized adapter
+    alpha = build_encoder("alpha")
+    assert all(torch.equal(v, enc.model.state_dict()[k]) for k, v in alpha.model.state_dict().items())  # frozen towers
+    with pytest.raises(ValueError, match="adapter must be one of default, paper"):
+        ScaleTrainConfig(adapter="huge").validate()

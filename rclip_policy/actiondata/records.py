@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -101,7 +101,8 @@ def _read_images(paths: Sequence[Path]) -> list[np.ndarray]:
     return out
 
 
-def _h5_length(record: VideoRecord) -> tuple[object, object]:
+def _open_h5(record: VideoRecord) -> tuple[Any, Any]:
+    """(open h5py file, the record's frame dataset); the caller closes the file."""
     import h5py  # noqa: PLC0415
 
     try:
@@ -115,7 +116,7 @@ def read_frames(record: VideoRecord, k: int) -> tuple[np.ndarray, list[int]]:
     """The record's ``k`` stored frames (:func:`stored_frame_indices`) -> ((T, H, W, 3) uint8, their indices).
 
     Raises :class:`FrameReadError` for anything unreadable (the preprocessing job counts and skips it)."""
-    if record.container == "video":
+    if record.container == "video":  # decoded whole: SSv2 clips are a few seconds of 240p
         frames = _decode_video(record.path)
         idx = stored_frame_indices(len(frames), k)
         chosen = [frames[i] for i in idx]
@@ -123,7 +124,7 @@ def read_frames(record: VideoRecord, k: int) -> tuple[np.ndarray, list[int]]:
         idx = stored_frame_indices(len(record.frames), k)
         chosen = _read_images([record.frames[i] for i in idx])
     elif record.container == "h5":
-        f, ds = _h5_length(record)
+        f, ds = _open_h5(record)
         try:
             idx = stored_frame_indices(int(ds.shape[0]), k)
             chosen = [np.asarray(ds[i]) for i in idx]

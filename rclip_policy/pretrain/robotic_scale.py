@@ -224,6 +224,14 @@ def _resume(state_path: Path, adapter: torch.nn.Module, opt: torch.optim.Optimiz
     return int(state["step"]), list(state["history"])
 
 
+def _trim_log(log_path: Path, start: int) -> None:
+    """Drop loss-log rows after the step a run resumes from (they are logged again), all of them on a restart."""
+    if not log_path.is_file():
+        return
+    rows = [x for x in log_path.read_text().splitlines() if x.strip() and json.loads(x)["step"] <= start]
+    log_path.write_text("".join(r + "\n" for r in rows))
+
+
 def _save(encoder: RoboticCLIP, opt: torch.optim.Optimizer, step: int, history: list, tag: dict[str, Any],
           out: Path, digests: list[str]) -> None:
     from rclip_policy.common.io import atomic_path  # noqa: PLC0415
@@ -281,6 +289,8 @@ def train_from_shards(shards: Sequence[Path], out: Path, cfg: ScaleTrainConfig, 
     opt = torch.optim.AdamW(encoder.adapter.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     st, state_path, log_path = _paths(out)
     start, history = _resume(state_path, encoder.adapter, opt, tag, restart)
+    if ctx.main:
+        _trim_log(log_path, start)
     adapter = DDP(encoder.adapter, device_ids=[ctx.local_rank] if ctx.device.type == "cuda" else None) \
         if ctx.world > 1 else encoder.adapter
     sampler = _StepSampler(len(entries), ctx, cfg, start * cfg.accum, cfg.steps * cfg.accum)

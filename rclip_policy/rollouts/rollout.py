@@ -165,7 +165,8 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: int = 12) -
     stack = np.stack(frames).astype(np.uint8)
     plugin = _mp4_plugin() if path.suffix.lower() == ".mp4" else None
     if plugin is not None:
-        iio.imwrite(path, stack, fps=fps, plugin=plugin)
+        # imageio's pyav writer hands PyAV codec=None unless told one; mpeg4 takes odd frame sizes (libx264 does not)
+        iio.imwrite(path, stack, fps=fps, plugin=plugin, **({"codec": "mpeg4"} if plugin == "pyav" else {}))
         return path
     path = path.with_suffix(".gif")
     iio.imwrite(path, stack, duration=1000.0 / fps, loop=0, plugin="pillow")
