@@ -283,7 +283,7 @@ def train_from_shards(shards: Sequence[Path], out: Path, cfg: ScaleTrainConfig, 
     out = Path(out)
     entries = load_index(shards)
     tag = {"train": cfg.tag(), "samples": len(entries), "world": ctx.world,
-           "data": hashlib.sha256("|".join(f"{e.tar}:{e.key}" for e in entries).encode()).hexdigest()[:16]}
+           "data": hashlib.sha256("|".join(f"{Path(e.tar).name}:{e.key}" for e in entries).encode()).hexdigest()[:16]}
     encoder = make_encoder_for_training(cfg, ctx.device)
     encoder.adapter.train().requires_grad_(True)
     opt = torch.optim.AdamW(encoder.adapter.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
