@@ -58,7 +58,7 @@ def main() -> None:
 
     from rclip_policy.encoders import build_encoder
     from rclip_policy.encoders.configs import PAPER_ADAPTER
-    from rclip_policy.encoders.losses import robotic_clip_loss
+    from rclip_policy.pretrain.adapter_losses import robotic_clip_loss
     from rclip_policy.encoders.robotic import robotic_from_alpha
 
     dev = torch.device(args.device)

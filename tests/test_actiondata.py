@@ -138,7 +138,7 @@ def test_empty_masks_are_skipped_and_local_checkpoints_load(tmp_path, masker):
 
 def test_training_from_shards_resumes_and_loads_as_robotic_in_every_command(shard_dir, tmp_path):
     from rclip_policy.encoders import build_encoder
-    from rclip_policy.encoders.loop import TrainingStateError
+    from rclip_policy.pretrain.loop import TrainingStateError
     from rclip_policy.pretrain.robotic_scale import ScaleTrainConfig, train_from_shards
 
     out, _, _ = shard_dir

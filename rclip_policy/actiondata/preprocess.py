@@ -22,7 +22,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from rclip_policy.common.io import atomic_write_json
-from rclip_policy.encoders.loop import TrainingStateError, tag_changes
+from rclip_policy.pretrain.loop import TrainingStateError, tag_changes
 
 from .masking import GroundedSam, MaskerConfig
 from .queries import query_report, record_query

@@ -157,7 +157,7 @@ def train_cmd(
 ) -> None:
     """Train the Robotic-CLIP adapter from shards (DDP under torchrun; one process otherwise); resumable."""
     from rclip_policy.encoders import CheckpointError, MissingWeightsError, UnknownNameError  # noqa: PLC0415
-    from rclip_policy.encoders.loop import TrainingStateError  # noqa: PLC0415
+    from rclip_policy.pretrain.loop import TrainingStateError  # noqa: PLC0415
     from rclip_policy.pretrain.robotic_scale import ScaleTrainConfig, train_from_shards  # noqa: PLC0415
 
     cfg = ScaleTrainConfig(alpha=alpha, adapter=adapter, substitution=substitution, steps=steps,

@@ -5,7 +5,7 @@ the same. What a step does (paper, section 3): for each of B videos, two kept fr
 (:class:`~rclip_policy.actiondata.shards.PairDataset`); the frozen Alpha-CLIP image tower gives ``v1, v2``; the
 adapter (under DDP) gives ``s(I_t1), s(I_t2)`` in one forward over both frames; their mean replaces the action
 tokens and the frozen text tower gives ``p``; the loss is ``lam * L_con + L_tri``
-(:func:`rclip_policy.encoders.losses.robotic_clip_loss`, lam 0.1). In-batch negatives are the rank's micro-batch
+(:func:`rclip_policy.pretrain.adapter_losses.robotic_clip_loss`, lam 0.1). In-batch negatives are the rank's micro-batch
 (no cross-rank feature gather: the paper gives no batch size, and this keeps the loss exactly the single-process
 one per micro-batch).
 
@@ -15,7 +15,7 @@ one per micro-batch).
 * Data order: epoch e is a permutation of all samples (``default_rng([seed, 7, e])``), dealt to ranks
   round-robin and cut to equal length, so every rank does the same number of steps and the order is a pure
   function of (seed, step): resuming needs no skipping.
-* AdamW over the adapter, linear warm-up + cosine decay (:func:`rclip_policy.encoders.loop.warmup_cosine`),
+* AdamW over the adapter, linear warm-up + cosine decay (:func:`rclip_policy.pretrain.loop.warmup_cosine`),
   grad clipping.
 * Rank 0 writes, every ``ckpt_every`` steps and at the end: the encoder checkpoint ``OUT.safetensors`` + ``.json``
   (:func:`save_encoder`; it loads as ``--encoder robotic --weights file:OUT.safetensors`` everywhere), the
@@ -49,8 +49,8 @@ from tqdm.auto import tqdm
 
 from rclip_policy.encoders.checkpoint import checkpoint_paths, save_encoder
 from rclip_policy.encoders.configs import PAPER_ADAPTER, SUBSTITUTIONS, AdapterConfig, default_adapter_config
-from rclip_policy.encoders.loop import TrainingStateError, tag_changes, warmup_cosine
-from rclip_policy.encoders.losses import robotic_clip_loss
+from rclip_policy.pretrain.loop import TrainingStateError, tag_changes, warmup_cosine
+from rclip_policy.pretrain.adapter_losses import robotic_clip_loss
 from rclip_policy.encoders.robotic import RoboticCLIP, robotic_from_alpha
 
 __all__ = ["ScaleTrainConfig", "ADAPTERS", "make_encoder_for_training", "epoch_batches", "train_from_shards",
