@@ -5,9 +5,11 @@ Prints: seconds per image of the frozen image tower's forward, seconds per train
 frozen image forwards, the adapter's forward + backward over two frames, the text tower's forward + backward to the
 token embeddings, AdamW), their ratio (what the GPU estimate in docs/robotic-clip-training.md scales a published
 ViT-B/16 throughput by; a ratio measured in one run is robust to a busy CPU), and the JPEG + PNG bytes of one
-224 px frame + mask from matplotlib's sample photo.
+224 px frame + mask from matplotlib's sample photo. ``--masking`` also times one frame through GroundingDINO-T
+(transformers' default config: Swin-T + BERT-base, 800 x 1333 input) and SAM ViT-B (default config, 1024 px) with
+random weights, as ratios to the same ViT-B/16 image forward.
 
-    python benchmarks/bench_robotic_scale.py [--batch 2] [--repeats 3] [--device cpu]
+    python benchmarks/bench_robotic_scale.py [--batch 2] [--repeats 3] [--device cpu] [--masking]
 """
 
 from __future__ import annotations
@@ -47,12 +49,39 @@ def shard_bytes_per_frame(size: int = 224) -> tuple[int, int]:
     return len(jpg.getvalue()), len(png.getvalue())
 
 
+def masking_seconds(repeats: int, frame: np.ndarray) -> tuple[float, float]:
+    """(GroundingDINO-T seconds, SAM ViT-B seconds) for one frame, random weights, default configs."""
+    from transformers import (GroundingDinoConfig, GroundingDinoForObjectDetection, GroundingDinoImageProcessor,
+                              GroundingDinoProcessor, SamConfig, SamModel, SamProcessor)
+
+    from rclip_policy.actiondata.tiny import _tokenizer
+
+    tokenizer, _ = _tokenizer(["red", "block", "cup"])
+    gd_proc = GroundingDinoProcessor(image_processor=GroundingDinoImageProcessor(), tokenizer=tokenizer)
+    gd = GroundingDinoForObjectDetection(GroundingDinoConfig()).eval()
+    gd_in = gd_proc(images=[frame], text=["red block . cup ."], return_tensors="pt")
+    sam_proc = SamProcessor()
+    sam = SamModel(SamConfig()).eval()
+    sam_in = sam_proc(images=[frame], input_boxes=[[[10.0, 10.0, 120.0, 120.0]]], return_tensors="pt")
+
+    def run_gd() -> None:
+        with torch.no_grad():
+            gd(**gd_in)
+
+    def run_sam() -> None:
+        with torch.no_grad():
+            sam(**sam_in, multimask_output=False)
+
+    return _time(run_gd, repeats), _time(run_sam, repeats)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=2, help="videos per step (>= 2: in-batch negatives)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--masking", action="store_true", help="also time GroundingDINO-T and SAM ViT-B on one frame")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -92,6 +121,11 @@ def main() -> None:
     print(f"training step: {t_step:.3f} s per video")
     print(f"ratio (training video / image forward): {t_step / t_img:.2f}")
     print(f"shard bytes per kept frame at 224 px: JPEG q95 {jpg} + mask PNG {png} = {jpg + png}")
+    if args.masking:
+        frame = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)  # a BridgeData-sized frame
+        t_gd, t_sam = masking_seconds(args.repeats, frame)
+        print(f"GroundingDINO-T (800 x 1333): {t_gd:.2f} s per frame = {t_gd / t_img:.1f} ViT-B/16 image forwards")
+        print(f"SAM ViT-B (1024 px, 1 box): {t_sam:.2f} s per frame = {t_sam / t_img:.1f} ViT-B/16 image forwards")
 
 
 if __name__ == "__main__":
