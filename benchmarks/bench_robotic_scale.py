@@ -52,7 +52,7 @@ def shard_bytes_per_frame(size: int = 224) -> tuple[int, int]:
 def masking_seconds(repeats: int, frame: np.ndarray) -> tuple[float, float]:
     """(GroundingDINO-T seconds, SAM ViT-B seconds) for one frame, random weights, default configs."""
     from transformers import (GroundingDinoConfig, GroundingDinoForObjectDetection, GroundingDinoImageProcessor,
-                              GroundingDinoProcessor, SamConfig, SamModel, SamProcessor)
+                              GroundingDinoProcessor, SamConfig, SamImageProcessor, SamModel, SamProcessor)
 
     from rclip_policy.actiondata.tiny import _tokenizer
 
@@ -60,7 +60,7 @@ def masking_seconds(repeats: int, frame: np.ndarray) -> tuple[float, float]:
     gd_proc = GroundingDinoProcessor(image_processor=GroundingDinoImageProcessor(), tokenizer=tokenizer)
     gd = GroundingDinoForObjectDetection(GroundingDinoConfig()).eval()
     gd_in = gd_proc(images=[frame], text=["red block . cup ."], return_tensors="pt")
-    sam_proc = SamProcessor()
+    sam_proc = SamProcessor(image_processor=SamImageProcessor())
     sam = SamModel(SamConfig()).eval()
     sam_in = sam_proc(images=[frame], input_boxes=[[[10.0, 10.0, 120.0, 120.0]]], return_tensors="pt")
 
@@ -82,6 +82,7 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--masking", action="store_true", help="also time GroundingDINO-T and SAM ViT-B on one frame")
+    ap.add_argument("--no-step", action="store_true", help="skip the training step (with --masking)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -114,12 +115,13 @@ def main() -> None:
         opt.step()
 
     t_img = _time(image_forward, args.repeats) / b
-    t_step = _time(step, args.repeats) / b
     jpg, png = shard_bytes_per_frame()
     print(f"device {dev}, torch threads {args.threads}, batch {b} videos, adapter {n_adapter / 1e6:.1f} M params")
     print(f"frozen image tower forward: {t_img:.3f} s per image")
-    print(f"training step: {t_step:.3f} s per video")
-    print(f"ratio (training video / image forward): {t_step / t_img:.2f}")
+    if not args.no_step:
+        t_step = _time(step, args.repeats) / b
+        print(f"training step: {t_step:.3f} s per video")
+        print(f"ratio (training video / image forward): {t_step / t_img:.2f}")
     print(f"shard bytes per kept frame at 224 px: JPEG q95 {jpg} + mask PNG {png} = {jpg + png}")
     if args.masking:
         frame = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)  # a BridgeData-sized frame
