@@ -165,7 +165,8 @@ def test_training_from_shards_resumes_and_loads_as_robotic_in_every_command(shar
     from rclip_policy.planning.config import PlanConfig
     from rclip_policy.planning.run import _build_encoder
 
-    assert build_run_encoder(tiny_run_config(tmp_path, encoder="robotic", weights=weights)).kind == "robotic"
+    kitchen = tiny_run_config(tmp_path, encoder="robotic", weights=weights).encoder_choice()
+    assert build_run_encoder(kitchen).kind == "robotic"
     assert _build_encoder(PlanConfig(encoder="robotic", weights=weights, tasks=("switch_on_light",))).kind == "robotic"
 
 
