@@ -128,6 +128,8 @@ def read_frames(record: VideoRecord, k: int) -> tuple[np.ndarray, list[int]]:
         try:
             idx = stored_frame_indices(int(ds.shape[0]), k)
             chosen = [np.asarray(ds[i]) for i in idx]
+        except (OSError, ValueError, IndexError) as e:  # a truncated file, a dataset that is not (T, H, W, 3)
+            raise FrameReadError(f"{record.path}:{record.h5_key}: cannot read frames ({type(e).__name__}: {e})") from e
         finally:
             f.close()
     else:
