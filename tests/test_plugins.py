@@ -295,7 +295,8 @@ def test_importing_encoders_pulls_in_no_simulator():
 
 
 LAYERS = ["contract", "digest", "configs", "query", "base", "clip", "alpha", "robotic", "kinds",
-          "checkpoint", "weights", "registry", "plugins", "names", "adapters", "text", "featurize", "factory"]
+          "checkpoint", "versions", "weights", "registry", "plugins", "names", "adapters", "text", "featurize",
+          "factory"]
 
 
 def test_encoder_modules_import_one_way():

@@ -8,7 +8,7 @@ drift from the config. Argument checks that need no torch run first, so a typo i
 """
 
 from rclip_policy.cli.base import app
-from rclip_policy.cli import data, encoders, kitchen, plan, shifts, sweep, tables  # noqa: F401 - each registers its commands
+from rclip_policy.cli import data, encoders, gates, kitchen, plan, shifts, sweep, tables  # noqa: F401 - each registers its commands
 from rclip_policy.cli.kitchen import KITCHEN_DERIVED, config_options, kitchen_config
 
 __all__ = ["app", "main", "KITCHEN_DERIVED", "config_options", "kitchen_config"]

@@ -36,8 +36,14 @@ def shifts_cmd(
     magnitudes, whether the encoders' pretraining randomised them; --picture shows them, --table tabulates them."""
     from rclip_policy.envs.shifts import SHIFTS  # noqa: PLC0415
 
-    rows = [(name, c.unit, _num(c.default), _num(c.maximum), c.pretraining) for name, c in SHIFTS.items()]
-    print_listing(listing(("shift", "magnitude", "default", "max", "pretraining randomisation"), rows))
+    from rclip_policy.pretrain.shift_ranges import family_ranges  # noqa: PLC0415
+
+    held = family_ranges()
+    rows = [(name, c.unit, _num(c.default), _num(c.maximum), c.pretraining,
+             held[name].heldout + (f" ({', '.join(held[name].heldout_views)})" if held[name].heldout_views else ""))
+            for name, c in SHIFTS.items()]
+    print_listing(listing(("shift", "magnitude", "default", "max", "pretraining randomisation",
+                           "held-out part (no pretraining sees it)"), rows))
     console.print("compose them: --shift camera=0.05,light=0.5 (a bare name takes its default)", highlight=False)
     if picture is not None:
         from rclip_policy.rollouts.shift_views import shift_picture  # noqa: PLC0415

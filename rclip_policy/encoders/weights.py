@@ -3,7 +3,8 @@
 A weight spec is one of
 
 * ``shipped:<name>``: one of our checkpoints in ``rclip_policy/weights/`` (``SHIPPED``; made by
-  ``rclip-bench encoders build``). Absent -> :class:`MissingWeightsError` saying so. They are stored
+  ``rclip-bench encoders build``); ``shipped:<name>@<version>`` (``shipped:clip-mini@v2``): that name in one
+  build for good, which stays loadable after a rebuild (:mod:`.versions`). Absent -> :class:`MissingWeightsError` saying so. They are stored
   deduplicated (fp16, each holding only what differs from its base: ``alpha-mini`` -> ``clip-mini``,
   ``robotic-mini*`` -> ``alpha-mini``; see :mod:`.checkpoint`), so a shipped name is available only when its
   whole base chain is there (:func:`shipped_chain_complete`).
@@ -34,6 +35,7 @@ import open_clip
 from rclip_policy.common.hashing import file_sha256
 
 from .errors import MissingWeightsError, UnknownNameError, WeightsUnavailableError
+from .versions import split_version, versioned_path
 
 __all__ = [
     "WEIGHTS_DIR",
@@ -95,7 +97,7 @@ def _parse_one(part: str) -> WeightSource:
         return WeightSource(scheme, target)
     if part == "random":
         return WeightSource("random", "")
-    if part in SHIPPED:
+    if split_version(part)[0] in SHIPPED:
         return WeightSource("shipped", part)
     if Path(part).exists():
         return WeightSource("file", part)
@@ -117,7 +119,13 @@ def parse_weights(spec: str) -> list[WeightSource]:
 
 
 def shipped_path(name: str, *, must_exist: bool = True) -> Path:
-    """Path of a shipped checkpoint's safetensors file; raises MissingWeightsError when it is not there."""
+    """Path of a shipped checkpoint's safetensors file; raises MissingWeightsError when it is not there.
+    ``<name>@<version>`` names one build for good (:mod:`.versions`)."""
+    base, version = split_version(name)
+    if version is not None:
+        if base not in SHIPPED:
+            raise UnknownNameError(f"unknown shipped weights {base!r}; valid: {', '.join(SHIPPED)}")
+        return versioned_path(base, version, WEIGHTS_DIR, must_exist=must_exist)
     if name not in SHIPPED:
         raise UnknownNameError(f"unknown shipped weights {name!r}; valid: {', '.join(SHIPPED)}")
     path = WEIGHTS_DIR / f"{name}.safetensors"

@@ -21,7 +21,10 @@ the shipped build; the kettle on the left or right back burner):
 
 * ``camera``: OUTSIDE (the shipped encoders saw the benchmark camera only; ``BuildConfig.camera_jitter = 0``).
 * ``light``: intensity and colour INSIDE for magnitude <= ~0.3, direction OUTSIDE (never changed in pretraining).
-* ``texture``: OUTSIDE beyond magnitude ~0.15 (a blend towards a random colour, and other textures).
+* ``texture``: the colour blend OUTSIDE beyond magnitude ~0.15; the swap to other textured materials (a share of
+  the surfaces equal to the magnitude) OUTSIDE at any magnitude.
+
+The held-out part of each family, which no build's pretraining may randomise, is in ``pretrain.shift_ranges``.
 * ``distractor``: OUTSIDE (pretraining scenes hold only the kitchen's own objects).
 * ``kettle``: partly INSIDE (pretraining moved it between the back burners, x in [-0.29, -0.25] or [0.15, 0.19]).
 """
@@ -202,7 +205,8 @@ class TextureShift(Shift):
     default: ClassVar[float] = 0.5
     magnitude: float = default  # the one default: a bare name (`texture`) takes it
     maximum: ClassVar[float | None] = 1.0
-    pretraining: ClassVar[str] = "outside beyond ~0.15 (pretraining: +-15% tints of the same materials)"
+    pretraining: ClassVar[str] = ("colour blend inside up to ~0.15 (pretraining: +-15% tints of the same materials); "
+                                  "the material swaps (a share = magnitude of the surfaces) outside at any magnitude")
 
     def apply(self, scene: ShiftScene, rng: np.random.Generator) -> None:
         model, m = scene.model, self.magnitude

@@ -21,7 +21,8 @@ and settings (its JSON's ``provenance.build_tag``, :mod:`.tags`) is skipped, so 
 seconds. A training state saved with other settings or inputs (e.g. after ``clip-mini`` was retrained) is
 refused, naming what changed: ``restart`` (``--restart``) starts such stages over.
 
-Gates (:mod:`.gates`) are measured after export, on the checkpoints as shipped, and stored in each JSON's
+Gates (:mod:`.gates`; the invariance gate, :mod:`.invariance`, except in a smoke build) are measured after export, on
+the checkpoints as shipped, and stored in each JSON's
 ``provenance.metrics`` and in ``<results>/encoders_gates.json`` with the similarity plot ``<results>/encoders_similarity.png``
 (``results`` defaults to ``results/`` for the shipped build, else to ``work``).
 """
@@ -188,7 +189,10 @@ def _record_gates(cfg: BuildConfig, gates: dict[str, Any], paths: dict[str, Path
             update_json(paths[name], metrics=summary)
     gates_file = cfg.results / "encoders_gates.json"
     prev = json.loads(gates_file.read_text()) if gates_file.is_file() else {}
+    invariance = prev.get("invariance", {}) | gates.get("invariance", {})  # builds side by side, by key
     prev.update(gates)
+    if invariance:
+        prev["invariance"] = invariance
     atomic_write_text(gates_file, json.dumps(prev, indent=1, default=str))
 
 
@@ -246,6 +250,10 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
     if cfg.gates:
         t = time.perf_counter()
         gates = run_gates(cfg.out, data, stages, cfg.results, cfg.device)
+        if not cfg.smoke:  # the fourth gate (minutes: renders expert states of the five tasks)
+            from rclip_policy.pretrain.invariance import gate_build  # noqa: PLC0415
+
+            gates["invariance"] = gate_build(cfg.out, names, device=cfg.device, log=log.info)
         seconds["gates"] = round(time.perf_counter() - t, 1)
         _record_gates(cfg, gates, paths)
     seconds["total"] = round(time.perf_counter() - t0, 1)

@@ -1,0 +1,138 @@
+"""Versioned names of the shipped builds: ``shipped:<name>@<version>``, e.g. ``shipped:clip-mini@v2``.
+
+``shipped:clip-mini`` names whatever build ``rclip_policy/weights/`` holds now; ``shipped:clip-mini@v2`` names one
+build for good, so a committed table made with it stays reproducible after a rebuild. :data:`BUILDS` records
+each build's files by their sha256 (the ``sha256`` of each JSON sidecar) and a commit whose
+``rclip_policy/weights/`` holds them. :func:`versioned_path` finds the files, first match wins:
+
+1. ``rclip_policy/weights/<version>/<name>.safetensors`` (an old build kept beside the current one);
+2. ``rclip_policy/weights/<name>.safetensors`` when it and its whole base chain are that build's files;
+3. ``<cache>/<version>/`` (``$RCLIP_WEIGHTS_CACHE``, default ``~/.cache/rclip-bench/weights``), filled from the
+   git history of a checkout (``git show <commit>:rclip_policy/weights/<file>``, each file sha256-checked).
+
+Otherwise :class:`MissingWeightsError` says which commit holds them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+from rclip_policy.common.hashing import file_sha256
+
+from .errors import MissingWeightsError, UnknownNameError
+
+__all__ = ["ShippedBuild", "BUILDS", "split_version", "build_of", "build_in", "versioned_path", "weights_cache"]
+
+
+@dataclass(frozen=True)
+class ShippedBuild:
+    """One shipped build: its version, date, a commit holding its files, and each file's sha256."""
+
+    version: str
+    date: str
+    commit: str
+    sha256: dict[str, str]
+    description: str
+
+
+BUILDS: dict[str, ShippedBuild] = {b.version: b for b in (
+    ShippedBuild("v2", "2026-12-16", "0cfc5d4", {
+        "clip-mini": "cb998d6b06815121cb6283e7c3aff0a7c8be3fc09f36024846d9ff5f228a60b1",
+        "alpha-mini": "ea49d622ab121300a465cc9e2616e5994c23ab6e7503a41a8d495116607a3b38",
+        "robotic-mini": "cda410d39b882a4eb2fe5b59b204945863513476e1a99f51e25c6b1ff419e175",
+        "robotic-mini-notriplet": "18bb2f74f132c154fb18a2a9d7341412c127b9da430085388defdab6f9b3d2ff",
+    }, "the session-7 build: camera jitter 0, object crops, 2500 stage-1 steps (results/encoders.md)"),
+)}
+
+
+def split_version(target: str) -> tuple[str, str | None]:
+    """``clip-mini@v2`` -> (``clip-mini``, ``v2``); ``clip-mini`` -> (``clip-mini``, None)."""
+    name, sep, version = target.partition("@")
+    return name, (version if sep else None)
+
+
+def weights_cache() -> Path:
+    return Path(os.environ.get("RCLIP_WEIGHTS_CACHE", Path.home() / ".cache" / "rclip-bench" / "weights"))
+
+
+def build_of(name: str, version: str) -> ShippedBuild:
+    """The build ``version`` (UnknownNameError listing the versions, or the names it holds)."""
+    if version not in BUILDS:
+        raise UnknownNameError(f"unknown shipped build {version!r} of {name!r}; valid versions: {', '.join(BUILDS)}")
+    build = BUILDS[version]
+    if name not in build.sha256:
+        raise UnknownNameError(f"build {version} has no {name!r}; it holds {', '.join(build.sha256)}")
+    return build
+
+
+def _chain_is(path: Path, build: ShippedBuild) -> bool:
+    """Whether ``path``'s JSON sidecar and those of its base chain (same folder) record ``build``'s sha256 values."""
+    for _ in range(8):
+        try:
+            meta = json.loads(path.with_suffix(".json").read_text())
+        except (OSError, ValueError):
+            return False
+        if not path.is_file() or meta.get("sha256") != build.sha256.get(path.stem):
+            return False
+        base = (meta.get("base") or {}).get("file")
+        if not base:
+            return True
+        path = path.parent / str(base)
+    return False
+
+
+def build_in(name: str, weights_dir: Path) -> str | None:
+    """The version of the build whose ``name`` (and its base chain) ``weights_dir`` holds; None: no known build."""
+    return next((v for v, b in BUILDS.items() if name in b.sha256 and
+                 _chain_is(weights_dir / f"{name}.safetensors", b)), None)
+
+
+def _restore_from_git(name: str, build: ShippedBuild, weights_dir: Path, dest: Path) -> bool:
+    """Write ``name`` and the files it is stored on (its JSON's base chain) of ``build`` into ``dest`` from the git
+    history around ``weights_dir``; True when each is there with its recorded sha256 afterwards."""
+    dest.mkdir(parents=True, exist_ok=True)
+    stem: str | None = name
+    for _ in range(8):
+        if stem is None:
+            return True
+        for ext in (".json", ".safetensors"):
+            target = dest / f"{stem}{ext}"
+            if target.is_file():
+                continue
+            try:
+                blob = subprocess.run(["git", "-C", str(weights_dir), "show", f"{build.commit}:./{stem}{ext}"],
+                                      capture_output=True, check=True, timeout=120).stdout
+            except (OSError, subprocess.SubprocessError):
+                return False
+            tmp = target.with_suffix(target.suffix + ".part")
+            tmp.write_bytes(blob)
+            tmp.replace(target)
+        if file_sha256(dest / f"{stem}.safetensors") != build.sha256.get(stem):
+            (dest / f"{stem}.safetensors").unlink()
+            return False
+        base = (json.loads((dest / f"{stem}.json").read_text()).get("base") or {}).get("file")
+        stem = Path(str(base)).stem if base else None
+    return False
+
+
+def versioned_path(name: str, version: str, weights_dir: Path, *, must_exist: bool = True) -> Path:
+    """The safetensors file of ``name`` in build ``version`` (module docstring: where it is looked for)."""
+    build = build_of(name, version)
+    candidates = [weights_dir / version, weights_dir, weights_cache() / version]
+    for folder in candidates:
+        if _chain_is(folder / f"{name}.safetensors", build):
+            return folder / f"{name}.safetensors"
+    cache = candidates[-1]
+    if _restore_from_git(name, build, weights_dir, cache) and _chain_is(cache / f"{name}.safetensors", build):
+        return cache / f"{name}.safetensors"
+    if must_exist:
+        raise MissingWeightsError(
+            f"shipped weights {name}@{version} ({build.description}) are not here: looked in "
+            f"{', '.join(str(c) for c in candidates)}. They are in git at commit {build.commit}: from a checkout, "
+            f"`git show {build.commit}:rclip_policy/weights/{name}.safetensors` (and its .json, and the files it "
+            f"names as its base) into {weights_dir / version}")
+    return cache / f"{name}.safetensors"

@@ -1,0 +1,163 @@
+"""Expert states of the benchmark's tasks, rendered canonically and under visual shifts (the invariance gate's data).
+
+For each task and reset seed the scripted expert runs in the canonical kitchen (until success or the task's
+horizon; the episode ends at success, as a demonstration does). ``frames`` evenly spaced states of the episode are
+kept and each is rendered canonically and under every shift: the same env is reset with the same seed and the
+shift, and the recorded actions are replayed, so the simulator state is identical (checked: qpos equal bit for
+bit; :func:`episode_views` raises otherwise). A pixel roll (``roll``: the canonical frames and masks translated
+sideways, wrapping around) is a control without rendering.
+
+    views = collect_views(ViewsConfig(views=("camera=0.01", "light=0.3"), roll=2))
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from rclip_policy import gl  # noqa: F401  - sets MUJOCO_GL before mujoco is imported
+
+import numpy as np
+
+from rclip_policy.common.seeds import eval_seeds
+from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
+from rclip_policy.envs.render import object_geom_ids
+from rclip_policy.envs.shifts import KettleShift, ShiftSet
+from rclip_policy.envs.tasks import get_task, task_names
+from rclip_policy.experts.scripted import make_expert
+
+__all__ = ["CANON", "ViewsConfig", "Views", "kept_steps", "roll_label", "episode_views", "collect_views"]
+
+CANON = ""  # the canonical view's key
+
+
+def roll_label(pixels: int) -> str:
+    return f"roll {pixels}px"
+
+
+@dataclass(frozen=True)
+class ViewsConfig:
+    """Which expert states and which views of them (defaults: the ±10 cm sweep's demos and test seeds).
+
+    Attributes:
+        tasks: task slugs.
+        seeds: reset seeds (default: the first 3 test seeds, 1,000,000 + 0..2).
+        frames: kept states per episode, evenly spaced, first and last included.
+        shifts: shift-set labels rendered beside the canonical view (state-preserving shifts only).
+        roll: also the canonical frames translated by this many pixels (0: not).
+        mount_shift: the reset's mount shift, +- metres (the demos' randomisation).
+        noise: the expert's action noise (the demos').
+        image_size: frame size in pixels.
+    """
+
+    tasks: tuple[str, ...] = tuple(task_names())
+    seeds: tuple[int, ...] = tuple(eval_seeds(3))
+    frames: int = 10
+    shifts: tuple[str, ...] = ()
+    roll: int = 2
+    mount_shift: float = 0.1
+    noise: float = 0.1
+    image_size: int = 128
+
+    def __post_init__(self) -> None:
+        for t in self.tasks:
+            get_task(t)  # UnknownNameError listing the tasks
+        sets = [ShiftSet.parse(s) for s in self.shifts]  # errors list the valid shifts
+        if any(isinstance(one, KettleShift) for s in sets for one in s.shifts):
+            raise ValueError("the kettle shift changes the simulator state; these views compare features of the "
+                             "same state (use camera, light, texture or distractor)")
+        if not self.tasks:
+            raise ValueError("give at least one task")
+        if self.roll < 0 or self.roll >= self.image_size:
+            raise ValueError(f"--roll must be 0 .. {self.image_size - 1} pixels, got {self.roll}")
+        if self.frames < 3:
+            raise ValueError(f"--frames must be >= 3 (first, last and one between), got {self.frames}")
+        object.__setattr__(self, "shifts", tuple(s.label for s in sets))
+
+    @property
+    def views(self) -> tuple[str, ...]:
+        """The labels of the views compared with the canonical one: the shifts, then the pixel roll."""
+        return (*self.shifts, *((roll_label(self.roll),) if self.roll else ()))
+
+
+@dataclass
+class Views:
+    """One expert episode's kept states, rendered canonically (key ``CANON``) and under each shift (its label)."""
+
+    task: str
+    seed: int
+    length: int
+    success: bool
+    steps: np.ndarray  # (K,) kept step indices, 0 .. length
+    rgb: dict[str, np.ndarray] = field(default_factory=dict)  # (K, H, W, 3) uint8
+    mask: dict[str, np.ndarray] = field(default_factory=dict)  # (K, H, W) uint8
+
+
+def kept_steps(length: int, frames: int) -> np.ndarray:
+    """``frames`` evenly spaced step indices over 0..``length`` (first and last included; fewer when short)."""
+    return np.unique(np.round(np.linspace(0, length, frames)).astype(int))
+
+
+def _expert_actions(env: KitchenPixelEnv, seed: int, noise: float) -> tuple[np.ndarray, bool]:
+    """The expert's actions from ``env.reset(seed=seed)`` until success or the horizon (state only)."""
+    env.shift = None
+    env.reset(seed=seed)
+    expert = make_expert(env, noise=noise, seed=seed)  # seeded as in data.demos.rollout_expert
+    actions, success = [], False
+    for _ in range(env.horizon):
+        action = expert.act()
+        _, _, terminated, truncated, info = env.step(action)
+        actions.append(action)
+        success = bool(info["success"])
+        if terminated or truncated:
+            break
+    return np.stack(actions), success
+
+
+def _replay(env: KitchenPixelEnv, seed: int, actions: np.ndarray, steps: np.ndarray, shift: str | None,
+            geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rgb, mask, qpos) at ``steps`` of the episode ``actions`` replay from ``reset(seed)`` under ``shift``.
+    Frames are rendered right after the step, as ``KitchenPixelEnv`` renders its observations."""
+    env.shift = shift
+    env.reset(seed=seed)
+    rgb, mask, qpos = [], [], []
+    for t in range(int(steps[-1]) + 1):
+        if t > 0:
+            env.step(actions[t - 1])
+        if t in steps:
+            rgb.append(env.renderer.rgb(env.data))
+            mask.append(env.renderer.mask(env.data, geoms))
+            qpos.append(env.data.qpos.copy())
+    env.shift = None
+    return np.stack(rgb), np.stack(mask), np.stack(qpos)
+
+
+def episode_views(env: KitchenPixelEnv, seed: int, cfg: ViewsConfig) -> Views:
+    """The expert episode of ``seed`` and its kept states under no shift and every shift of ``cfg``."""
+    actions, success = _expert_actions(env, seed, cfg.noise)
+    steps = kept_steps(len(actions), cfg.frames)
+    geoms = object_geom_ids(env.model, env.task.object_bodies)
+    views = Views(env.task.slug, seed, len(actions), success, steps)
+    views.rgb[CANON], views.mask[CANON], qpos0 = _replay(env, seed, actions, steps, None, geoms)
+    for shift in cfg.shifts:
+        views.rgb[shift], views.mask[shift], qpos = _replay(env, seed, actions, steps, shift, geoms)
+        if not np.array_equal(qpos, qpos0):  # the premise: the same state, only its picture differs
+            raise RuntimeError(f"{shift} changed the simulator state of {env.task.slug} seed {seed}")
+    if cfg.roll:  # a control without rendering: the canonical frame (and mask) moved sideways, wrapping around
+        label = roll_label(cfg.roll)
+        views.rgb[label], views.mask[label] = (np.roll(a, cfg.roll, axis=2) for a in
+                                               (views.rgb[CANON], views.mask[CANON]))
+    return views
+
+
+def collect_views(cfg: ViewsConfig) -> list[Views]:
+    """Every (task, seed) episode's views (one env per task, closed after it)."""
+    out = []
+    for task in cfg.tasks:
+        # No observation rendering while stepping: only the kept states are rendered (``_replay``).
+        env = KitchenPixelEnv(task, image_size=cfg.image_size, render_observations=False,
+                              randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
+        try:
+            out += [episode_views(env, seed, cfg) for seed in cfg.seeds]
+        finally:
+            env.close()
+    return out

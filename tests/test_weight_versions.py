@@ -1,0 +1,72 @@
+"""Versioned shipped names (``shipped:clip-mini@v2``, ``encoders.versions``): which files they resolve to, that
+they name one build for good (a rebuilt top-level file is not taken for it), and the refusals."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from rclip_policy.common.errors import MissingWeightsError, UnknownNameError
+from rclip_policy.common.hashing import file_sha256
+from rclip_policy.encoders.versions import BUILDS, _restore_from_git, versioned_path
+from rclip_policy.encoders.weights import WEIGHTS_DIR, parse_weights, shipped_path, weights_fingerprint
+
+V2 = BUILDS["v2"]
+SMALL = "robotic-mini"  # stored on alpha-mini, which is stored on clip-mini
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("RCLIP_WEIGHTS_CACHE", str(tmp_path / "cache"))
+
+
+def _copy_chain(dest: Path) -> None:
+    dest.mkdir(parents=True, exist_ok=True)
+    for stem in ("clip-mini", "alpha-mini", SMALL):
+        for ext in (".safetensors", ".json"):
+            shutil.copyfile(WEIGHTS_DIR / f"{stem}{ext}", dest / f"{stem}{ext}")
+
+
+def test_v2_is_the_build_in_the_weights_folder_now() -> None:
+    for name, sha in V2.sha256.items():
+        assert json.loads((WEIGHTS_DIR / f"{name}.json").read_text())["sha256"] == sha
+        assert shipped_path(f"{name}@v2") == shipped_path(name)
+        assert weights_fingerprint(f"shipped:{name}@v2") == weights_fingerprint(f"shipped:{name}")
+    assert [str(p) for p in parse_weights("clip-mini@v2")] == ["shipped:clip-mini@v2"]  # bare shorthand
+
+
+def test_a_kept_old_build_folder_is_found_and_a_rebuilt_top_level_file_is_not_taken(tmp_path) -> None:
+    weights = tmp_path / "weights"
+    _copy_chain(weights / "v2")
+    _copy_chain(weights)
+    meta = json.loads((weights / "alpha-mini.json").read_text())
+    meta["sha256"] = "0" * 64  # the top-level alpha-mini is now another build
+    (weights / "alpha-mini.json").write_text(json.dumps(meta))
+    assert versioned_path(SMALL, "v2", weights) == weights / "v2" / f"{SMALL}.safetensors"
+    shutil.rmtree(weights / "v2")
+    assert versioned_path("clip-mini", "v2", weights) == weights / "clip-mini.safetensors"  # still v2's file
+    with pytest.raises(MissingWeightsError, match=f"commit {V2.commit}"):  # no git history around tmp_path
+        versioned_path(SMALL, "v2", weights)
+
+
+def test_refusals_name_the_valid_versions_and_names() -> None:
+    with pytest.raises(UnknownNameError, match="valid versions: v2"):
+        shipped_path("clip-mini@v9")
+    with pytest.raises(UnknownNameError, match="valid: clip-mini"):
+        shipped_path("clop-mini@v2")
+
+
+def test_an_old_build_is_restored_from_git_history(tmp_path) -> None:
+    probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{V2.commit}^{{commit}}"],
+                           capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"not a git checkout with commit {V2.commit}")
+    dest = tmp_path / "restored"
+    assert _restore_from_git(SMALL, V2, WEIGHTS_DIR, dest)
+    for stem in ("clip-mini", "alpha-mini", SMALL):  # the whole base chain, each file checked
+        assert file_sha256(dest / f"{stem}.safetensors") == V2.sha256[stem]
+    assert not (dest / "robotic-mini-notriplet.safetensors").exists()
