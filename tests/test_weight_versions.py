@@ -54,7 +54,7 @@ def test_a_kept_old_build_folder_is_found_and_a_rebuilt_top_level_file_is_not_ta
 
 
 def test_refusals_name_the_valid_versions_and_names() -> None:
-    with pytest.raises(UnknownNameError, match="valid versions: v2"):
+    with pytest.raises(UnknownNameError, match="valid versions: v1, v2"):
         shipped_path("clip-mini@v9")
     with pytest.raises(UnknownNameError, match="valid: clip-mini"):
         shipped_path("clop-mini@v2")
@@ -70,3 +70,24 @@ def test_an_old_build_is_restored_from_git_history(tmp_path) -> None:
     for stem in ("clip-mini", "alpha-mini", SMALL):  # the whole base chain, each file checked
         assert file_sha256(dest / f"{stem}.safetensors") == V2.sha256[stem]
     assert not (dest / "robotic-mini-notriplet.safetensors").exists()
+
+
+@pytest.mark.parametrize("folder, version", [("kitchen-per-task", "v1"), ("kitchen-per-task-mount10-jitter0", "v2")])
+def test_versioned_names_give_the_weights_fingerprints_of_the_committed_tables(folder, version) -> None:
+    """The records of a committed table hold the fingerprint of the weights they were made with: the versioned
+    name of their build gives it (v1 from git history, v2 from the weights folder)."""
+    probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{BUILDS[version].commit}^{{commit}}"],
+                           capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"not a git checkout with commit {BUILDS[version].commit}")
+    from rclip_policy.pretrain.config import SHIPPED_NAMES  # noqa: PLC0415
+
+    root = Path(__file__).resolve().parent.parent / "results" / folder
+    seen = {}
+    for line in (root / "records.jsonl").read_text().splitlines():
+        cfg = json.loads(line)["config"]
+        if cfg["encoder"] in SHIPPED_NAMES and cfg.get("weights_fingerprint"):
+            seen[cfg["encoder"]] = cfg["weights_fingerprint"]
+    assert set(seen) == set(SHIPPED_NAMES)
+    for encoder, fingerprint in seen.items():
+        assert weights_fingerprint(f"shipped:{SHIPPED_NAMES[encoder]}@{version}") == fingerprint, encoder

@@ -1,9 +1,9 @@
 """Versioned names of the shipped builds: ``shipped:<name>@<version>``, e.g. ``shipped:clip-mini@v2``.
 
-``shipped:clip-mini`` names whatever build ``rclip_policy/weights/`` holds now; ``shipped:clip-mini@v2`` names one
-build for good, so a committed table made with it stays reproducible after a rebuild. :data:`BUILDS` records
-each build's files by their sha256 (the ``sha256`` of each JSON sidecar) and a commit whose
-``rclip_policy/weights/`` holds them. :func:`versioned_path` finds the files, first match wins:
+``shipped:clip-mini`` names whatever build ``rclip_policy/weights/`` holds now (v2); ``shipped:clip-mini@v2`` names
+one build for good (``@v1``: the session-2 build of the first policy tables), so a committed table made with it
+stays reproducible after a rebuild. :data:`BUILDS` records each build's files by their sha256 (the ``sha256`` of
+each JSON sidecar) and a commit whose ``rclip_policy/weights/`` holds them. :func:`versioned_path` finds the files, first match wins:
 
 1. ``rclip_policy/weights/<version>/<name>.safetensors`` (an old build kept beside the current one);
 2. ``rclip_policy/weights/<name>.safetensors`` when it and its whole base chain are that build's files;
@@ -40,6 +40,12 @@ class ShippedBuild:
 
 
 BUILDS: dict[str, ShippedBuild] = {b.version: b for b in (
+    ShippedBuild("v1", "2026-12-13", "1d71d71", {
+        "clip-mini": "394694e7d78b5b5b596ba020d6aa37556cf1e2c1ef303ff8725db71164ebbc6e",
+        "alpha-mini": "7481370ce28e88d8de5b0e9b8be061856378ae0fd19a54cfd97ef7d068ffc30f",
+        "robotic-mini": "b6dc60d5be73730589310d1d65b4d09b07fa49556d7b2dc2f5dfc8003f677594",
+        "robotic-mini-notriplet": "bb6ecae9bcda9dcf308e9690c601a3ca47140191355e1525d125c43b74aff7f5",
+    }, "the session-2 build: camera jitter 1, no crops (results/kitchen-per-task*, results/kitchen/)"),
     ShippedBuild("v2", "2026-12-16", "0cfc5d4", {
         "clip-mini": "cb998d6b06815121cb6283e7c3aff0a7c8be3fc09f36024846d9ff5f228a60b1",
         "alpha-mini": "ea49d622ab121300a465cc9e2616e5994c23ab6e7503a41a8d495116607a3b38",
