@@ -20,7 +20,7 @@ def _tasks(text: str) -> tuple[str, ...]:
     return tuple(task_names()) if text == "all" else tuple(t.strip() for t in text.split(",") if t.strip())
 
 
-def _runs(names: list[str], weights: str | None) -> dict[str, Any]:
+def _runs(names: list[str], weights: str | None, device: str = "cpu") -> dict[str, Any]:
     """key -> the run config of each encoder; the key is the encoder's label, with the shipped build's version
     (``clip@v2``) when its weights are a known build (``encoders.versions``), else with ``(weights)`` if given."""
     from rclip_policy.encoders.names import weight_spec  # noqa: PLC0415
@@ -34,7 +34,7 @@ def _runs(names: list[str], weights: str | None) -> dict[str, Any]:
         raise ValueError("--weights applies to one --encoder")
     out = {}
     for name in names:
-        run = KitchenRunConfig(encoder=name, weights=weights)
+        run = KitchenRunConfig(encoder=name, weights=weights, device=device)
         label, version = encoder_label(run), None
         if label in KITCHEN_BASELINES:
             raise ValueError(f"{name!r} has no image features; give frozen encoders")
@@ -74,7 +74,7 @@ def write_gates_json(path: Path, results: dict[str, dict[str, Any]]) -> Path:
 def encoders_gates_cmd(
     encoder: Annotated[Optional[list[str]], typer.Option(help="encoder name, plug-in or timm:<model> (repeatable; "
                                                               "default: clip, alpha, robotic, robotic-notriplet)")] = None,
-    weights: Annotated[Optional[str], typer.Option(help="weight source of the one --encoder (e.g. file:PATH)")] = None,
+    weights: Annotated[Optional[str], typer.Option(help="weight source of the one --encoder (e.g. shipped:clip-mini@v2, file:PATH)")] = None,
     tasks: Annotated[str, typer.Option(help="comma-separated task slugs, or 'all'")] = "all",
     seeds: Annotated[int, typer.Option(min=2, help="expert episodes per task (test seeds 1_000_000 + 0..N-1)")] = 3,
     frames: Annotated[int, typer.Option(min=3, help="kept states per episode, evenly spaced")] = 10,
@@ -85,6 +85,7 @@ def encoders_gates_cmd(
                                                                     "(its 'invariance' entry), e.g. "
                                                                     "results/encoders_gates.json")] = None,
     threads: Annotated[int, typer.Option(min=1, help="torch CPU threads")] = 1,
+    device: Annotated[str, typer.Option(help="torch device of the encoders (cpu, cuda, cuda:N)")] = "cpu",
 ) -> None:
     """The invariance gate: on expert states of the tasks, how far camera=0.003 / 0.01, light=0.3, texture=0.15 and
     a 2-pixel roll move each encoder's image features and BC input, against the between-episode reference. Met
@@ -102,7 +103,7 @@ def encoders_gates_cmd(
         cfg = inv.gate_views_config(heldout=heldout, tasks=_tasks(tasks), seeds=tuple(eval_seeds(seeds)),
                                     frames=frames, image_size=image_size)
         torch.set_num_threads(threads)
-        runs = _runs(names, weights)
+        runs = _runs(names, weights, device)
         built = _build(runs)
     except (ValueError, UnknownNameError, MissingWeightsError) as err:
         _fail(str(err.args[0]) if err.args else str(err))
