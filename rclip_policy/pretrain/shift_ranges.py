@@ -6,7 +6,9 @@ here. For each family:
 
 * ``pretraining``: what the shipped build's pretraining renders randomise, written from the recipe's defaults so it
   stays true when they change;
-* ``limit``: what any build's pretraining may randomise (:func:`check_recipe` refuses a recipe beyond it);
+* ``limit``: what any build's pretraining may randomise (:func:`check_recipe` refuses a recipe beyond it; the
+  build does not call it yet, since ``--camera-jitter 1``, the session-2 setting kept for experiments, is beyond
+  it: a build whose held-out figures are to count calls it);
 * ``heldout``: the part of the family that no pretraining sees, and ``heldout_views``, the shift labels the
   invariance gate reports on as that part (:mod:`.invariance`).
 
