@@ -13,8 +13,8 @@ training are in :mod:`rclip_policy.pretrain`). Modules, in import order (each im
 declares, read in one place; the probe), ``digest`` (``state_digest``, weights hashing without open_clip),
 ``configs`` (open_clip configs RCLIP-Tiny / RCLIP-Mini, adapter config), ``query`` (action/object extraction),
 ``base`` (the shipped encoders' base class), ``clip`` / ``alpha`` / ``robotic`` (the three families), ``kinds``
-(kind -> class), ``checkpoint`` (safetensors + JSON), ``weights`` (weight sources), ``registry`` (built-in
-names), ``plugins`` (register_encoder, entry points, ``module:factory``), ``names`` (what a name means; no
+(kind -> class), ``checkpoint`` (safetensors + JSON), ``versions`` (the shipped builds by version,
+``shipped:clip-mini@v2``), ``weights`` (weight sources), ``registry`` (built-in names), ``plugins`` (register_encoder, entry points, ``module:factory``), ``names`` (what a name means; no
 torch), ``adapters`` (``ModuleEncoder``: the front door for your own model; timm), ``text`` (text sources for
 image-only encoders), ``featurize`` (the one frame-to-feature rule), ``factory`` (name -> encoder).
 Errors live in :mod:`rclip_policy.common.errors`.

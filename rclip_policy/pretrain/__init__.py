@@ -10,7 +10,8 @@ one resumable training loop of all three stages), ``adapter_losses`` / ``adapter
 adapter's losses and training); ``stage1_clip`` / ``stage2_alpha`` / ``stage3_robotic``.
 
 Build (``rclip-bench encoders build``): ``config`` (``BuildConfig``, the options), ``presets`` (the stage
-settings), ``tags`` (staleness), ``provenance``, ``build``; then ``gates`` (quality gates) and ``probes`` (linear
-probes of the experiments). ``objects`` names the
+settings), ``tags`` (staleness), ``provenance``, ``build``; then ``gates`` (quality gates 1-3), ``invariance`` +
+``expert_views`` (gate 4, invariance, ``rclip-bench encoders gates``), ``shift_ranges`` (per shift family: what the
+pretraining randomises and the held-out part) and ``probes`` (linear probes of the experiments). ``objects`` names the
 scene objects. This package file imports nothing (importing a submodule pulls in only what it needs).
 """
