@@ -91,3 +91,15 @@ def test_versioned_names_give_the_weights_fingerprints_of_the_committed_tables(f
     assert set(seen) == set(SHIPPED_NAMES)
     for encoder, fingerprint in seen.items():
         assert weights_fingerprint(f"shipped:{SHIPPED_NAMES[encoder]}@{version}") == fingerprint, encoder
+
+
+def test_a_versioned_name_gets_the_run_identity_of_its_build_as_the_default() -> None:
+    from rclip_policy.encoders.versions import unversioned  # noqa: PLC0415
+    from rclip_policy.pipeline import KitchenRunConfig  # noqa: PLC0415
+    from rclip_policy.pipeline.encoder_source import encoder_identity  # noqa: PLC0415
+
+    assert unversioned("shipped:clip-mini@v2") == unversioned("clip-mini@v2") == "shipped:clip-mini"
+    assert unversioned("file:x@v2.pt") == "file:x@v2.pt" and unversioned(None) is None
+    for name, weights in (("clip", "shipped:clip-mini@v2"), ("robotic", "robotic-mini@v2")):
+        assert encoder_identity(KitchenRunConfig(encoder=name, weights=weights)) == \
+            encoder_identity(KitchenRunConfig(encoder=name))  # v2 is the default today: the same run id

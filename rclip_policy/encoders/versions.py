@@ -25,7 +25,8 @@ from rclip_policy.common.hashing import file_sha256
 
 from .errors import MissingWeightsError, UnknownNameError
 
-__all__ = ["ShippedBuild", "BUILDS", "split_version", "build_of", "build_in", "versioned_path", "weights_cache"]
+__all__ = ["ShippedBuild", "BUILDS", "split_version", "build_of", "build_in", "versioned_path", "weights_cache",
+           "unversioned"]
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,17 @@ def split_version(target: str) -> tuple[str, str | None]:
     """``clip-mini@v2`` -> (``clip-mini``, ``v2``); ``clip-mini`` -> (``clip-mini``, None)."""
     name, sep, version = target.partition("@")
     return name, (version if sep else None)
+
+
+def unversioned(spec: str | None) -> str | None:
+    """``shipped:clip-mini@v2`` (or ``clip-mini@v2``) -> ``shipped:clip-mini``; any other spec unchanged.
+
+    For run identities: the weights fingerprint says which build it is, so a run made by a versioned name gets the
+    run id of the same run made when that build was the default (the committed tables' ids)."""
+    if not spec or "+" in spec or (":" in spec and not spec.startswith("shipped:")):
+        return spec  # overlays, other schemes (file:, openclip:, random:): as given
+    name, version = split_version(spec.removeprefix("shipped:"))
+    return f"shipped:{name}" if version is not None else spec
 
 
 def weights_cache() -> Path:

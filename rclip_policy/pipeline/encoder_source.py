@@ -86,9 +86,12 @@ def _weights_identity(name: str, weights: str | None) -> dict[str, Any]:
     from rclip_policy.encoders.names import weight_spec  # noqa: PLC0415
     from rclip_policy.encoders.weights import weights_fingerprint  # noqa: PLC0415
 
+    from rclip_policy.encoders.versions import unversioned  # noqa: PLC0415
+
     spec = weight_spec(name, weights)
-    # the files' content, not just their name: a rebuilt or replaced checkpoint gets new run ids
-    return {"weights": spec, "weights_fingerprint": weights_fingerprint(spec)}
+    # the files' content, not just their name: a rebuilt or replaced checkpoint gets new run ids; a versioned
+    # shipped name (shipped:clip-mini@v2) is identified like the default it was, so the committed ids stay valid
+    return {"weights": unversioned(spec), "weights_fingerprint": weights_fingerprint(spec)}
 
 
 def encoder_identity(cfg: EncoderChoice) -> dict[str, Any]:
