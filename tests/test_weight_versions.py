@@ -103,3 +103,29 @@ def test_a_versioned_name_gets_the_run_identity_of_its_build_as_the_default() ->
     for name, weights in (("clip", "shipped:clip-mini@v2"), ("robotic", "robotic-mini@v2")):
         assert encoder_identity(KitchenRunConfig(encoder=name, weights=weights)) == \
             encoder_identity(KitchenRunConfig(encoder=name))  # v2 is the default today: the same run id
+
+
+@pytest.mark.parametrize("folder, version", [("kitchen-per-task-mount10-jitter0", "v2")])
+def test_a_versioned_name_finds_the_committed_records_of_its_build(tmp_path, folder, version) -> None:
+    """A config naming a build by version plans the run ids of that build's committed table (so `kitchen` reruns
+    resume from them instead of redoing them), once the default weights are another build. (Not v1: a v1 record
+    of results/kitchen-per-task, alpha open_left_door seed 0, is not planned again even with the v1 weights'
+    fingerprint, so its run id also hashes settings that changed since; its weights fingerprint is, above.)"""
+    probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{BUILDS[version].commit}^{{commit}}"],
+                           capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"not a git checkout with commit {BUILDS[version].commit}")
+    from fakes import tiny_run_config  # noqa: PLC0415
+    from rclip_policy.eval.records import load_records  # noqa: PLC0415
+    from rclip_policy.pipeline import planned_runs  # noqa: PLC0415
+    from rclip_policy.pretrain.config import SHIPPED_NAMES  # noqa: PLC0415
+
+    bundle = Path(__file__).resolve().parents[1] / "results" / folder / "records.jsonl"
+    recs = [r for r in load_records([bundle]) if r.encoder in SHIPPED_NAMES]
+    assert {r.encoder for r in recs} == set(SHIPPED_NAMES)
+    for r in recs[::5]:
+        cfg = tiny_run_config(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
+                              val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128,
+                              horizon=None, mount_shift=r.config["mount_shift"],
+                              weights=f"shipped:{SHIPPED_NAMES[r.encoder]}@{version}")
+        assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
