@@ -89,7 +89,7 @@ def test_kitchen_task_each_is_one_policy_per_task_with_the_per_task_run_ids(tmp_
 
     seen = []
     monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
-    monkeypatch.setattr(pipeline, "print_summary", lambda records: "")
+    monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
     for task in ("each", "all", "slide_cabinet"):
         res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--task", task, "--out", str(tmp_path)])
         assert res.exit_code == 0, res.output
@@ -322,7 +322,7 @@ def test_kitchen_passes_plugin_encoder_and_text_source(monkeypatch):
 
     seen = []
     monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
-    monkeypatch.setattr(pipeline, "print_summary", lambda records: "")
+    monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
     monkeypatch.setattr(pipeline, "describe_outputs", lambda cfg, records, reused: "")
     res = runner.invoke(app, ["kitchen", "--encoder", "timm:test_vit@32", "--weights", "random", "--text-encoder",
                               "clip"], env={"COLUMNS": "200"})

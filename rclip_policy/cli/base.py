@@ -1,15 +1,20 @@
 """The ``rclip-bench`` app and what every command shares: the typer app, the console, clean failures, listings
 that never cut names, record loading, and what the commands that run units on Ray (``sweep``, ``plan --workers``)
-share: their Ray options, the unit counts and Ctrl-C message, the failure report.
-in-process (``tests/test_cli.py``).
+share: their Ray options, the unit counts and Ctrl-C message, the failure report. Tested in-process
+(``tests/test_cli.py``).
 
-``kitchen``'s options are generated from ``KitchenRunConfig``'s field settings (``pipeline.config.settings``), so
-the CLI cannot drift from the config: a new field is a new option with the same default, bound and help. Argument
-checks that need no torch run first, so a typo is refused in a second or two, not after the heavy imports.
+Failures are one line on stderr (``error: ...``) with one exit-code convention for every command (docs/cli.md):
+0 done; 1 the inputs or the work failed (missing or corrupt weights, records or datasets; failed units); 2 the
+command line is wrong (unknown name, bad or conflicting values: click's usage errors too); 130 interrupted
+(finished work is kept). Output: rich tables on a terminal; plain aligned columns when piped or with ``--plain``;
+CSV with ``--csv``.
 """
 
 from __future__ import annotations
 
+import csv
+import os
+import sys
 from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Optional, TypeVar
@@ -17,6 +22,8 @@ from typing import Annotated, Any, Optional, TypeVar
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
+from typer.core import TyperGroup
 
 from rclip_policy.envs.tasks import TASKS, UnknownNameError, get_task
 
@@ -30,15 +37,66 @@ APP_HELP = (
     "`rclip-bench compare OLD NEW` compares two sets of records, say before and after an encoder rebuild."
 )
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help=APP_HELP)
-encoders_app = typer.Typer(help="List the registered encoders, or build the offline default checkpoints.")
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+# rich help (boxes) only on a terminal: piped, in CI or with RCLIP_PLAIN=1, click's plain help, wrapped at words
+_RICH_HELP = sys.stdout.isatty() and not os.environ.get("RCLIP_PLAIN")
+_DEFAULT_MODE = "rich" if _RICH_HELP else "plain"
+OUTPUT = {"mode": _DEFAULT_MODE}  # set by the --plain / --csv options on every invocation
+
+
+class OneLineErrors(TyperGroup):
+    """The app's group: click's usage errors (bad option values, unknown options) become one ``error:`` line on
+    stderr with exit code 2, like the commands' own refusals, instead of a usage block or a rich panel."""
+
+    def main(self, args: Any = None, prog_name: Any = None, complete_var: Any = None, standalone_mode: bool = True,
+             **extra: Any) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except typer.TyperException as err:  # click's (vendored by typer) usage and file errors
+            path = getattr(getattr(err, "ctx", None), "command_path", None)
+            hint = f" (`{path} --help` lists the options)" if path else ""
+            message = err.format_message() if hasattr(err, "format_message") else str(err)
+            error_line(message + hint)
+            sys.exit(getattr(err, "exit_code", EXIT_USAGE))
+        except typer.Abort:
+            sys.exit(EXIT_INTERRUPTED)
+        sys.exit(rv if isinstance(rv, int) else EXIT_OK)
+
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help=APP_HELP, cls=OneLineErrors,
+                  rich_markup_mode="rich" if _RICH_HELP else None)
+encoders_app = typer.Typer(help="List the registered encoders, or build the offline default checkpoints.",
+                           rich_markup_mode="rich" if _RICH_HELP else None)
 app.add_typer(encoders_app, name="encoders")
-console = Console()
+console = Console(soft_wrap=not sys.stdout.isatty())  # piped: long lines are not wrapped at 80 columns
 T = TypeVar("T")
 
 
-def _fail(message: str, code: int = 2) -> None:
-    console.print(f"[bold red]error:[/] {message}")
+@app.callback()
+def _output_options(
+    plain: Annotated[bool, typer.Option("--plain", help="plain aligned columns, no boxes or colour (the default "
+                                                        "when piped)")] = False,
+    csv_: Annotated[bool, typer.Option("--csv", help="listings and tables as CSV on stdout")] = False,
+) -> None:
+    """Output options of every command: rclip-bench [--plain | --csv] COMMAND ..."""
+    OUTPUT["mode"] = "csv" if csv_ else "plain" if plain else _DEFAULT_MODE
+
+
+def error_line(message: str) -> None:
+    """``error: MESSAGE`` as one line on stderr (the message's own line breaks become spaces)."""
+    typer.secho("error: ", fg="red", bold=True, err=True, nl=False)
+    typer.echo(" ".join(message.split()), err=True)
+
+
+def warn(message: str) -> None:
+    """A one-line notice on stderr (deprecated spellings, settings groups): stdout stays the command's output."""
+    typer.echo(f"note: {' '.join(message.split())}", err=True)
+
+
+def _fail(message: str, code: int = EXIT_USAGE) -> None:
+    error_line(message)
     raise typer.Exit(code)
 
 
@@ -53,6 +111,52 @@ def expand_tasks(task: str) -> list[str]:
         raise UnknownNameError(f"{err}; or 'all' / 'each' for every task") from None
 
 
+def check_weight_files(spec: str | None) -> None:
+    """Refuse a ``--weights`` spec whose ``file:`` parts are not on disk (``MissingWeightsError``), before the
+    heavy imports: a missing file is refused in about a second, not after torch and open_clip load."""
+    from rclip_policy.common.errors import CheckpointError, MissingWeightsError  # noqa: PLC0415 - light
+
+    for part in (spec or "").split("+"):
+        scheme, sep, target = part.strip().partition(":")
+        if not (sep and scheme == "file"):
+            continue
+        if not Path(target).is_file():
+            raise MissingWeightsError(f"weight file {target} does not exist (--weights {spec})")
+        if not _plausible_weight_file(Path(target)):
+            raise CheckpointError(f"{target}: cannot be read as weights: not a readable {Path(target).suffix[1:]} "
+                                  "file (its first bytes are not that format's header); check the file or "
+                                  "download it again")
+
+
+def _plausible_weight_file(path: Path) -> bool:
+    """A cheap look at the first bytes: a safetensors header (8-byte length, then JSON), or a PyTorch file (a zip
+    archive or a pickle); other suffixes are left to the loader."""
+    import zipfile  # noqa: PLC0415
+
+    with path.open("rb") as f:
+        head = f.read(9)
+    if path.suffix == ".safetensors":
+        return len(head) == 9 and int.from_bytes(head[:8], "little") < path.stat().st_size and head[8:] == b"{"
+    if path.suffix in (".pt", ".pth", ".bin", ".ckpt"):
+        return zipfile.is_zipfile(path) or head[:1] == b"\x80"
+    return True
+
+
+def default_out(sources: Sequence[Path], name: str) -> Path:
+    """A command's output folder when ``--out`` is not given: ``RUN/<name>`` for exactly one run folder. Curated
+    folders are written only when named: a table folder (it holds a ``records.jsonl`` bundle) or anything under
+    ``results/`` as the source needs an explicit ``--out``."""
+    from rclip_policy.eval.records import BUNDLE_NAME  # noqa: PLC0415 - light
+
+    if len(sources) != 1 or not Path(sources[0]).is_dir():
+        _fail(f"give --out: where should the output go? (the default, RUNS/{name}, needs exactly one run folder)")
+    root = Path(sources[0])
+    if (root / BUNDLE_NAME).is_file() or "results" in root.resolve().parts:
+        _fail(f"{root} is a curated table folder: name where the output goes with --out (it is written only when "
+              "named, e.g. --out runs/tables)")
+    return root / name
+
+
 def listing(header: Sequence[str], rows: Sequence[Sequence[str]], names: Collection[int] = (0,)) -> Table:
     """A rich table whose ``names`` columns (what a user types: task, encoder, weight names) never wrap; the
     other cells wrap and fold."""
@@ -65,13 +169,50 @@ def listing(header: Sequence[str], rows: Sequence[Sequence[str]], names: Collect
 
 
 def print_listing(table: Table) -> None:
-    """Print ``table``: fitted to the terminal on one; piped or in CI (where rich assumes 80 columns and would cut
-    names to ``switch_on_lig…``), at its natural width, one line per row, so nothing is cut and rows grep."""
-    if console.is_terminal:
+    """Print ``table``: fitted to the terminal on one; piped, in CI or with ``--plain`` (where rich assumes 80
+    columns and would cut names to ``switch_on_lig…``), as plain aligned columns at their natural width, one line
+    per row, so nothing is cut and rows grep; with ``--csv`` as CSV."""
+    mode = OUTPUT["mode"]
+    if mode == "csv":
+        writer = csv.writer(sys.stdout, lineterminator="\n")
+        writer.writerow([str(c.header) for c in table.columns])
+        for row in zip(*(c.cells for c in table.columns)):
+            writer.writerow([Text.from_markup(c).plain if isinstance(c, str) else str(c) for c in row])
+        return
+    if mode == "rich" and console.is_terminal:
         console.print(table)
         return
+    table.box, table.show_edge, table.pad_edge = None, False, False
     width = Console(width=10_000).measure(table).maximum
-    Console(width=max(width, 80)).print(table)
+    Console(width=max(width, 80), no_color=True, highlight=False).print(table)
+
+
+def show_markdown(text: str) -> None:
+    """Markdown (a command's tables and notes): rendered on a terminal; piped or ``--plain`` as the Markdown text
+    itself (pipe tables: nothing cut or wrapped); ``--csv``: its tables as CSV rows, the rest as it is."""
+    mode = OUTPUT["mode"]
+    if mode == "rich" and console.is_terminal:
+        from rich.markdown import Markdown  # noqa: PLC0415
+
+        console.print(Markdown(text))
+        return
+    if mode == "csv":
+        text = "\n".join(_csv_line(line) for line in text.splitlines())
+    typer.echo(text.rstrip("\n"))
+
+
+def _csv_line(line: str) -> str:
+    """A Markdown table row as a CSV row (the ``|---|`` separator dropped); other lines unchanged."""
+    if not line.startswith("|"):
+        return line
+    cells = [c.strip() for c in line.strip().strip("|").split("|")]
+    if all(set(c) <= set("-:") for c in cells):
+        return ""
+    import io  # noqa: PLC0415
+
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="").writerow(cells)
+    return buf.getvalue()
 
 
 def _load(paths: Sequence[Path]) -> list:
@@ -80,7 +221,7 @@ def _load(paths: Sequence[Path]) -> list:
     try:
         return load_records(paths)
     except RecordError as err:
-        _fail(str(err), 1)
+        _fail(str(err), EXIT_FAILED)
     return []  # not reached: _fail raises
 
 

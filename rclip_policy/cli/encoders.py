@@ -28,7 +28,7 @@ def encoders_cmd(ctx: typer.Context) -> None:
 @encoders_app.command("build")
 def encoders_build_cmd(
     stage: Annotated[str, typer.Option(help=f"{', '.join(STAGES)} (earlier stages are reused or built)")] = BuildConfig.stage,
-    out: Annotated[Optional[Path], typer.Option(help="where the checkpoints go (default: the package's shipped weights)")] = BuildConfig.out,
+    out: Annotated[Optional[Path], typer.Option(help="where the checkpoints go (default: WORK/weights; WORK/smoke-weights for --smoke). The shipped weights are rebuilt only when named: --out rclip_policy/weights")] = BuildConfig.out,
     smoke: Annotated[bool, typer.Option(help="a few steps per stage on a few renders (for tests and CI)")] = BuildConfig.smoke,
     work: Annotated[Path, typer.Option(help="training states (resume from here) and a non-shipped build's gate results")] = BuildConfig.work,
     data_root: Annotated[Path, typer.Option(help="rendered pretraining data (content-keyed cache)")] = BuildConfig.data_root,
@@ -53,6 +53,8 @@ def encoders_build_cmd(
     from rclip_policy.pretrain.gates import gates_markdown  # noqa: PLC0415
     from rclip_policy.pretrain.loop import TrainingStateError  # noqa: PLC0415
 
+    if out is None and not smoke and not exclude:  # BuildConfig's None is the shipped weights: only when named
+        out = work / "weights"
     cfg = BuildConfig(stage=stage, out=out, work=work, data_root=data_root, smoke=smoke, seed=seed, device=device,
                       threads=threads, render_workers=render_workers, camera_jitter=camera_jitter,
                       exclude=tuple(exclude or ()), substitution=substitution, gates=gates, results=results,

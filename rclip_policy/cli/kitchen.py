@@ -12,7 +12,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import _fail, app, console, expand_tasks, listing, print_listing
+from rclip_policy.cli.base import EXIT_FAILED, _fail, app, check_weight_files, console, expand_tasks, listing, \
+    print_listing
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -77,9 +78,14 @@ def kitchen_cmd(task: str = "open_microwave", **values: Any) -> None:
     Finished runs are reused: rerun the same command to resume."""
     from rclip_policy.pipeline.config import check_settings  # noqa: PLC0415 - no torch yet
 
+    from rclip_policy.common.errors import CheckpointError, MissingWeightsError  # noqa: PLC0415 - light
+
     try:
         cfg = kitchen_config(task, values)
         check_settings(cfg)  # bounds, seeds, task names, folders: before the heavy imports
+        check_weight_files(cfg.weights)
+    except (MissingWeightsError, CheckpointError) as err:  # before ValueError: the inputs, not a typo (exit 1)  # a FileNotFoundError, not a ValueError: the inputs, exit 1
+        _fail(str(err), EXIT_FAILED)
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))
     _run_kitchen(cfg)

@@ -33,7 +33,6 @@ def plan_configs(encoder: str | None, heads: str, reward: str, task: str, **kw: 
     ``UnknownNameError`` / ``ValueError`` saying what is wrong."""
     from rclip_policy.pipeline.config import parse_seeds  # noqa: PLC0415 - no torch
     from rclip_policy.planning.config import PlanConfig, check_plan_config  # noqa: PLC0415
-    from rclip_policy.planning.run import planned_ids  # noqa: PLC0415
 
     base = PlanConfig(tasks=tuple(expand_tasks(task)), reward=reward, seeds=parse_seeds(kw.pop("seeds")), **kw)
     check_plan_config(base)
@@ -44,7 +43,11 @@ def plan_configs(encoder: str | None, heads: str, reward: str, task: str, **kw: 
     else:
         cfgs = [replace(base, encoder=e, head=h) for e in _names(encoder, "encoders") for h in _names(heads, "heads")]
     for cfg in cfgs:
-        planned_ids(cfg)  # task, encoder and head names, budget
+        check_plan_config(cfg)  # every value and head name: before torch, so a typo is refused in about a second
+    from rclip_policy.planning.run import planned_ids  # noqa: PLC0415 - torch
+
+    for cfg in cfgs:
+        planned_ids(cfg)  # encoder names (plug-ins included) and the run ids
     return cfgs
 
 

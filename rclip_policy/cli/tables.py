@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from rclip_policy.cli.base import _fail, _load, app, console, expand_tasks
+from rclip_policy.cli.base import _fail, _load, app, console, default_out, expand_tasks
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -73,10 +73,8 @@ def table_inputs(run_dirs: Sequence[Path], out: Path | None) -> tuple[list[Path]
 
     if out is not None:
         return list(run_dirs), out
-    if len(run_dirs) != 1 or not run_dirs[0].is_dir():
-        _fail("give --out: where should the tables go? (the default, RUNS/tables, needs exactly one run folder)")
+    out = default_out(run_dirs, "tables")  # never a curated folder unless named
     root = run_dirs[0]
-    out = root / "tables"
     # the folder's entries minus the tables folder: the same records load_records would find in it
     inputs = [p for p in sorted(root.iterdir()) if p != out and (p.is_dir() or p.name in (RECORD_NAME, BUNDLE_NAME))]
     return inputs, out

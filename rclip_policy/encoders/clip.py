@@ -114,7 +114,11 @@ def read_state_dict(path: str | Path) -> tuple[dict[str, torch.Tensor], bool]:
     except CheckpointError:
         raise
     except Exception as e:  # torch / safetensors / zipfile raise many types for a corrupt file
-        raise CheckpointError(f"{path}: cannot be read as weights ({type(e).__name__}: {e})") from e
+        # one line: torch's own message is a page of weights_only advice that does not apply to a corrupt file
+        first = str(e).strip().splitlines()[0][:120] if str(e).strip() else ""
+        detail = type(e).__name__ if "weights_only" in str(e) or not first else f"{type(e).__name__}: {first}"
+        raise CheckpointError(f"{path}: cannot be read as weights: not a readable safetensors, PyTorch or "
+                              f"TorchScript file ({detail}); check the file or download it again") from e
     if sd and all(k.startswith("module.") for k in sd):
         sd = {k[len("module."):]: v for k, v in sd.items()}
     openai = openai or any(k in sd for k in OPENAI_EXTRA_KEYS)
