@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import _fail, _load, app, console, default_out, expand_tasks
+from rclip_policy.cli.base import EXIT_FAILED, _fail, _load, app, console, default_out, expand_tasks, warn
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -65,6 +65,17 @@ def _selected(records: list, where: Sequence[str] | None) -> list:
     return []  # not reached: _fail raises
 
 
+def _one_settings_group(records: list, what: str) -> None:
+    """Refuse (exit 1) records of several settings groups (demo counts, horizons, planning beside BC rows...),
+    naming the ``--where`` flags of each group (``eval.groups``)."""
+    from rclip_policy.eval.groups import MixedSettingsError, check_one_group  # noqa: PLC0415
+
+    try:
+        check_one_group(records, what)
+    except MixedSettingsError as err:
+        _fail(str(err), EXIT_FAILED)
+
+
 def table_inputs(run_dirs: Sequence[Path], out: Path | None) -> tuple[list[Path], Path]:
     """The record sources and the output folder of ``rclip-bench table``. Without ``--out`` the tables go to
     ``RUNS/tables`` (one run folder) and that folder's own bundle is not read back as input; with several
@@ -97,6 +108,7 @@ def table_cmd(
     records = _selected(_load(inputs), where)
     if not records:
         _fail(f"no run records under {', '.join(map(str, sources))}; run `rclip-bench kitchen` first", 1)
+    _one_settings_group(records, "one table")
     try:
         paths = build_tables(records, out)
     except ValueError as err:  # two settings in one cell, a record without outcomes
@@ -146,20 +158,41 @@ def power_cmd(
     except ValueError as err:
         raise typer.BadParameter(str(err), param_hint="--seeds") from None
     records = _selected(_load(run_dirs), where)
-    if out is not None:
-        try:
-            paths = write_power_tables(records, out, alpha, power, counts)
-        except ValueError as err:
-            _fail(str(err), 1)
-        typer.echo(paths["power_md"].read_text(encoding="utf-8"))
-        return
+    _one_settings_group(records, "one power plan")
     try:
         rows = power_from_records(records, alpha, power, counts)
     except ValueError as err:  # two settings in one cell
-        _fail(str(err), 1)
+        _fail(str(err), EXIT_FAILED)
     if not rows:
         _fail("no two rows share a (task, test seed): nothing to plan (records need details.test_seeds)", 1)
+    rows = _estimable(rows)
+    if out is not None:
+        paths = write_power_tables(records, out, alpha, power, counts, rows=rows)
+        typer.echo(paths["power_md"].read_text(encoding="utf-8"))
+        return
     typer.echo(power_markdown(rows, alpha, power))
+
+
+def _estimable(rows: list) -> list:
+    """The pairs whose variances the records can estimate: both rows with >= 2 training seeds and >= 2 common
+    test episodes (with one seed the between-seed variance is unknown: the plan would be a confident-looking
+    "+100.0 pp, SD nan"). The others are named in a note; none left exits 1."""
+    import math  # noqa: PLC0415
+
+    def known(r: Any) -> bool:
+        comps = (r.components.seed_a, r.components.seed_b, r.components.episode)
+        return min(r.seeds) >= 2 and not any(math.isnan(c) for c in comps)
+
+    kept = [r for r in rows if known(r)]
+    left = [f"{r.a} vs {r.b} ({r.seeds[0]}/{r.seeds[1]} seeds, {r.seeds[2]} common episodes)"
+            for r in rows if not known(r)]
+    if not kept:
+        _fail("nothing to plan: every pair has a row with one training seed or one common test episode, so its "
+              "variances cannot be estimated; power needs >= 2 seeds per row (" + "; ".join(left) + ")", EXIT_FAILED)
+    if left:
+        warn(f"{len(left)} pair(s) left out, their variances cannot be estimated (one training seed or one common "
+             f"test episode): {'; '.join(left)}")
+    return kept
 
 
 @app.command("compare")

@@ -235,9 +235,11 @@ def power_from_records(records: Sequence[RunRecord], alpha: float = 0.05, power:
 
 
 def write_power_tables(records: Sequence[RunRecord], out_dir: str | Path, alpha: float = 0.05, power: float = 0.8,
-                       seed_counts: Sequence[int] = SEED_COUNTS) -> dict[str, Path]:
-    """Write ``power.md`` under ``out_dir`` (the best checkpoint's outcomes); returns ``{"power_md": path}``."""
-    rows = power_from_records(records, alpha, power, seed_counts)
+                       seed_counts: Sequence[int] = SEED_COUNTS, rows: Sequence[PowerRow] | None = None
+                       ) -> dict[str, Path]:
+    """Write ``power.md`` under ``out_dir`` (the best checkpoint's outcomes); returns ``{"power_md": path}``.
+    ``rows``: the plan of these records, already made (and filtered); default: ``power_from_records``."""
+    rows = power_from_records(records, alpha, power, seed_counts) if rows is None else rows
     if not rows:
         raise ValueError("no two rows share a (task, test seed): nothing to plan (records need details.test_seeds)")
     out = Path(out_dir)
