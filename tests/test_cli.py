@@ -38,7 +38,7 @@ def test_demos_command_writes_a_dataset(tmp_path, demo_dataset, monkeypatch):
     stored = {e.seed: e for e in demos.load_demos(demo_dataset[1])}
     monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise: stored[seed])
     res = runner.invoke(
-        app, ["demos", "--task", "switch_on_light", "--episodes", "1", "--image-size", "32", "--out", str(tmp_path)]
+        app, ["demos", "--task", "switch_on_light", "--demos", "1", "--image-size", "32", "--out", str(tmp_path)]
     )
     assert res.exit_code == 0, res.output
     (meta,) = (tmp_path / "rclip").glob("switch_on_light-*-v0/rclip.json")

@@ -102,3 +102,44 @@ print(json.dumps({{"codes": codes, "heavy": sorted(m for m in ("torch", "open_cl
                           cwd=Path(__file__).resolve().parents[1])
     facts = json.loads(done.stdout.strip().splitlines()[-1])
     assert facts == {"codes": [1, 1, 2, 2], "heavy": []}, done.stderr
+
+
+def test_task_words_mean_one_thing_in_every_command(capsys):
+    from rclip_policy.cli import kitchen_config
+    from rclip_policy.cli.plan import plan_configs
+    from rclip_policy.envs.tasks import TASKS
+
+    each, multi = kitchen_config("each", {}), kitchen_config("multi", {})
+    assert (each.tasks, each.multitask) == (tuple(TASKS), False) and (multi.tasks, multi.multitask) == (tuple(TASKS), True)
+    assert capsys.readouterr().err == ""
+    old = kitchen_config("all", {})  # the old spelling keeps its meaning, with a note
+    assert old.multitask and "`--task all` is spelled `--task multi`" in capsys.readouterr().err
+    (cfg,) = plan_configs(None, "identity", "oracle", "each", seeds="0")
+    assert cfg.tasks == tuple(TASKS) and capsys.readouterr().err == ""
+    assert plan_configs(None, "identity", "oracle", "all", seeds="0")[0].tasks == tuple(TASKS)
+    assert "spelled `--task each` (every task)" in capsys.readouterr().err
+    res = runner.invoke(app, ["plan", "--reward", "oracle", "--task", "multi"])  # no multi-task planning
+    assert res.exit_code == 2 and "or 'each' for every task" in res.stderr
+
+
+def test_demos_counts_demos_and_the_old_episodes_spelling_still_works(tmp_path, monkeypatch):
+    import rclip_policy.data.demos as demos
+
+    seen = []
+    monkeypatch.setattr(demos, "collect_demos", lambda cfg, out: seen.append(cfg) or out)
+    new = runner.invoke(app, ["demos", "--task", "slide_cabinet", "--demos", "3", "--out", str(tmp_path)])
+    old = runner.invoke(app, ["demos", "--task", "slide_cabinet", "--episodes", "3", "--out", str(tmp_path)])
+    assert new.exit_code == old.exit_code == 0, (new.output, old.output)
+    assert seen[0] == seen[1] and len(seen) == 2 and new.stderr == ""
+    assert "spelled `--demos N`" in old.stderr
+
+
+def test_plain_and_csv_output_keep_every_name_whole():
+    plain = runner.invoke(app, ["--plain", "tasks"])
+    assert plain.exit_code == 0 and not set("│┃━─╭") & set(plain.stdout)
+    assert "switch_on_light  switch on light" in plain.stdout
+    rows = runner.invoke(app, ["--csv", "tasks"]).stdout.splitlines()
+    assert rows[0] == "task,instruction,object (mask bodies),horizon,success rule" and len(rows) == 6
+    helped = runner.invoke(app, ["plan", "--help"], env={"COLUMNS": "80"})
+    assert helped.exit_code == 0 and "│" not in helped.stdout
+    assert max(map(len, helped.stdout.splitlines())) <= 80 and "--episode-length" in helped.stdout

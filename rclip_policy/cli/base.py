@@ -100,15 +100,24 @@ def _fail(message: str, code: int = EXIT_USAGE) -> None:
     raise typer.Exit(code)
 
 
-def expand_tasks(task: str) -> list[str]:
-    """``all`` / ``each`` -> every task; otherwise one validated slug (unknown slugs list the valid ones).
-    (For ``kitchen``, ``all`` trains one multi-task policy and ``each`` one policy per task.)"""
-    if task in ("all", "each"):
+EVERY_TASK, MULTI_TASK = "each", "multi"  # --task words: every task (one unit each); one multi-task policy
+
+
+def expand_tasks(task: str, multi: bool = False) -> list[str]:
+    """``each`` -> every task; otherwise one validated slug (unknown slugs list the valid ones). ``multi``: the
+    command takes ``--task multi`` (kitchen: one multi-task policy over every task). The old ``all`` still works
+    with a note: every task here, ``multi`` where the command trains one multi-task policy."""
+    if task == "all":
+        warn(f"`--task all` is spelled `--task {MULTI_TASK}` (one multi-task policy)" if multi else
+             f"`--task all` is spelled `--task {EVERY_TASK}` (every task) in every command")
+        return list(TASKS)
+    if task == EVERY_TASK or (multi and task == MULTI_TASK):
         return list(TASKS)
     try:
         return [get_task(task).slug]
     except UnknownNameError as err:
-        raise UnknownNameError(f"{err}; or 'all' / 'each' for every task") from None
+        words = f"'{EVERY_TASK}' for every task" + (f", '{MULTI_TASK}' for one multi-task policy" if multi else "")
+        raise UnknownNameError(f"{err}; or {words}") from None
 
 
 def check_weight_files(spec: str | None) -> None:

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 
-from rclip_policy.cli.base import _fail, app, console, expand_tasks, listing, print_listing
+from rclip_policy.cli.base import _fail, app, console, expand_tasks, listing, print_listing, warn
 from rclip_policy.envs.tasks import TASKS, UnknownNameError
 
 
@@ -21,8 +21,8 @@ def tasks_cmd() -> None:
 
 @app.command("demos")
 def demos_cmd(
-    task: Annotated[str, typer.Option(help="task slug or 'all'")] = "all",
-    episodes: Annotated[int, typer.Option(min=1, help="successful episodes per task")] = 50,
+    task: Annotated[str, typer.Option(help="task slug or 'each' (every task)")] = "each",
+    demos: Annotated[int, typer.Option(min=1, help="demonstrations (successful episodes) per task")] = 50,
     noise: Annotated[float, typer.Option(min=0.0, help="expert action-noise std")] = 0.1,
     image_size: Annotated[int, typer.Option(min=16, help="frame size (pixels)")] = 128,
     camera: Annotated[str, typer.Option(help="camera name")] = "default",
@@ -30,8 +30,12 @@ def demos_cmd(
     first_seed: Annotated[int, typer.Option(help="reset seed of the first attempt")] = 0,
     keep_failures: Annotated[bool, typer.Option(help="also keep unsuccessful episodes")] = False,
     mount_shift: Annotated[float, typer.Option(min=0.0, help="reset shift of the robot's mount, +- metres")] = 0.04,
+    episodes: Annotated[Optional[int], typer.Option(min=1, hidden=True, help="deprecated: --demos")] = None,
 ) -> None:
     """Collect scripted-expert demonstrations as local Minari datasets (resumable: rerun after Ctrl-C)."""
+    if episodes is not None:  # --episodes is test episodes in kitchen, plan and evaluate
+        warn("`demos --episodes N` is spelled `--demos N` (as in kitchen); --episodes means test episodes elsewhere")
+        demos = episodes
     from rclip_policy.data.demos import DatasetError, DemoConfig, collect_demos  # noqa: PLC0415
     from rclip_policy.envs.render import camera_names  # noqa: PLC0415
 
@@ -40,7 +44,7 @@ def demos_cmd(
         if camera not in camera_names():
             raise UnknownNameError(f"unknown camera {camera!r}; valid cameras: {', '.join(camera_names())}")
         for slug in slugs:
-            cfg = DemoConfig(slug, episodes, noise, image_size, camera, first_seed, keep_failures,
+            cfg = DemoConfig(slug, demos, noise, image_size, camera, first_seed, keep_failures,
                              mount_shift=mount_shift)
             console.print(f"{slug}: {collect_demos(cfg, out)}")
     except UnknownNameError as err:

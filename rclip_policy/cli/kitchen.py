@@ -12,7 +12,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import EXIT_FAILED, _fail, app, check_weight_files, console, expand_tasks, listing, \
+from rclip_policy.cli.base import EXIT_FAILED, MULTI_TASK, _fail, app, check_weight_files, console, expand_tasks, listing, \
     print_listing
 from rclip_policy.envs.tasks import UnknownNameError
 
@@ -68,20 +68,40 @@ def kitchen_config(task: str, values: dict[str, Any]) -> Any:
             kw[name] = parse(value) if parse is not None and isinstance(value, str) else value
         except ValueError as err:
             raise typer.BadParameter(str(err), param_hint=f"--{name.replace('_', '-')}") from None
-    return KitchenRunConfig(tasks=tuple(expand_tasks(task)), multitask=task == "all", **kw)
+    return KitchenRunConfig(tasks=tuple(expand_tasks(task, multi=True)), multitask=task in ("all", MULTI_TASK), **kw)
 
 
-def kitchen_cmd(task: str = "open_microwave", **values: Any) -> None:
+# `kitchen --smoke`: the whole pipeline at a budget that shows it works in about a minute (not a result)
+SMOKE = {"demos": 3, "episodes": 2, "val_episodes": 0, "steps": 300, "eval_every": 300, "liv_steps": 50,
+         "out": Path("runs/smoke")}
+
+
+def smoke_values(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` with the ``SMOKE`` budget in place of every option left at its default (options given keep
+    their value: ``--smoke --encoder clip --episodes 4``)."""
+    from rclip_policy.pipeline.config import KitchenRunConfig, settings  # noqa: PLC0415 - no torch
+
+    fields = settings(KitchenRunConfig)
+    out = dict(values)
+    for name, small in SMOKE.items():
+        default = fields[name][0]
+        if name not in out or out[name] == default or str(out[name]) == str(default):
+            out[name] = small
+    return out
+
+
+def kitchen_cmd(task: str = "open_microwave", smoke: bool = False, **values: Any) -> None:
     """Run the benchmark: demos -> frozen encoder -> LIV head -> BC -> evaluation -> success tables.
 
     Prints the tables of the best and the final checkpoint and where the records, demos and feature cache are.
-    Finished runs are reused: rerun the same command to resume."""
+    Finished runs are reused: rerun the same command to resume. --smoke: the same pipeline at a tiny budget
+    (3 demos, 300 BC steps, 2 test episodes, records in runs/smoke), about a minute on 2 cores."""
     from rclip_policy.pipeline.config import check_settings  # noqa: PLC0415 - no torch yet
 
     from rclip_policy.common.errors import CheckpointError, MissingWeightsError  # noqa: PLC0415 - light
 
     try:
-        cfg = kitchen_config(task, values)
+        cfg = kitchen_config(task, smoke_values(values) if smoke else values)
         check_settings(cfg)  # bounds, seeds, task names, folders: before the heavy imports
         check_weight_files(cfg.weights)
     except (MissingWeightsError, CheckpointError) as err:  # before ValueError: the inputs, not a typo (exit 1)  # a FileNotFoundError, not a ValueError: the inputs, exit 1
@@ -125,9 +145,13 @@ def _register_kitchen() -> None:
     from rclip_policy.pipeline.config import KitchenRunConfig  # noqa: PLC0415
 
     task = inspect.Parameter("task", inspect.Parameter.KEYWORD_ONLY, default="open_microwave", annotation=Annotated[
-        str, typer.Option(help="task slug; 'all': one multi-task policy over the five tasks; 'each': one policy "
-                               "per task")])
-    kitchen_cmd.__signature__ = inspect.Signature([task, *config_options(KitchenRunConfig, KITCHEN_DERIVED)])
+        str, typer.Option(help="task slug; 'each': one policy per task; 'multi': one multi-task policy over the "
+                               "five tasks")])
+    smoke = inspect.Parameter("smoke", inspect.Parameter.KEYWORD_ONLY, default=False, annotation=Annotated[
+        bool, typer.Option("--smoke", help="a tiny budget that shows the pipeline works in about a minute: "
+                                           + ", ".join(f"--{k.replace('_', '-')} {v}" for k, v in SMOKE.items())
+                                           + " (options given keep their value)")])
+    kitchen_cmd.__signature__ = inspect.Signature([task, smoke, *config_options(KitchenRunConfig, KITCHEN_DERIVED)])
     app.command("kitchen")(kitchen_cmd)
 
 

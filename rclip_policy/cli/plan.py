@@ -64,7 +64,7 @@ def _summary(records: list[Any]) -> None:
 def plan_cmd(
     encoder: Annotated[Optional[str], typer.Option(help="encoder(s), comma-separated (`rclip-bench encoders`); "
                                                      "not needed for --reward oracle / none")] = None,
-    task: Annotated[str, typer.Option(help="task slug, or 'each' / 'all' for every task")] = "open_microwave",
+    task: Annotated[str, typer.Option(help="task slug, or 'each' for every task")] = "open_microwave",
     seeds: Annotated[str, typer.Option(help="planner seeds: '0,1,2' or '0-2' (one record per task and seed)")] = "0",
     episodes: Annotated[int, typer.Option(help="planned test episodes per task and seed")] = 3,
     samples: Annotated[int, typer.Option(help="sampled action sequences per MPPI iteration (LIV: 128)")] = 16,

@@ -10,8 +10,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, console, fail_units, \
-    listing, print_listing, run_units_cli
+from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, MULTI_TASK, RETRIES, _fail, app, console, \
+    fail_units, listing, print_listing, run_units_cli, warn
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -25,7 +25,7 @@ def sweep_grid_options() -> list[inspect.Parameter]:
     from rclip_policy.pipeline.config import KitchenRunConfig, settings  # noqa: PLC0415
 
     hints = typing.get_type_hints(KitchenRunConfig)
-    task_help = ("task slugs, 'each' (one policy per task) or 'all' (one multi-task policy); comma-separated values "
+    task_help = ("task slugs, 'each' (one policy per task) or 'multi' (one multi-task policy); comma-separated values "
                  "sweep over them (kitchen default: open_microwave)")
     params = [inspect.Parameter("task", inspect.Parameter.KEYWORD_ONLY, default=None,
                                 annotation=Annotated[Optional[str], typer.Option(help=task_help)])]
@@ -61,6 +61,7 @@ def sweep_cmd(
     from rclip_policy.pipeline.grid import axes_from_text, expand_grid, merge_axes, read_grid  # noqa: PLC0415
     from rclip_policy.pipeline.sweep import SweepOptions  # noqa: PLC0415
 
+    values["task"] = _task_words(values.get("task"))
     try:
         options = SweepOptions(workers=workers, address=address, cpus_per_run=cpus_per_run,
                                gpus_per_run=gpus_per_run, retries=retries, progress=progress)
@@ -69,6 +70,17 @@ def sweep_cmd(
     except (UnknownNameError, ValueError) as err:  # before torch and Ray
         _fail(str(err))
     _run_sweep(points, options, dry_run)
+
+
+def _task_words(text: str | None) -> str | None:
+    """``--task`` as the grid reads it: ``multi`` (one multi-task policy, as in kitchen) is the grid's ``all``;
+    the old ``all`` still works, with a note. (In a grid file, ``task = "all"`` keeps its meaning.)"""
+    if text is None:
+        return None
+    words = [w.strip() for w in text.split(",")]
+    if "all" in words:
+        warn(f"`--task all` is spelled `--task {MULTI_TASK}` (one multi-task policy)")
+    return ",".join("all" if w == MULTI_TASK else w for w in words)
 
 
 def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:

@@ -15,7 +15,7 @@ from rclip_policy.envs.tasks import UnknownNameError
 @app.command("reward")
 def reward_cmd(
     encoders: Annotated[str, typer.Option(help="comma-separated encoder names")] = "clip,alpha,robotic,robotic-notriplet",
-    task: Annotated[str, typer.Option(help="task slug or 'all'")] = "all",
+    task: Annotated[str, typer.Option(help="task slug or 'each' (every task)")] = "each",
     demos: Annotated[int, typer.Option(min=1, help="held-out demonstrations per task")] = 5,
     out: Annotated[Path, typer.Option(help="where reward_quality.md/.json and the plot go (the curated results/ "
                                            "folder only when asked)")] = Path("runs/reward"),
