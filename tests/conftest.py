@@ -38,11 +38,30 @@ HEAVY: dict[str, str] = {}
 HEAVY_TIMEOUT_S = 900
 
 
+# fixtures that render MuJoCo frames: a test that uses one (directly or through another fixture) is marked
+# `render` too, so `pytest -m "not render"` (the fast tier) renders nothing. Tests that render themselves carry
+# @pytest.mark.render.
+RENDERING_FIXTURES = frozenset({"demo_dataset", "_saved_run_made", "_saved_run_no_val_made", "recorded", "canonical",
+                                "single_rollouts"})
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--fast", action="store_true",
+                     help="the fast tier: the default suite without the tests that render (marked `render`)")
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         if item.nodeid in HEAVY:
             item.add_marker(pytest.mark.heavy)
             item.add_marker(pytest.mark.timeout(HEAVY_TIMEOUT_S))
+        if RENDERING_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.render)
+    if config.getoption("fast"):  # an option, not -m: a second -m would replace addopts' "not slow and not heavy"
+        rendering = [item for item in items if item.get_closest_marker("render")]
+        if rendering:
+            config.hook.pytest_deselected(items=rendering)
+            items[:] = [item for item in items if not item.get_closest_marker("render")]
 
 
 @pytest.fixture

@@ -152,7 +152,7 @@ def test_every_config_field_has_a_kitchen_option_with_its_default_and_bound():
         assert opt.help == s.help, name
         assert opt.default == (s.show(default) if s.show and default is not None else default), name
         assert opt.min == s.min, name  # the same bound (None: none)
-    assert set(options) == {"task"}  # no option without a config field
+    assert set(options) == {"task", "smoke"}  # no option without a config field (--smoke: a preset of them)
 
 
 def _capture(monkeypatch, records=()):

@@ -83,6 +83,7 @@ def test_config_refuses_bad_input(drift, kwargs, error, match) -> None:
         drift.DriftConfig(**kwargs)
 
 
+@pytest.mark.render
 def test_shifted_views_are_the_same_state_re_rendered(drift) -> None:
     cfg = drift.DriftConfig(tasks=("switch_on_light",), seeds=(1_000_000,), frames=3, shifts=("light=0.5",),
                             encoders=("clip",))

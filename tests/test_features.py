@@ -166,6 +166,7 @@ def test_vector_matches_single_env_and_autoresets(encoders):
                                        atol=1e-5)
 
 
+@pytest.mark.render
 def test_real_kitchen_env(encoders, microwave_env):
     """The wrapper on the real rendered kitchen (no skip: rendering is part of the product, a missing GL
     backend must fail here with rclip_policy.gl's message)."""

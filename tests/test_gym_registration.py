@@ -37,6 +37,7 @@ def _make_and_check(slug: str) -> None:
         env.close()
 
 
+@pytest.mark.render
 def test_make_builds_the_task_and_passes_check_env() -> None:
     _make_and_check(FAST_TASK)
 

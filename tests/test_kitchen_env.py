@@ -8,10 +8,12 @@ from rclip_policy.envs import KitchenPixelEnv, ResetRandomization, UnknownNameEr
 from rclip_policy.envs.render import FreeCamera
 
 
+@pytest.mark.render
 def test_check_env_passes(microwave_env):
     check_env(microwave_env, skip_render_check=True)
 
 
+@pytest.mark.render
 def test_observation_layout(microwave_env):
     obs, info = microwave_env.reset(seed=3)
     assert obs["pixels"].shape == (64, 64, 3) and obs["pixels"].dtype == np.uint8
@@ -21,6 +23,7 @@ def test_observation_layout(microwave_env):
     assert microwave_env.observation_space.contains(obs)
 
 
+@pytest.mark.render
 def test_same_seed_same_state_and_frames(microwave_env):
     a, _ = microwave_env.reset(seed=11)
     qa = microwave_env.data.qpos.copy()
@@ -30,6 +33,7 @@ def test_same_seed_same_state_and_frames(microwave_env):
         assert np.array_equal(a[key], b[key]), key
 
 
+@pytest.mark.render
 def test_different_seeds_randomise_joints_and_placement(microwave_env):
     microwave_env.reset(seed=1)
     q1, mount1 = microwave_env.data.qpos[:7].copy(), microwave_env.model.body_pos[1].copy()
@@ -50,6 +54,7 @@ def test_no_randomisation_gives_the_stock_start():
     env.close()
 
 
+@pytest.mark.render
 @pytest.mark.parametrize("task", ["open_microwave", "open_left_door", "slide_cabinet", "switch_on_light", "turn_on_stove"])
 def test_masks_are_non_empty(task):
     env = make_kitchen_env(task, image_size=64)
@@ -58,6 +63,7 @@ def test_masks_are_non_empty(task):
     env.close()
 
 
+@pytest.mark.render
 def test_mask_follows_its_own_object(microwave_env):
     """Opening the microwave door changes the microwave mask; the slide cabinet's mask stays put."""
     from rclip_policy.envs.render import object_geom_ids
@@ -76,6 +82,7 @@ def test_mask_follows_its_own_object(microwave_env):
     assert not np.any(open_mw & open_slide)
 
 
+@pytest.mark.render
 def test_success_terminates_with_reward(microwave_env):
     import mujoco
 
@@ -108,6 +115,7 @@ def test_free_camera_jitter_is_seeded():
     assert a == cam.jittered(np.random.default_rng(0), 1.0) and a != cam
 
 
+@pytest.mark.render
 def test_mask_and_pixels_can_be_switched_off():
     env = KitchenPixelEnv("slide_cabinet", image_size=32, render_mask=False)
     obs, _ = env.reset(seed=0)

@@ -28,6 +28,7 @@ def _image_only(name: str = "tiny-image", dim: int = 6):
                          ImagePreprocess(size=16), name=name)
 
 
+@pytest.mark.render
 def test_encoder_object_with_onehot_text(tmp_path: Path, fake_demos) -> None:
     """An image-only encoder object runs end to end with one-hot instructions; the record says the LIV
     image-text terms were off, and the label carries the text source."""

@@ -24,6 +24,7 @@ def fake_plugin():
     unregister_encoder("plan-fake")
 
 
+@pytest.mark.render
 def test_one_step_four_sample_plan_writes_records_resumes_and_tabulates(tmp_path, fake_plugin):
     out = tmp_path / "runs"
     res = runner.invoke(app, ["plan", "--encoder", fake_plugin, *TINY_PLAN, "--out", str(out)], env=ENV)

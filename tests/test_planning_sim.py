@@ -47,6 +47,7 @@ def test_restore_and_replay_reproduce_qpos_exactly(microwave_env):
         assert env._t == 3
 
 
+@pytest.mark.render
 def test_telescoped_liv_score_equals_the_per_step_reward_sum(microwave_env):
     env, enc = microwave_env, FakeEncoder(frame_text=True)
     scorer = LIVScorer(enc, None, "cpu")
@@ -71,6 +72,7 @@ def test_telescoped_liv_score_equals_the_per_step_reward_sum(microwave_env):
     assert np.ptp(telescoped) > 0  # the samples differ, so the check above is not trivial
 
 
+@pytest.mark.render
 def test_oracle_scores_the_decrease_of_the_joint_distance(microwave_env):
     env = microwave_env
     env.reset(seed=eval_seeds(1)[0])
@@ -88,6 +90,7 @@ def test_image_only_text_is_refused_for_the_liv_reward():
         check_reward_encoder(with_text_source(FakeEncoder(), text="onehot"))
 
 
+@pytest.mark.render
 def test_warm_start_brings_the_gripper_near_the_object(microwave_env):
     env = microwave_env
     env.reset(seed=eval_seeds(1)[0])

@@ -49,6 +49,7 @@ def test_rebuilt_shipped_weights_give_new_run_ids(tmp_path: Path, monkeypatch) -
     assert planned_runs(cfg)[0].run_ids["switch_on_light"] != before
 
 
+@pytest.mark.render
 def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path) -> None:
     from rclip_policy.pipeline import Session, run_config, validate_config
 

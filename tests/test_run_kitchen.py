@@ -106,6 +106,7 @@ def test_run_kitchen_restores_torch_threads(tmp_path: Path, fake_demos) -> None:
         run_kitchen(_tiny(tmp_path, threads=0), progress=False)
 
 
+@pytest.mark.render
 def test_lockstep_evaluation_matches_sequential_and_writes_video(tmp_path: Path) -> None:
     """Episodes stepped in lock-step (batched agent calls, finishing at different steps) give the same outcomes."""
     seeds = eval_seeds(3)

@@ -90,6 +90,7 @@ def test_missing_or_damaged_policy_files_are_clear_errors(tmp_path: Path) -> Non
 _fake_run = fake_saved_run
 
 
+@pytest.mark.render
 def test_record_is_written_after_its_policy(tmp_path: Path, fake_demos, monkeypatch) -> None:
     seen = []
     write = pending_mod.write_record

@@ -1,5 +1,5 @@
 """The difference of drops between encoders under a shift (``eval.robustness``, ``robustness.md`` of
-``rclip-bench shifts --table``), on hand-made records whose answers are worked out in the docstrings."""
+``rclip-bench shift-table``), on hand-made records whose answers are worked out in the docstrings."""
 
 from __future__ import annotations
 

@@ -83,6 +83,7 @@ def test_distractors_are_not_the_task_object(env, canonical) -> None:
     assert np.all(obs["mask"] <= obs0["mask"])  # may hide the object, never add to it
 
 
+@pytest.mark.render
 def test_kettle_shift_moves_the_kettle_only(env) -> None:
     _, q0, _, _ = _reset(env, None)
     obs, q, _, _ = _reset(env, "kettle=0.1")
@@ -91,6 +92,7 @@ def test_kettle_shift_moves_the_kettle_only(env) -> None:
     assert 0 < np.linalg.norm(q[KETTLE_QPOS:KETTLE_QPOS + 2] - q0[KETTLE_QPOS:KETTLE_QPOS + 2]) <= 0.1 + 1e-9
 
 
+@pytest.mark.render
 def test_same_seed_same_frames_and_no_leak(env) -> None:
     a, *_ = _reset(env, "camera=0.05,light=0.5,texture=0.5,distractor=0.05,kettle=0.1")
     b, *_ = _reset(env, "camera=0.05,light=0.5,texture=0.5,distractor=0.05,kettle=0.1")
@@ -106,6 +108,7 @@ def test_same_seed_same_frames_and_no_leak(env) -> None:
         fresh.close()
 
 
+@pytest.mark.render
 def test_composed_shifts_draw_what_each_draws_alone(env) -> None:
     _reset(env, "camera=0.05")
     alone = env.renderer._camera.lookat[:]
@@ -113,6 +116,7 @@ def test_composed_shifts_draw_what_each_draws_alone(env) -> None:
     assert np.allclose(env.renderer._camera.lookat[:], alone)
 
 
+@pytest.mark.render
 def test_texture_shift_leaves_the_task_objects_alone(env) -> None:
     objects = np.concatenate([object_geom_ids(env.model, b) for b in OBJECT_BODIES.values()])
     assert not set(surface_geoms(env.model)) & set(objects)

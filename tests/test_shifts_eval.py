@@ -78,7 +78,7 @@ def test_cli_evaluate_shift_and_kitchen_eval_shift(tmp_path, fake_demos, monkeyp
     runner = CliRunner()
     res = runner.invoke(app, ["evaluate", str(run_dir), "--episodes", "2", "--shift", "light=0.3"])
     assert res.exit_code == 0, res.output
-    assert "rclip-bench shifts --table" in res.output
+    assert "rclip-bench shift-table" in res.output
     assert sorted(p.name for p in run_dir.glob("eval-*")) == ["eval-0-2-best-light0.3.json",
                                                             "eval-0-2-final-light0.3.json"]
     light = (run_dir / "eval-0-2-best-light0.3.json").read_text()

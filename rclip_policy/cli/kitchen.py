@@ -13,7 +13,7 @@ from typing import Annotated, Any, Optional
 import typer
 
 from rclip_policy.cli.base import EXIT_FAILED, MULTI_TASK, _fail, app, check_weight_files, console, expand_tasks, listing, \
-    print_listing
+    print_listing, show_markdown
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -72,7 +72,7 @@ def kitchen_config(task: str, values: dict[str, Any]) -> Any:
 
 
 # `kitchen --smoke`: the whole pipeline at a budget that shows it works in about a minute (not a result)
-SMOKE = {"demos": 3, "episodes": 2, "val_episodes": 0, "steps": 300, "eval_every": 300, "liv_steps": 50,
+SMOKE = {"demos": 3, "episodes": 1, "val_episodes": 0, "steps": 300, "eval_every": 300, "liv_steps": 50,
          "out": Path("runs/smoke")}
 
 
@@ -95,7 +95,7 @@ def kitchen_cmd(task: str = "open_microwave", smoke: bool = False, **values: Any
 
     Prints the tables of the best and the final checkpoint and where the records, demos and feature cache are.
     Finished runs are reused: rerun the same command to resume. --smoke: the same pipeline at a tiny budget
-    (3 demos, 300 BC steps, 2 test episodes, records in runs/smoke), about a minute on 2 cores."""
+    (3 demos, 300 BC steps, 1 test episode, records in runs/smoke), about a minute on 2 cores."""
     from rclip_policy.pipeline.config import check_settings  # noqa: PLC0415 - no torch yet
 
     from rclip_policy.common.errors import CheckpointError, MissingWeightsError  # noqa: PLC0415 - light
@@ -137,7 +137,7 @@ def _run_kitchen(cfg: Any) -> None:
     except KeyboardInterrupt:
         console.print(f"interrupted: finished runs are kept under {cfg.out}/records; rerun the same command to resume")
         raise typer.Exit(130) from None
-    pipeline.print_summary(records)
+    show_markdown(pipeline.print_summary(records, echo=False))
     console.print(pipeline.describe_outputs(cfg, records, reused), highlight=False)
 
 
@@ -176,7 +176,7 @@ def evaluate_cmd(
     """Re-test finished runs' saved policies on more (or other) test episodes, without retraining.
 
     Writes RUN/eval-<K>-<N>-<checkpoint>.json beside each record; `rclip-bench table` merges them per test seed.
-    With --shift: RUN/eval-<K>-<N>-<checkpoint>-<shift>.json, for `rclip-bench shifts --table`.
+    With --shift: RUN/eval-<K>-<N>-<checkpoint>-<shift>.json, for `rclip-bench shift-table`.
     Reruns skip finished evaluations."""
     from rclip_policy.envs.shifts import ShiftSet  # noqa: PLC0415
     from rclip_policy.pipeline.config import check_device  # noqa: PLC0415 - no torch yet
@@ -218,7 +218,7 @@ def _evaluate(runs: Sequence[str], **kw: Any) -> None:
                      "reused" if e.reused else "new", again))
     print_listing(listing(("run", "checkpoint", "test seeds", "success", "file", "same as before"), rows))
     if kw.get("shift"):
-        console.print(f"shift {kw['shift']}: `rclip-bench shifts --table {kw['out']}` tabulates the shifted "
+        console.print(f"shift {kw['shift']}: `rclip-bench shift-table {kw['out']}` tabulates the shifted "
                       "evaluations against the canonical ones", highlight=False)
         return
     console.print(f"`rclip-bench table {kw['out']}` rebuilds the tables with these episodes", highlight=False)

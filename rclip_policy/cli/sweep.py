@@ -11,7 +11,7 @@ from typing import Annotated, Any, Optional
 import typer
 
 from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, MULTI_TASK, RETRIES, _fail, app, console, \
-    fail_units, listing, print_listing, run_units_cli, warn
+    fail_units, listing, print_listing, run_units_cli, show_markdown, warn
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -108,7 +108,7 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
         if label:
             console.print(f"\n[bold]{label}[/]", highlight=False)
         if records:
-            pipeline.print_summary(records)
+            show_markdown(pipeline.print_summary(records, echo=False))
     outs = sorted({str(u.config.out) for u in units})
     new = len(result.records) - len(result.reused)
     console.print(f"records: {', '.join(f'{o}/records/' for o in outs)} ({new} new, {len(result.reused)} reused); "

@@ -1,5 +1,5 @@
 """Robustness tables: success per encoder x visual shift next to the canonical column, with the drop from
-canonical and its PAIRED interval (``rclip-bench shifts --table RUNS --out results/kitchen-shifts``).
+canonical and its PAIRED interval (``rclip-bench shift-table RUNS --out results/kitchen-shifts``).
 
 Inputs are the run folders' records (canonical, with their canonical evaluations merged: ``load_records``) and
 their shifted evaluation files (``eval-<K>-<N>-<checkpoint>-<shift slug>.json``, ``rclip-bench evaluate
@@ -116,7 +116,7 @@ def _write_bundles(out: Path, sources: Sequence[str | Path], canonical: Sequence
                    shifted: dict[str, list[RunRecord]], checkpoint: str) -> dict[str, Path]:
     """The table's inputs beside it: ``records.jsonl`` (canonical, both checkpoints' outcomes inside) and
     ``shifted.jsonl`` (each run's merged shifted records of both checkpoints; the ceiling's once), so the folder
-    alone rebuilds the tables (``rclip-bench shifts --table FOLDER``) once the run folders are gone. ``shifted``:
+    alone rebuilds the tables (``rclip-bench shift-table FOLDER --out DIR``) once the run folders are gone. ``shifted``:
     the records of ``checkpoint``, already read; only the other checkpoint's are read here."""
     other = shifted_records(sources, "final" if checkpoint == "best" else "best")
     both = [r for recs in shifted.values() for r in recs]
