@@ -104,7 +104,7 @@ def kitchen_cmd(task: str = "open_microwave", smoke: bool = False, **values: Any
         cfg = kitchen_config(task, smoke_values(values) if smoke else values)
         check_settings(cfg)  # bounds, seeds, task names, folders: before the heavy imports
         check_weight_files(cfg.weights)
-    except (MissingWeightsError, CheckpointError) as err:  # before ValueError: the inputs, not a typo (exit 1)  # a FileNotFoundError, not a ValueError: the inputs, exit 1
+    except (MissingWeightsError, CheckpointError) as err:  # before ValueError: the inputs, not a typo (exit 1)
         _fail(str(err), EXIT_FAILED)
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))
