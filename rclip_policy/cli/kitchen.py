@@ -135,7 +135,8 @@ def _run_kitchen(cfg: Any) -> None:
     except (MissingWeightsError, WeightsUnavailableError, CheckpointError, EncoderContractError) as err:
         _fail(str(err), 1)
     except KeyboardInterrupt:
-        console.print(f"interrupted: finished runs are kept under {cfg.out}/records; rerun the same command to resume")
+        console.print(f"interrupted: finished runs are kept under {cfg.out}/records, and so is a policy whose "
+                      "training had finished; rerun the same command to resume (without training it again)")
         raise typer.Exit(130) from None
     show_markdown(pipeline.print_summary(records, echo=False))
     console.print(pipeline.describe_outputs(cfg, records, reused), highlight=False)

@@ -119,15 +119,19 @@ class Session:
         return self._expert[task], time.perf_counter() - t0
 
     # -- records ---------------------------------------------------------------------------------------
+    def save_policy(self, unit: RunUnit, task: str, trained: TrainedPolicy) -> Path:
+        """Save ``trained`` into the run folder of (``unit``, ``task``) (``pipeline.saved``); returns the JSON's path."""
+        return save_run_policy(record_path(self.records_dir, unit.run_ids[task]).parent, run_id=unit.run_ids[task],
+                               encoder=self.encoder_name, task=task, seed=unit.seed, cfg=self.cfg,
+                               train_tasks=unit.tasks, trained=trained, encoder_obj=self.encoder)
+
     def record(self, unit: RunUnit, task: str, outcomes: list[bool], timings: dict[str, float],
                details: dict[str, Any], trained: TrainedPolicy | None) -> tuple[Path, RunRecord]:
         """The run's record and where it goes, after saving its policy (``pipeline.saved``) for a trained one;
         the loop (``pending.run_pending``) stamps its provenance and writes it."""
         encoder = self.encoder_name
         if trained is not None:  # first: a record implies its policy
-            save_run_policy(record_path(self.records_dir, unit.run_ids[task]).parent, run_id=unit.run_ids[task], encoder=encoder,
-                            task=task, seed=unit.seed, cfg=self.cfg, train_tasks=unit.tasks, trained=trained,
-                            encoder_obj=self.encoder)
+            self.save_policy(unit, task, trained)
         config = self.run.settings | {"task": task, "seed": unit.seed, "details": details}
         res = trained.result if trained is not None else None
         rec = RunRecord(

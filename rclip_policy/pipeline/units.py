@@ -14,6 +14,7 @@ from rclip_policy.common.seeds import eval_seeds
 from rclip_policy.eval.records import RunRecord
 from rclip_policy.pipeline.encoder_source import text_terms_note
 from rclip_policy.pipeline.identity import RunUnit
+from rclip_policy.pipeline.resume import keep_trained, resume_trained
 from rclip_policy.pipeline.session import Session
 from rclip_policy.pipeline.training import TrainedPolicy, train_policy
 
@@ -67,17 +68,26 @@ def run_bc_unit(s: Session, unit: RunUnit, todo: Sequence[str],
     """Train the unit's policy (on all its tasks) and test it on the ``todo`` tasks (those not recorded yet);
     yields (record file, record) per task, as each is tested."""
     t_start = time.perf_counter()
-    feats = [f for t in unit.tasks for f in s.features(t)]
-    trained = train_policy(feats, s.cfg, unit.seed, use_features=s.encoder is not None,
-                           evaluate=_validation(s, unit, on_score), progress=s.progress,
-                           text_terms=s.encoder is not None and text_terms_note(s.encoder) == "on")
-    shared: dict[str, Any] = {k: sum(s.task_timings[t][k] for t in unit.tasks) for k in ("demos", "encode")}
-    shared |= trained.timings | s.timings
+    resumed = resume_trained(s, unit, todo)  # a policy kept by a run interrupted while testing: no retraining
+    trained = resumed if resumed is not None else _train(s, unit, todo, on_score)
+    shared: dict[str, Any] = trained.timings | s.timings
     hits = {t: s.cache_hits.get(t) for t in unit.tasks}
     for task in todo:
         outcomes, details = evaluate_checkpoints(s, unit, task, trained)
         timings = shared | {"test_eval": details.pop("test_seconds")}
-        details |= {"feature_cache_hit": hits}
+        details |= {"feature_cache_hit": hits} | ({"resumed_training": True} if resumed is not None else {})
         if s.encoder is not None:
             details["liv_text_terms"] = text_terms_note(s.encoder)
         yield s.record(unit, task, outcomes, timings | {"total": time.perf_counter() - t_start}, details, trained)
+
+
+def _train(s: Session, unit: RunUnit, todo: Sequence[str], on_score: Callable[[str], None] | None) -> TrainedPolicy:
+    """Train the unit's policy on its tasks' features and keep it in the ``todo`` run folders before any test
+    episode (``pipeline.resume``); its timings include the demos' and the encoding's."""
+    feats = [f for t in unit.tasks for f in s.features(t)]
+    trained = train_policy(feats, s.cfg, unit.seed, use_features=s.encoder is not None,
+                           evaluate=_validation(s, unit, on_score), progress=s.progress,
+                           text_terms=s.encoder is not None and text_terms_note(s.encoder) == "on")
+    trained.timings = {k: sum(s.task_timings[t][k] for t in unit.tasks) for k in ("demos", "encode")} | trained.timings
+    keep_trained(s, unit, todo, trained)
+    return trained
