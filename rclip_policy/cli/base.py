@@ -120,6 +120,19 @@ def expand_tasks(task: str, multi: bool = False) -> list[str]:
         raise UnknownNameError(f"{err}; or {words}") from None
 
 
+def check_encoder_name(name: Any, baselines: Collection[str] = ()) -> None:
+    """Refuse an unknown encoder name (``UnknownNameError`` listing the valid ones) from the registries alone
+    (``encoders.names``: no torch, no open_clip); ``baselines``: rows the command takes besides encoders."""
+    if not isinstance(name, str) or name in baselines:
+        return
+    from rclip_policy.encoders.names import canonical_name  # noqa: PLC0415 - light
+
+    try:
+        canonical_name(name)
+    except UnknownNameError as err:
+        raise UnknownNameError(f"{err}; or {', '.join(baselines)}" if baselines else str(err)) from None
+
+
 def check_weight_files(spec: str | None) -> None:
     """Refuse a ``--weights`` spec whose ``file:`` parts are not on disk (``MissingWeightsError``), before the
     heavy imports: a missing file is refused in about a second, not after torch and open_clip load."""

@@ -12,8 +12,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import EXIT_FAILED, MULTI_TASK, _fail, app, check_weight_files, console, expand_tasks, listing, \
-    print_listing, show_markdown
+from rclip_policy.cli.base import EXIT_FAILED, MULTI_TASK, _fail, app, check_encoder_name, check_weight_files, console, \
+    expand_tasks, listing, print_listing, show_markdown
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -99,10 +99,12 @@ def kitchen_cmd(task: str = "open_microwave", smoke: bool = False, **values: Any
     from rclip_policy.pipeline.config import check_settings  # noqa: PLC0415 - no torch yet
 
     from rclip_policy.common.errors import CheckpointError, MissingWeightsError  # noqa: PLC0415 - light
+    from rclip_policy.common.rows import KITCHEN_BASELINES  # noqa: PLC0415 - light
 
     try:
         cfg = kitchen_config(task, smoke_values(values) if smoke else values)
         check_settings(cfg)  # bounds, seeds, task names, folders: before the heavy imports
+        check_encoder_name(cfg.encoder, KITCHEN_BASELINES)
         check_weight_files(cfg.weights)
     except (MissingWeightsError, CheckpointError) as err:  # before ValueError: the inputs, not a typo (exit 1)
         _fail(str(err), EXIT_FAILED)

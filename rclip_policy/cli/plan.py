@@ -13,8 +13,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, console, expand_tasks, \
-    fail_units, listing, print_listing, run_units_cli
+from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, check_encoder_name, console, \
+    expand_tasks, fail_units, listing, print_listing, run_units_cli
 from rclip_policy.envs.tasks import UnknownNameError
 
 __all__ = ["plan_configs", "plan_cmd"]
@@ -44,6 +44,8 @@ def plan_configs(encoder: str | None, heads: str, reward: str, task: str, **kw: 
         cfgs = [replace(base, encoder=e, head=h) for e in _names(encoder, "encoders") for h in _names(heads, "heads")]
     for cfg in cfgs:
         check_plan_config(cfg)  # every value and head name: before torch, so a typo is refused in about a second
+        if reward == "liv":
+            check_encoder_name(cfg.encoder)
     from rclip_policy.planning.run import planned_ids  # noqa: PLC0415 - torch
 
     for cfg in cfgs:
