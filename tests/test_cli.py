@@ -38,7 +38,7 @@ def test_demos_command_writes_a_dataset(tmp_path, demo_dataset, monkeypatch):
     stored = {e.seed: e for e in demos.load_demos(demo_dataset[1])}
     monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise: stored[seed])
     res = runner.invoke(
-        app, ["demos", "--task", "switch_on_light", "--episodes", "1", "--image-size", "32", "--out", str(tmp_path)]
+        app, ["demos", "--task", "switch_on_light", "--demos", "1", "--image-size", "32", "--out", str(tmp_path)]
     )
     assert res.exit_code == 0, res.output
     (meta,) = (tmp_path / "rclip").glob("switch_on_light-*-v0/rclip.json")
@@ -89,7 +89,7 @@ def test_kitchen_task_each_is_one_policy_per_task_with_the_per_task_run_ids(tmp_
 
     seen = []
     monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
-    monkeypatch.setattr(pipeline, "print_summary", lambda records: "")
+    monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
     for task in ("each", "all", "slide_cabinet"):
         res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--task", task, "--out", str(tmp_path)])
         assert res.exit_code == 0, res.output
@@ -152,7 +152,7 @@ def test_every_config_field_has_a_kitchen_option_with_its_default_and_bound():
         assert opt.help == s.help, name
         assert opt.default == (s.show(default) if s.show and default is not None else default), name
         assert opt.min == s.min, name  # the same bound (None: none)
-    assert set(options) == {"task"}  # no option without a config field
+    assert set(options) == {"task", "smoke"}  # no option without a config field (--smoke: a preset of them)
 
 
 def _capture(monkeypatch, records=()):
@@ -322,7 +322,7 @@ def test_kitchen_passes_plugin_encoder_and_text_source(monkeypatch):
 
     seen = []
     monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
-    monkeypatch.setattr(pipeline, "print_summary", lambda records: "")
+    monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
     monkeypatch.setattr(pipeline, "describe_outputs", lambda cfg, records, reused: "")
     res = runner.invoke(app, ["kitchen", "--encoder", "timm:test_vit@32", "--weights", "random", "--text-encoder",
                               "clip"], env={"COLUMNS": "200"})

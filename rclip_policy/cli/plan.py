@@ -13,8 +13,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, console, expand_tasks, \
-    fail_units, listing, print_listing, run_units_cli
+from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, check_encoder_name, console, \
+    expand_tasks, fail_units, listing, print_listing, run_units_cli
 from rclip_policy.envs.tasks import UnknownNameError
 
 __all__ = ["plan_configs", "plan_cmd"]
@@ -33,7 +33,6 @@ def plan_configs(encoder: str | None, heads: str, reward: str, task: str, **kw: 
     ``UnknownNameError`` / ``ValueError`` saying what is wrong."""
     from rclip_policy.pipeline.config import parse_seeds  # noqa: PLC0415 - no torch
     from rclip_policy.planning.config import PlanConfig, check_plan_config  # noqa: PLC0415
-    from rclip_policy.planning.run import planned_ids  # noqa: PLC0415
 
     base = PlanConfig(tasks=tuple(expand_tasks(task)), reward=reward, seeds=parse_seeds(kw.pop("seeds")), **kw)
     check_plan_config(base)
@@ -44,7 +43,13 @@ def plan_configs(encoder: str | None, heads: str, reward: str, task: str, **kw: 
     else:
         cfgs = [replace(base, encoder=e, head=h) for e in _names(encoder, "encoders") for h in _names(heads, "heads")]
     for cfg in cfgs:
-        planned_ids(cfg)  # task, encoder and head names, budget
+        check_plan_config(cfg)  # every value and head name: before torch, so a typo is refused in about a second
+        if reward == "liv":
+            check_encoder_name(cfg.encoder)
+    from rclip_policy.planning.run import planned_ids  # noqa: PLC0415 - torch
+
+    for cfg in cfgs:
+        planned_ids(cfg)  # encoder names (plug-ins included) and the run ids
     return cfgs
 
 
@@ -61,7 +66,7 @@ def _summary(records: list[Any]) -> None:
 def plan_cmd(
     encoder: Annotated[Optional[str], typer.Option(help="encoder(s), comma-separated (`rclip-bench encoders`); "
                                                      "not needed for --reward oracle / none")] = None,
-    task: Annotated[str, typer.Option(help="task slug, or 'each' / 'all' for every task")] = "open_microwave",
+    task: Annotated[str, typer.Option(help="task slug, or 'each' for every task")] = "open_microwave",
     seeds: Annotated[str, typer.Option(help="planner seeds: '0,1,2' or '0-2' (one record per task and seed)")] = "0",
     episodes: Annotated[int, typer.Option(help="planned test episodes per task and seed")] = 3,
     samples: Annotated[int, typer.Option(help="sampled action sequences per MPPI iteration (LIV: 128)")] = 16,
