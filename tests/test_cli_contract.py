@@ -146,3 +146,17 @@ def test_plain_and_csv_output_keep_every_name_whole():
     helped = runner.invoke(app, ["plan", "--help"], env={"COLUMNS": "80"})
     assert helped.exit_code == 0 and "│" not in helped.stdout
     assert max(map(len, helped.stdout.splitlines())) <= 80 and "--episode-length" in helped.stdout
+
+
+def test_ctrl_c_is_one_interrupted_line_on_stderr_and_exit_130(tmp_path, monkeypatch):
+    import rclip_policy.pipeline as pipeline
+
+    def interrupted_run(run, progress=True):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pipeline, "run_kitchen", interrupted_run)
+    res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--out", str(tmp_path / "runs"),
+                              "--data-dir", str(tmp_path / "demos"), "--cache-dir", str(tmp_path / "cache")])
+    assert res.exit_code == 130, res.output
+    assert res.stderr.startswith("interrupted: finished runs are kept") and len(res.stderr.splitlines()) == 1
+    assert "interrupted" not in res.stdout

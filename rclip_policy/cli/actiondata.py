@@ -15,7 +15,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import _fail, app, console
+from rclip_policy.cli.base import _fail, app, console, interrupted
 
 actiondata_app = typer.Typer(help="Robotic-CLIP at the paper's scale: read action videos, mask, shard, train.")
 app.add_typer(actiondata_app, name="actiondata")
@@ -131,8 +131,7 @@ def masks_cmd(
     except ShardMismatchError as err:
         _fail(str(err), 1)
     except KeyboardInterrupt:
-        console.print("interrupted: finished shards are kept; rerun the same command to continue")
-        raise typer.Exit(130) from None
+        interrupted("finished shards are kept; rerun the same command to continue")
     console.print_json(json.dumps({k: v for k, v in summary.items() if k not in ("shards", "tag")}))
 
 
@@ -170,8 +169,7 @@ def train_cmd(
     except (ValueError, FileNotFoundError, UnknownNameError, MissingWeightsError, CheckpointError) as err:
         _fail(str(err), 1 if isinstance(err, TrainingStateError) else 2)
     except KeyboardInterrupt:
-        console.print("interrupted: the last checkpoint is kept; rerun the same command to resume")
-        raise typer.Exit(130) from None
+        interrupted("the last checkpoint is kept; rerun the same command to resume")
     last = result["history"][-1] if result["history"] else {}
     console.print_json(json.dumps({"checkpoint": result["checkpoint"], "steps": result["steps"], "last": last,
                                    "world": result["world"], "replica_digests": result["replica_digests"]}))

@@ -17,7 +17,7 @@ import os
 import sys
 from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Optional, TypeVar
+from typing import Annotated, Any, NoReturn, Optional, TypeVar
 
 import typer
 from rich.console import Console
@@ -93,6 +93,12 @@ def error_line(message: str) -> None:
 def warn(message: str) -> None:
     """A one-line notice on stderr (deprecated spellings, settings groups): stdout stays the command's output."""
     typer.echo(f"note: {' '.join(message.split())}", err=True)
+
+
+def interrupted(message: str) -> NoReturn:
+    """Ctrl-C: ``interrupted: MESSAGE`` as one line on stderr (what is kept, how to resume), then exit 130."""
+    typer.echo(f"interrupted: {' '.join(message.split())}", err=True)
+    raise typer.Exit(130)
 
 
 def _fail(message: str, code: int = EXIT_USAGE) -> None:
@@ -290,9 +296,8 @@ def run_units_cli(units: Sequence[Any], run: Callable[[Callable[[Any, Any], None
     try:
         return run(on_done if log_units else None)
     except KeyboardInterrupt:
-        console.print("interrupted: outstanding units cancelled; finished records are kept; rerun the same command "
+        interrupted("outstanding units cancelled; finished records are kept; rerun the same command "
                       "to resume")
-        raise typer.Exit(130) from None
 
 
 def fail_units(failures: Sequence[Any], n_units: int, log: Path) -> None:

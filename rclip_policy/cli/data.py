@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from rclip_policy.cli.base import _fail, app, console, expand_tasks, listing, print_listing, warn
+from rclip_policy.cli.base import _fail, app, console, expand_tasks, interrupted, listing, print_listing, warn
 from rclip_policy.envs.tasks import TASKS, UnknownNameError
 
 
@@ -52,6 +52,5 @@ def demos_cmd(
     except DatasetError as err:
         _fail(str(err), 1)
     except KeyboardInterrupt:
-        console.print("interrupted: finished episodes are kept; rerun the same command to resume")
-        raise typer.Exit(130) from None
+        interrupted("finished episodes are kept; rerun the same command to resume")
 

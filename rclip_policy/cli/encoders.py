@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from rclip_policy.cli.base import _fail, console, encoders_app, listing, print_listing
+from rclip_policy.cli.base import _fail, console, encoders_app, interrupted, listing, print_listing
 from rclip_policy.envs.tasks import UnknownNameError, get_task
 from rclip_policy.pretrain.config import STAGES, BuildConfig  # light: the defaults of `encoders build`'s options
 
@@ -71,8 +71,7 @@ def encoders_build_cmd(
     except (TrainingStateError, MissingWeightsError, CheckpointError) as err:
         _fail(str(err), 1)
     except KeyboardInterrupt:
-        console.print("interrupted: rendered shards and stage checkpoints are kept; rerun the same command to resume")
-        raise typer.Exit(130) from None
+        interrupted("rendered shards and stage checkpoints are kept; rerun the same command to resume")
     gate_figures = result.pop("gates")
     console.print_json(json.dumps(result, default=str))
     if gate_figures:

@@ -25,7 +25,7 @@ def _runs(names: list[str], weights: str | None, device: str = "cpu") -> dict[st
     (``clip@v2``) when its weights are a known build (``encoders.versions``), else with ``(weights)`` if given."""
     from rclip_policy.encoders.names import weight_spec  # noqa: PLC0415
     from rclip_policy.encoders.versions import build_in, split_version  # noqa: PLC0415
-    from rclip_policy.encoders.weights import WEIGHTS_DIR, parse_weights, shipped_path  # noqa: PLC0415
+    from rclip_policy.encoders.weights import WEIGHTS_DIR, parse_weights  # noqa: PLC0415
     from rclip_policy.pipeline.config import KitchenRunConfig  # noqa: PLC0415
     from rclip_policy.common.rows import KITCHEN_BASELINES  # noqa: PLC0415
     from rclip_policy.pipeline.encoder_source import encoder_label  # noqa: PLC0415

@@ -13,7 +13,7 @@ from typing import Annotated, Any, Optional
 import typer
 
 from rclip_policy.cli.base import EXIT_FAILED, MULTI_TASK, _fail, app, check_encoder_name, check_weight_files, console, \
-    expand_tasks, listing, print_listing, show_markdown
+    expand_tasks, interrupted, listing, print_listing, show_markdown
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -137,9 +137,8 @@ def _run_kitchen(cfg: Any) -> None:
     except (MissingWeightsError, WeightsUnavailableError, CheckpointError, EncoderContractError) as err:
         _fail(str(err), 1)
     except KeyboardInterrupt:
-        console.print(f"interrupted: finished runs are kept under {cfg.out}/records, and so is a policy whose "
+        interrupted(f"finished runs are kept under {cfg.out}/records, and so is a policy whose "
                       "training had finished; rerun the same command to resume (without training it again)")
-        raise typer.Exit(130) from None
     show_markdown(pipeline.print_summary(records, echo=False))
     console.print(pipeline.describe_outputs(cfg, records, reused), highlight=False)
 
@@ -211,8 +210,7 @@ def _evaluate(runs: Sequence[str], **kw: Any) -> None:
     except (ValueError, UnknownNameError) as err:
         _fail(str(err))
     except KeyboardInterrupt:
-        console.print("interrupted: finished evaluations are kept; rerun the same command to resume")
-        raise typer.Exit(130) from None
+        interrupted("finished evaluations are kept; rerun the same command to resume")
     rows = []
     for e in results:
         seeds = e.record.config["details"]["test_seeds"]

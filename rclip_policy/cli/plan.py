@@ -14,7 +14,7 @@ from typing import Annotated, Any, Optional
 import typer
 
 from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, check_encoder_name, console, \
-    expand_tasks, fail_units, listing, print_listing, run_units_cli
+    expand_tasks, fail_units, interrupted, listing, print_listing, run_units_cli
 from rclip_policy.envs.tasks import UnknownNameError
 
 __all__ = ["plan_configs", "plan_cmd"]
@@ -157,8 +157,7 @@ def _run(cfgs: list[Any], progress: bool) -> None:
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))
     except KeyboardInterrupt:
-        console.print("interrupted: finished runs are kept; rerun the same command to resume")
-        raise typer.Exit(130) from None
+        interrupted("finished runs are kept; rerun the same command to resume")
     _summary(records)
 
 
