@@ -77,6 +77,8 @@ def test_failures_are_one_line_on_stderr_with_the_exit_code_convention(tmp_path)
         (["demos", "--task", "open_fridge"], 2, "unknown task 'open_fridge'"),
         (["kitchen", "--encoder", "robotc"], 2, "unknown encoder 'robotc'; valid encoders: clip"),
         (["plan", "--encoder", "robotc"], 2, "unknown encoder 'robotc'"),
+        (["sweep", "--encoder", "robotc", "--dry-run"], 2, "unknown encoder 'robotc'"),
+        (["sweep", "--weights", f"file:{tmp_path / 'missing.pt'}", "--dry-run"], 1, "does not exist"),
     ]
     for args, code, message in cases:
         res = runner.invoke(app, args)
@@ -98,13 +100,14 @@ from rclip_policy.cli import app
 codes = [app(a, standalone_mode=False) for a in (
     ["kitchen", "--weights", "file:{tmp_path / 'missing.pt'}"], ["kitchen", "--weights", "file:{bad}"],
     ["plan", "--encoder", "robotic", "--horizon", "0"], ["plan", "--reward", "oracle", "--episodes", "0"],
-    ["kitchen", "--encoder", "robotc"])]
+    ["kitchen", "--encoder", "robotc"], ["sweep", "--encoder", "robotc", "--dry-run"],
+    ["sweep", "--weights", "file:{tmp_path / 'missing.pt'}", "--dry-run"])]
 print(json.dumps({{"codes": codes, "heavy": sorted(m for m in ("torch", "open_clip") if m in sys.modules)}}))
 """
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
                           cwd=Path(__file__).resolve().parents[1])
     facts = json.loads(done.stdout.strip().splitlines()[-1])
-    assert facts == {"codes": [1, 1, 2, 2, 2], "heavy": []}, done.stderr
+    assert facts == {"codes": [1, 1, 2, 2, 2, 2, 1], "heavy": []}, done.stderr
 
 
 def test_task_words_mean_one_thing_in_every_command(capsys):

@@ -10,8 +10,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, MULTI_TASK, RETRIES, _fail, app, console, \
-    fail_units, listing, print_listing, run_units_cli, show_markdown, warn
+from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, EXIT_FAILED, GPUS_PER_RUN, MULTI_TASK, RETRIES, _fail, app, \
+    check_encoder_name, check_weight_files, console, fail_units, listing, print_listing, run_units_cli, show_markdown, warn
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -60,6 +60,8 @@ def sweep_cmd(
     A failing unit is retried, then reported while the others go on (exit 1); Ctrl-C keeps what finished."""
     from rclip_policy.pipeline.grid import axes_from_text, expand_grid, merge_axes, read_grid  # noqa: PLC0415
     from rclip_policy.pipeline.sweep import SweepOptions  # noqa: PLC0415
+    from rclip_policy.common.errors import CheckpointError, MissingWeightsError  # noqa: PLC0415 - light
+    from rclip_policy.common.rows import KITCHEN_BASELINES  # noqa: PLC0415 - light
 
     values["task"] = _task_words(values.get("task"))
     try:
@@ -67,6 +69,11 @@ def sweep_cmd(
                                gpus_per_run=gpus_per_run, retries=retries, progress=progress)
         options.check()
         points = expand_grid(merge_axes(read_grid(grid) if grid else {}, axes_from_text(values)))
+        for p in points:  # names and weight files from the registries alone, as `kitchen` does
+            check_encoder_name(p.config.encoder, KITCHEN_BASELINES)
+            check_weight_files(p.config.weights)
+    except (MissingWeightsError, CheckpointError) as err:  # the inputs, not a typo (exit 1)
+        _fail(str(err), EXIT_FAILED)
     except (UnknownNameError, ValueError) as err:  # before torch and Ray
         _fail(str(err))
     _run_sweep(points, options, dry_run)
