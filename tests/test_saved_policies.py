@@ -212,6 +212,25 @@ def test_evaluate_command(tmp_path: Path, fake_demos, saved_run) -> None:
     assert res.exit_code == 1 and "is missing" in res.output
 
 
+
+def test_evaluate_eval_workers_reaches_the_session(fake_demos, saved_run, monkeypatch) -> None:
+    """`evaluate --eval-workers N` sets the episodes' processes of the session that re-tests (not the run's own:
+    it plays no part in the outcomes); left out, the default (0: one per core) holds."""
+    seen = []
+    real = evaluate_mod.Session
+
+    def recording(cfg, *args, **kw):
+        seen.append(cfg.eval_workers)
+        return real(cfg, *args, **kw)
+
+    monkeypatch.setattr(evaluate_mod, "Session", recording)
+    res = CliRunner().invoke(app, ["evaluate", str(saved_run.run_dir), "--episodes", "1", "--first-episode", "4",
+                                   "--checkpoint", "best", "--eval-workers", "1"])
+    assert res.exit_code == 0, res.output
+    evaluate_runs([saved_run.run_dir], episodes=1, first_episode=5, checkpoint="best", progress=False)
+    assert seen == [1, 0]
+
+
 # ------------------------------------------------------------------------------------------------ devices
 def test_device_auto_resolves_to_cpu_here_and_keeps_cpu_run_ids(tmp_path: Path) -> None:
     if torch.cuda.is_available():

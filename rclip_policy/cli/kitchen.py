@@ -170,6 +170,8 @@ def evaluate_cmd(
     out: Annotated[Path, typer.Option(help="the runs folder of run ids (RUNS/records/<run_id>)")] = Path("runs"),
     device: Annotated[Optional[str], typer.Option(help="torch device (default: the run's own); auto: cuda when present")] = None,
     eval_envs: Annotated[Optional[int], typer.Option(min=1, help="envs stepped in lock-step (default: the run's own)")] = None,
+    eval_workers: Annotated[Optional[int], typer.Option(min=0, help="processes that run the episodes (0: one per "
+                                                                   "core; 1: this process); same outcomes")] = None,
     threads: Annotated[int, typer.Option(min=1, help="torch threads while it lasts")] = 1,
     shift: Annotated[Optional[str], typer.Option(help="test under a visual shift, e.g. camera=0.05,light=0.5 "
                                                       "(`rclip-bench shifts` lists them); own files, never merged "
@@ -195,7 +197,7 @@ def evaluate_cmd(
         except ValueError as err:
             raise typer.BadParameter(str(err), param_hint="--device") from None
     _evaluate(runs, episodes=episodes, first_episode=first_episode, checkpoint=checkpoint, out=out, device=device,
-              eval_envs=eval_envs, threads=threads, shift=shift)
+              eval_envs=eval_envs, eval_workers=eval_workers, threads=threads, shift=shift)
 
 
 def _evaluate(runs: Sequence[str], **kw: Any) -> None:

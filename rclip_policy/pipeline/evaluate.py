@@ -101,9 +101,9 @@ class _Runner:
     """Sessions (encoder + envs) shared by the runs that rebuild the same encoder and envs."""
 
     def __init__(self, out: Path, device: str | None, eval_envs: int | None, encoder: Any, progress: bool,
-                 shift: ShiftSet | None = None) -> None:
+                 shift: ShiftSet | None = None, eval_workers: int | None = None) -> None:
         self.out, self.device, self.eval_envs, self.encoder, self.progress = out, device, eval_envs, encoder, progress
-        self.shift = shift
+        self.shift, self.eval_workers = shift, eval_workers
         self.sessions: dict[str, Session] = {}
 
     def close(self) -> None:
@@ -120,10 +120,12 @@ class _Runner:
         c = rec.config
         return KitchenRunConfig(encoder=CEILING, tasks=(rec.task,), horizon=c.get("horizon"), out=self.out,
                                 mount_shift=c.get("mount_shift", DEFAULT_MOUNT_SHIFT),
-                                eval_envs=self.eval_envs or c.get("eval_envs", 1))
+                                eval_envs=self.eval_envs or c.get("eval_envs", 1),
+                                **({} if self.eval_workers is None else {"eval_workers": self.eval_workers}))
 
     def policy_config(self, saved: SavedPolicy) -> KitchenRunConfig:
-        cfg = saved.run_config(device=self.device, eval_envs=self.eval_envs, out=self.out)
+        cfg = saved.run_config(device=self.device, eval_envs=self.eval_envs, eval_workers=self.eval_workers,
+                               out=self.out)
         if saved.meta["config"].get("encoder_object"):
             if self.encoder is None:
                 raise ValueError(f"run {saved.meta['run_id']} was trained with a Python encoder object "
@@ -208,12 +210,13 @@ def _evaluate_run(runner: _Runner, run_dir: Path, rec: RunRecord, todo: Sequence
 def evaluate_runs(sources: Sequence[str | Path], *, episodes: int, first_episode: int = 0, checkpoint: str = "both",
                   out: str | Path = "runs", device: str | None = None, eval_envs: int | None = None,
                   threads: int = 1, progress: bool = True, encoder: Any = None,
-                  shift: ShiftSet | str | None = None) -> list[Evaluation]:
+                  shift: ShiftSet | str | None = None, eval_workers: int | None = None) -> list[Evaluation]:
     """Re-test the saved policies of ``sources`` (run folders or run ids under ``OUT/records``) on test episodes
     ``first_episode`` .. ``first_episode + episodes - 1``; one ``Evaluation`` per run and checkpoint, in order.
 
     ``checkpoint``: best, final or both. ``device`` / ``eval_envs`` default to the run's own (``auto``: cuda when
-    present). ``encoder``: the encoder object of runs made with one (Python API). ``shift``: test in shifted envs
+    present); ``eval_workers``: processes for the episodes (None: the default, one per core; not the run's own, since
+    it plays no part in the outcomes). ``encoder``: the encoder object of runs made with one (Python API). ``shift``: test in shifted envs
     (``envs.shifts``; its own evaluation files, never merged into the record). Raises ``ValueError`` (bad
     arguments, unknown run), ``PolicyFileError`` (missing / damaged saved policy) and ``EncoderMismatchError``,
     each before anything of that run is evaluated; finished evaluation files are kept and reused on a rerun
@@ -223,7 +226,7 @@ def evaluate_runs(sources: Sequence[str | Path], *, episodes: int, first_episode
     todo, dirs = _checkpoints(checkpoint), resolve_runs(sources, out)
     seeds = eval_seeds(episodes, EVAL_SEED_OFFSET + first_episode)
     shift = as_shift_set(shift)
-    runner = _Runner(Path(out), device, eval_envs, encoder, progress, shift)
+    runner = _Runner(Path(out), device, eval_envs, encoder, progress, shift, eval_workers)
     slug = shift.slug if shift is not None else None
     plans = [_plan(d, todo, first_episode, episodes, slug) for d in dirs]
     before = {p for plan in plans for p in plan.paths.values() if finished(p) is not None}
