@@ -112,3 +112,21 @@ sys.exit(1 if bad else 0)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
     assert (tmp_path / "main.md").is_file()
+
+
+def test_the_table_command_needs_neither_torch_nor_mujoco(tmp_path):
+    """`rclip-bench table` through the CLI (which loads every command module) rebuilds a committed table with torch
+    and MuJoCo never imported: run settings and the shift specs read without them (envs.tasks, envs.shifts)."""
+    bundle = PACKAGE.parent / "results" / "kitchen-planning" / "records.jsonl"
+    code = f"""
+import sys
+from rclip_policy.cli import app
+code = app(["table", {str(bundle)!r}, "--out", {str(tmp_path)!r}], standalone_mode=False)
+bad = [m for m in ("torch", "mujoco", "rclip_policy.envs.kitchen", "rclip_policy.envs.render") if m in sys.modules]
+print(code, bad)
+sys.exit(1 if bad or code else 0)
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         cwd=PACKAGE.parent)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert (tmp_path / "main.md").is_file()

@@ -23,12 +23,11 @@ from gymnasium import spaces
 
 from rclip_policy.envs.render import FreeCamera, SceneRenderer, VisualGeom, object_geom_ids, resolve_camera
 from rclip_policy.envs.shifts import ShiftScene, ShiftSet, VisualSnapshot, as_shift_set
-from rclip_policy.envs.tasks import TaskSpec, get_task
+from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT, TaskSpec, get_task
 
 __all__ = ["ResetRandomization", "KitchenPixelEnv", "make_kitchen_env", "ROBOT_MOUNT_BODY", "DEFAULT_MOUNT_SHIFT"]
 
 ROBOT_MOUNT_BODY = 1  # the unnamed body (pos 0, 0, 1.8) that carries panda0_link0
-DEFAULT_MOUNT_SHIFT = 0.04  # m; ResetRandomization's default, left out of dataset names and run ids
 
 
 @dataclass(frozen=True)

@@ -34,15 +34,15 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
-from rclip_policy import gl  # noqa: F401  - sets MUJOCO_GL before mujoco is imported
-
-import mujoco
 import numpy as np
 
 from rclip_policy.common.errors import UnknownNameError
-from rclip_policy.envs.render import FreeCamera, VisualGeom
+
+if TYPE_CHECKING:  # MuJoCo and the renderer are imported where a shift is applied, so that the shift specs and
+    import mujoco  # their parser (run settings, the CLI's checks) load without MuJoCo
+    from rclip_policy.envs.render import FreeCamera, VisualGeom
 
 __all__ = ["Shift", "CameraShift", "LightShift", "TextureShift", "DistractorShift", "KettleShift", "SHIFTS",
            "ShiftSet", "ShiftScene", "VisualSnapshot", "shift_names", "describe_shifts", "as_shift_set",
@@ -141,6 +141,8 @@ def move_camera(cam: FreeCamera, translation: np.ndarray, turn_deg: np.ndarray) 
     eye = np.asarray(cam.lookat) - cam.distance * forward(cam.azimuth, cam.elevation) + translation
     az, el = cam.azimuth + float(turn_deg[0]), float(np.clip(cam.elevation + turn_deg[1], -89.0, 89.0))
     lookat = eye + cam.distance * forward(az, el)
+    from rclip_policy.envs.render import FreeCamera  # noqa: PLC0415 - MuJoCo only where a shift is applied
+
     return FreeCamera(tuple(float(v) for v in lookat), cam.distance, az, el)
 
 
@@ -185,6 +187,9 @@ TEXTURE_GEOMS = ("floor",)
 
 def surface_geoms(model: mujoco.MjModel) -> np.ndarray:
     """Ids of the visible (group < 3) geoms ``TextureShift`` recolours (see ``TEXTURE_BODIES``)."""
+    from rclip_policy import gl  # noqa: F401, PLC0415 - sets MUJOCO_GL before mujoco is imported
+
+    import mujoco  # noqa: PLC0415
     bodies = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in TEXTURE_BODIES}
     named = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in TEXTURE_GEOMS}
     ids = [g for g in range(model.ngeom)
@@ -233,7 +238,7 @@ def _default_rgba(rgba: np.ndarray) -> bool:
 # Counter tops in view of the default camera (x range, y range, surface height), in world coordinates: the
 # marble counter in front of the microwave and the back half of the stove top (the arm hides the front half).
 DISTRACTOR_AREAS = (((-1.25, -0.60), (0.05, 0.40), 1.60), ((-0.45, 0.45), (0.45, 0.80), 1.565))
-_SHAPES = (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CYLINDER)
+_SHAPES = ("mjGEOM_BOX", "mjGEOM_SPHERE", "mjGEOM_CYLINDER")  # mujoco.mjtGeom members
 
 
 @dataclass(frozen=True)
@@ -254,10 +259,14 @@ class DistractorShift(Shift):
     COUNT: ClassVar[int] = 3
 
     def apply(self, scene: ShiftScene, rng: np.random.Generator) -> None:
+        from rclip_policy.envs.render import VisualGeom  # noqa: PLC0415 - sets the GL backend before mujoco
+
+        import mujoco  # noqa: PLC0415
+
         s = self.magnitude
         for _ in range(self.COUNT):
             (x0, x1), (y0, y1), z = DISTRACTOR_AREAS[int(rng.integers(len(DISTRACTOR_AREAS)))]
-            kind = _SHAPES[int(rng.integers(len(_SHAPES)))]
+            kind = getattr(mujoco.mjtGeom, _SHAPES[int(rng.integers(len(_SHAPES)))])
             rgba = np.append(_saturated(rng), 1.0)
             pos = (float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1)), z + s)
             if s > 0:  # box: half-sizes; sphere: radius; cylinder: radius, half-height

@@ -23,7 +23,11 @@ import numpy as np
 from rclip_policy.common.errors import UnknownNameError
 
 __all__ = ["TaskSpec", "TASKS", "get_task", "task_names", "pretraining_tasks", "add_task", "remove_task",
-           "UnknownNameError", "OBJECT_BODIES"]
+           "UnknownNameError", "OBJECT_BODIES", "DEFAULT_MOUNT_SHIFT"]
+
+# m; the reset shift of the robot's mount (ResetRandomization's default in envs.kitchen), left out of dataset names
+# and run ids. Here, beside the tasks, so that run settings and the CLI read it without MuJoCo.
+DEFAULT_MOUNT_SHIFT = 0.04
 
 
 @dataclass(frozen=True)

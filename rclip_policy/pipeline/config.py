@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
-from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
+from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.pipeline.encoder_source import EncoderChoice, encoder_label

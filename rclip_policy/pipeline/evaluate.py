@@ -32,7 +32,7 @@ from typing import Any
 
 from rclip_policy.common.errors import CheckpointError
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
-from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
+from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import ShiftSet, as_shift_set
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
 from rclip_policy.common.rows import CEILING

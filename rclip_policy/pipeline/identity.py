@@ -19,7 +19,7 @@ from typing import Any
 from rclip_policy.common.hashing import config_hash, identity_fields
 from rclip_policy.common.rows import CEILING, FLOOR
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, VAL_SEED_OFFSET
-from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
+from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.eval.records import run_id
 from rclip_policy.pipeline.config import KitchenRunConfig, resolve_device, validate_config
 from rclip_policy.pipeline.encoder_source import encoder_identity

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT
+from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import get_task
 from rclip_policy.pipeline.encoder_source import EncoderChoice
 from rclip_policy.common.rows import PLAN_CEILING, PLAN_FLOOR
