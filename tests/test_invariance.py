@@ -135,6 +135,7 @@ def test_cli_gates_a_plugin_on_real_renders_and_writes_the_json(gate_plugin, tmp
     assert data["clip_zero_shot"] == {"mean": 1.0}
     r = data["invariance"]["gate-test-enc"]
     assert set(r["views"]) == {*inv.GATE_SHIFTS, "roll 2px"} and r["episodes"] == 2
+    assert r["made"]["cpu"] and r["made"]["commit"]  # which commit and CPU made the entry
     assert r["config"]["tasks"] == ["switch_on_light"] and isinstance(r["met"], bool)
     # light changes every frame's colours, and the fake reads colour means: moved on a real render
     assert r["views"]["light=0.3"]["cos"] > 0

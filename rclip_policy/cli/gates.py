@@ -62,9 +62,11 @@ def _build(runs: dict[str, Any]) -> dict[str, Any]:
 def write_gates_json(path: Path, results: dict[str, dict[str, Any]]) -> Path:
     """Merge ``results`` into the ``invariance`` entry of a gates JSON (``encoders_gates.json``'s format)."""
     from rclip_policy.common.io import atomic_write_text  # noqa: PLC0415
+    from rclip_policy.common.provenance import git_commit, machine_facts  # noqa: PLC0415
 
+    made = {"commit": git_commit(Path(__file__).resolve().parents[2]), "cpu": machine_facts()["cpu"]}
     prev = json.loads(path.read_text()) if path.is_file() else {}
-    prev.setdefault("invariance", {}).update(results)
+    prev.setdefault("invariance", {}).update({k: v | {"made": made} for k, v in results.items()})
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(prev, indent=1, default=str))
     return path
