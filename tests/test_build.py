@@ -34,15 +34,17 @@ def _shipped_json(name: str) -> dict:
 def test_default_build_finds_the_shipped_checkpoints_up_to_date():
     """The build's staleness inputs for the default config (data folders, base checkpoints, every stage setting
     including defaults) are those the shipped checkpoints were built from: ``rclip-bench encoders build`` on the
-    shipped weights trains nothing (checked without rendering: the folder names are computed, not made)."""
+    shipped weights trains nothing (checked without rendering: the folder names are computed, not made). The
+    recipe is the one the shipped files name (v2's JSONs predate the field: "v2")."""
     from dataclasses import replace
 
     from rclip_policy.pretrain.config import SHIPPED_NAMES, BuildConfig
     from rclip_policy.pretrain.data import pretraining_data_folders
-    from rclip_policy.pretrain.presets import FULL_STAGE_CONFIGS
+    from rclip_policy.pretrain.presets import RECIPES
     from rclip_policy.pretrain.tags import cfg_tag, stage_tag, tag_json, up_to_date
 
-    cfg = BuildConfig().resolved()
+    recipe = _shipped_json("clip-mini")["provenance"].get("recipe", "v2")
+    cfg = BuildConfig(recipe=recipe).resolved()
     assert cfg.out.resolve() == weights_mod.WEIGHTS_DIR.resolve()
     data = pretraining_data_folders(cfg.data_root, "full", camera_jitter=cfg.camera_jitter)
     for name, shipped in SHIPPED_NAMES.items():
@@ -51,11 +53,12 @@ def test_default_build_finds_the_shipped_checkpoints_up_to_date():
         assert up_to_date(cfg.out / shipped, tag), name
     # a changed setting, seed or input is a different tag
     tag = _shipped_json("clip-mini")["provenance"]["build_tag"]["cfg"]
-    full = FULL_STAGE_CONFIGS["clip"]
+    full = RECIPES[recipe]["clip"]
     assert tag_json(cfg_tag(full)) == tag_json(tag)
     assert tag_json(cfg_tag(replace(full, object_weights=(1.0,) * K))) != tag_json(tag)
     assert tag_json(cfg_tag(ClipStageConfig())) != tag_json(tag)  # the shipped build uses the crops
-    for other in (BuildConfig(seed=1), BuildConfig(camera_jitter=1.0), BuildConfig(substitution="add")):
+    for other in (BuildConfig(seed=1, recipe=recipe), BuildConfig(camera_jitter=0.5, recipe=recipe),
+                  BuildConfig(substitution="add", recipe=recipe)):
         other = other.resolved()
         data = pretraining_data_folders(other.data_root, "full", camera_jitter=other.camera_jitter)
         assert not up_to_date(other.out / "robotic-mini", stage_tag("robotic", other, data))

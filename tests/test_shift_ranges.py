@@ -9,6 +9,7 @@ from typer.testing import CliRunner
 
 from rclip_policy.cli import app
 from rclip_policy.envs.shifts import CameraShift, LightShift, ShiftSet, TextureShift, shift_names
+from rclip_policy.pretrain.augment import AugmentConfig
 from rclip_policy.pretrain.config import BuildConfig
 from rclip_policy.pretrain.scenes import SceneRecipe, randomize_appearance
 from rclip_policy.pretrain.shift_ranges import LIMITS, check_recipe, family_ranges, heldout_views
@@ -17,8 +18,12 @@ from rclip_policy.pretrain.shift_ranges import LIMITS, check_recipe, family_rang
 def test_every_shift_family_has_a_row_and_the_text_follows_the_recipe() -> None:
     rows = family_ranges()
     assert list(rows) == shift_names()
-    assert "none" in rows["camera"].pretraining  # the shipped build: camera jitter 0
+    # the current recipe (v3): the fixed camera, its training views moved in 2-D by up to 4 px of 128 and recoloured
+    assert rows["camera"].pretraining.startswith("the fixed benchmark camera; training views moved in 2-D by up to 3.12%")
     assert "U(0.6, 1.3)" in rows["light"].pretraining and "+-15%" in rows["texture"].pretraining
+    assert "brightness x [0.7, 1.3]" in rows["light"].pretraining
+    v2 = family_ranges(augment=AugmentConfig())  # no view augmentation: nothing about 2-D moves or brightness
+    assert v2["camera"].pretraining == "the fixed benchmark camera" and "brightness" not in v2["light"].pretraining
     other = family_ranges(SceneRecipe(light_range=(0.7, 1.2), tint=0.1), camera_jitter=0.4)
     assert "U(0.7, 1.2)" in other["light"].pretraining and "+-10%" in other["texture"].pretraining
     assert "+-2 deg" in other["camera"].pretraining
@@ -27,6 +32,14 @@ def test_every_shift_family_has_a_row_and_the_text_follows_the_recipe() -> None:
 
 def test_the_shipped_recipe_is_inside_the_limits_and_a_wider_one_is_refused() -> None:
     check_recipe(SceneRecipe(), BuildConfig.camera_jitter)
+    BuildConfig().resolved()  # the build checks its own recipe (the v3 view augmentation included)
+    for recipe in ("v2", "v3"):
+        BuildConfig(recipe=recipe).resolved()
+    with pytest.raises(ValueError, match="camera jitter"):
+        BuildConfig(camera_jitter=1.0).resolved()
+    for field, value in (("shift", 0.1), ("rotate_deg", 5.0), ("scale", 0.2), ("brightness", 0.8)):
+        with pytest.raises(ValueError, match=f"view augmentation {field}"):
+            check_recipe(SceneRecipe(), 0.0, (AugmentConfig(**{field: value}),))
     for recipe, jitter, match in ((SceneRecipe(), 1.0, "camera jitter"),
                                   (SceneRecipe(light_range=(0.3, 1.3)), 0.0, "light range"),
                                   (SceneRecipe(tint=0.5), 0.0, "tint")):

@@ -42,6 +42,7 @@ def encoders_build_cmd(
     gates: Annotated[bool, typer.Option(help="measure the quality gates afterwards")] = BuildConfig.gates,
     results: Annotated[Optional[Path], typer.Option(help="folder of encoders_gates.json and the plot (default: results/ for the shipped build, else --work)")] = BuildConfig.results,
     restart: Annotated[bool, typer.Option(help="start stages over instead of resuming (needed after changing a stage's settings or inputs)")] = BuildConfig.restart,
+    recipe: Annotated[str, typer.Option(help="per-stage settings of a shipped build: v3 (augmented views, current) or v2 (to reproduce it)")] = BuildConfig.recipe,
     progress: Annotated[bool, typer.Option(help="progress bars")] = True,
 ) -> None:
     """Render the pretraining data and train CLIP-mini -> Alpha-CLIP-mini -> Robotic-CLIP-mini (resumable)."""
@@ -58,9 +59,9 @@ def encoders_build_cmd(
     cfg = BuildConfig(stage=stage, out=out, work=work, data_root=data_root, smoke=smoke, seed=seed, device=device,
                       threads=threads, render_workers=render_workers, camera_jitter=camera_jitter,
                       exclude=tuple(exclude or ()), substitution=substitution, gates=gates, results=results,
-                      restart=restart)
+                      restart=restart, recipe=recipe)
     try:
-        cfg.validate()
+        cfg.resolved()  # bad options, and a recipe that would randomise into the held-out shifts
         for slug in cfg.exclude:
             get_task(slug)
     except (ValueError, UnknownNameError) as err:

@@ -10,11 +10,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-__all__ = ["STAGES", "SHIPPED_NAMES", "BuildConfig"]
+__all__ = ["STAGES", "SHIPPED_NAMES", "RECIPE_NAMES", "BuildConfig"]
 
 STAGES = ("clip", "alpha", "robotic", "all")
 SHIPPED_NAMES = {"clip": "clip-mini", "alpha": "alpha-mini", "robotic": "robotic-mini",
                  "robotic-notriplet": "robotic-mini-notriplet"}
+RECIPE_NAMES = ("v2", "v3")  # presets.RECIPES' keys (named here so that validating imports no torch)
 
 
 @dataclass
@@ -47,8 +48,10 @@ class BuildConfig:
             shipped weights, else ``work``).
         restart: start the stages that need training from scratch, overwriting their saved training states
             (without it, a state saved with other settings or inputs is refused, naming what changed).
-        stage_configs: per-stage settings (default: ``presets.FULL_STAGE_CONFIGS`` or ``SMOKE_STAGE_CONFIGS``);
-            ``seed`` and ``substitution`` above override theirs.
+        recipe: which shipped build's per-stage settings (``presets.RECIPES``): "v3" (the current build:
+            augmented views) or "v2" (the build of 2026-12-16, to reproduce it).
+        stage_configs: per-stage settings (default: the ``recipe``'s, or ``SMOKE_STAGE_CONFIGS`` for a smoke
+            build); ``seed`` and ``substitution`` above override theirs.
     """
 
     stage: str = "all"
@@ -66,6 +69,7 @@ class BuildConfig:
     gates: bool = True
     results: Path | None = None
     restart: bool = False
+    recipe: str = "v3"
     stage_configs: dict[str, Any] | None = field(default=None, repr=False)
 
     def validate(self) -> None:
@@ -76,13 +80,20 @@ class BuildConfig:
             raise ValueError(f"unknown stage {self.stage!r}; valid stages: {', '.join(STAGES)}")
         if self.substitution not in SUBSTITUTIONS:
             raise ValueError(f"unknown substitution {self.substitution!r}; valid: {', '.join(SUBSTITUTIONS)}")
+        if self.recipe not in RECIPE_NAMES:
+            raise ValueError(f"unknown recipe {self.recipe!r}; valid recipes: {', '.join(RECIPE_NAMES)}")
         if self.render_workers < 1:
             raise ValueError(f"render_workers must be >= 1, got {self.render_workers}")
 
     def resolved(self) -> "BuildConfig":
-        """The config with every default filled in: folders, results folder and per-stage settings."""
+        """The config with every default filled in: folders, results folder and per-stage settings.
+
+        A ValueError for a bad option, or for a recipe that randomises into the held-out shifts
+        (:func:`.shift_ranges.check_recipe`: e.g. ``camera_jitter`` above 0.5)."""
         from rclip_policy.encoders.weights import WEIGHTS_DIR
-        from rclip_policy.pretrain.presets import FULL_STAGE_CONFIGS, SMOKE_STAGE_CONFIGS
+        from rclip_policy.pretrain.presets import RECIPES, SMOKE_STAGE_CONFIGS
+        from rclip_policy.pretrain.scenes import SceneRecipe
+        from rclip_policy.pretrain.shift_ranges import check_recipe
 
         self.validate()
         work = Path(self.work) / "smoke" if self.smoke else Path(self.work)
@@ -92,10 +103,12 @@ class BuildConfig:
             out = work / f"exclude-{'-'.join(sorted(self.exclude))}" / "weights"
         else:
             out = work / "smoke-weights" if self.smoke else WEIGHTS_DIR
-        configs = dict(SMOKE_STAGE_CONFIGS if self.smoke else FULL_STAGE_CONFIGS)
+        configs = dict(SMOKE_STAGE_CONFIGS if self.smoke else RECIPES[self.recipe])
         configs.update(self.stage_configs or {})
         configs = {k: replace(v, seed=self.seed) for k, v in configs.items()}
         configs["robotic"] = replace(configs["robotic"], substitution=self.substitution)
+        check_recipe(SceneRecipe(camera_jitter=self.camera_jitter), self.camera_jitter,
+                     tuple(c.augment for c in configs.values() if hasattr(c, "augment")))
         if self.results is not None:
             results = Path(self.results)
         else:  # the shipped build reports into results/; any other build into its work folder

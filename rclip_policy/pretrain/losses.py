@@ -1,6 +1,7 @@
-"""The contrastive loss of stages 1 and 2: symmetric InfoNCE with several positives per image and caption.
+"""The losses of stages 1 and 2: symmetric InfoNCE with several positives per image and caption, and the
+view-consistency term between augmented views of one scene (build v3).
 
-A pure function of features and the positives matrix (:func:`.captions.caption_positives`); the adapter's loss
+Pure functions of features and the positives matrix (:func:`.captions.caption_positives`); the adapter's loss
 (stage 3) is :func:`rclip_policy.pretrain.adapter_losses.robotic_clip_loss`.
 """
 
@@ -9,7 +10,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["multi_positive_contrastive_loss"]
+__all__ = ["multi_positive_contrastive_loss", "view_consistency_loss"]
 
 
 def multi_positive_contrastive_loss(
@@ -37,3 +38,21 @@ def multi_positive_contrastive_loss(
     pt = pos.T[cols]
     t2i = -(F.log_softmax(lt, dim=1) * pt / pt.sum(1, keepdim=True)).sum(1).mean()
     return (i2t + t2i) / 2
+
+
+def view_consistency_loss(image_features: torch.Tensor, views: int) -> torch.Tensor:
+    """Mean cosine distance, ``1 - cos``, between the augmented views of each scene.
+
+    ``image_features`` (N * views, D) holds each scene's ``views`` rows one after the other. No negatives: pushing
+    different scenes apart would reward telling them apart by their randomised lighting and tints, which is what
+    the term is to remove; the contrastive loss beside it keeps the features from collapsing. 0 for identical
+    views, 1 for orthogonal ones."""
+    if views < 2:
+        raise ValueError(f"view consistency needs >= 2 views per scene, got {views}")
+    n, d = image_features.shape
+    if n % views:
+        raise ValueError(f"{n} feature rows are not a whole number of {views}-view groups")
+    f = F.normalize(image_features, dim=-1).reshape(n // views, views, d)
+    cos = f @ f.transpose(1, 2)  # (N, V, V)
+    off = ~torch.eye(views, dtype=torch.bool, device=f.device)
+    return 1.0 - cos[:, off].mean()

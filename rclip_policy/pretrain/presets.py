@@ -1,21 +1,24 @@
-"""The per-stage settings of the shipped build (:data:`FULL_STAGE_CONFIGS`) and of the smoke build (tests, CI).
+"""The per-stage settings of each shipped build's recipe (:data:`RECIPES`; :data:`FULL_STAGE_CONFIGS` is the
+current one, v3) and of the smoke build (tests, CI).
 
-Step counts are chosen from step times measured on the 2 shared CPU cores (results/encoders.md): stage 1
-~0.85-1.3 s/step at batch 128, stage 2 ~0.6-1.2 s/step, stage 3 ~0.16-0.35 s/step (12 pairs, per adapter) ->
-50-85 min of training (50 min on a quiet machine) after ~14 min of rendering.
+Step counts are chosen from step times measured on the 2 CPU cores (results/encoders.md): stage 1 ~0.85-1.3 s/step
+at batch 128, stage 2 ~0.6-1.2 s/step, stage 3 ~0.16-0.35 s/step (12 pairs, per adapter).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
+from rclip_policy.pretrain.augment import AugmentConfig
+from rclip_policy.pretrain.config import RECIPE_NAMES
 from rclip_policy.pretrain.stage1_clip import ClipStageConfig
 from rclip_policy.pretrain.stage2_alpha import AlphaStageConfig
 from rclip_policy.pretrain.stage3_robotic import RoboticStageConfig
 
-__all__ = ["FULL_STAGE_CONFIGS", "SMOKE_STAGE_CONFIGS"]
+__all__ = ["V3_AUGMENT", "RECIPES", "FULL_STAGE_CONFIGS", "SMOKE_STAGE_CONFIGS"]
 
-FULL_STAGE_CONFIGS: dict[str, Any] = {
+V2_STAGE_CONFIGS: dict[str, Any] = {
     # A quarter of each batch is tight crops around one object, mostly the light switch and the stove knob (6x as
     # often as each other object): without them those two states were never learnt (results/encoders.md, Gate 1).
     # 2500 steps: at 1500 the stove knob was still being learnt (88.2% zero-shot, +3 pp per 100 steps).
@@ -24,8 +27,29 @@ FULL_STAGE_CONFIGS: dict[str, Any] = {
     "alpha": AlphaStageConfig(steps=600, batch_size=128, lr=5e-4, rest_scale=0.1, warmup=50),
     "robotic": RoboticStageConfig(steps=1500, lr=3e-4),
 }
-SMOKE_STAGE_CONFIGS: dict[str, Any] = {
-    "clip": ClipStageConfig(steps=3, batch_size=12, warmup=1, ckpt_every=2, log_every=1),
-    "alpha": AlphaStageConfig(steps=3, batch_size=12, warmup=1, ckpt_every=2, log_every=1),
-    "robotic": RoboticStageConfig(steps=3, ckpt_every=2, log_every=1),
+
+# Build v3's view augmentation (issue 29): moves of up to 4 px of the 128 px render (a camera move of ~1 cm gives
+# ~3 px), 3% zoom, 1.5 degrees of roll, +-30% brightness, +-20% contrast and saturation, +-8% colour casts, and a
+# light blur on a fifth of the views. pretrain.shift_ranges documents it and checks it against its limits.
+V3_AUGMENT = AugmentConfig(shift=4 / 128, scale=0.03, rotate_deg=1.5, brightness=0.3, contrast=0.2, saturation=0.2,
+                           channel_gain=0.08, blur_p=0.2, blur_sigma=1.0)
+
+V3_STAGE_CONFIGS: dict[str, Any] = {
+    # v2's recipe with every view augmented and each scene shown twice, its two views pulled together
+    # (consistency 1); 3000 stage-1 steps, since a batch holds half as many scenes.
+    "clip": replace(V2_STAGE_CONFIGS["clip"], steps=3000, augment=V3_AUGMENT, views=2, consistency=1.0),
+    "alpha": replace(V2_STAGE_CONFIGS["alpha"], augment=V3_AUGMENT, views=2, consistency=1.0),
+    "robotic": replace(V2_STAGE_CONFIGS["robotic"], augment=V3_AUGMENT),
+}
+
+RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS}
+FULL_STAGE_CONFIGS = RECIPES["v3"]
+assert tuple(RECIPES) == RECIPE_NAMES, "pretrain.config.RECIPE_NAMES must name presets.RECIPES"
+
+SMOKE_STAGE_CONFIGS: dict[str, Any] = {  # v3's code paths (augmentation, two views) for a few steps
+    "clip": ClipStageConfig(steps=3, batch_size=12, warmup=1, ckpt_every=2, log_every=1, augment=V3_AUGMENT,
+                            views=2, consistency=1.0),
+    "alpha": AlphaStageConfig(steps=3, batch_size=12, warmup=1, ckpt_every=2, log_every=1, augment=V3_AUGMENT,
+                              views=2, consistency=1.0),
+    "robotic": RoboticStageConfig(steps=3, ckpt_every=2, log_every=1, augment=V3_AUGMENT),
 }

@@ -58,7 +58,8 @@ def stage_provenance(cfg: BuildConfig, stage: str, stage_cfg: Any, recipe: dict[
                      metrics: dict[str, Any], seconds: float, base: str | None) -> dict[str, Any]:
     return {
         "built_by": f"rclip-bench encoders build --stage {stage}" + (" --smoke" if cfg.smoke else ""),
-        "stage": stage, "base": base, "seed": cfg.seed, "stage_config": asdict(stage_cfg),
+        "stage": stage, "base": base, "seed": cfg.seed, "recipe": "smoke" if cfg.smoke else cfg.recipe,
+        "stage_config": asdict(stage_cfg),
         "data": recipe, **code_version(), "environment": environment(cfg.threads),
         "train_seconds": round(seconds, 1), "train_metrics": {k: v for k, v in metrics.items() if k != "history"},
         "loss_history_tail": metrics.get("history", [])[-5:], "build_tag": tag,

@@ -7,8 +7,7 @@ here. For each family:
 * ``pretraining``: what the shipped build's pretraining renders randomise, written from the recipe's defaults so it
   stays true when they change;
 * ``limit``: what any build's pretraining may randomise (:func:`check_recipe` refuses a recipe beyond it; the
-  build does not call it yet, since ``--camera-jitter 1``, the session-2 setting kept for experiments, is beyond
-  it: a build whose held-out figures are to count calls it);
+  build calls it, so ``--camera-jitter 1``, the session-2 setting, is refused);
 * ``heldout``: the part of the family that no pretraining sees, and ``heldout_views``, the shift labels the
   invariance gate reports on as that part (:mod:`.invariance`).
 
@@ -21,6 +20,7 @@ pretraining's changes (light direction, other materials, random colours), or who
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from rclip_policy.pretrain.config import BuildConfig
 from rclip_policy.pretrain.scenes import SceneRecipe
@@ -35,6 +35,11 @@ class Limits:
     camera_jitter: float = 0.5  # x (+-5 cm look-at, +-10 cm distance, +-5 deg): +-2.5 degrees at most
     light_range: tuple[float, float] = (0.5, 1.5)  # light intensity factor
     tint: float = 0.25  # per-channel tint of the model's own materials and colours, +-
+    # the training views' 2-D augmentation (pretrain.augment): far inside the held-out 5 cm / 5 degree camera move
+    image_shift: float = 0.04  # of the image side (5 px at 128)
+    image_rotate_deg: float = 2.5
+    image_scale: float = 0.05
+    brightness: float = 0.5  # x [0.5, 1.5], as the light intensity
 
 
 LIMITS = Limits()
@@ -55,21 +60,37 @@ def _pct(x: float) -> str:
     return f"{100 * x:g}%"
 
 
-def family_ranges(recipe: SceneRecipe = SceneRecipe(), camera_jitter: float = BuildConfig.camera_jitter
-                  ) -> dict[str, FamilyRange]:
-    """The table for a build with ``recipe`` (the scene renders' appearance) and ``camera_jitter`` (the build's
-    option; it overrides the recipe's); the defaults describe the shipped build."""
+def _shipped_augment() -> Any:
+    from rclip_policy.pretrain.presets import FULL_STAGE_CONFIGS  # noqa: PLC0415 (torch: only when asked)
+
+    return FULL_STAGE_CONFIGS["clip"].augment
+
+
+def family_ranges(recipe: SceneRecipe = SceneRecipe(), camera_jitter: float = BuildConfig.camera_jitter,
+                  augment: Any = None) -> dict[str, FamilyRange]:
+    """The table for a build with ``recipe`` (the scene renders' appearance), ``camera_jitter`` (the build's
+    option; it overrides the recipe's) and ``augment`` (the training views' :class:`.augment.AugmentConfig`; None:
+    the shipped build's); the defaults describe the shipped build."""
+    aug = augment if augment is not None else _shipped_augment()
     lo, hi = recipe.light_range
-    cam = ("none (the fixed benchmark camera)" if camera_jitter == 0 else
+    cam = ("the fixed benchmark camera" if camera_jitter == 0 else
            f"jitter {camera_jitter:g}: look-at +-{5 * camera_jitter:g} cm, distance +-{10 * camera_jitter:g} cm, "
            f"azimuth and elevation +-{5 * camera_jitter:g} deg")
+    if aug.shift or aug.scale or aug.rotate_deg:
+        cam += (f"; training views moved in 2-D by up to {100 * aug.shift:.3g}% of the side, zoomed +-{_pct(aug.scale)}"
+                f", rolled +-{aug.rotate_deg:g} deg")
+    light = (f"diffuse intensity x U({lo:g}, {hi:g}), colour x U(0.85, 1.15) per channel; direction never")
+    if aug.brightness or aug.contrast or aug.channel_gain:
+        light += (f"; training views' brightness x [{1 - aug.brightness:g}, {1 + aug.brightness:g}], contrast and "
+                  f"saturation +-{_pct(max(aug.contrast, aug.saturation))}, colour casts +-{_pct(aug.channel_gain)}")
     lim = LIMITS
     rows = (
-        FamilyRange("camera", cam, f"camera jitter <= {lim.camera_jitter:g} (angles +-{5 * lim.camera_jitter:g} deg)",
+        FamilyRange("camera", cam, f"camera jitter <= {lim.camera_jitter:g} (angles +-{5 * lim.camera_jitter:g} deg); "
+                                   f"2-D moves <= {_pct(lim.image_shift)} of the side, roll <= "
+                                   f"{lim.image_rotate_deg:g} deg, zoom <= {_pct(lim.image_scale)}",
                     "moves of 5 cm and 5 degrees of pan and tilt (twice the limit's angles)", ("camera=0.05",)),
-        FamilyRange("light", f"diffuse intensity x U({lo:g}, {hi:g}), colour x U(0.85, 1.15) per channel; "
-                             "direction never", f"intensity x [{lim.light_range[0]:g}, {lim.light_range[1]:g}], "
-                                                "colour; never the direction",
+        FamilyRange("light", light, f"intensity x [{lim.light_range[0]:g}, {lim.light_range[1]:g}] (of the scene "
+                                    "light or of the views' brightness), colour; never the direction",
                     "turned light directions (36 degrees) with intensity beyond the limit", ("light=0.6",)),
         FamilyRange("texture", f"the model's own materials and colours tinted +-{_pct(recipe.tint)}",
                     f"tints of the model's own materials and colours <= +-{_pct(lim.tint)}; never another material "
@@ -89,9 +110,15 @@ def heldout_views() -> tuple[str, ...]:
     return tuple(v for r in family_ranges().values() for v in r.heldout_views)
 
 
-def check_recipe(recipe: SceneRecipe, camera_jitter: float) -> None:
-    """ValueError when a pretraining recipe randomises beyond :data:`LIMITS` (into a held-out part)."""
+def check_recipe(recipe: SceneRecipe, camera_jitter: float, augments: tuple[Any, ...] = ()) -> None:
+    """ValueError when a pretraining recipe (scene renders, camera jitter, the stages' view augmentations)
+    randomises beyond :data:`LIMITS` (into a held-out part)."""
     bad = []
+    for aug in augments:
+        for field, limit in (("shift", LIMITS.image_shift), ("rotate_deg", LIMITS.image_rotate_deg),
+                             ("scale", LIMITS.image_scale), ("brightness", LIMITS.brightness)):
+            if getattr(aug, field) > limit:
+                bad.append(f"view augmentation {field} {getattr(aug, field):g} > {limit:g}")
     if camera_jitter > LIMITS.camera_jitter:
         bad.append(f"camera jitter {camera_jitter:g} > {LIMITS.camera_jitter:g}")
     if recipe.light_range[0] < LIMITS.light_range[0] or recipe.light_range[1] > LIMITS.light_range[1]:

@@ -7,13 +7,15 @@ image j is a positive of caption i iff every clause of i is true of j ("the ligh
 scenes). Captions mix single-object state sentences (the zero-shot prompts' form, ``p_single``) with 1-3-clause
 scene captions, and each batch adds the counterfactual of every caption (one clause's state flipped), so "the X
 is open" always meets "the X is closed". A share of each batch can be object-centred crops (:mod:`.crops`).
+Build v3 augments every view (:mod:`.augment`) and shows each drawn scene ``views`` times, differently augmented,
+adding ``consistency`` x the cosine distance between a scene's views (:func:`.losses.view_consistency_loss`).
 Batch ``s`` is drawn from ``default_rng([seed, 1, s])``; the loop is :func:`.loop.train_stage`'s.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -21,10 +23,11 @@ import numpy as np
 import torch
 
 from rclip_policy.encoders.base import FrozenEncoder
+from rclip_policy.pretrain.augment import AugmentConfig, augment_normalised, draw_params
 from rclip_policy.pretrain.captions import caption_positives, counterfactual, scene_caption, unique_captions
 from rclip_policy.pretrain.crops import crop_positives, sample_object_crops
 from rclip_policy.pretrain.datasets import SceneSet
-from rclip_policy.pretrain.losses import multi_positive_contrastive_loss
+from rclip_policy.pretrain.losses import multi_positive_contrastive_loss, view_consistency_loss
 from rclip_policy.pretrain.loop import train_stage
 from rclip_policy.pretrain.towers import encode_captions, preprocess_all
 
@@ -48,6 +51,10 @@ class ClipStageConfig:
         crop_weights: how often the crops show each object (``OBJECTS`` order); None = uniform.
         crop_min_side: smallest crop window in render pixels (``object_crop``'s ``min_side``).
         logit_scale_max: clamp of exp(logit_scale) (CLIP: 100).
+        augment: ranges of the per-view augmentation (:class:`.augment.AugmentConfig`; all 0 = none, as in v2).
+        views: differently augmented views of each drawn scene in a batch (1 = each scene once, as in v2); the
+            batch keeps ``batch_size`` images, so ``views`` 2 draws half as many scenes.
+        consistency: weight of the view-consistency term (needs ``views`` >= 2; 0 = none).
         seed: batch sampling and caption seed (the model's init seed is the build's).
         ckpt_every / log_every: training-state / history period in steps.
     """
@@ -64,6 +71,9 @@ class ClipStageConfig:
     crop_weights: tuple[float, ...] | None = None
     crop_min_side: int = 32
     logit_scale_max: float = 100.0
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    views: int = 1
+    consistency: float = 0.0
     seed: int = 0
     ckpt_every: int = 100
     log_every: int = 10
@@ -97,10 +107,14 @@ def train_clip_stage(
     max_log = math.log(cfg.logit_scale_max)
 
     n_crop = int(round(bsz * cfg.crop_share))
+    n_scene = (bsz - n_crop) // cfg.views
+    if cfg.consistency and cfg.views < 2:
+        raise ValueError("ClipStageConfig.consistency needs views >= 2")
+    mean, std = (torch.tensor(v, device=device).view(1, 3, 1, 1) for v in (encoder.image_mean, encoder.image_std))
 
     def step_fn(step: int) -> dict[str, float]:
         rng = np.random.default_rng([cfg.seed, 1, step])
-        idx = np.sort(rng.choice(n, bsz - n_crop, replace=False))
+        idx = np.repeat(np.sort(rng.choice(n, n_scene, replace=False)), cfg.views)  # a scene's views side by side
         caps = [scene_caption(states[i], rng, cfg.p_single, object_weights=cfg.object_weights) for i in idx]
         views, objs, crop_states, crop_caps = sample_object_crops(scenes, n_crop, rng, encoder.image_size,
                                                                   cfg.crop_weights, cfg.crop_min_side)
@@ -113,17 +127,22 @@ def train_clip_stage(
         if n_crop:
             pos = np.concatenate([pos, crop_positives(caps, objs, crop_states)])
             img_in = torch.cat([img_in, encoder.preprocess_rgb(np.stack(views)).float()])
+        if cfg.augment.active:  # drawn after the batch, so the batch is that of the same config without augmentation
+            img_in, _ = augment_normalised(img_in, draw_params(rng, len(img_in), cfg.augment), mean, std)
         pos = torch.from_numpy(pos).to(device)
         img = model.encode_image(img_in)
         txt = encode_captions(encoder, [c.text for c in caps])
         loss = multi_positive_contrastive_loss(img, txt, pos, model.logit_scale.exp())
+        consistency = view_consistency_loss(img[:len(idx)], cfg.views) if cfg.consistency else torch.zeros(())
+        loss = loss + cfg.consistency * consistency
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         with torch.no_grad():
             model.logit_scale.clamp_(0, max_log)
-        return {"loss": loss.item(), "logit_scale": model.logit_scale.exp().item(), "captions": float(len(caps))}
+        return {"loss": loss.item(), "logit_scale": model.logit_scale.exp().item(), "captions": float(len(caps)),
+                "consistency": consistency.item()}
 
     return train_stage("clip", encoder, opt, step_fn, cfg, state_path=state_path, progress=progress, tag=tag,
                        restart=restart)

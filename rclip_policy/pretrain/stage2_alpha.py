@@ -4,13 +4,15 @@
 (:func:`rclip_policy.encoders.alpha_finetune_param_groups`); the text tower and logit scale stay frozen (as in
 Alpha-CLIP; text features are therefore cached by string, :class:`.towers.TextCache`). Samples mix region samples
 (one object's mask from ``bits``, a caption about that object) with whole-image samples (all-ones mask, a scene
-caption), as Alpha-CLIP mixes region and whole-image data; objects with nearly empty masks are skipped. Batch
+caption), as Alpha-CLIP mixes region and whole-image data; objects with nearly empty masks are skipped. Build v3
+augments image and alpha channel by the same move (:mod:`.augment`) and can show each drawn scene ``views`` times
+with stage 1's view-consistency term. Batch
 ``s`` is drawn from ``default_rng([seed, 2, s])``; the loop is :func:`.loop.train_stage`'s.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +21,7 @@ import torch
 
 from rclip_policy.encoders import alpha_finetune_param_groups
 from rclip_policy.encoders.alpha import AlphaCLIPEncoder
+from rclip_policy.pretrain.augment import AugmentConfig, augment_normalised, draw_params
 from rclip_policy.pretrain.captions import (
     caption_positives,
     counterfactual,
@@ -28,7 +31,7 @@ from rclip_policy.pretrain.captions import (
     unique_captions,
 )
 from rclip_policy.pretrain.datasets import SceneSet, min_mask_pixels, object_masks
-from rclip_policy.pretrain.losses import multi_positive_contrastive_loss
+from rclip_policy.pretrain.losses import multi_positive_contrastive_loss, view_consistency_loss
 from rclip_policy.pretrain.loop import train_stage
 from rclip_policy.pretrain.objects import OBJECTS
 from rclip_policy.pretrain.towers import TextCache, preprocess_all
@@ -49,6 +52,8 @@ class AlphaStageConfig:
         p_single: single-object state captions among the whole-image captions (as in stage 1).
         min_pixels_at_128: objects with fewer mask pixels (scaled from a 128x128 frame) are not used as regions.
         counterfactuals: add the one-clause-flipped twin of every stated caption.
+        augment / views / consistency: as :class:`.stage1_clip.ClipStageConfig`'s (the alpha channel moves with
+            the image; a scene's views share its region and mask).
     """
 
     steps: int = 600
@@ -61,6 +66,9 @@ class AlphaStageConfig:
     p_single: float = 0.5
     min_pixels_at_128: int = 8
     counterfactuals: bool = True
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    views: int = 1
+    consistency: float = 0.0
     seed: int = 0
     ckpt_every: int = 100
     log_every: int = 10
@@ -99,12 +107,17 @@ def train_alpha_stage(
     model.visual.train()
     text = TextCache(encoder)
     scale = model.logit_scale.exp().detach()
+    if cfg.consistency and cfg.views < 2:
+        raise ValueError("AlphaStageConfig.consistency needs views >= 2")
+    n_scene = bsz // cfg.views
+    mean, std = (torch.tensor(v, device=device).view(1, 3, 1, 1) for v in (encoder.image_mean, encoder.image_std))
 
     def step_fn(step: int) -> dict[str, float]:
         rng = np.random.default_rng([cfg.seed, 2, step])
-        idx = np.sort(rng.choice(n, bsz, replace=False))
+        idx = np.sort(rng.choice(n, n_scene, replace=False))
+        regions = np.repeat(sample_regions(scenes.states[idx], counts[idx], rng, cfg.p_whole, min_px), cfg.views)
+        idx = np.repeat(idx, cfg.views)  # a scene's views side by side, with the same region
         st = scenes.states[idx]
-        regions = sample_regions(st, counts[idx], rng, cfg.p_whole, min_px)
         caps = [scene_caption(st[j], rng, cfg.p_single) if r < 0 else region_caption(int(r), bool(st[j, r]), rng)
                 for j, r in enumerate(regions)]
         if cfg.counterfactuals:
@@ -112,19 +125,24 @@ def train_alpha_stage(
         caps = unique_captions(caps)
         texts, pos_np = merge_caption_columns(caps, caption_positives(caps, st, regions))
         pos = torch.from_numpy(pos_np).to(device)
-        masks = np.ones((bsz, size, size), np.uint8)
+        masks = np.ones((len(idx), size, size), np.uint8)
         for j, r in enumerate(regions):
             if r >= 0:
                 masks[j] = object_masks(scenes.bits[idx[j]], int(r))
-        alpha = encoder.preprocess_mask(masks, bsz).float()
-        img = model.visual(pixels[idx].to(device, torch.float32), alpha)
+        alpha = encoder.preprocess_mask(masks, len(idx)).float()
+        img_in = pixels[idx].to(device, torch.float32)
+        if cfg.augment.active:
+            img_in, alpha = augment_normalised(img_in, draw_params(rng, len(idx), cfg.augment), mean, std, alpha)
+        img = model.visual(img_in, alpha)
         loss = multi_positive_contrastive_loss(img, text(texts), pos, scale)
+        consistency = view_consistency_loss(img, cfg.views) if cfg.consistency else torch.zeros(())
+        loss = loss + cfg.consistency * consistency
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_([p for g in groups for p in g["params"]], 1.0)
         opt.step()
         return {"loss": loss.item(), "regions": float((regions >= 0).mean()), "captions": float(len(caps)),
-                "alpha_norm": model.visual.conv1_alpha.weight.norm().item()}
+                "alpha_norm": model.visual.conv1_alpha.weight.norm().item(), "consistency": consistency.item()}
 
     return train_stage("alpha", encoder, opt, step_fn, cfg, state_path=state_path, progress=progress, tag=tag,
                        restart=restart)

@@ -5,7 +5,8 @@ for the ablation) on a deterministic stream of frame pairs (:class:`ClipPairStre
 action, one clip forward (t1 < t2, forward instruction) and one clip time-reversed (reverse instruction), so the
 batch's instructions are all different (no false negatives in the in-batch contrastive loss). The adapter's
 prompt substitution ("replace", the paper's, or "add") is its ``AdapterConfig.substitution``
-(:func:`fresh_robotic`), saved in the checkpoint.
+(:func:`fresh_robotic`), saved in the checkpoint. Build v3 augments each pair (:mod:`.augment`): both frames and
+their masks get the same move and colour change, as a camera or light change would give them.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from rclip_policy.encoders import robotic_from_alpha
+from rclip_policy.pretrain.augment import AugmentConfig, augment_uint8, draw_params, tile_params
 from rclip_policy.pretrain.adapter_training import AdapterBatch, AdapterTrainConfig, train_adapter
 from rclip_policy.encoders.alpha import AlphaCLIPEncoder
 from rclip_policy.encoders.configs import default_adapter_config
@@ -37,6 +39,7 @@ class RoboticStageConfig:
         use_triplet: False trains the ablation without the triplet term.
         p_first: probability that a pair's earlier frame is the clip's first one (the deployment-time choice:
             the episode's first frame and the current one).
+        augment: ranges of the pair augmentation (:class:`.augment.AugmentConfig`; all 0 = none, as in v2).
         substitution: how the adapter output enters the prompt: "replace" (the paper, shipped:
             e' = e (1 - m) + e_a m) or "add" (experiment: e' = e + e_a m, the verb's own embedding stays, so "open
             X" and "close X" remain different prompts; results/encoders.md, Gate 3).
@@ -52,6 +55,7 @@ class RoboticStageConfig:
     grad_clip: float | None = 1.0
     use_triplet: bool = True
     p_first: float = 0.5
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
     substitution: str = "replace"
     seed: int = 0
     ckpt_every: int = 250
@@ -71,12 +75,15 @@ class ClipPairStream:
     Batch ``s`` (``default_rng([seed, 3, s])``) holds, for every action present, one random clip forward
     (frames t1 < t2, forward instruction) and one random clip time-reversed (the clip's frames in reverse
     order, t1 < t2 in reversed time, reverse instruction): 2 x actions pairs with distinct instructions.
-    With probability ``p_first`` t1 is the first frame (of the direction's time)."""
+    With probability ``p_first`` t1 is the first frame (of the direction's time). ``augment``: each pair's two
+    frames and masks moved and recoloured alike (drawn from ``default_rng([seed, 3, s, 1])``, so the pairs are
+    those of the same stream without augmentation)."""
 
     clips: ClipSet
     steps: int
     seed: int = 0
     p_first: float = 0.5
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
     by_action: dict[int, np.ndarray] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -102,8 +109,13 @@ class ClipPairStream:
         c = np.array([x[0] for x in p])
         t1 = np.array([x[1] for x in p])
         t2 = np.array([x[2] for x in p])
-        return AdapterBatch(self.clips.rgb[c, t1], self.clips.mask[c, t1], self.clips.rgb[c, t2],
-                            self.clips.mask[c, t2], [x[3] for x in p])
+        rgb = np.concatenate([self.clips.rgb[c, t1], self.clips.rgb[c, t2]])
+        mask = np.concatenate([self.clips.mask[c, t1], self.clips.mask[c, t2]])
+        if self.augment.active:
+            params = draw_params(np.random.default_rng([self.seed, 3, step, 1]), len(p), self.augment)
+            rgb, mask = augment_uint8(rgb, mask, tile_params(params, 2))
+        b = len(p)
+        return AdapterBatch(rgb[:b], mask[:b], rgb[b:], mask[b:], [x[3] for x in p])
 
     def __iter__(self) -> Iterator[AdapterBatch]:
         for s in range(self.steps):
@@ -123,6 +135,6 @@ def train_robotic_stage(
     """Train ``encoder.adapter`` in place with :func:`train_adapter`, resumable from ``checkpoint_path`` (a state
     saved with other settings or another ``tag``, what else the result depends on, is refused unless
     ``restart``)."""
-    stream = ClipPairStream(clips, cfg.steps, cfg.seed, cfg.p_first)
+    stream = ClipPairStream(clips, cfg.steps, cfg.seed, cfg.p_first, cfg.augment)
     return train_adapter(encoder, stream, cfg.adapter_config(progress), device=encoder.device,
                          checkpoint_path=checkpoint_path, tag=tag, restart=restart)

@@ -15,14 +15,16 @@ from typing import Any
 
 from rclip_policy.common.hashing import file_sha256
 from rclip_policy.encoders.checkpoint import checkpoint_paths
+from rclip_policy.pretrain.augment import AugmentConfig
 from rclip_policy.pretrain.config import SHIPPED_NAMES, BuildConfig
 from rclip_policy.pretrain.data import PretrainData
 
 __all__ = ["LATER_OPTIONS", "cfg_tag", "tag_json", "stage_config", "stage_tag", "up_to_date"]
 
-# Stage-1 options added after the shipped build: left out of its tag while at their default, so that adding an
-# option does not make the shipped checkpoints look stale (their tags were written without it).
-LATER_OPTIONS = {"object_weights": None, "crop_share": 0.0, "crop_weights": None, "crop_min_side": 32}
+# Options added after a shipped build: left out of a stage's tag while at their default, so that adding an option
+# does not make checkpoints built before it look stale (their tags were written without it).
+LATER_OPTIONS = {"object_weights": None, "crop_share": 0.0, "crop_weights": None, "crop_min_side": 32,
+                 "augment": asdict(AugmentConfig()), "views": 1, "consistency": 0.0}
 
 
 def cfg_tag(stage_cfg: Any) -> dict[str, Any]:
@@ -50,10 +52,10 @@ def stage_tag(name: str, cfg: BuildConfig, data: PretrainData) -> dict[str, Any]
         return {"stage": "clip", "data": data.scenes.name, "backbone": "RCLIP-Mini", "cfg": cfg_tag(scfg)}
     if name == "alpha":
         base = checkpoint_paths(cfg.out / SHIPPED_NAMES["clip"])[0]
-        return {"stage": "alpha", "data": data.scenes.name, "base_sha256": file_sha256(base), "cfg": asdict(scfg)}
+        return {"stage": "alpha", "data": data.scenes.name, "base_sha256": file_sha256(base), "cfg": cfg_tag(scfg)}
     base = checkpoint_paths(cfg.out / SHIPPED_NAMES["alpha"])[0]
     return {"stage": name, "data": data.clips.name, "exclude": list(cfg.exclude), "base_sha256": file_sha256(base),
-            "cfg": asdict(scfg)}
+            "cfg": cfg_tag(scfg)}
 
 
 def up_to_date(path: Path, tag: dict[str, Any]) -> bool:
