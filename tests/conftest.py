@@ -69,10 +69,10 @@ def one_eval_process() -> None:
     """Runs are evaluated (and demos collected) in the test's process unless a test asks for workers
     (``eval_workers`` 0, the default, would start one worker per core: seconds of start-up per run for a test's
     few tiny episodes). Session-wide, so the session's shared saved runs are made this way too."""
-    from rclip_policy.rollouts import parallel  # noqa: PLC0415
+    from rclip_policy.common import workers  # noqa: PLC0415
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(parallel, "usable_cores", lambda: 1)
+        mp.setattr(workers, "usable_cores", lambda: 1)
         yield
 
 

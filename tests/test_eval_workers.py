@@ -10,7 +10,7 @@ import torch
 
 from rclip_policy.baselines.bc import BCPolicy
 from rclip_policy.encoders.contract import text_dim
-from rclip_policy.rollouts import parallel
+from rclip_policy.common import workers
 from rclip_policy.rollouts.parallel import ParallelEvaluator, make_evaluator
 from rclip_policy.rollouts.rollout import ExpertAgent, FeatureAgent, KitchenEvaluator
 
@@ -56,9 +56,9 @@ def test_worker_count_defaults_and_run_ids(monkeypatch, tmp_path) -> None:
     from rclip_policy.pipeline.config import KitchenRunConfig
     from rclip_policy.pipeline.identity import planned_runs
 
-    monkeypatch.setattr(parallel, "usable_cores", lambda: 1)
+    monkeypatch.setattr(workers, "usable_cores", lambda: 1)
     assert isinstance(make_evaluator(0), KitchenEvaluator)
-    monkeypatch.setattr(parallel, "usable_cores", lambda: 3)
+    monkeypatch.setattr(workers, "usable_cores", lambda: 3)
     pool = make_evaluator(0)
     assert isinstance(pool, ParallelEvaluator) and pool.workers == 3 and pool._pool is None  # started on first use
     assert isinstance(make_evaluator(1), KitchenEvaluator)

@@ -1,7 +1,7 @@
 """Demonstration episodes collected by worker processes: the same dataset as one process, sooner.
 
 ``prestage(cfg, staging, workers, ...)`` rolls the expert out for the attempt seeds in order, ``workers`` at a time
-(a ``concurrent.futures.ProcessPoolExecutor``, ``spawn``: an EGL context cannot cross a fork), each into the
+(:func:`rclip_policy.common.workers.render_pool`), each into the
 staging file (or ``.failed`` marker) that ``data.demos`` writes itself, until the staged successes cover
 ``cfg.episodes``. ``data.demos``'s own sequential pass then packs the dataset from the staged files: an episode
 depends only on its seed (``env.reset(seed)`` resets everything), so the kept seeds and their frames are those of
@@ -10,19 +10,15 @@ one process. At most ``workers - 1`` seeds beyond the last kept one are rolled o
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 from tqdm.auto import tqdm
 
-__all__ = ["prestage"]
+from rclip_policy.common.workers import render_pool
 
-def _init_worker() -> None:
-    os.environ.setdefault("LP_NUM_THREADS", "1")  # one rasteriser thread per worker: they run side by side
+__all__ = ["prestage"]
 
 
 def prestage(cfg: Any, staging: Path, workers: int, stage_seed: Callable[[Any, Path, int], bool],
@@ -37,7 +33,7 @@ def prestage(cfg: Any, staging: Path, workers: int, stage_seed: Callable[[Any, P
     seeds = list(range(cfg.first_seed, cfg.first_seed + attempts))
     kept = 0
     bar = tqdm(total=cfg.episodes, desc=f"demos {cfg.task} ({workers} workers)", disable=not progress, unit="ep")
-    with bar, ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker) as pool:
+    with bar, render_pool(workers) as pool:
         for lo in range(0, len(seeds), workers):
             if kept >= cfg.episodes:
                 break

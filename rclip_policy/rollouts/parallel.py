@@ -2,7 +2,7 @@
 
 ``ParallelEvaluator`` has :class:`~rclip_policy.rollouts.rollout.KitchenEvaluator`'s ``evaluate`` / ``close``: it cuts
 the seeds into the chunks one process would run (``n_envs`` episodes in lock-step), and runs each chunk in a
-worker of a ``concurrent.futures.ProcessPoolExecutor`` (``spawn``: an EGL context cannot cross a fork). Each worker
+worker of a ``spawn`` process pool (an EGL context cannot cross a fork). Each worker
 holds its own ``KitchenEvaluator`` (envs and GL contexts, made once, kept across evaluations), one llvmpipe thread
 and the run's torch thread count. A chunk's episodes see the same resets (``env.reset(seed)`` resets MuJoCo's
 data), the same batches and the same weights as in one process, so their outcomes are the same
@@ -10,12 +10,12 @@ data), the same batches and the same weights as in one process, so their outcome
 
 The frozen encoder goes to each worker once (the pool's initializer; a new pool for another encoder); per
 evaluation only the agent's small parts travel (BC policy, LIV head). :func:`make_evaluator` picks one process
-or a pool from a worker count; :func:`usable_cores` is the default count (the CPUs this process may run on).
+or a pool from a worker count; :func:`~rclip_policy.common.workers.usable_cores` is the default count (the CPUs
+this process may run on); the pool is :func:`~rclip_policy.common.workers.render_pool`.
 """
 
 from __future__ import annotations
 
-import os
 import resource
 import time
 import uuid
@@ -23,7 +23,6 @@ from collections.abc import Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -31,22 +30,10 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from rclip_policy.common.workers import render_pool, resolve_workers, usable_cores
 from rclip_policy.rollouts.rollout import Agent, FeatureAgent, KitchenEvaluator, RolloutResult, write_video
 
 __all__ = ["ParallelEvaluator", "make_evaluator", "resolve_workers", "usable_cores"]
-
-
-def usable_cores() -> int:
-    """CPUs this process may run on (its affinity mask; ``os.cpu_count()`` where there is none)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
-def resolve_workers(workers: int) -> int:
-    """A worker count; 0 means one per usable core."""
-    return int(workers) or usable_cores()
 
 
 @dataclass(frozen=True)
@@ -63,8 +50,6 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(evaluator_kwargs: dict[str, Any], encoder: Any, threads: int) -> None:
-    # One rasteriser thread per worker (the workers run side by side); set before the first GL context.
-    os.environ.setdefault("LP_NUM_THREADS", "1")
     torch.set_num_threads(threads)
     _WORKER.update(evaluator=KitchenEvaluator(**evaluator_kwargs), encoder=encoder, agent=(None, None))
 
@@ -113,8 +98,7 @@ class ParallelEvaluator:
         if self._pool is not None and self._pool_encoder is not encoder:
             self.close()  # another encoder: a new pool, so each worker holds exactly one
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"), initializer=_init_worker,
-                                             initargs=(self._kwargs, encoder, self.threads))
+            self._pool = render_pool(self.workers, _init_worker, (self._kwargs, encoder, self.threads))
             self._pool_encoder = encoder
         return self._pool
 
