@@ -10,9 +10,10 @@ from typer.testing import CliRunner
 from rclip_policy.cli import app
 from rclip_policy.envs.shifts import CameraShift, LightShift, ShiftSet, TextureShift, shift_names
 from rclip_policy.pretrain.augment import AugmentConfig
-from rclip_policy.pretrain.config import BuildConfig
+from rclip_policy.pretrain.config import RECIPE_NAMES, BuildConfig
 from rclip_policy.pretrain.scenes import SceneRecipe, randomize_appearance
-from rclip_policy.pretrain.shift_ranges import LIMITS, check_recipe, family_ranges, heldout_views
+from rclip_policy.pretrain.presets import RECIPES
+from rclip_policy.pretrain.shift_ranges import LIMITS, check_build, check_recipe, family_ranges, heldout_views
 
 
 def test_every_shift_family_has_a_row_and_the_text_follows_the_recipe() -> None:
@@ -32,11 +33,11 @@ def test_every_shift_family_has_a_row_and_the_text_follows_the_recipe() -> None:
 
 def test_the_shipped_recipe_is_inside_the_limits_and_a_wider_one_is_refused() -> None:
     check_recipe(SceneRecipe(), BuildConfig.camera_jitter)
-    BuildConfig().resolved()  # the build checks its own recipe (the v3 view augmentation included)
-    for recipe in ("v2", "v3"):
-        BuildConfig(recipe=recipe).resolved()
+    for recipe in ("v2", "v3"):  # the build checks its own recipe (v3's view augmentation included)
+        check_build(BuildConfig(recipe=recipe))
     with pytest.raises(ValueError, match="camera jitter"):
-        BuildConfig(camera_jitter=1.0).resolved()
+        check_build(BuildConfig(camera_jitter=1.0))
+    assert tuple(RECIPES) == RECIPE_NAMES  # the names the config validates against are the presets' recipes
     for field, value in (("shift", 0.1), ("rotate_deg", 5.0), ("scale", 0.2), ("brightness", 0.8)):
         with pytest.raises(ValueError, match=f"view augmentation {field}"):
             check_recipe(SceneRecipe(), 0.0, (AugmentConfig(**{field: value}),))

@@ -60,8 +60,10 @@ def encoders_build_cmd(
                       threads=threads, render_workers=render_workers, camera_jitter=camera_jitter,
                       exclude=tuple(exclude or ()), substitution=substitution, gates=gates, results=results,
                       restart=restart, recipe=recipe)
+    from rclip_policy.pretrain.shift_ranges import check_build  # noqa: PLC0415
+
     try:
-        cfg.resolved()  # bad options, and a recipe that would randomise into the held-out shifts
+        check_build(cfg)  # bad options, and a recipe that would randomise into the held-out shifts
         for slug in cfg.exclude:
             get_task(slug)
     except (ValueError, UnknownNameError) as err:

@@ -86,14 +86,10 @@ class BuildConfig:
             raise ValueError(f"render_workers must be >= 1, got {self.render_workers}")
 
     def resolved(self) -> "BuildConfig":
-        """The config with every default filled in: folders, results folder and per-stage settings.
-
-        A ValueError for a bad option, or for a recipe that randomises into the held-out shifts
-        (:func:`.shift_ranges.check_recipe`: e.g. ``camera_jitter`` above 0.5)."""
+        """The config with every default filled in: folders, results folder and per-stage settings (a ValueError
+        for a bad option; :func:`.shift_ranges.check_build` checks what the resolved config randomises)."""
         from rclip_policy.encoders.weights import WEIGHTS_DIR
         from rclip_policy.pretrain.presets import RECIPES, SMOKE_STAGE_CONFIGS
-        from rclip_policy.pretrain.scenes import SceneRecipe
-        from rclip_policy.pretrain.shift_ranges import check_recipe
 
         self.validate()
         work = Path(self.work) / "smoke" if self.smoke else Path(self.work)
@@ -107,8 +103,6 @@ class BuildConfig:
         configs.update(self.stage_configs or {})
         configs = {k: replace(v, seed=self.seed) for k, v in configs.items()}
         configs["robotic"] = replace(configs["robotic"], substitution=self.substitution)
-        check_recipe(SceneRecipe(camera_jitter=self.camera_jitter), self.camera_jitter,
-                     tuple(c.augment for c in configs.values() if hasattr(c, "augment")))
         if self.results is not None:
             results = Path(self.results)
         else:  # the shipped build reports into results/; any other build into its work folder

@@ -11,7 +11,6 @@ from dataclasses import replace
 from typing import Any
 
 from rclip_policy.pretrain.augment import AugmentConfig
-from rclip_policy.pretrain.config import RECIPE_NAMES
 from rclip_policy.pretrain.stage1_clip import ClipStageConfig
 from rclip_policy.pretrain.stage2_alpha import AlphaStageConfig
 from rclip_policy.pretrain.stage3_robotic import RoboticStageConfig
@@ -42,9 +41,8 @@ V3_STAGE_CONFIGS: dict[str, Any] = {
     "robotic": replace(V2_STAGE_CONFIGS["robotic"], augment=V3_AUGMENT),
 }
 
-RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS}
+RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS}  # = config.RECIPE_NAMES
 FULL_STAGE_CONFIGS = RECIPES["v3"]
-assert tuple(RECIPES) == RECIPE_NAMES, "pretrain.config.RECIPE_NAMES must name presets.RECIPES"
 
 SMOKE_STAGE_CONFIGS: dict[str, Any] = {  # v3's code paths (augmentation, two views) for a few steps
     "clip": ClipStageConfig(steps=3, batch_size=12, warmup=1, ckpt_every=2, log_every=1, augment=V3_AUGMENT,

@@ -25,7 +25,7 @@ from typing import Any
 from rclip_policy.pretrain.config import BuildConfig
 from rclip_policy.pretrain.scenes import SceneRecipe
 
-__all__ = ["FamilyRange", "LIMITS", "family_ranges", "heldout_views", "check_recipe"]
+__all__ = ["FamilyRange", "LIMITS", "family_ranges", "heldout_views", "check_recipe", "check_build"]
 
 
 @dataclass(frozen=True)
@@ -128,3 +128,12 @@ def check_recipe(recipe: SceneRecipe, camera_jitter: float, augments: tuple[Any,
     if bad:
         raise ValueError("the pretraining would randomise into the held-out shifts (pretrain.shift_ranges): "
                          + "; ".join(bad))
+
+
+def check_build(cfg: BuildConfig) -> BuildConfig:
+    """``cfg`` resolved, after :func:`check_recipe` on what it renders and augments (a ValueError naming what goes
+    beyond :data:`LIMITS`: e.g. ``--camera-jitter 1``). The build calls it before rendering anything."""
+    cfg = cfg.resolved()
+    augments = tuple(c.augment for c in (cfg.stage_configs or {}).values() if hasattr(c, "augment"))
+    check_recipe(SceneRecipe(camera_jitter=cfg.camera_jitter), cfg.camera_jitter, augments)
+    return cfg
