@@ -63,7 +63,7 @@ STORAGE_DTYPE = torch.float16
 # ---------------------------------------------------------------------------------------------------- stages
 def _stage_clip(cfg: BuildConfig, data: PretrainData, recipe: dict, progress: bool, tag: dict) -> Path:
     scfg = stage_config("clip", cfg)
-    enc = build_encoder("clip", weights="random:RCLIP-Mini", seed=cfg.seed, device=cfg.device)
+    enc = build_encoder("clip", weights=scfg.init or "random:RCLIP-Mini", seed=cfg.seed, device=cfg.device)
     scenes = SceneSet.load(data.scenes)
     t0 = time.perf_counter()
     metrics = train_clip_stage(enc, scenes, scfg, state_path=cfg.work / "clip.train.pt", progress=progress, tag=tag,

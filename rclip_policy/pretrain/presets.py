@@ -34,10 +34,13 @@ V3_AUGMENT = AugmentConfig(shift=4 / 128, scale=0.03, rotate_deg=1.5, brightness
                            channel_gain=0.08, blur_p=0.2, blur_sigma=1.0)
 
 V3_STAGE_CONFIGS: dict[str, Any] = {
-    # v2's recipe with every view augmented and each scene shown twice, its two views pulled together
-    # (consistency 1); 3000 stage-1 steps, since a batch holds half as many scenes.
-    "clip": replace(V2_STAGE_CONFIGS["clip"], steps=3000, augment=V3_AUGMENT, views=2, consistency=1.0),
-    "alpha": replace(V2_STAGE_CONFIGS["alpha"], augment=V3_AUGMENT, views=2, consistency=1.0),
+    # Stage 1 continues build v2's CLIP-mini (init) for 1000 steps at 2e-4 with every view augmented and each scene
+    # shown twice, its two views pulled together (consistency 2; v2's two views of a scene are 0.45 apart in cosine
+    # distance, different scenes 0.75). From scratch with the same augmentation (consistency 1, 3000 steps) the
+    # light switch and the stove knob were still at chance at step 2000 (results/encoders.md, "Build v3").
+    "clip": replace(V2_STAGE_CONFIGS["clip"], steps=1000, lr=2e-4, warmup=50, init="shipped:clip-mini@v2",
+                    augment=V3_AUGMENT, views=2, consistency=2.0),
+    "alpha": replace(V2_STAGE_CONFIGS["alpha"], augment=V3_AUGMENT, views=2, consistency=2.0),
     "robotic": replace(V2_STAGE_CONFIGS["robotic"], augment=V3_AUGMENT),
 }
 

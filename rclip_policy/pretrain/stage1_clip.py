@@ -55,6 +55,8 @@ class ClipStageConfig:
         views: differently augmented views of each drawn scene in a batch (1 = each scene once, as in v2); the
             batch keeps ``batch_size`` images, so ``views`` 2 draws half as many scenes.
         consistency: weight of the view-consistency term (needs ``views`` >= 2; 0 = none).
+        init: weights the stage starts from (a ``build_encoder`` weight spec, e.g. ``shipped:clip-mini@v2``: a
+            continuation of that build); None = random initialisation (``random:RCLIP-Mini``, as in v2).
         seed: batch sampling and caption seed (the model's init seed is the build's).
         ckpt_every / log_every: training-state / history period in steps.
     """
@@ -74,6 +76,7 @@ class ClipStageConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     views: int = 1
     consistency: float = 0.0
+    init: str | None = None
     seed: int = 0
     ckpt_every: int = 100
     log_every: int = 10

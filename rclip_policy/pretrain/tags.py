@@ -15,6 +15,7 @@ from typing import Any
 
 from rclip_policy.common.hashing import file_sha256
 from rclip_policy.encoders.checkpoint import checkpoint_paths
+from rclip_policy.encoders.weights import weights_fingerprint
 from rclip_policy.pretrain.augment import AugmentConfig
 from rclip_policy.pretrain.config import SHIPPED_NAMES, BuildConfig
 from rclip_policy.pretrain.data import PretrainData
@@ -24,7 +25,7 @@ __all__ = ["LATER_OPTIONS", "cfg_tag", "tag_json", "stage_config", "stage_tag", 
 # Options added after a shipped build: left out of a stage's tag while at their default, so that adding an option
 # does not make checkpoints built before it look stale (their tags were written without it).
 LATER_OPTIONS = {"object_weights": None, "crop_share": 0.0, "crop_weights": None, "crop_min_side": 32,
-                 "augment": asdict(AugmentConfig()), "views": 1, "consistency": 0.0}
+                 "augment": asdict(AugmentConfig()), "views": 1, "consistency": 0.0, "init": None}
 
 
 def cfg_tag(stage_cfg: Any) -> dict[str, Any]:
@@ -49,7 +50,10 @@ def stage_tag(name: str, cfg: BuildConfig, data: PretrainData) -> dict[str, Any]
     its settings. ``cfg`` must be resolved."""
     scfg = stage_config(name, cfg)
     if name == "clip":
-        return {"stage": "clip", "data": data.scenes.name, "backbone": "RCLIP-Mini", "cfg": cfg_tag(scfg)}
+        tag = {"stage": "clip", "data": data.scenes.name, "backbone": "RCLIP-Mini", "cfg": cfg_tag(scfg)}
+        if getattr(scfg, "init", None):  # a continuation: the starting weights' content, not only their name
+            tag["init_fingerprint"] = weights_fingerprint(scfg.init)
+        return tag
     if name == "alpha":
         base = checkpoint_paths(cfg.out / SHIPPED_NAMES["clip"])[0]
         return {"stage": "alpha", "data": data.scenes.name, "base_sha256": file_sha256(base), "cfg": cfg_tag(scfg)}
