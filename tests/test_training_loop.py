@@ -69,6 +69,25 @@ def test_clip_stage_is_deterministic_and_the_crop_weights_reach_it():
     assert light != losses(None)
 
 
+def test_clip_stage_with_frozen_text_and_two_augmented_views_trains_the_image_tower_only():
+    """Build v3's stage 1: ``train_text=False`` leaves the text tower and logit scale bit-identical, the image tower
+    moves; two augmented views per scene give a consistency term in the history."""
+    from rclip_policy.pretrain.presets import V3_AUGMENT  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    enc = build_encoder("clip", weights=TINY)
+    before = {k: v.clone() for k, v in enc.model.state_dict().items()}
+    cfg = ClipStageConfig(steps=3, batch_size=8, warmup=1, crop_share=0.25, log_every=1, train_text=False,
+                          augment=V3_AUGMENT, views=2, consistency=1.0)
+    hist = train_clip_stage(enc, _tiny_scenes(8), cfg, progress=False)["history"]
+    after = enc.model.state_dict()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all(k.startswith("visual.") for k in changed)
+    assert all(r["consistency"] > 0 for r in hist)
+    with pytest.raises(ValueError, match="views >= 2"):
+        train_clip_stage(enc, _tiny_scenes(8), ClipStageConfig(steps=1, batch_size=8, consistency=1.0), progress=False)
+
+
 # ------------------------------------------------------------------------------------------------ the loop
 def _toy_problem(seed: int = 0):
     """A 3-d linear regression, batches drawn from the step: (model, optimizer, step_fn)."""

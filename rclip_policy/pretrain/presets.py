@@ -34,13 +34,16 @@ V3_AUGMENT = AugmentConfig(shift=4 / 128, scale=0.03, rotate_deg=1.5, brightness
                            channel_gain=0.08, blur_p=0.2, blur_sigma=1.0)
 
 V3_STAGE_CONFIGS: dict[str, Any] = {
-    # Stage 1 continues build v2's CLIP-mini (init) for 1000 steps at 2e-4 with every view augmented and each scene
-    # shown twice, its two views pulled together (consistency 2; v2's two views of a scene are 0.45 apart in cosine
-    # distance, different scenes 0.75). From scratch with the same augmentation (consistency 1, 3000 steps) the
-    # light switch and the stove knob were still at chance at step 2000 (results/encoders.md, "Build v3").
-    "clip": replace(V2_STAGE_CONFIGS["clip"], steps=1000, lr=2e-4, warmup=50, init="shipped:clip-mini@v2",
-                    augment=V3_AUGMENT, views=2, consistency=2.0),
-    "alpha": replace(V2_STAGE_CONFIGS["alpha"], augment=V3_AUGMENT, views=2, consistency=2.0),
+    # Stage 1 continues build v2's CLIP-mini (init): its image tower only, against v2's frozen text tower, for 600
+    # steps at 1e-4, every view augmented and each scene shown twice with its two views pulled together
+    # (consistency 1; v2's two augmented views of a scene are 0.45 apart in cosine distance, different scenes
+    # 0.75). Two recipes that failed Gate 1 on the way (results/encoders.md, "Build v3"): from scratch with this
+    # augmentation the light switch and stove knob were still at chance at step 2000 of 3000; continuing v2 with
+    # both towers trained (lr 2e-4, consistency 2) merged the cabinet's and the stove's state captions within 100
+    # steps.
+    "clip": replace(V2_STAGE_CONFIGS["clip"], steps=600, lr=1e-4, warmup=50, init="shipped:clip-mini@v2",
+                    train_text=False, augment=V3_AUGMENT, views=2, consistency=1.0),
+    "alpha": replace(V2_STAGE_CONFIGS["alpha"], augment=V3_AUGMENT, views=2, consistency=1.0),
     "robotic": replace(V2_STAGE_CONFIGS["robotic"], augment=V3_AUGMENT),
 }
 

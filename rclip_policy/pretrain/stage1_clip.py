@@ -29,7 +29,7 @@ from rclip_policy.pretrain.crops import crop_positives, sample_object_crops
 from rclip_policy.pretrain.datasets import SceneSet
 from rclip_policy.pretrain.losses import multi_positive_contrastive_loss, view_consistency_loss
 from rclip_policy.pretrain.loop import train_stage
-from rclip_policy.pretrain.towers import encode_captions, preprocess_all
+from rclip_policy.pretrain.towers import TextCache, encode_captions, preprocess_all
 
 __all__ = ["ClipStageConfig", "train_clip_stage"]
 
@@ -55,6 +55,10 @@ class ClipStageConfig:
         views: differently augmented views of each drawn scene in a batch (1 = each scene once, as in v2); the
             batch keeps ``batch_size`` images, so ``views`` 2 draws half as many scenes.
         consistency: weight of the view-consistency term (needs ``views`` >= 2; 0 = none).
+        train_text: train the text tower and the logit scale too (CLIP); False keeps them frozen (their features
+            cached by string) and tunes the image tower only against them, as a continuation of a build whose text
+            tower already tells every state apart (build v3: from v2, where tuning both towers merged "the cabinet
+            is open" and "... closed" again within 100 steps).
         init: weights the stage starts from (a ``build_encoder`` weight spec, e.g. ``shipped:clip-mini@v2``: a
             continuation of that build); None = random initialisation (``random:RCLIP-Mini``, as in v2).
         seed: batch sampling and caption seed (the model's init seed is the build's).
@@ -76,6 +80,7 @@ class ClipStageConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     views: int = 1
     consistency: float = 0.0
+    train_text: bool = True
     init: str | None = None
     seed: int = 0
     ckpt_every: int = 100
@@ -105,7 +110,12 @@ def train_clip_stage(
     n = len(scenes)
     bsz = min(cfg.batch_size, n)
     model.train().requires_grad_(True)
-    opt = torch.optim.AdamW(_param_groups_wd(list(model.named_parameters()), cfg.lr, cfg.weight_decay),
+    if not cfg.train_text:  # only the image tower learns; the frozen text tower's features are cached by string
+        model.requires_grad_(False)
+        model.visual.requires_grad_(True)
+    text = TextCache(encoder) if not cfg.train_text else None
+    trained = [(k, p) for k, p in model.named_parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(_param_groups_wd(trained, cfg.lr, cfg.weight_decay),
                             betas=(0.9, 0.98), eps=1e-6)
     max_log = math.log(cfg.logit_scale_max)
 
@@ -134,13 +144,13 @@ def train_clip_stage(
             img_in, _ = augment_normalised(img_in, draw_params(rng, len(img_in), cfg.augment), mean, std)
         pos = torch.from_numpy(pos).to(device)
         img = model.encode_image(img_in)
-        txt = encode_captions(encoder, [c.text for c in caps])
+        txt = encode_captions(encoder, [c.text for c in caps]) if text is None else text([c.text for c in caps])
         loss = multi_positive_contrastive_loss(img, txt, pos, model.logit_scale.exp())
         consistency = view_consistency_loss(img[:len(idx)], cfg.views) if cfg.consistency else torch.zeros(())
         loss = loss + cfg.consistency * consistency
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        torch.nn.utils.clip_grad_norm_([p for _, p in trained], 1.0)
         opt.step()
         with torch.no_grad():
             model.logit_scale.clamp_(0, max_log)

@@ -25,7 +25,8 @@ __all__ = ["LATER_OPTIONS", "cfg_tag", "tag_json", "stage_config", "stage_tag", 
 # Options added after a shipped build: left out of a stage's tag while at their default, so that adding an option
 # does not make checkpoints built before it look stale (their tags were written without it).
 LATER_OPTIONS = {"object_weights": None, "crop_share": 0.0, "crop_weights": None, "crop_min_side": 32,
-                 "augment": asdict(AugmentConfig()), "views": 1, "consistency": 0.0, "init": None}
+                 "augment": asdict(AugmentConfig()), "views": 1, "consistency": 0.0, "init": None,
+                 "train_text": True}
 
 
 def cfg_tag(stage_cfg: Any) -> dict[str, Any]:
