@@ -36,7 +36,7 @@ def test_demos_command_writes_a_dataset(tmp_path, demo_dataset, monkeypatch):
     import rclip_policy.data.demos as demos
 
     stored = {e.seed: e for e in demos.load_demos(demo_dataset[1])}
-    monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise: stored[seed])
+    monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise, *_: stored[seed])
     res = runner.invoke(
         app, ["demos", "--task", "switch_on_light", "--demos", "1", "--image-size", "32", "--out", str(tmp_path)]
     )

@@ -65,7 +65,7 @@ def test_resume_after_interrupt(tmp_path, monkeypatch, dataset):
     stored = {e.seed: e for e in load_demos(dataset[1])}
     calls = []
 
-    def flaky(env, seed, noise):
+    def flaky(env, seed, noise, *_):
         calls.append(seed)
         if len(calls) == 2:
             raise KeyboardInterrupt
@@ -76,7 +76,7 @@ def test_resume_after_interrupt(tmp_path, monkeypatch, dataset):
         collect_demos(CFG, tmp_path, progress=False)
     staged = sorted(p.name for p in (tmp_path / ".staging" / CFG.name).glob("*.npz"))
     assert staged == ["seed_0000000.npz"]
-    monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise: (calls.append(seed), stored[seed])[1])
+    monkeypatch.setattr(demos, "rollout_expert", lambda env, seed, noise, *_: (calls.append(seed), stored[seed])[1])
     path = collect_demos(CFG, tmp_path, progress=False)
     assert calls == [0, 1, 1]  # seed 0 came from the staging file, not a new rollout
     resumed = load_demos(path)
@@ -110,3 +110,15 @@ def test_mount_shift_is_named_only_when_not_the_default():
     env = wide.env(render_observations=False)
     assert env.randomization.mount_xy == 0.1 and CFG.env(render_observations=False).randomization.mount_xy == 0.04
     env.close()
+
+
+def test_the_expert_version_names_a_dataset_only_where_it_changes_the_task():
+    """v2 (the default) changes the microwave's demos: their own dataset and metadata; v1 keeps the names of the
+    datasets made before versions, and so does v2 on the light switch, whose script it leaves alone."""
+    assert CFG.expert == "v2" and "expert" not in CFG.meta_config()
+    assert DemoConfig("switch_on_light", episodes=2, image_size=32, expert="v1").name == CFG.name
+    micro, old = DemoConfig("open_microwave", image_size=32), DemoConfig("open_microwave", image_size=32, expert="v1")
+    assert micro.name == old.name + "-expertv2" and micro.meta_config()["expert"] == "v2"
+    assert "expert" not in old.meta_config() and demos.dataset_dir(micro, "d") != demos.dataset_dir(old, "d")
+    with pytest.raises(UnknownNameError, match="valid versions: v1, v2"):
+        DemoConfig("open_microwave", expert="v9")

@@ -37,6 +37,18 @@ def test_demo_counts_and_planning_rows_are_separate_groups():
     assert "--where protocol=1 (1 records)" in str(err.value) and "--where protocol=plan-1" in str(err.value)
 
 
+def test_records_of_the_original_expert_never_pool_with_v2s():
+    """A record without ``expert`` (every committed one) was made by v1: on the microwave it is its own group
+    beside v2's; on the slide cabinet, whose script v2 leaves alone, it fits either."""
+    old, new = _rec("clip", 0, [1, 0]), _rec("clip", 1, [1, 1], expert="v2")
+    slide = replace(_rec("clip", 0, [0, 0]), task="slide_cabinet")
+    groups = settings_groups([old, new, slide])
+    assert groups == {(("expert", "v1"),): [old, slide], (("expert", "v2"),): [new, slide]}
+    with pytest.raises(MixedSettingsError, match="--where expert=v1 "):
+        check_one_group([old, new])
+    assert list(settings_groups([old, slide])) == [()]
+
+
 def test_table_and_power_refuse_a_mix_naming_the_groups(tmp_path):
     recs = [_rec(e, s, [1, 0, 1, 0], demos=d) for e in ("clip", "alpha") for s in (0, 1) for d in (25, 50)]
     bundle = write_bundle(tmp_path / "records.jsonl", recs)

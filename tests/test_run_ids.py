@@ -93,7 +93,8 @@ def test_published_floor_and_ceiling_run_ids_are_reproduced(tmp_path: Path) -> N
     assert len(recs) == 30
     for r in recs:
         cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
-                    val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None)
+                    val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None,
+                    expert="v1")  # the committed tables' expert
         assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
 
 
@@ -105,7 +106,8 @@ def test_run_id_of_a_fixed_config_is_pinned() -> None:
     cfg = KitchenRunConfig(encoder="random", tasks=("slide_cabinet", "switch_on_light"), multitask=True, seeds=(0, 1),
                            demos=10, episodes=4, val_episodes=0, steps=1000, eval_every=500, liv_steps=100,
                            head="linear", image_size=64, noise=0.05, mount_shift=0.1, bc_hidden=(512,), horizon=50,
-                           out=Path("elsewhere"), video=True, threads=2)  # paths, video, threads: not hashed
+                           out=Path("elsewhere"), video=True, threads=2,  # paths, video, threads: not hashed
+                           expert="v1")  # the original expert: left out of the settings
     encoder, tasks = validate_config(cfg)
     settings = run_config(cfg, encoder, tasks)
     assert settings["bc"] == {"batch_size": 32, "eval_every": 500, "hidden": [512], "log_every": 100, "lr": 0.001,
@@ -116,9 +118,10 @@ def test_run_id_of_a_fixed_config_is_pinned() -> None:
          "switch_on_light": "random__switch_on_light__s0__f5bff8f7b0"},
         {"slide_cabinet": "random__slide_cabinet__s1__f5bff8f7b0",
          "switch_on_light": "random__switch_on_light__s1__f5bff8f7b0"}]
-    assert planned_runs(KitchenRunConfig(encoder="proprio"))[0].run_ids == {
+    assert "expert" not in settings
+    assert planned_runs(KitchenRunConfig(encoder="proprio", expert="v1"))[0].run_ids == {
         "open_microwave": "proprio__open_microwave__s0__1d23e22f76"}
-    assert planned_runs(KitchenRunConfig(encoder="expert"))[0].run_ids == {
+    assert planned_runs(KitchenRunConfig(encoder="expert", expert="v1"))[0].run_ids == {
         "open_microwave": "expert__open_microwave__s0__e491bdf066"}
 
 
@@ -132,7 +135,7 @@ def test_published_records_of_the_shipped_encoders_keep_their_run_ids(tmp_path: 
         c = r.config
         cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
                     val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None,
-                    mount_shift=c["mount_shift"], weights=c.get("weights"))
+                    mount_shift=c["mount_shift"], weights=c.get("weights"), expert="v1")
         assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
 
 
@@ -253,3 +256,46 @@ def test_committed_planning_records_keep_their_run_ids_from_their_configs() -> N
             if c["head"] == "liv":
                 kw |= dict(demos=c["demos"], noise=c["noise"], liv_steps=c["liv"]["steps"])
         assert planned_ids(PlanConfig(**kw)) == {(r.task, r.seed): r.run_id}, r.run_id
+
+
+def test_the_expert_version_enters_the_run_id_only_where_it_changes_the_task(tmp_path: Path) -> None:
+    """v1 (every committed record) keeps its run ids; v2, the default, changes the microwave and stove scripts, so
+    those get new ids (BC rows, the proprio floor and the ceiling alike), while the left door, the slide cabinet and
+    the light switch, whose demos v2 leaves bit-identical, keep theirs; a multi-task policy trained on a changed
+    task gets a new one. An unknown version lists the valid ones."""
+    from rclip_policy.common.errors import UnknownNameError
+    from rclip_policy.experts import DEFAULT_EXPERT
+    from rclip_policy.pipeline import run_config, validate_config
+
+    assert DEFAULT_EXPERT == "v2"
+    tasks = ("open_microwave", "open_left_door", "slide_cabinet", "switch_on_light", "turn_on_stove")
+    for encoder in ("proprio", "expert", "random"):
+        v1, v2 = _tiny(tmp_path, encoder=encoder, expert="v1", tasks=tasks), _tiny(tmp_path, encoder=encoder,
+                                                                                  tasks=tasks)
+        assert "expert" not in run_config(v1, encoder, ["open_microwave"])
+        assert run_config(v2, encoder, ["open_microwave"])["expert"] == "v2"
+        old, new = ({t: i for u in planned_runs(c) for t, i in u.run_ids.items()} for c in (v1, v2))
+        assert [t for t in tasks if old[t] != new[t]] == ["open_microwave", "turn_on_stove"]
+    def ids(expert: str, *group: str) -> dict[str, str]:
+        return planned_runs(_tiny(tmp_path, expert=expert, tasks=group, multitask=True))[0].run_ids
+
+    assert ids("v1", "slide_cabinet", "turn_on_stove") != ids("v2", "slide_cabinet", "turn_on_stove")
+    assert ids("v1", "slide_cabinet", "switch_on_light") == ids("v2", "slide_cabinet", "switch_on_light")
+    assert planned_runs(KitchenRunConfig(encoder="expert"))[0].run_ids == {  # pinned: v2's default ids
+        "open_microwave": "expert__open_microwave__s0__00fd709364"}
+    assert planned_runs(KitchenRunConfig(encoder="proprio"))[0].run_ids == {
+        "open_microwave": "proprio__open_microwave__s0__d4c8f37138"}
+    with pytest.raises(UnknownNameError, match="valid versions: v1, v2"):
+        validate_config(_tiny(tmp_path, expert="v0"))
+
+
+def test_a_ceiling_record_without_an_expert_version_is_re_evaluated_with_the_original(tmp_path: Path) -> None:
+    """``rclip-bench evaluate`` re-runs a ceiling record from its settings: a committed one (no ``expert`` key)
+    with v1, a v2 one with v2, so a re-test reproduces the record it re-tests."""
+    from rclip_policy.eval.records import RunRecord
+    from rclip_policy.pipeline.evaluate import _Runner
+
+    runner = _Runner(tmp_path, None, None, None, False)
+    old = RunRecord("expert", "open_microwave", 0, {"mount_shift": 0.1}, "c", {}, [True])
+    new = RunRecord("expert", "open_microwave", 0, {"mount_shift": 0.1, "expert": "v2"}, "c", {}, [True])
+    assert runner.expert_config(old).expert == "v1" and runner.expert_config(new).expert == "v2"

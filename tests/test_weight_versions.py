@@ -127,5 +127,5 @@ def test_a_versioned_name_finds_the_committed_records_of_its_build(tmp_path, fol
         cfg = tiny_run_config(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
                               val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128,
                               horizon=None, mount_shift=r.config["mount_shift"],
-                              weights=f"shipped:{SHIPPED_NAMES[r.encoder]}@{version}")
+                              weights=f"shipped:{SHIPPED_NAMES[r.encoder]}@{version}", expert="v1")
         assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)

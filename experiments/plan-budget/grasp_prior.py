@@ -25,7 +25,7 @@ def grasp_prior(task: str, last_phase: str = "pull") -> WarmStart:
     """The expert's actions until it enters ``last_phase`` (canonical reset), then the warm start's hold action."""
     env = KitchenPixelEnv(task, randomization=ResetRandomization.off(), render_observations=False)
     env.reset(seed=CANONICAL_SEED)
-    expert, actions = make_expert(env), []
+    expert, actions = make_expert(env, version="v1"), []  # the expert its README's figures were made with
     while expert.phase != last_phase and len(actions) < 200:
         actions.append(expert.act())
         env.step(actions[-1])

@@ -7,7 +7,7 @@ ds = sys.argv[1]
 eps = load_demos(ds)[:2]
 env = make_kitchen_env("open_microwave", 128, randomization=ResetRandomization.with_mount_shift(0.1))
 for ep in eps:
-    old = rollout_expert(env, int(ep.seed), 0.1)
+    old = rollout_expert(env, int(ep.seed), 0.1, "v1")  # the datasets it checks were made with the original expert
     same = old.actions.shape == ep.actions.shape and bool((old.actions == ep.actions).all())
     print("seed", ep.seed, "len old/new", len(old.actions), len(ep.actions), "actions identical", same,
           "rgb identical", old.rgb.shape == ep.rgb.shape and bool((old.rgb == ep.rgb).all()))

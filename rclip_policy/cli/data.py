@@ -9,6 +9,7 @@ import typer
 
 from rclip_policy.cli.base import _fail, app, console, expand_tasks, interrupted, listing, print_listing, warn
 from rclip_policy.envs.tasks import TASKS, UnknownNameError
+from rclip_policy.experts.versions import DEFAULT_EXPERT, expert_names
 
 
 @app.command("tasks")
@@ -30,6 +31,8 @@ def demos_cmd(
     first_seed: Annotated[int, typer.Option(help="reset seed of the first attempt")] = 0,
     keep_failures: Annotated[bool, typer.Option(help="also keep unsuccessful episodes")] = False,
     mount_shift: Annotated[float, typer.Option(min=0.0, help="reset shift of the robot's mount, +- metres")] = 0.04,
+    expert: Annotated[str, typer.Option(help=f"scripted expert version: {', '.join(expert_names())} (v1: the "
+                                             "original, of every table before issue 30)")] = DEFAULT_EXPERT,
     episodes: Annotated[Optional[int], typer.Option(min=1, hidden=True, help="deprecated: --demos")] = None,
 ) -> None:
     """Collect scripted-expert demonstrations as local Minari datasets (resumable: rerun after Ctrl-C)."""
@@ -45,7 +48,7 @@ def demos_cmd(
             raise UnknownNameError(f"unknown camera {camera!r}; valid cameras: {', '.join(camera_names())}")
         for slug in slugs:
             cfg = DemoConfig(slug, demos, noise, image_size, camera, first_seed, keep_failures,
-                             mount_shift=mount_shift)
+                             mount_shift=mount_shift, expert=expert)
             console.print(f"{slug}: {collect_demos(cfg, out)}")
     except UnknownNameError as err:
         _fail(str(err))

@@ -29,6 +29,7 @@ from rclip_policy.data.episodes import Episode
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT, KitchenPixelEnv, ResetRandomization
 from rclip_policy.envs.tasks import get_task
 from rclip_policy.experts.scripted import make_expert
+from rclip_policy.experts.versions import DEFAULT_EXPERT, ORIGINAL_EXPERT, demo_expert, get_expert
 
 __all__ = ["DemoConfig", "DatasetError", "collect_demos", "load_demos", "rollout_expert", "dataset_dir", "EVAL_SEED_OFFSET"]
 
@@ -55,6 +56,10 @@ class DemoConfig:
         max_attempts: give up after this many seeds (default: 2 x episodes + 10).
         mount_shift: half-width (m) of the reset shift of the robot's mount (``ResetRandomization.mount_xy``);
             named in the dataset name when it is not the default 0.04.
+        expert: the scripted expert's version (``experts.versions``); named in the dataset name (``-expertv2``)
+            and stored in its metadata when it changes the task's script (``demo_expert``), so the datasets (and
+            the features cached from them) of different experts never mix while those collected before versions
+            (and those of the tasks a version leaves as they were) keep their names.
     """
 
     task: str
@@ -66,6 +71,10 @@ class DemoConfig:
     keep_failures: bool = False
     max_attempts: int | None = None
     mount_shift: float = DEFAULT_MOUNT_SHIFT
+    expert: str = DEFAULT_EXPERT
+
+    def __post_init__(self) -> None:
+        get_expert(self.expert)  # an unknown version fails here, listing the valid ones
 
     @property
     def name(self) -> str:
@@ -75,7 +84,22 @@ class DemoConfig:
         name = f"{self.task}-{self.camera}-{self.image_size}px-noise{noise:03d}-seed{self.first_seed}-n{self.episodes}"
         if self.mount_shift != DEFAULT_MOUNT_SHIFT:  # the default keeps the names of existing datasets
             name += f"-mount{int(round(self.mount_shift * 1000)):03d}mm"
+        if self.demo_expert != ORIGINAL_EXPERT:  # the original keeps the names of the datasets made before versions
+            name += f"-expert{self.demo_expert}"
         return name
+
+    @property
+    def demo_expert(self) -> str:
+        """The expert version these episodes depend on (``experts.versions.demo_expert``)."""
+        return demo_expert(self.expert, [self.task])
+
+    def meta_config(self) -> dict:
+        """The settings stored in the dataset's metadata (which the feature cache's key hashes): the original
+        expert's datasets store the same dict as before versions existed."""
+        d = asdict(self)
+        if self.demo_expert == ORIGINAL_EXPERT:
+            del d["expert"]
+        return d
 
     def env(self, **kwargs) -> KitchenPixelEnv:
         """The kitchen env these demos are collected in."""
@@ -105,10 +129,10 @@ def _minari_root(out: Path) -> Iterator[None]:
             os.environ["MINARI_DATASETS_PATH"] = old
 
 
-def rollout_expert(env: KitchenPixelEnv, seed: int, noise: float) -> Episode:
-    """One expert episode from ``env.reset(seed=seed)`` until success or the horizon."""
+def rollout_expert(env: KitchenPixelEnv, seed: int, noise: float, expert_version: str = DEFAULT_EXPERT) -> Episode:
+    """One expert episode (``expert_version``) from ``env.reset(seed=seed)`` until success or the horizon."""
     obs, _ = env.reset(seed=seed)
-    expert = make_expert(env, noise=noise, seed=seed)
+    expert = make_expert(env, noise=noise, seed=seed, version=expert_version)
     frames, masks, props, actions, rewards, success = [obs["pixels"]], [obs["mask"]], [obs["proprio"]], [], [], []
     for _ in range(env.horizon):
         action = expert.act()
@@ -142,7 +166,7 @@ def stage_seed(cfg: DemoConfig, staging: Path, seed: int) -> bool:
     """Roll out ``seed`` and stage it (``data.parallel``'s worker body; the env is kept for the next seed); True
     when the episode is kept."""
     env = _WORKER_ENVS.get(cfg) or _WORKER_ENVS.setdefault(cfg, cfg.env())
-    ep = rollout_expert(env, seed, cfg.noise)
+    ep = rollout_expert(env, seed, cfg.noise, cfg.expert)
     npz, failed = stage_paths(staging, seed)
     if ep.succeeded or cfg.keep_failures:
         save_staged(npz, ep)
@@ -182,7 +206,7 @@ def _stage(cfg: DemoConfig, staging: Path, progress: bool) -> list[Episode]:
                 continue
             else:
                 env = env or cfg.env()
-                ep = rollout_expert(env, seed, cfg.noise)
+                ep = rollout_expert(env, seed, cfg.noise, cfg.expert)
                 if ep.succeeded or cfg.keep_failures:
                     save_staged(npz, ep)
                 else:
@@ -220,12 +244,14 @@ def _write_minari(cfg: DemoConfig, episodes: list[Episode], out: Path, seconds: 
             shutil.rmtree(target)
         minari.create_dataset_from_buffers(
             cfg.dataset_id, buffers, observation_space=probe.observation_space, action_space=probe.action_space,
-            algorithm_name=f"rclip scripted expert (noise {cfg.noise:g})", author="rclip-bench",
+            algorithm_name=f"rclip scripted expert (noise {cfg.noise:g})" +
+                           ("" if cfg.demo_expert == ORIGINAL_EXPERT else f", version {cfg.expert}"),
+            author="rclip-bench",
             description=f"{get_task(cfg.task).instruction}: scripted-expert demonstrations", jpeg_encoding=False,
         )
     probe.close()
     meta = {
-        "task": cfg.task, "instruction": get_task(cfg.task).instruction, "config": asdict(cfg),
+        "task": cfg.task, "instruction": get_task(cfg.task).instruction, "config": cfg.meta_config(),
         "seeds": [ep.seed for ep in episodes], "steps": [ep.length for ep in episodes], "collect_seconds": seconds,
     }
     (target / META_FILE).write_text(json.dumps(meta, indent=1))

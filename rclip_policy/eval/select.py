@@ -19,6 +19,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from rclip_policy.eval.records import RunRecord
+from rclip_policy.experts.versions import ORIGINAL_EXPERT, has_versions
 
 __all__ = ["Where", "settings_of", "parse_where", "matches", "select_records", "distinguishing_settings",
            "where_flags"]
@@ -28,8 +29,12 @@ _RESULTS = "details"  # config.details: outcomes, curves, timings of the run, no
 
 
 def settings_of(record: RunRecord) -> dict[str, Any]:
-    """The record's settings as ``{dotted path: value}`` (nested dicts flattened, ``details`` left out)."""
-    out: dict[str, Any] = {}
+    """The record's settings as ``{dotted path: value}`` (nested dicts flattened, ``details`` left out).
+
+    A record without ``expert`` was made by the original scripted expert (run ids leave v1 out): where a version
+    changes its task's script it gets ``expert: v1``, so it never pools with v2's records of that task; on the
+    tasks no version changes it has none, and fits a table of either version (``eval.groups``)."""
+    out: dict[str, Any] = {"expert": ORIGINAL_EXPERT} if has_versions(record.task) else {}
 
     def walk(node: Mapping[str, Any], prefix: str) -> None:
         for key, value in node.items():

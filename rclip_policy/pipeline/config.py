@@ -20,6 +20,7 @@ from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
+from rclip_policy.experts.versions import DEFAULT_EXPERT, expert_names, get_expert
 from rclip_policy.pipeline.encoder_source import EncoderChoice, encoder_label
 
 __all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "ALL_TASKS", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
@@ -131,6 +132,12 @@ class KitchenRunConfig:
     camera: str = setting("default", "camera name", note="see ``rclip_policy.envs.render.CAMERAS``.")
     image_size: int = setting(128, "rendered frame size in pixels (the encoder resizes to its input)", min=16)
     noise: float = setting(0.1, "std of the expert's Gaussian action noise in the demonstrations", min=0.0)
+    expert: str = setting(DEFAULT_EXPERT, f"scripted expert version of the demonstrations and the ceiling row: "
+                                          f"{', '.join(expert_names())} (v1: the original, of every table before "
+                                          "issue 30)",
+                          note="``rclip_policy.experts.versions``; part of the run id and of the demo datasets' "
+                               "names when not v1, so ``--expert v1`` finds the committed records (see "
+                               "docs/experts-and-demos.md).")
     mount_shift: float = setting(DEFAULT_MOUNT_SHIFT, "reset shift of the robot's mount, +- metres (demos, "
                                  "validation and test alike)",
                                  note="A blind policy replays the demonstrated motion well at 0.04 (58% with one "
@@ -239,6 +246,7 @@ def check_settings(cfg: KitchenRunConfig) -> list[str]:
         raise ValueError(f"duplicate tasks in {tasks}")
     if not cfg.seeds:
         raise ValueError("seeds must not be empty")
+    get_expert(cfg.expert)  # UnknownNameError listing the versions
     for name, (_, s) in settings(type(cfg)).items():
         value = getattr(cfg, name)
         if s.min is not None and value is not None and not value >= s.min:  # `not >=` also refuses NaN

@@ -33,6 +33,7 @@ from typing import Any
 from rclip_policy.common.errors import CheckpointError
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
+from rclip_policy.experts.versions import ORIGINAL_EXPERT
 from rclip_policy.envs.shifts import ShiftSet, as_shift_set
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
 from rclip_policy.common.rows import CEILING
@@ -120,6 +121,7 @@ class _Runner:
         c = rec.config
         return KitchenRunConfig(encoder=CEILING, tasks=(rec.task,), horizon=c.get("horizon"), out=self.out,
                                 mount_shift=c.get("mount_shift", DEFAULT_MOUNT_SHIFT),
+                                expert=c.get("expert", ORIGINAL_EXPERT),  # a record without one: made with v1
                                 eval_envs=self.eval_envs or c.get("eval_envs", 1),
                                 **({} if self.eval_workers is None else {"eval_workers": self.eval_workers}))
 
@@ -185,7 +187,7 @@ def _evaluate_run(runner: _Runner, run_dir: Path, rec: RunRecord, todo: Sequence
     """The evaluation records of ``todo`` checkpoints of one run (nothing written yet)."""
     if rec.encoder == CEILING:  # nothing saved: the scripted expert, from the record's settings
         s = runner.session(runner.expert_config(rec))
-        res = s.evaluator.evaluate(ExpertAgent(noise=0.0), rec.task, seeds, progress=s.progress,
+        res = s.evaluator.evaluate(ExpertAgent(noise=0.0, version=s.cfg.expert), rec.task, seeds, progress=s.progress,
                                    desc=f"expert {rec.task}")
         return {"best": (_evaluation_record(rec, "best", res, first, s, 0.0), res)}
     saved = load_run_policy(run_dir)

@@ -21,6 +21,7 @@ from rclip_policy.common.rows import CEILING, FLOOR
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, VAL_SEED_OFFSET
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.eval.records import run_id
+from rclip_policy.experts.versions import ORIGINAL_EXPERT, demo_expert
 from rclip_policy.pipeline.config import KitchenRunConfig, resolve_device, validate_config
 from rclip_policy.pipeline.encoder_source import encoder_identity
 
@@ -31,15 +32,19 @@ PROTOCOL_VERSION = 1
 
 
 def run_config(cfg: KitchenRunConfig, encoder: str, tasks: Sequence[str]) -> dict[str, Any]:
-    """The JSON-able settings a record's results depend on: hashed into its run id, stored in its config.
+    """The JSON-able settings the results of a unit training on ``tasks`` depend on: hashed into its records'
+    run ids, stored in their configs.
 
     Paths, ``video`` and unused settings are left out, so e.g. the proprio floor or the expert ceiling rows
-    are shared by sweeps that differ only in encoder settings.
+    are shared by sweeps that differ only in encoder settings. The expert version enters only where it changes
+    a task's script (``experts.versions.demo_expert``): v1 and the tasks v2 leaves alone keep their run ids.
     """
     d: dict[str, Any] = {"protocol": PROTOCOL_VERSION, "encoder": encoder, "episodes": cfg.episodes,
                          "horizon": cfg.horizon, "test_seed_offset": EVAL_SEED_OFFSET}
     if cfg.mount_shift != DEFAULT_MOUNT_SHIFT:  # the default keeps the run ids of earlier tables
         d["mount_shift"] = cfg.mount_shift
+    if demo_expert(cfg.expert, tasks) != ORIGINAL_EXPERT:  # another expert's demos (or ceiling)
+        d["expert"] = cfg.expert
     if encoder == CEILING:
         return d | {"expert_noise": 0.0}
     from rclip_policy.baselines.bc import BCConfig  # noqa: PLC0415 - torch, after the cheap checks of the CLI
@@ -78,14 +83,14 @@ class ResolvedRun:
         cfg: a copy of the config with the device resolved (``auto`` -> ``cuda`` / ``cpu``); never changed later.
         encoder: the encoder's label (records, tables, run ids).
         tasks: the task slugs (``all`` expanded).
-        settings: what the run ids hash (``run_config``).
+        settings: per task, what its run ids hash (``run_config`` of the unit that trains it).
         units: the training units with the run id of every record they produce, in run order.
     """
 
     cfg: KitchenRunConfig
     encoder: str
     tasks: tuple[str, ...]
-    settings: dict[str, Any] = field(hash=False)
+    settings: dict[str, dict[str, Any]] = field(hash=False)
     units: tuple[RunUnit, ...]
 
     @property
@@ -104,12 +109,11 @@ def resolve_run(cfg: KitchenRunConfig | ResolvedRun) -> ResolvedRun:
         return cfg
     encoder, tasks = validate_config(cfg)
     cfg = replace(cfg, device=resolve_device(cfg.device))  # the run id holds the device used
-    settings = run_config(cfg, encoder, tasks)
-    chash = config_hash(settings)
     groups = [tuple(tasks)] if cfg.multitask and encoder != CEILING else [(t,) for t in tasks]
+    settings = {t: s for g in groups for s in [run_config(cfg, encoder, g)] for t in g}
     # Seed-major order: an interrupted multi-seed sweep has complete seeds for every task it reached.
-    units = tuple(RunUnit(g, seed, {t: run_id(encoder, t, seed, chash) for t in g}) for seed in cfg.seeds
-                  for g in groups)
+    units = tuple(RunUnit(g, seed, {t: run_id(encoder, t, seed, config_hash(settings[t])) for t in g})
+                  for seed in cfg.seeds for g in groups)
     return ResolvedRun(cfg, encoder, tuple(tasks), settings, units)
 
 

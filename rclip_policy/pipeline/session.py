@@ -35,7 +35,7 @@ __all__ = ["Session", "demo_config"]
 def demo_config(cfg: KitchenRunConfig, task: str) -> DemoConfig:
     """The demonstrations ``cfg`` trains on for ``task``."""
     return DemoConfig(task, episodes=cfg.demos, noise=cfg.noise, image_size=cfg.image_size, camera=cfg.camera,
-                      mount_shift=cfg.mount_shift)
+                      mount_shift=cfg.mount_shift, expert=cfg.expert)
 
 
 class Session:
@@ -115,7 +115,8 @@ class Session:
         """The expert's test outcomes on ``task`` (computed once: they do not depend on the seed)."""
         t0 = time.perf_counter()
         if task not in self._expert:
-            res = self.evaluator.evaluate(ExpertAgent(noise=0.0), task, eval_seeds(self.cfg.episodes),
+            agent = ExpertAgent(noise=0.0, version=self.cfg.expert)
+            res = self.evaluator.evaluate(agent, task, eval_seeds(self.cfg.episodes),
                                           progress=self.progress, desc=f"expert {task}")
             self._expert[task] = res.successes
         return self._expert[task], time.perf_counter() - t0
@@ -134,7 +135,7 @@ class Session:
         encoder = self.encoder_name
         if trained is not None:  # first: a record implies its policy
             self.save_policy(unit, task, trained)
-        config = self.run.settings | {"task": task, "seed": unit.seed, "details": details}
+        config = self.run.settings[task] | {"task": task, "seed": unit.seed, "details": details}
         res = trained.result if trained is not None else None
         rec = RunRecord(
             encoder=encoder, task=task, seed=unit.seed, config=config, commit="", versions={},  # stamped by the loop

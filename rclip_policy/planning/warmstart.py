@@ -26,6 +26,7 @@ import numpy as np
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.experts.ik import MAX_JOINT_STEP
 from rclip_policy.experts.scripted import make_expert
+from rclip_policy.experts.versions import ORIGINAL_EXPERT
 
 __all__ = ["WarmStart", "WARM_STARTS", "warm_start", "prior_sequence", "check_warm_start"]
 
@@ -61,7 +62,7 @@ def check_warm_start(kind: str) -> str:
 def _expert_prefix(env: KitchenPixelEnv, phases: int) -> list[np.ndarray]:
     """The expert's actions through its first ``phases`` phases (each ends when done or after its max_steps),
     executed on ``env``; the action that would start the next phase is not taken."""
-    expert = make_expert(env)
+    expert = make_expert(env, version=ORIGINAL_EXPERT)  # the planning table's warm starts (no expert setting yet)
     last = phases - 1
     actions: list[np.ndarray] = []
     while True:

@@ -26,6 +26,7 @@ from rclip_policy.envs.kitchen import KitchenPixelEnv
 from rclip_policy.envs.render import CAMERAS, SceneRenderer, object_geom_ids
 from rclip_policy.envs.tasks import TaskSpec, get_task, pretraining_tasks
 from rclip_policy.experts.scripted import make_expert
+from rclip_policy.experts.versions import ORIGINAL_EXPERT
 from rclip_policy.pretrain.scenes import SceneRecipe, randomize_appearance
 
 __all__ = ["ActionSpec", "ACTIONS", "pretraining_actions", "ClipRecipe", "CLIP_SEED_OFFSET", "clip_shard_maker", "all_instructions"]
@@ -97,7 +98,8 @@ class ClipMaker:
     def make(self, rng: np.random.Generator, action: int, seed: int) -> dict[str, np.ndarray] | None:
         env, ren, geoms, originals = self._env(action)
         env.reset(seed=seed)
-        expert = make_expert(env, noise=self.recipe.noise, seed=seed)
+        # the shipped builds' clips were rendered with the original expert: a rebuild must render the same
+        expert = make_expert(env, noise=self.recipe.noise, seed=seed, version=ORIGINAL_EXPERT)
         qpos = [env.data.qpos.copy()]
         for _ in range(env.horizon):
             _, _, terminated, truncated, _ = env.step(expert.act())

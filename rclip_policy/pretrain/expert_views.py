@@ -24,6 +24,7 @@ from rclip_policy.envs.render import object_geom_ids
 from rclip_policy.envs.shifts import KettleShift, ShiftSet
 from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.experts.scripted import make_expert
+from rclip_policy.experts.versions import ORIGINAL_EXPERT
 
 __all__ = ["CANON", "ViewsConfig", "Views", "kept_steps", "roll_label", "episode_views", "collect_views"]
 
@@ -101,7 +102,8 @@ def _expert_actions(env: KitchenPixelEnv, seed: int, noise: float) -> tuple[np.n
     """The expert's actions from ``env.reset(seed=seed)`` until success or the horizon (state only)."""
     env.shift = None
     env.reset(seed=seed)
-    expert = make_expert(env, noise=noise, seed=seed)  # seeded as in data.demos.rollout_expert
+    # seeded as in data.demos.rollout_expert; the original expert, as the committed gate figures were made
+    expert = make_expert(env, noise=noise, seed=seed, version=ORIGINAL_EXPERT)
     actions, success = [], False
     for _ in range(env.horizon):
         action = expert.act()

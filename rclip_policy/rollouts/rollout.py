@@ -96,19 +96,23 @@ class FeatureAgent:
 
 
 class ExpertAgent:
-    """The scripted expert (privileged state), the ceiling row: ``make_expert(env, noise, seed)`` per episode."""
+    """The scripted expert (privileged state), the ceiling row: ``make_expert(env, noise, seed, version)`` per
+    episode (``version``: ``experts.versions``; None: the default)."""
 
     uses_pixels = False
     uses_mask = False
 
-    def __init__(self, noise: float = 0.0) -> None:
+    def __init__(self, noise: float = 0.0, version: str | None = None) -> None:
         self.noise = float(noise)
+        self.version = version
         self._experts: list[Any] = []
 
     def reset(self, envs: Sequence[KitchenPixelEnv], obs: Sequence[Obs], seeds: Sequence[int]) -> None:
-        from rclip_policy.experts import make_expert  # noqa: PLC0415 - IK code, only needed for this row
+        from rclip_policy.experts import DEFAULT_EXPERT, make_expert  # noqa: PLC0415 - IK code, for this row only
 
-        self._experts = [make_expert(env, noise=self.noise, seed=seed) for env, seed in zip(envs, seeds)]
+        version = self.version or DEFAULT_EXPERT
+        self._experts = [make_expert(env, noise=self.noise, seed=seed, version=version)
+                         for env, seed in zip(envs, seeds)]
 
     def act(self, slots: Sequence[int], obs: Sequence[Obs]) -> np.ndarray:
         return np.stack([self._experts[s].act() for s in slots]).astype(np.float32)
