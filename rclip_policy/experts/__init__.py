@@ -6,19 +6,17 @@ are imported on first use of their names here.
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import Any
+from typing import TYPE_CHECKING
 
+from rclip_policy.common.lazy import lazy_exports
 from rclip_policy.experts.versions import DEFAULT_EXPERT, EXPERTS, ORIGINAL_EXPERT, ExpertVersion, get_expert
 
-__all__ = ["ExpertScore", "ScriptedExpert", "make_expert", "score_expert", "ExpertVersion", "EXPERTS",
-           "DEFAULT_EXPERT", "ORIGINAL_EXPERT", "get_expert"]
+_EXPORTS = {"ExpertScore": "evaluate", "score_expert": "evaluate", "ScriptedExpert": "scripted",
+            "make_expert": "scripted"}
+__all__ = [*_EXPORTS, "ExpertVersion", "EXPERTS", "DEFAULT_EXPERT", "ORIGINAL_EXPERT", "get_expert"]
 
-_LAZY = {"ExpertScore": "evaluate", "score_expert": "evaluate", "ScriptedExpert": "scripted",
-         "make_expert": "scripted"}
+if TYPE_CHECKING:
+    from rclip_policy.experts.evaluate import ExpertScore, score_expert
+    from rclip_policy.experts.scripted import ScriptedExpert, make_expert
 
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(import_module(f"rclip_policy.experts.{_LAZY[name]}"), name)
-    raise AttributeError(f"module 'rclip_policy.experts' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
