@@ -55,6 +55,8 @@ class PlanConfig:
         demos, noise, liv_steps: the head's demonstrations per task, their action noise, its optimiser steps (as
             ``rclip-bench kitchen``'s defaults).
         image_size, camera, mount_shift: rendering and reset randomisation (as BC's test episodes).
+        expert: the scripted expert's version of the head's demonstrations (``experts.versions``): "v1", the
+            version of the committed planning table (part of the run id only when another one is asked for).
         weights: encoder weight source override.
         device: torch device of the encoder and head.
         out, data_dir, cache_dir: records under OUT/records, demos, encoded demo features.
@@ -83,6 +85,7 @@ class PlanConfig:
     image_size: int = 128
     camera: str = "default"
     mount_shift: float = DEFAULT_MOUNT_SHIFT
+    expert: str = "v1"
     weights: str | None = None
     device: str = "cpu"
     out: Path = field(default=Path("runs"))

@@ -72,6 +72,8 @@ def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
         from rclip_policy.planning.heads import head_config  # noqa: PLC0415
 
         d |= {"demos": cfg.demos, "noise": cfg.noise, "liv": identity_fields(head_config(cfg.liv_steps, 0))}
+        if cfg.expert != "v1":  # the committed planning records' demos are v1's
+            d["expert"] = cfg.expert
     return d
 
 
