@@ -101,6 +101,21 @@ def test_sweep_units_have_the_run_ids_of_the_equivalent_kitchen_commands(tmp_pat
     assert all(u.config.out.is_absolute() for u in units)  # workers may run in another folder
 
 
+def test_plan_sweep_resolves_each_grid_point_once(monkeypatch) -> None:
+    """One check of the settings per grid point (``resolve_run``; the sweep validated them twice before), the
+    point's own device never rewritten."""
+    from rclip_policy.pipeline import config
+
+    points = expand_grid(axes_from_toml({"encoder": ["proprio", "expert"], "task": "slide_cabinet", "seeds": "0-1",
+                                         "device": "auto"}))
+    calls = []
+    real = config.check_settings
+    monkeypatch.setattr(config, "check_settings", lambda cfg: calls.append(cfg.device) or real(cfg))
+    units = plan_sweep(points)
+    assert calls == ["auto"] * len(points) and len(points) == 4  # (encoder, seed) points
+    assert len(units) == 4 and {u.config.device for u in units} == {"auto"}
+
+
 def test_coinciding_units_run_once_and_count_for_every_grid_point(tmp_path: Path) -> None:
     """proprio ignores LIV settings: a liv_steps sweep gives its records once, shown under both points."""
     points = expand_grid(axes_from_toml({"encoder": ["proprio", "clip"], "task": "slide_cabinet", "liv_steps": [3, 5]}))

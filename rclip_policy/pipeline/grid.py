@@ -17,7 +17,7 @@ On the command line the same names are options (``--mount-shift 0.04,0.1``: comm
 override the file. ``seeds`` and ``bc_hidden`` take one value on the command line (``0-2``, ``256,256``).
 
 Nothing here imports torch: a bad name or value is refused before any heavy import (``expand_grid`` runs
-``check_settings`` on every unit; the sweep then runs ``validate_config``).
+``check_settings`` on every unit; the sweep then resolves each point once, ``identity.resolve_run``).
 """
 
 from __future__ import annotations

@@ -24,9 +24,9 @@ import numpy as np
 
 from rclip_policy.eval.records import RunRecord
 from rclip_policy.pipeline.encoder_source import check_local_weights
-from rclip_policy.pipeline.config import KitchenRunConfig, validate_config
+from rclip_policy.pipeline.config import KitchenRunConfig
 from rclip_policy.pipeline.grid import GridPoint
-from rclip_policy.pipeline.identity import planned_runs
+from rclip_policy.pipeline.identity import resolve_run
 from rclip_policy.pipeline.ray_units import RayUnit, SweepOptions, SweepResult, UnitFailure, absolute_folders, \
     run_units, thread_env, write_failures
 
@@ -54,13 +54,13 @@ class SweepUnit(RayUnit):
 
 # --------------------------------------------------------------------------------------------------- plan
 def plan_sweep(points: Sequence[GridPoint]) -> list[SweepUnit]:
-    """The units of a grid, validated (``validate_config``: ``UnknownNameError`` / ``ValueError`` before any
-    work), one per distinct set of run ids, in grid order."""
+    """The units of a grid, each point resolved once (``identity.resolve_run``: ``UnknownNameError`` /
+    ``ValueError`` before any work), one unit per distinct set of run ids, in grid order."""
     units: dict[tuple[str, ...], SweepUnit] = {}
     for p in points:
-        validate_config(p.config)
+        resolved = resolve_run(p.config)
         check_local_weights(p.config.encoder_choice())  # a missing checkpoint fails here, not in every worker after retries
-        runs = planned_runs(p.config)  # one seed, one task group: one training unit (the expert: one per task)
+        runs = resolved.units  # one seed, one task group: one training unit (the expert: one per task)
         for run in runs:
             cfg = p.config if len(runs) == 1 else replace(p.config, tasks=run.tasks, multitask=False)
             rids = tuple(run.run_ids.values())
