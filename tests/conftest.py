@@ -199,13 +199,13 @@ def _make_saved_run(tmp_path_factory: pytest.TempPathFactory, **kw: Any) -> tupl
 
 def _copy_saved_run(made: tuple[RunRecord, Path, list[np.ndarray]], tmp_path: Path, monkeypatch) -> SavedRun:
     """The session's run copied into ``tmp_path`` (runs/, demos/, cache/: the test may change them), with
-    ``build_encoder`` giving the run's fake encoder again (re-evaluation rebuilds it)."""
+    ``build_target`` giving the run's fake encoder again (re-evaluation rebuilds it)."""
     import rclip_policy.encoders as encoders  # noqa: PLC0415
     from rclip_policy.eval.records import record_path  # noqa: PLC0415
 
     rec, root, log = made
     shutil.copytree(root, tmp_path, dirs_exist_ok=True)
-    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
+    monkeypatch.setattr(encoders, "build_target", lambda *a, **k: FakeEncoder(frame_text=True))
     run_dir = record_path(tmp_path / "runs" / "records", rec.run_id).parent
     return SavedRun(copy.deepcopy(rec), run_dir, [a.copy() for a in log])  # the test's own copies
 

@@ -333,7 +333,7 @@ def fake_saved_run(tmp_path: Path, monkeypatch, **kw):
     from rclip_policy.eval.records import record_path  # noqa: PLC0415
     from rclip_policy.pipeline import run_kitchen  # noqa: PLC0415
 
-    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
+    monkeypatch.setattr(encoders, "build_target", lambda *a, **k: FakeEncoder(frame_text=True))
     (rec,) = run_kitchen(tiny_run_config(tmp_path, encoder="random", **kw), progress=False)
     return rec, record_path(tmp_path / "runs" / "records", rec.run_id).parent
 

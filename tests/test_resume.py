@@ -24,7 +24,7 @@ def _interrupt_testing(monkeypatch):
 
 
 def test_a_rerun_after_ctrl_c_in_the_test_phase_resumes_from_the_kept_policy(tmp_path, fake_demos, monkeypatch):
-    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
+    monkeypatch.setattr(encoders, "build_target", lambda *a, **k: FakeEncoder(frame_text=True))
     (whole,) = run_kitchen(tiny_run_config(tmp_path / "a", encoder="random"), progress=False)
     cfg = tiny_run_config(tmp_path / "b", encoder="random")
     with monkeypatch.context() as mp:
@@ -50,7 +50,7 @@ def test_a_rerun_after_ctrl_c_in_the_test_phase_resumes_from_the_kept_policy(tmp
 
 
 def test_a_damaged_kept_policy_is_trained_again(tmp_path, fake_demos, monkeypatch):
-    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True))
+    monkeypatch.setattr(encoders, "build_target", lambda *a, **k: FakeEncoder(frame_text=True))
     cfg = tiny_run_config(tmp_path, encoder="random")
     with monkeypatch.context() as mp:
         _interrupt_testing(mp)

@@ -181,7 +181,7 @@ def test_gymnasium_robotics_import_notice_is_not_printed() -> None:
 
 
 def test_one_kitchen_command_resolves_its_run_once(tmp_path, monkeypatch):
-    """The CLI resolves the config once (``resolve_run``: one ``validate_config``) and passes the resolved run
+    """The CLI resolves the config once (``resolve_run``: one ``check_config``) and passes the resolved run
     down; a rerun reuses the record without running anything."""
     from typer.testing import CliRunner
 
@@ -189,8 +189,8 @@ def test_one_kitchen_command_resolves_its_run_once(tmp_path, monkeypatch):
     from rclip_policy.pipeline import identity
 
     calls = []
-    real = identity.validate_config
-    monkeypatch.setattr(identity, "validate_config", lambda cfg: calls.append(cfg.device) or real(cfg))
+    real = identity.check_config
+    monkeypatch.setattr(identity, "check_config", lambda cfg: calls.append(cfg.device) or real(cfg))
     args = ["kitchen", "--encoder", "expert", "--task", "slide_cabinet", "--episodes", "1", "--horizon", "3",
             "--out", str(tmp_path), "--device", "auto"]
     for expected in (1, 2):

@@ -151,7 +151,7 @@ def test_evaluate_skips_finished_files_and_redoes_damaged_ones(fake_demos, monke
 
 def test_evaluate_refuses_a_changed_encoder(fake_demos, monkeypatch, saved_run) -> None:
     run_dir = saved_run.run_dir
-    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True, seed=1))
+    monkeypatch.setattr(encoders, "build_target", lambda *a, **k: FakeEncoder(frame_text=True, seed=1))
     with pytest.raises(EncoderMismatchError, match="rebuilt encoder 'random' has fingerprint .* trained on"):
         evaluate_runs([run_dir], episodes=1, progress=False)
     from rclip_policy.encoders import weights as W

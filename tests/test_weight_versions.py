@@ -101,8 +101,8 @@ def test_a_versioned_name_gets_the_run_identity_of_its_build_as_the_default() ->
     assert unversioned("shipped:clip-mini@v2") == unversioned("clip-mini@v2") == "shipped:clip-mini"
     assert unversioned("file:x@v2.pt") == "file:x@v2.pt" and unversioned(None) is None
     for name, weights in (("clip", "shipped:clip-mini@v2"), ("robotic", "robotic-mini@v2")):
-        assert encoder_identity(KitchenRunConfig(encoder=name, weights=weights)) == \
-            encoder_identity(KitchenRunConfig(encoder=name))  # v2 is the default today: the same run id
+        assert encoder_identity(KitchenRunConfig(encoder=name, weights=weights).encoder_choice()) == \
+            encoder_identity(KitchenRunConfig(encoder=name).encoder_choice())  # v2 is the default: the same run id
 
 
 @pytest.mark.parametrize("folder, version", [("kitchen-per-task-mount10-jitter0", "v2")])

@@ -84,7 +84,7 @@ class DriftConfig(ViewsConfig):
         if not self.encoders:
             raise ValueError("give at least one task and one encoder")
         for name in self.encoders:  # before minutes of rendering: unknown names, missing weight files
-            run = KitchenRunConfig(encoder=name)
+            run = KitchenRunConfig(encoder=name).encoder_choice()
             if encoder_label(run) in KITCHEN_BASELINES:
                 raise ValueError(f"{name!r} has no image features; give frozen encoders ({', '.join(ENCODERS)})")
             check_local_weights(run)
@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     with torch.no_grad():
         for name in cfg.encoders:
-            encoder = build_run_encoder(KitchenRunConfig(encoder=name))
+            encoder = build_run_encoder(KitchenRunConfig(encoder=name).encoder_choice())
             rows += drift_rows(name, [(v, episode_features(encoder, v)) for v in views], cfg.views)
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("w", newline="") as fh:

@@ -21,24 +21,23 @@ def _tasks(text: str) -> tuple[str, ...]:
 
 
 def _runs(names: list[str], weights: str | None, device: str = "cpu") -> dict[str, Any]:
-    """key -> the run config of each encoder; the key is the encoder's label, with the shipped build's version
-    (``clip@v2``) when its weights are a known build (``encoders.versions``), else with ``(weights)`` if given."""
-    from rclip_policy.encoders.names import weight_spec  # noqa: PLC0415
+    """key -> each encoder resolved once (``encoder_source.ResolvedEncoder``); the key is the encoder's label, with
+    the shipped build's version (``clip@v2``) when its weights are a known build (``encoders.versions``), else with
+    ``(weights)`` if given."""
     from rclip_policy.encoders.versions import build_in, split_version  # noqa: PLC0415
     from rclip_policy.encoders.weights import WEIGHTS_DIR, parse_weights  # noqa: PLC0415
-    from rclip_policy.pipeline.config import KitchenRunConfig  # noqa: PLC0415
     from rclip_policy.common.rows import KITCHEN_BASELINES  # noqa: PLC0415
-    from rclip_policy.pipeline.encoder_source import encoder_label  # noqa: PLC0415
+    from rclip_policy.pipeline.encoder_source import EncoderChoice, resolve_encoder_choice  # noqa: PLC0415
 
     if weights is not None and len(names) != 1:
         raise ValueError("--weights applies to one --encoder")
     out = {}
     for name in names:
-        run = KitchenRunConfig(encoder=name, weights=weights, device=device)
-        label, version = encoder_label(run), None
+        run = resolve_encoder_choice(EncoderChoice(name, weights=weights, device=device))
+        label, version = run.label, None
         if label in KITCHEN_BASELINES:
             raise ValueError(f"{name!r} has no image features; give frozen encoders")
-        spec = weight_spec(name, weights)
+        spec = run.image.weights
         try:
             part = parse_weights(spec)[0] if spec else None
         except UnknownNameError:  # a plug-in's own weight string
@@ -112,7 +111,7 @@ def encoders_gates_cmd(
     results = inv.measure_invariance(built, cfg, heldout=heldout_views() if heldout else (),
                                      log=lambda m: console.print(m, highlight=False))
     for key, run in runs.items():
-        results[key] |= {"encoder": run.encoder, **encoder_identity(run)}
+        results[key] |= {"encoder": run.choice.encoder, **encoder_identity(run)}
     typer.echo(inv.invariance_markdown(results))  # plain: a piped rich console would wrap the table's rows
     if json_out is not None:
         console.print(f"wrote {write_gates_json(json_out, results)}", highlight=False)

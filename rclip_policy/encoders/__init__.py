@@ -49,6 +49,7 @@ _EXPORTS = {
     "PairedEncoder": "text",
     "with_text_source": "text",
     "build_encoder": "factory",
+    "build_target": "factory",
     "list_encoders": "factory",
     "resolve_any": "names",
     "encoder_names": "registry",
@@ -87,7 +88,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from .configs import PAPER_ADAPTER, AdapterConfig, register_model_configs
     from .contract import Encoder, EncoderSpec, FrameTextEncoder, TextEncoder, check_encoder, declared
     from .errors import CheckpointError, EncoderContractError, MissingWeightsError, UnknownNameError, WeightsUnavailableError
-    from .factory import build_encoder, list_encoders, resolve_any
+    from .factory import build_encoder, build_target, list_encoders, resolve_any
     from .plugins import ENTRY_POINT_GROUP, register_encoder, unregister_encoder
     from .query import Query, action_token_positions, extract_query
     from .registry import ENCODERS, encoder_names, resolve_encoder

@@ -22,11 +22,11 @@ from .checkpoint import is_encoder_checkpoint, load_encoder
 from .clip import clip_model_from_state_dict, create_clip_model, read_state_dict
 from .kinds import make_encoder
 from .names import TIMM_PREFIX, resolve_any
-from .plugins import PLUGINS, call_factory, entry_points
+from .plugins import PLUGINS, PluginSpec, call_factory, entry_points
 from .registry import ENCODERS, EncoderSpec
 from .weights import WeightSource, parse_weights, resolve_openclip, shipped_path, weights_available
 
-__all__ = ["resolve_any", "build_encoder", "list_encoders", "make_encoder"]
+__all__ = ["resolve_any", "build_encoder", "build_target", "list_encoders", "make_encoder"]
 
 
 def _base_model(source: WeightSource, spec: EncoderSpec, seed: int) -> tuple[CLIP, str, dict, dict]:
@@ -81,7 +81,15 @@ def build_encoder(
         device, dtype: where and in which dtype the encoder runs.
         seed: seeds random initialisation (``random`` weights, a fresh Robotic-CLIP adapter).
     """
-    target = resolve_any(name)
+    return build_target(resolve_any(name), weights=weights, device=device, dtype=dtype, seed=seed)
+
+
+def build_target(
+    target: EncoderSpec | PluginSpec | str, *, weights: str | None = None, device: str | torch.device = "cpu",
+    dtype: torch.dtype = torch.float32, seed: int = 0,
+) -> Any:
+    """``build_encoder`` of a name resolved already (``resolve_any``: a built-in's spec, a plug-in's, or the model
+    part of ``timm:<model>[@size]``), so a run that resolved its name once builds from that resolution."""
     if isinstance(target, EncoderSpec):
         return _build_builtin(target, weights, device, dtype, seed)
     if isinstance(target, str):

@@ -11,7 +11,8 @@ from rclip_policy.common.errors import UnknownNameError
 from .plugins import PLUGINS, PluginSpec, entry_points, find_plugin
 from .registry import ENCODERS, EncoderSpec, resolve_encoder
 
-__all__ = ["TIMM_PREFIX", "TEXT_SOURCES", "parse_timm_name", "resolve_any", "canonical_name", "weight_spec"]
+__all__ = ["TIMM_PREFIX", "TEXT_SOURCES", "parse_timm_name", "resolve_any", "label_of", "weights_of", "canonical_name",
+           "weight_spec"]
 
 TIMM_PREFIX = "timm:"
 TEXT_SOURCES = ("encoder", "onehot")  # --text: the encoder's own text tower (or --text-encoder's), or one-hot
@@ -54,19 +55,28 @@ def resolve_any(name: str) -> EncoderSpec | PluginSpec | str:
     return plugin
 
 
-def canonical_name(name: str) -> str:
-    """The canonical form of an encoder name (validated): a built-in's registry name (aliases resolved), otherwise
-    the name as given (lower-cased unless it holds a ``:``, as ``timm:`` models and ``module:factory`` paths do)."""
-    target = resolve_any(name)
+def label_of(name: str, target: EncoderSpec | PluginSpec | str) -> str:
+    """The canonical form of ``name``, which resolved to ``target`` (``resolve_any``): a built-in's registry name
+    (aliases resolved), otherwise the name as given (lower-cased unless it holds a ``:``, as ``timm:`` models and
+    ``module:factory`` paths do)."""
     if isinstance(target, EncoderSpec):
         return target.name
     return name.strip() if ":" in name else name.strip().lower()
 
 
-def weight_spec(name: str, weights: str | None = None) -> str | None:
-    """The weight spec an encoder name is built with: ``weights`` when given, else a built-in's default (plug-ins
+def weights_of(target: EncoderSpec | PluginSpec | str, weights: str | None = None) -> str | None:
+    """The weight spec a resolved name is built with: ``weights`` when given, else a built-in's default (plug-ins
     and timm models have none of ours: None)."""
     if weights:
         return weights
-    target = resolve_any(name)
     return target.weights if isinstance(target, EncoderSpec) else None
+
+
+def canonical_name(name: str) -> str:
+    """The canonical form of an encoder name (validated; ``label_of``)."""
+    return label_of(name, resolve_any(name))
+
+
+def weight_spec(name: str, weights: str | None = None) -> str | None:
+    """The weight spec an encoder name is built with (``weights_of``; ``weights`` given: no look-up)."""
+    return weights if weights else weights_of(resolve_any(name))

@@ -33,12 +33,13 @@ is collected or encoder built; an interrupted sweep keeps every record it finish
 config, seed and CPU give the same records (outcomes, curves and losses; timings aside).
 
 The walk of one run, top-down: ``run`` (``run_kitchen``) resolves the config once (``identity.resolve_run`` ->
-``ResolvedRun``: label, tasks, device, settings, units with their run ids; everything below only reads it), hands
+``ResolvedRun``: label, tasks, device, settings, units with their run ids, the encoder names resolved once
+(``encoder_source.ResolvedEncoder``: label, run-id identity and build read it); everything below only reads it), hands
 its pending units to the one loop (``pending.run_pending``: finished records skipped, torch threads, provenance,
 records written; ``plan`` and ``evaluate`` use it too), whose work is a ``units`` function on a ``session``.
 
 Modules, one concern each: ``config`` (``KitchenRunConfig`` and its checks), ``encoder_source`` (which encoder
-and text source a run uses: label, run-id identity, dtype, build + probe), ``identity`` (the resolved run, run
+and text source a run uses, resolved once: label, run-id identity, dtype, build + probe), ``identity`` (the resolved run, run
 settings, run ids, units), ``pending`` (the one loop over pending units), ``training`` (LIV head + BC on
 features), ``session`` (envs, encoder, demos, features, the records' contents), ``units`` (the expert and BC
 units), ``run`` (``run_kitchen``), ``summary`` (what the CLI prints), ``saved`` (each BC run's
@@ -60,7 +61,7 @@ from typing import TYPE_CHECKING
 from rclip_policy.common.lazy import lazy_exports
 
 _EXPORTS = {
-    "KitchenRunConfig": "config", "ALL_TASKS": "config", "validate_config": "config",
+    "KitchenRunConfig": "config", "ALL_TASKS": "config", "validate_config": "config", "check_config": "config",
     "check_settings": "config", "resolve_tasks": "config", "settings": "config",
     "PROTOCOL_VERSION": "identity", "run_config": "identity", "planned_runs": "identity", "RunUnit": "identity",
     "ResolvedRun": "identity", "resolve_run": "identity",
@@ -70,7 +71,8 @@ _EXPORTS = {
     "print_summary": "summary", "summary_text": "summary", "describe_outputs": "summary",
     "SavedPolicy": "saved", "PolicyFileError": "saved", "save_run_policy": "saved", "load_run_policy": "saved",
     "evaluate_runs": "evaluate", "Evaluation": "evaluate", "EncoderMismatchError": "evaluate",
-    "resolve_device": "config", "encoder_dtype": "encoder_source",
+    "resolve_device": "config", "encoder_dtype": "encoder_source", "ResolvedEncoder": "encoder_source",
+    "resolve_encoder_choice": "encoder_source",
     "GridPoint": "grid", "read_grid": "grid", "axes_from_toml": "grid", "axes_from_text": "grid",
     "expand_grid": "grid",
     "SweepUnit": "sweep", "SweepOptions": "sweep", "SweepResult": "sweep", "plan_sweep": "sweep",
@@ -79,10 +81,10 @@ _EXPORTS = {
 __all__ = list(_EXPORTS)
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports on first use
-    from rclip_policy.pipeline.config import (ALL_TASKS, KitchenRunConfig, check_settings,
+    from rclip_policy.pipeline.config import (ALL_TASKS, KitchenRunConfig, check_config, check_settings,
                                               resolve_device, resolve_tasks, settings,
                                               validate_config)
-    from rclip_policy.pipeline.encoder_source import encoder_dtype
+    from rclip_policy.pipeline.encoder_source import ResolvedEncoder, encoder_dtype, resolve_encoder_choice
     from rclip_policy.pipeline.evaluate import EncoderMismatchError, Evaluation, evaluate_runs
     from rclip_policy.pipeline.identity import (PROTOCOL_VERSION, ResolvedRun, RunUnit, planned_runs, resolve_run,
                                                 run_config)

@@ -5,7 +5,8 @@ live next to it, and ``rclip-bench kitchen`` builds its options from them (``set
 one edit here (the CLI, the bounds check and the class docstring follow).
 
 Two checks, cheapest first: ``check_settings`` (bounds, seeds, task names, folders; imports neither torch nor an
-encoder) and ``validate_config`` (those, then the head and encoder names, which need torch / the registry).
+encoder) and ``check_config`` (those, then the encoder names resolved once, the head name and the device, which
+need torch / the registry; ``validate_config`` is its label-only form).
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
-from rclip_policy.pipeline.encoder_source import EncoderChoice, encoder_label
+from rclip_policy.pipeline.encoder_source import EncoderChoice, ResolvedEncoder, resolve_encoder_choice
 
-__all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "ALL_TASKS", "parse_seeds", "parse_widths", "format_ints", "check_settings", "validate_config",
+__all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "ALL_TASKS", "parse_seeds", "parse_widths", "format_ints", "check_settings", "check_config",
+           "validate_config",
            "resolve_tasks", "check_device", "resolve_device"]
 
 ALL_TASKS = "all"
@@ -277,16 +279,24 @@ def resolve_device(device: str) -> str:
     return device
 
 
-def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
-    """Check names and budgets before any work; returns (the encoder's label, task slugs).
+def check_config(cfg: KitchenRunConfig) -> tuple[ResolvedEncoder, list[str]]:
+    """Check names and budgets before any work; returns (the encoder resolved once, task slugs).
 
-    The label is the canonical encoder name, plus ``+text:<source>`` with a text source (``encoder_source``).
-    ``cfg`` is not changed: ``identity.resolve_run`` (which calls this) resolves the device into its own copy."""
+    ``check_settings``, then the encoder names and text source (``encoder_source.resolve_encoder_choice``), the
+    head name and the device. ``cfg`` is not changed: ``identity.resolve_run`` (which calls this) resolves the
+    device into its own copy."""
     tasks = check_settings(cfg)
-    label = encoder_label(cfg.encoder_choice())  # no torch for built-in / timm names (plug-in modules are imported)
+    encoder = resolve_encoder_choice(cfg.encoder_choice())  # no torch for built-in / timm names (plug-ins imported)
     from rclip_policy.baselines.heads import HEAD_KINDS  # noqa: PLC0415 - torch, after the cheap checks
 
     if cfg.head not in HEAD_KINDS:
         raise UnknownNameError(f"unknown head {cfg.head!r}; valid heads: {', '.join(HEAD_KINDS)}")
     resolve_device(cfg.device)  # a CUDA device that is not there fails here
-    return label, tasks
+    return encoder, tasks
+
+
+def validate_config(cfg: KitchenRunConfig) -> tuple[str, list[str]]:
+    """``check_config`` with the encoder's label: the canonical encoder name, plus ``+text:<source>`` with a
+    text source (``encoder_source``), and the task slugs."""
+    encoder, tasks = check_config(cfg)
+    return encoder.label, tasks

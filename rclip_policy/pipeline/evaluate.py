@@ -141,7 +141,7 @@ def _check_encoder(s: Session, saved: SavedPolicy) -> None:
     meta, rid = saved.meta, saved.meta["run_id"]
     if meta.get("encoder_identity") is None:  # the proprio floor: no encoder
         return
-    now, then = encoder_identity(s.cfg.encoder_choice()), meta["encoder_identity"]
+    now, then = encoder_identity(s.run.source), meta["encoder_identity"]
     changed = sorted(k for k in set(now) | set(then) if now.get(k) != then.get(k))
     if changed:
         what = ", ".join(f"{k}: {then.get(k)!r} -> {now.get(k)!r}" for k in changed)

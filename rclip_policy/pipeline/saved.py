@@ -39,8 +39,7 @@ from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.common.errors import CheckpointError
 from rclip_policy.common.io import atomic_write_bytes, atomic_write_json
 from rclip_policy.pipeline.config import KitchenRunConfig
-from rclip_policy.pipeline.encoder_source import encoder_dtype
-from rclip_policy.pipeline.encoder_source import encoder_identity
+from rclip_policy.pipeline.encoder_source import ResolvedEncoder, encoder_dtype, encoder_identity
 from rclip_policy.pipeline.training import TrainedPolicy
 
 __all__ = ["POLICY_FORMAT", "POLICY_JSON", "POLICY_WEIGHTS", "REBUILD_FIELDS", "PolicyFileError", "SavedPolicy",
@@ -73,10 +72,12 @@ def _tensors(trained: TrainedPolicy) -> dict[str, torch.Tensor]:
 
 
 def save_run_policy(run_dir: str | Path, *, run_id: str, encoder: str, task: str, seed: int, cfg: KitchenRunConfig,
-                    train_tasks: tuple[str, ...], trained: TrainedPolicy, encoder_obj: Any | None) -> Path:
+                    train_tasks: tuple[str, ...], trained: TrainedPolicy, encoder_obj: Any | None,
+                    source: ResolvedEncoder | None = None) -> Path:
     """Write ``policy.safetensors`` then ``policy.json`` into ``run_dir`` (atomically); returns the JSON's path.
 
-    ``encoder`` is the run's label, ``encoder_obj`` the frozen encoder the policy was trained on (None: floor)."""
+    ``encoder`` is the run's label, ``encoder_obj`` the frozen encoder the policy was trained on (None: floor),
+    ``source`` the run's encoder resolved (``ResolvedRun.source``; None: ``cfg``'s choice is resolved here)."""
     run_dir = Path(run_dir)
     blob = st_save(_tensors(trained))
     atomic_write_bytes(run_dir / POLICY_WEIGHTS, blob)
@@ -87,7 +88,7 @@ def save_run_policy(run_dir: str | Path, *, run_id: str, encoder: str, task: str
         "head": trained.head.spec() if trained.head is not None else None,
         "best_step": trained.result.best_step, "final_step": cfg.steps,
         "config": {k: settings[k] for k in REBUILD_FIELDS} | {"encoder_object": not isinstance(cfg.encoder, str)},
-        "encoder_identity": encoder_identity(cfg.encoder_choice()) if encoder_obj is not None else None,
+        "encoder_identity": encoder_identity(source or cfg.encoder_choice()) if encoder_obj is not None else None,
         "encoder_fingerprint": str(encoder_obj.fingerprint) if encoder_obj is not None else None,
         "encoder_dtype": encoder_dtype(cfg.device) if encoder_obj is not None else None,
         "sha256": hashlib.sha256(blob).hexdigest(),

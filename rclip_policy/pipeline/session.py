@@ -70,7 +70,7 @@ class Session:
         if self.encoder_name in KITCHEN_BASELINES or self.encoder is not None:
             return
         t0 = time.perf_counter()
-        self.encoder = build_run_encoder(self.cfg.encoder_choice())
+        self.encoder = build_run_encoder(self.run.source)  # the names resolved once, by resolve_run
         self.timings["encoder_build"] = time.perf_counter() - t0
 
     def features(self, task: str) -> list[EpisodeFeatures]:
@@ -125,7 +125,8 @@ class Session:
         """Save ``trained`` into the run folder of (``unit``, ``task``) (``pipeline.saved``); returns the JSON's path."""
         return save_run_policy(record_path(self.records_dir, unit.run_ids[task]).parent, run_id=unit.run_ids[task],
                                encoder=self.encoder_name, task=task, seed=unit.seed, cfg=self.cfg,
-                               train_tasks=unit.tasks, trained=trained, encoder_obj=self.encoder)
+                               train_tasks=unit.tasks, trained=trained, encoder_obj=self.encoder,
+                               source=self.run.source)
 
     def record(self, unit: RunUnit, task: str, outcomes: list[bool], timings: dict[str, float],
                details: dict[str, Any], trained: TrainedPolicy | None) -> tuple[Path, RunRecord]:

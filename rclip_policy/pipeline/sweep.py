@@ -59,7 +59,7 @@ def plan_sweep(points: Sequence[GridPoint]) -> list[SweepUnit]:
     units: dict[tuple[str, ...], SweepUnit] = {}
     for p in points:
         resolved = resolve_run(p.config)
-        check_local_weights(p.config.encoder_choice())  # a missing checkpoint fails here, not in every worker after retries
+        check_local_weights(resolved.source)  # a missing checkpoint fails here, not in every worker after retries
         runs = resolved.units  # one seed, one task group: one training unit (the expert: one per task)
         for run in runs:
             cfg = p.config if len(runs) == 1 else replace(p.config, tasks=run.tasks, multitask=False)

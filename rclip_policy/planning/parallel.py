@@ -21,7 +21,7 @@ from rclip_policy.eval.records import RunRecord
 from rclip_policy.pipeline.encoder_source import check_local_weights
 from rclip_policy.pipeline.ray_units import RayUnit, SweepOptions, SweepResult, absolute_folders, run_units
 from rclip_policy.planning.config import PlanConfig
-from rclip_policy.planning.run import plan_kitchen, plan_row, planned_ids
+from rclip_policy.planning.run import plan_encoder, plan_kitchen, plan_row, planned_ids
 
 __all__ = ["PlanUnit", "plan_units", "run_plan_units", "unit_records"]
 
@@ -46,10 +46,11 @@ def plan_units(cfgs: Sequence[PlanConfig]) -> list[PlanUnit]:
     ``MissingWeightsError`` (a local checkpoint not on disk: refused here, not by every worker after retries)."""
     units: dict[str, PlanUnit] = {}
     for cfg in cfgs:
-        ids = planned_ids(cfg)
-        if cfg.reward == "liv":
-            check_local_weights(cfg.encoder_choice())
-        row = plan_row(cfg)
+        source = plan_encoder(cfg)  # once per row
+        ids = planned_ids(cfg, source)
+        if source is not None:
+            check_local_weights(source)
+        row = plan_row(cfg, source)
         for (task, seed), rid in ids.items():
             if rid not in units:
                 units[rid] = PlanUnit(absolute_folders(replace(cfg, tasks=(task,), seeds=(seed,))), (rid,), row)

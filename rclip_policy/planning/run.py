@@ -19,24 +19,24 @@ from rclip_policy.common.hashing import config_hash, identity_fields
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.eval.records import RunRecord, record_path, run_id
+from rclip_policy.pipeline.encoder_source import ResolvedEncoder, encoder_identity, resolve_encoder_choice
 from rclip_policy.pipeline.pending import run_pending
 from rclip_policy.planning.config import PlanConfig, check_plan_config, row_label
 from rclip_policy.planning.episode import EpisodeOutcome, Timer, plan_episode
 from rclip_policy.planning.mppi import MPPIParams
 from rclip_policy.planning.warmstart import CANONICAL_SEED, WARM_STARTS, prior_sequence
 
-__all__ = ["PLAN_PROTOCOL", "plan_settings", "planned_ids", "plan_row", "plan_kitchen", "mppi_params"]
+__all__ = ["PLAN_PROTOCOL", "plan_encoder", "plan_settings", "planned_ids", "plan_row", "plan_kitchen", "mppi_params"]
 
 PLAN_PROTOCOL = 1  # bump when planning results change for an unchanged config
 
 
-def _encoder_label(cfg: PlanConfig) -> str:
-    """The encoder's label (validated: an unknown name lists the valid ones)."""
-    from rclip_policy.encoders.names import canonical_name  # noqa: PLC0415 - names only, no torch
-    from rclip_policy.pipeline.encoder_source import encoder_label  # noqa: PLC0415
-
-    canonical_name(cfg.encoder)  # its error lists the encoders (encoder_label's adds the BC baselines)
-    return encoder_label(cfg.encoder_choice())
+def plan_encoder(cfg: PlanConfig) -> ResolvedEncoder | None:
+    """The row's encoder resolved once (validated: an unknown name lists the valid ones; the BC baselines are no
+    encoders here); None for ``reward`` oracle / none, which use none."""
+    if cfg.reward != "liv":
+        return None
+    return resolve_encoder_choice(cfg.encoder_choice(), baselines=False)
 
 
 def mppi_params(cfg: PlanConfig) -> MPPIParams:
@@ -52,8 +52,9 @@ def _warm_start_settings(cfg: PlanConfig) -> dict[str, Any]:
     return d
 
 
-def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
-    """The JSON-able settings a planning record depends on (hashed into its run id, stored in its config)."""
+def plan_settings(cfg: PlanConfig, task: str, encoder: ResolvedEncoder | None = None) -> dict[str, Any]:
+    """The JSON-able settings a planning record depends on (hashed into its run id, stored in its config);
+    ``encoder``: the row's encoder resolved (``plan_encoder``; None: resolved here)."""
     d: dict[str, Any] = {"protocol": f"plan-{PLAN_PROTOCOL}", "reward": cfg.reward, "task": task,
                          "episodes": cfg.episodes, "episode_length": cfg.episode_length,
                          "test_seed_offset": EVAL_SEED_OFFSET, "mount_shift": cfg.mount_shift,
@@ -64,10 +65,9 @@ def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
     d["gamma"] = cfg.gamma
     if cfg.reward == "oracle":
         return d
-    from rclip_policy.pipeline.encoder_source import encoder_identity  # noqa: PLC0415
-
-    d |= {"encoder": _encoder_label(cfg), "head": cfg.head, "camera": cfg.camera, "image_size": cfg.image_size,
-          "device": cfg.device} | encoder_identity(cfg.encoder_choice())
+    source = encoder or plan_encoder(cfg)
+    d |= {"encoder": source.label, "head": cfg.head, "camera": cfg.camera, "image_size": cfg.image_size,
+          "device": cfg.device} | encoder_identity(source)
     if cfg.head == "liv":
         from rclip_policy.planning.heads import head_config  # noqa: PLC0415
 
@@ -75,25 +75,32 @@ def plan_settings(cfg: PlanConfig, task: str) -> dict[str, Any]:
     return d
 
 
-def plan_row(cfg: PlanConfig) -> str:
-    """The row ``cfg``'s records belong to (their ``encoder`` field), e.g. ``robotic (pre-trained)``."""
-    return row_label(cfg, _encoder_label(cfg) if cfg.reward == "liv" else "")
+def plan_row(cfg: PlanConfig, encoder: ResolvedEncoder | None = None) -> str:
+    """The row ``cfg``'s records belong to (their ``encoder`` field), e.g. ``robotic (pre-trained)``;
+    ``encoder`` as in ``plan_settings``."""
+    if cfg.reward != "liv":
+        return row_label(cfg, "")
+    return row_label(cfg, (encoder or plan_encoder(cfg)).label)
 
 
-def planned_ids(cfg: PlanConfig) -> dict[tuple[str, int], str]:
-    """(task, seed) -> run id of every record ``cfg`` produces (validated first)."""
+def planned_ids(cfg: PlanConfig, encoder: ResolvedEncoder | None = None) -> dict[tuple[str, int], str]:
+    """(task, seed) -> run id of every record ``cfg`` produces (validated first; ``encoder`` as in
+    ``plan_settings``: resolved here when not given)."""
     tasks = check_plan_config(cfg)
-    label = plan_row(cfg)
-    return {(t, s): run_id(label, t, s, config_hash(plan_settings(cfg, t))) for t in tasks for s in cfg.seeds}
+    encoder = encoder or plan_encoder(cfg)
+    label = plan_row(cfg, encoder)
+    return {(t, s): run_id(label, t, s, config_hash(plan_settings(cfg, t, encoder))) for t in tasks
+            for s in cfg.seeds}
 
 
-def _build_encoder(cfg: PlanConfig) -> Any:
-    """The row's encoder, built and probed; refused unless its text lives in its image space."""
+def _build_encoder(source: ResolvedEncoder) -> Any:
+    """The row's encoder, built from its resolved names and probed; refused unless its text lives in its image
+    space."""
     from rclip_policy.pipeline.encoder_source import build_run_encoder, check_local_weights  # noqa: PLC0415
     from rclip_policy.planning.rewards import check_reward_encoder  # noqa: PLC0415
 
-    check_local_weights(cfg.encoder_choice())
-    encoder = build_run_encoder(cfg.encoder_choice())
+    check_local_weights(source)
+    encoder = build_run_encoder(source)
     check_reward_encoder(encoder)
     return encoder
 
@@ -122,15 +129,15 @@ def _env(cfg: PlanConfig, task: str, encoder: Any) -> KitchenPixelEnv:
                            render_observations=frames, render_mask=frames and declared(encoder).needs_mask)
 
 
-def _record(cfg: PlanConfig, task: str, seed: int, rid: str, outcomes: list[EpisodeOutcome], timer: Timer,
-            seeds: list[int]) -> RunRecord:
+def _record(cfg: PlanConfig, source: ResolvedEncoder | None, task: str, seed: int, rid: str,
+            outcomes: list[EpisodeOutcome], timer: Timer, seeds: list[int]) -> RunRecord:
     total = sum(o.seconds for o in outcomes)
     details = {"test_seeds": seeds, "episode_lengths": [o.length for o in outcomes],
                "final_distances": [o.distance for o in outcomes], "episode_seconds": [o.seconds for o in outcomes],
                "part_seconds": dict(timer.seconds), "part_counts": dict(timer.counts)}
-    config = plan_settings(cfg, task) | {"seed": seed, "details": details}
+    config = plan_settings(cfg, task, source) | {"seed": seed, "details": details}
     # commit and versions: stamped by the loop (pipeline.pending.run_pending) when it writes the record
-    return RunRecord(encoder=plan_row(cfg), task=task, seed=seed, config=config, commit="", versions={},
+    return RunRecord(encoder=plan_row(cfg, source), task=task, seed=seed, config=config, commit="", versions={},
                      outcomes=[o.success for o in outcomes], timings={"plan_episodes": total, "total": total},
                      run_id=rid)
 
@@ -150,8 +157,9 @@ class _Rows:
     """What the loop needs of a planning row: each (task, seed)'s record file and the work that makes it; one env
     at a time (the units come task by task)."""
 
-    def __init__(self, cfg: PlanConfig, ids: dict[tuple[str, int], str], progress: bool) -> None:
-        self.cfg, self.ids, self.progress = cfg, ids, progress
+    def __init__(self, cfg: PlanConfig, source: ResolvedEncoder | None, ids: dict[tuple[str, int], str],
+                 progress: bool) -> None:
+        self.cfg, self.source, self.ids, self.progress = cfg, source, ids, progress
         self.encoder: Any = None
         self.env: tuple[str, KitchenPixelEnv] | None = None
 
@@ -159,7 +167,7 @@ class _Rows:
         return [record_path(self.cfg.out / "records", self.ids[key])]
 
     def start(self) -> None:
-        self.encoder = _build_encoder(self.cfg) if self.cfg.reward == "liv" else None
+        self.encoder = _build_encoder(self.source) if self.source is not None else None
 
     def close(self) -> None:
         if self.env is not None:
@@ -173,7 +181,7 @@ class _Rows:
             self.env = (task, _env(self.cfg, task, self.encoder))
         scorer = _scorer(self.cfg, self.encoder, task, seed, self.progress)
         outcomes, timer, seeds = _run_one(self.cfg, self.env[1], scorer, task, seed, self.progress)
-        yield todo[0], _record(self.cfg, task, seed, self.ids[key], outcomes, timer, seeds)
+        yield todo[0], _record(self.cfg, self.source, task, seed, self.ids[key], outcomes, timer, seeds)
 
 
 def plan_kitchen(cfg: PlanConfig, progress: bool = True) -> list[RunRecord]:
@@ -182,7 +190,8 @@ def plan_kitchen(cfg: PlanConfig, progress: bool = True) -> list[RunRecord]:
     Raises ``UnknownNameError`` (task / encoder), ``ValueError`` (bad budget, an encoder without image-space text)
     and weight errors before any episode is planned. The rows go through the one loop
     (``pipeline.pending.run_pending``: finished records skipped, threads, provenance, records written)."""
-    ids = planned_ids(cfg)
-    rows = _Rows(cfg, ids, progress)
+    source = plan_encoder(cfg)  # once: the row's label, its run ids' encoder part and the build read it
+    ids = planned_ids(cfg, source)
+    rows = _Rows(cfg, source, ids, progress)
     done = run_pending(list(ids), rows.files, rows.work, threads=cfg.threads, start=rows.start, close=rows.close)
     return [done[rows.files(k)[0]] for k in ids]
