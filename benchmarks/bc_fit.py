@@ -15,7 +15,6 @@ Figures (2026-12-15, 2 CPU cores, robotic, seed 0) are in ``results/kitchen/READ
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -72,10 +71,10 @@ def main() -> None:
     print(f"action MSE, train ({args.train} demos/task) / held-out ({args.demos - args.train}); {args.encoder}, "
           f"head {args.head}, BC {cfg.bc_hidden}, {args.steps} steps, seed {args.seed}, mount +-{cfg.mount_shift} m")
     t0 = time.perf_counter()
-    report("multi-task", train_policy([f for t in tasks for f in train[t]], cfg, args.seed), tasks)
-    single = dataclasses.replace(cfg, multitask=False)
+    spec = cfg.specs().training  # what kitchen trains with
+    report("multi-task", train_policy([f for t in tasks for f in train[t]], spec, args.seed, cfg.device), tasks)
     for t in tasks[: args.single_tasks]:
-        report(f"one policy: {t}", train_policy(train[t], single, args.seed), [t])
+        report(f"one policy: {t}", train_policy(train[t], spec, args.seed, cfg.device), [t])
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 

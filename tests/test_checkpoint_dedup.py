@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from types import SimpleNamespace
 
 import torch
 
 from rclip_policy.baselines.bc import BCPolicy, BCResult
 from rclip_policy.rollouts.rollout import RolloutResult
 from rclip_policy.pipeline.identity import RunUnit
+from rclip_policy.pipeline.specs import EvalSpec, Folders, TrainingSpec
 from rclip_policy.pipeline.training import TrainedPolicy
 from rclip_policy.pipeline.units import evaluate_checkpoints
 
@@ -19,7 +19,8 @@ class _CountingSession:
     whose outcomes follow the sign of the first weight minus 0.5, so best and final differ when their weights do."""
 
     def __init__(self, steps: int) -> None:
-        self.cfg = SimpleNamespace(steps=steps, video=False, out=Path("unused"))
+        self.training, self.evaluation = TrainingSpec(steps=steps), EvalSpec(video=False)
+        self.folders = Folders(out=Path("unused"))
         self.calls: list[str] = []
 
     def test(self, task, policy, head, video=None, which="best", seeds=None) -> RolloutResult:

@@ -323,7 +323,7 @@ def test_kitchen_passes_plugin_encoder_and_text_source(monkeypatch):
     seen = []
     monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
     monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
-    monkeypatch.setattr(pipeline, "describe_outputs", lambda cfg, records, reused: "")
+    monkeypatch.setattr(pipeline, "describe_outputs", lambda run, records, reused: "")
     res = runner.invoke(app, ["kitchen", "--encoder", "timm:test_vit@32", "--weights", "random", "--text-encoder",
                               "clip"], env={"COLUMNS": "200"})
     assert res.exit_code == 0, res.output

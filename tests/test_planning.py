@@ -116,7 +116,8 @@ def test_liv_fine_tuned_head_is_trained_on_the_task_demos_like_the_pipeline(tmp_
     monkeypatch.setattr(heads, "collect_demos", collect)
     monkeypatch.setattr(demos_mod, "load_demos", lambda path: [episode(s, t=6, size=16) for s in range(3)])
     cfg = PlanConfig(head="liv", demos=3, liv_steps=20, cache_dir=tmp_path / "cache", data_dir=tmp_path / "demos")
-    head = heads.train_task_head(FakeEncoder(frame_text=True), cfg, "switch_on_light", seed=0)
+    head = heads.train_task_head(FakeEncoder(frame_text=True), "switch_on_light", 0, demos=cfg.demo_spec(),
+                                 folders=cfg.folders(), liv_steps=cfg.liv_steps, device=cfg.device)
     assert seen[0].task == "switch_on_light" and seen[0].episodes == 3 and seen[0].noise == cfg.noise
     assert head.kind == "mlp" and list((tmp_path / "cache").glob("*.npz"))  # the kitchen's feature cache
     x = torch.randn(2, 8)

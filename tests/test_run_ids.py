@@ -12,6 +12,7 @@ import torch
 
 from rclip_policy.eval.records import load_records
 from rclip_policy.pipeline import KitchenRunConfig, planned_runs, train_policy
+from rclip_policy.pipeline.specs import TrainingSpec
 
 from fakes import episode_features as _features
 from fakes import tiny_run_config as _tiny
@@ -51,12 +52,12 @@ def test_rebuilt_shipped_weights_give_new_run_ids(tmp_path: Path, monkeypatch) -
 
 @pytest.mark.render
 def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path) -> None:
-    from rclip_policy.pipeline import Session, run_config, validate_config
+    from rclip_policy.pipeline import Session, resolve_run, validate_config
 
     # one demo (the real expert, rendered, on the shifted mount) is enough to see the shift reach the dataset
     default, wide = _tiny(tmp_path, demos=1), _tiny(tmp_path, mount_shift=0.1, demos=1)
-    assert "mount_shift" not in run_config(default, "proprio", ["switch_on_light"])  # earlier run ids stay valid
-    assert run_config(wide, "proprio", ["switch_on_light"])["mount_shift"] == 0.1
+    assert "mount_shift" not in resolve_run(default).settings  # earlier run ids stay valid
+    assert resolve_run(wide).settings["mount_shift"] == 0.1
     assert planned_runs(wide)[0].run_ids != planned_runs(default)[0].run_ids
     s = Session(wide, progress=False)
     assert s.evaluator.randomization.mount_xy == 0.1
@@ -69,14 +70,14 @@ def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path)
 
 
 def test_bc_hidden_reaches_the_policy_and_the_run_id(tmp_path: Path) -> None:
-    from rclip_policy.pipeline import run_config, validate_config
+    from rclip_policy.pipeline import resolve_run, validate_config
 
-    trained = train_policy(_features(), KitchenRunConfig(steps=3, eval_every=3, liv_steps=2, bc_hidden=(16, 8)), 0)
+    trained = train_policy(_features(), TrainingSpec(liv_steps=2, steps=3, eval_every=3, bc_hidden=(16, 8)), 0)
     assert trained.result.policy.hidden == (16, 8)
     assert [m.out_features for m in trained.result.policy.net if isinstance(m, torch.nn.Linear)] == [16, 8, 9]
-    assert run_config(_tiny(tmp_path), "proprio", ["switch_on_light"])["bc"]["hidden"] == [256, 256]
+    assert resolve_run(_tiny(tmp_path)).settings["bc"]["hidden"] == [256, 256]
     wide = _tiny(tmp_path, bc_hidden=(1024, 1024))
-    assert run_config(wide, "proprio", ["switch_on_light"])["bc"]["hidden"] == [1024, 1024]
+    assert resolve_run(wide).settings["bc"]["hidden"] == [1024, 1024]
     assert planned_runs(wide)[0].run_ids != planned_runs(_tiny(tmp_path))[0].run_ids
     for bad in ((), (256, 0)):
         with pytest.raises(ValueError, match="bc_hidden must be"):
@@ -100,14 +101,14 @@ def test_published_floor_and_ceiling_run_ids_are_reproduced(tmp_path: Path) -> N
 def test_run_id_of_a_fixed_config_is_pinned() -> None:
     """The run id (and the settings it hashes) of one fixed config, as computed before pipeline.py became a
     package: a refactor that changes either orphans every stored record (resume and dedup break)."""
-    from rclip_policy.pipeline import run_config, validate_config
+    from rclip_policy.pipeline import check_config, run_config
 
     cfg = KitchenRunConfig(encoder="random", tasks=("slide_cabinet", "switch_on_light"), multitask=True, seeds=(0, 1),
                            demos=10, episodes=4, val_episodes=0, steps=1000, eval_every=500, liv_steps=100,
                            head="linear", image_size=64, noise=0.05, mount_shift=0.1, bc_hidden=(512,), horizon=50,
                            out=Path("elsewhere"), video=True, threads=2)  # paths, video, threads: not hashed
-    encoder, tasks = validate_config(cfg)
-    settings = run_config(cfg, encoder, tasks)
+    encoder, tasks = check_config(cfg)
+    settings = run_config(cfg.specs(), encoder, tasks, cfg.multitask)
     assert settings["bc"] == {"batch_size": 32, "eval_every": 500, "hidden": [512], "log_every": 100, "lr": 0.001,
                               "min_std": 0.001, "steps": 1000}
     assert settings["train_tasks"] == ["slide_cabinet", "switch_on_light"] and settings["weights_fingerprint"] is None

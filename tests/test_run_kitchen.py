@@ -31,7 +31,7 @@ def test_train_policy_is_deterministic() -> None:
     def evaluate(policy, head, step):  # a deterministic function of the weights, like a seeded rollout
         return float(torch.sigmoid(policy.net[0].weight.sum()).item() > 0.5) * step / 30
 
-    runs = [train_policy(feats, cfg, seed, evaluate=evaluate) for seed in (3, 3, 4)]
+    runs = [train_policy(feats, cfg.specs().training, seed, evaluate=evaluate) for seed in (3, 3, 4)]
     a, b, c = (r.result for r in runs)
     assert a.loss_curve == b.loss_curve and a.eval_curve == b.eval_curve and a.best_step == b.best_step
     for k, v in a.final_state.items():

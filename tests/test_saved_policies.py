@@ -41,7 +41,7 @@ EVAL0 = 1_000_000
 def _trained(seed: int = 3):
     cfg = KitchenRunConfig(steps=30, eval_every=10, liv_steps=5, head="mlp")
     scores = {10: 0.0, 20: 1.0, 30: 0.5}  # the best checkpoint (step 20) is not the final one
-    return cfg, train_policy(_features(), cfg, seed, evaluate=lambda policy, head, step: scores[step])
+    return cfg, train_policy(_features(), cfg.specs().training, seed, evaluate=lambda policy, head, step: scores[step])
 
 
 def test_saved_policy_gives_identical_actions(tmp_path: Path) -> None:

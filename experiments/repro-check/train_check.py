@@ -13,7 +13,7 @@ enc = build_encoder("alpha")
 D = "/work/runs/data/demos/rclip/open_microwave-default-128px-noise010-seed0-n50-mount100mm-v0"
 feats = cached_dataset_features(enc, D, "/work/runs/cache").features
 cfg = KitchenRunConfig(encoder="alpha", steps=2000, eval_every=2000)
-tp = train_policy(feats, cfg, 0)
+tp = train_policy(feats, cfg.specs().training, 0)
 sd = tp.result.final_state
 np.save(sys.argv[2] if len(sys.argv) > 2 else f"bc_threads{sys.argv[1]}.npy", np.concatenate([v.detach().cpu().numpy().ravel().astype(np.float64) for v in sd.values()]))
 print("saved", tp.timings)

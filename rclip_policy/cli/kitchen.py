@@ -12,7 +12,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import EXIT_FAILED, MULTI_TASK, _fail, app, check_encoder_name, check_weight_files, console, \
+from rclip_policy.cli.base import EXIT_FAILED, MULTI_TASK, _fail, app, check_weight_files, console, \
     expand_tasks, interrupted, listing, print_listing, show_markdown
 from rclip_policy.envs.tasks import UnknownNameError
 
@@ -99,13 +99,11 @@ def kitchen_cmd(task: str = "open_microwave", smoke: bool = False, **values: Any
     from rclip_policy.pipeline.config import check_settings  # noqa: PLC0415 - no torch yet
 
     from rclip_policy.common.errors import CheckpointError, MissingWeightsError  # noqa: PLC0415 - light
-    from rclip_policy.common.rows import KITCHEN_BASELINES  # noqa: PLC0415 - light
 
     try:
         cfg = kitchen_config(task, smoke_values(values) if smoke else values)
         check_settings(cfg)  # bounds, seeds, task names, folders: before the heavy imports
-        check_encoder_name(cfg.encoder, KITCHEN_BASELINES)
-        check_weight_files(cfg.weights)
+        check_weight_files(cfg.weights)  # (encoder names: looked up once, by resolve_run, also before torch)
     except (MissingWeightsError, CheckpointError) as err:  # before ValueError: the inputs, not a typo (exit 1)
         _fail(str(err), EXIT_FAILED)
     except (UnknownNameError, ValueError) as err:
@@ -124,7 +122,7 @@ def _run_kitchen(cfg: Any) -> None:
 
     try:
         try:
-            run = pipeline.resolve_run(cfg)  # once: head and encoder names, text source, device, run ids
+            run = pipeline.resolve_run(cfg)  # once: encoder names (no torch yet), text source, head, device, run ids
         except ValueError as err:  # conflicting options (e.g. --text onehot with --text-encoder): the user's input
             _fail(str(err))
         reused = pipeline.finished_runs(run)
@@ -140,7 +138,7 @@ def _run_kitchen(cfg: Any) -> None:
         interrupted(f"finished runs are kept under {cfg.out}/records, and so is a policy whose "
                       "training had finished; rerun the same command to resume (without training it again)")
     show_markdown(pipeline.print_summary(records, echo=False))
-    console.print(pipeline.describe_outputs(cfg, records, reused), highlight=False)
+    console.print(pipeline.describe_outputs(run, records, reused), highlight=False)
 
 
 def _register_kitchen() -> None:

@@ -11,7 +11,7 @@ from typing import Annotated, Any, Optional
 import typer
 
 from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, EXIT_FAILED, GPUS_PER_RUN, MULTI_TASK, RETRIES, _fail, app, \
-    check_encoder_name, check_weight_files, console, fail_units, listing, print_listing, run_units_cli, show_markdown, warn
+    check_weight_files, console, fail_units, listing, print_listing, run_units_cli, show_markdown, warn
 from rclip_policy.envs.tasks import UnknownNameError
 
 
@@ -61,7 +61,6 @@ def sweep_cmd(
     from rclip_policy.pipeline.grid import axes_from_text, expand_grid, merge_axes, read_grid  # noqa: PLC0415
     from rclip_policy.pipeline.sweep import SweepOptions  # noqa: PLC0415
     from rclip_policy.common.errors import CheckpointError, MissingWeightsError  # noqa: PLC0415 - light
-    from rclip_policy.common.rows import KITCHEN_BASELINES  # noqa: PLC0415 - light
 
     values["task"] = _task_words(values.get("task"))
     try:
@@ -69,8 +68,7 @@ def sweep_cmd(
                                gpus_per_run=gpus_per_run, retries=retries, progress=progress)
         options.check()
         points = expand_grid(merge_axes(read_grid(grid) if grid else {}, axes_from_text(values)))
-        for p in points:  # names and weight files from the registries alone, as `kitchen` does
-            check_encoder_name(p.config.encoder, KITCHEN_BASELINES)
+        for p in points:  # weight files before the heavy imports, as `kitchen` does (names: plan_sweep, once)
             check_weight_files(p.config.weights)
     except (MissingWeightsError, CheckpointError) as err:  # the inputs, not a typo (exit 1)
         _fail(str(err), EXIT_FAILED)

@@ -34,11 +34,14 @@ config, seed and CPU give the same records (outcomes, curves and losses; timings
 
 The walk of one run, top-down: ``run`` (``run_kitchen``) resolves the config once (``identity.resolve_run`` ->
 ``ResolvedRun``: label, tasks, device, settings, units with their run ids, the encoder names resolved once
-(``encoder_source.ResolvedEncoder``: label, run-id identity and build read it); everything below only reads it), hands
+(``encoder_source.ResolvedEncoder``: label, run-id identity and build read it), the nested specs
+(``ResolvedRun.specs``); everything below only reads it), hands
 its pending units to the one loop (``pending.run_pending``: finished records skipped, torch threads, provenance,
 records written; ``plan`` and ``evaluate`` use it too), whose work is a ``units`` function on a ``session``.
 
-Modules, one concern each: ``config`` (``KitchenRunConfig`` and its checks), ``encoder_source`` (which encoder
+Modules, one concern each: ``config`` (``KitchenRunConfig``, the flat view of a run's settings, and its checks),
+``specs`` (the nested specs ``KitchenRunConfig.specs()`` resolves it into, each stage reading the one it needs:
+env, demos, training, evaluation, folders; ``plan`` shares them), ``encoder_source`` (which encoder
 and text source a run uses, resolved once: label, run-id identity, dtype, build + probe), ``identity`` (the resolved run, run
 settings, run ids, units), ``pending`` (the one loop over pending units), ``training`` (LIV head + BC on
 features), ``session`` (envs, encoder, demos, features, the records' contents), ``units`` (the expert and BC
@@ -66,7 +69,9 @@ _EXPORTS = {
     "PROTOCOL_VERSION": "identity", "run_config": "identity", "planned_runs": "identity", "RunUnit": "identity",
     "ResolvedRun": "identity", "resolve_run": "identity",
     "TrainedPolicy": "training", "train_policy": "training", "bc_dataset": "training",
-    "Session": "session", "demo_config": "session", "run_pending": "pending",
+    "Session": "session", "run_pending": "pending",
+    "RunSpecs": "specs", "EnvSpec": "specs", "DemoSpec": "specs", "TrainingSpec": "specs", "EvalSpec": "specs",
+    "Folders": "specs",
     "run_kitchen": "run", "finished_runs": "run",
     "print_summary": "summary", "summary_text": "summary", "describe_outputs": "summary",
     "SavedPolicy": "saved", "PolicyFileError": "saved", "save_run_policy": "saved", "load_run_policy": "saved",
@@ -91,7 +96,8 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time __getattr__ imports
     from rclip_policy.pipeline.run import finished_runs, run_kitchen
     from rclip_policy.pipeline.saved import PolicyFileError, SavedPolicy, load_run_policy, save_run_policy
     from rclip_policy.pipeline.pending import run_pending
-    from rclip_policy.pipeline.session import Session, demo_config
+    from rclip_policy.pipeline.session import Session
+    from rclip_policy.pipeline.specs import DemoSpec, EnvSpec, EvalSpec, Folders, RunSpecs, TrainingSpec
     from rclip_policy.pipeline.summary import describe_outputs, print_summary, summary_text
     from rclip_policy.pipeline.grid import GridPoint, axes_from_text, axes_from_toml, expand_grid, read_grid
     from rclip_policy.pipeline.sweep import SweepOptions, SweepResult, SweepUnit, plan_sweep, run_sweep

@@ -22,6 +22,7 @@ from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.pipeline.encoder_source import EncoderChoice, ResolvedEncoder, resolve_encoder_choice
+from rclip_policy.pipeline.specs import DemoSpec, EnvSpec, EvalSpec, Folders, RunSpecs, TrainingSpec
 
 __all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "ALL_TASKS", "parse_seeds", "parse_widths", "format_ints", "check_settings", "check_config",
            "validate_config",
@@ -96,8 +97,9 @@ def parse_widths(text: str) -> tuple[int, ...]:
 
 @dataclass
 class KitchenRunConfig:
-    """One benchmark invocation (one encoder; several tasks and seeds); the attributes below are generated
-    from the fields' ``setting`` declarations."""
+    """One benchmark invocation (one encoder; several tasks and seeds): the flat view of its settings, one field
+    per command-line option; ``specs()`` splits it into the nested specs the pipeline reads (``pipeline.specs``).
+    The attributes below are generated from the fields' ``setting`` declarations."""
 
     encoder: str = setting("robotic", "encoder: a name (see `rclip-bench encoders`), timm:<model>[@size], "
                                       "package.module:factory, or proprio / expert",
@@ -198,6 +200,17 @@ class KitchenRunConfig:
     def encoder_choice(self) -> EncoderChoice:
         """The encoder part of these settings (``encoder_source``: label, identity, build)."""
         return EncoderChoice(self.encoder, self.text_encoder, self.text, self.weights, self.device)
+
+    def specs(self) -> RunSpecs:
+        """These settings as the nested specs the pipeline reads (``pipeline.specs``): the one place that maps
+        the flat fields onto them."""
+        env = EnvSpec(self.image_size, self.camera, self.mount_shift)
+        return RunSpecs(
+            encoder=self.encoder_choice(), env=env, demos=DemoSpec(env, self.demos, self.noise),
+            training=TrainingSpec(self.head, self.liv_steps, self.steps, self.eval_every, self.bc_hidden),
+            evaluation=EvalSpec(self.episodes, self.val_episodes, self.horizon, self.eval_envs, self.eval_workers,
+                                self.video, self.eval_shift, self.eval_shift_episodes, self.eval_shift_checkpoint),
+            folders=Folders(self.out, self.data_dir, self.cache_dir), device=self.device, threads=self.threads)
 
     def encoder_name_or_label(self) -> str:
         """``encoder`` as text: the name given, or an encoder object's ``name``."""

@@ -40,6 +40,7 @@ from rclip_policy.eval.records import RECORD_NAME, RunRecord, read_record, recor
 from rclip_policy.rollouts.rollout import ExpertAgent, RolloutResult
 from rclip_policy.pipeline.config import CHECKPOINT_CHOICES, KitchenRunConfig
 from rclip_policy.pipeline.encoder_source import encoder_dtype, encoder_identity
+from rclip_policy.pipeline.identity import ResolvedRun
 from rclip_policy.pipeline.saved import SavedPolicy, load_run_policy
 from rclip_policy.pipeline.pending import finished, run_pending
 from rclip_policy.pipeline.session import Session
@@ -149,7 +150,7 @@ def _check_encoder(s: Session, saved: SavedPolicy) -> None:
             f"run {rid}: the encoder changed since the policy was trained ({what}); the policy only fits the encoder "
             "it was trained on: restore those weights, or retrain it (`rclip-bench kitchen`)")
     s.build_encoder()
-    if meta.get("encoder_dtype") == encoder_dtype(s.cfg.device) and s.encoder.fingerprint != meta["encoder_fingerprint"]:
+    if meta.get("encoder_dtype") == encoder_dtype(s.device) and s.encoder.fingerprint != meta["encoder_fingerprint"]:
         raise EncoderMismatchError(
             f"run {rid}: the rebuilt encoder {s.encoder_name!r} has fingerprint {s.encoder.fingerprint}, the policy was "
             f"trained on {meta['encoder_fingerprint']} (other weights or preprocessing); restore the encoder it was "
@@ -160,7 +161,7 @@ def _evaluation_record(rec: RunRecord, which: str, res: RolloutResult, first: in
                        build_seconds: float) -> RunRecord:
     details = {"kind": "evaluation", "checkpoint": which, "first_episode": first, "episodes": len(res.seeds),
                "test_seeds": res.seeds, "episode_lengths": res.lengths, "test_success": res.success_rate,
-               "device": s.cfg.device, "eval_envs": s.cfg.eval_envs}
+               "device": s.device, "eval_envs": s.evaluation.eval_envs}
     if s.evaluator.shift is not None:
         details["shift"] = s.evaluator.shift.label
     config = {k: v for k, v in rec.config.items() if k != "details"} | {"details": details}
@@ -197,12 +198,12 @@ def _evaluate_run(runner: _Runner, run_dir: Path, rec: RunRecord, todo: Sequence
     _check_encoder(s, saved)
     build = 0.0 if built_before else s.timings.get("encoder_build", 0.0)  # shared sessions build once
     out: dict[str, tuple[RunRecord, RolloutResult]] = {}
-    head = saved.head(s.cfg.device)
+    head = saved.head(s.device)
     for which in todo:
         if which == "final" and "best" in out and saved.meta["best_step"] == saved.meta["final_step"]:
             res = out["best"][1]  # the best checkpoint IS the final one: evaluated once
         else:
-            res = s.test(rec.task, saved.policy(which, s.cfg.device), head, which=which, seeds=seeds)
+            res = s.test(rec.task, saved.policy(which, s.device), head, which=which, seeds=seeds)
         out[which] = (_evaluation_record(rec, which, res, first, s, build), res)
     return out
 
@@ -274,17 +275,17 @@ def _evaluation(plan: _RunPlan, which: str, path: Path, ev: RunRecord, reused: b
     return Evaluation(plan.rec.run_id, which, path, ev, reused=False, overlap=len(same), agree=sum(same))
 
 
-def evaluate_shifts(cfg: KitchenRunConfig, records: Sequence[RunRecord], progress: bool = True) -> list[Evaluation]:
+def evaluate_shifts(run: ResolvedRun, records: Sequence[RunRecord], progress: bool = True) -> list[Evaluation]:
     """``rclip-bench kitchen --eval-shift``: re-test the finished runs of ``records`` (their saved policies) under
-    each of ``cfg.eval_shift`` on the first ``cfg.eval_shift_episodes`` (0: all) of the run's own test seeds, the
-    checkpoint(s) ``cfg.eval_shift_checkpoint``; finished files are reused."""
-    if not cfg.eval_shift:
+    each of the run's evaluation spec's ``shifts`` on its first ``shift_episodes`` (0: all) test seeds, the
+    checkpoint(s) ``shift_checkpoint``; finished files are reused."""
+    ev, folders, encoder = run.specs.evaluation, run.specs.folders, run.source.choice.encoder
+    if not ev.shifts:
         return []
-    dirs = [record_path(cfg.out / "records", r.run_id).parent for r in records]
+    dirs = [record_path(folders.records, r.run_id).parent for r in records]
     out = []
-    for shift in cfg.eval_shift:
-        out += evaluate_runs(dirs, episodes=cfg.eval_shift_episodes or cfg.episodes,
-                             checkpoint=cfg.eval_shift_checkpoint, out=cfg.out, threads=cfg.threads,
-                             progress=progress, encoder=None if isinstance(cfg.encoder, str) else cfg.encoder,
-                             shift=shift)
+    for shift in ev.shifts:
+        out += evaluate_runs(dirs, episodes=ev.shift_episodes or ev.episodes, checkpoint=ev.shift_checkpoint,
+                             out=folders.out, threads=run.specs.threads, progress=progress,
+                             encoder=None if isinstance(encoder, str) else encoder, shift=shift)
     return out

@@ -1,6 +1,7 @@
-"""A run resolved once (``resolve_run`` -> ``ResolvedRun``: label, tasks, device, settings, units) and its identity:
-the settings a record's results depend on (``run_config``), hashed into its run id, and the training units with
-the run id of every record they produce (``planned_runs``).
+"""A run resolved once (``resolve_run`` -> ``ResolvedRun``: label, tasks, device, the encoder resolved, the nested
+specs, settings, units) and its identity: the settings a record's results depend on (``run_config``, read from the
+specs), hashed into its run id, and the training units with the run id of every record they produce
+(``planned_runs``).
 
 Run ids name stored records: a change here that alters ``run_config`` for an unchanged config orphans every
 record (a sweep redoes them); ``tests/test_run_ids.py::test_run_id_of_a_fixed_config_is_pinned`` guards it.
@@ -22,7 +23,8 @@ from rclip_policy.common.seeds import EVAL_SEED_OFFSET, VAL_SEED_OFFSET
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.eval.records import run_id
 from rclip_policy.pipeline.config import KitchenRunConfig, check_config, resolve_device
-from rclip_policy.pipeline.encoder_source import ResolvedEncoder, encoder_identity, resolve_encoder_choice
+from rclip_policy.pipeline.encoder_source import ResolvedEncoder, encoder_identity
+from rclip_policy.pipeline.specs import RunSpecs, TrainingSpec
 
 __all__ = ["PROTOCOL_VERSION", "run_config", "RunUnit", "ResolvedRun", "resolve_run", "planned_runs"]
 
@@ -30,38 +32,35 @@ __all__ = ["PROTOCOL_VERSION", "run_config", "RunUnit", "ResolvedRun", "resolve_
 PROTOCOL_VERSION = 1
 
 
-def run_config(cfg: KitchenRunConfig, encoder: str | ResolvedEncoder, tasks: Sequence[str]) -> dict[str, Any]:
+def run_config(specs: RunSpecs, encoder: ResolvedEncoder, tasks: Sequence[str], multitask: bool) -> dict[str, Any]:
     """The JSON-able settings a record's results depend on: hashed into its run id, stored in its config.
 
-    ``encoder``: the run's encoder resolved (``resolve_run`` passes it; a label resolves ``cfg``'s choice again).
-    Paths, ``video`` and unused settings are left out, so e.g. the proprio floor or the expert ceiling rows
-    are shared by sweeps that differ only in encoder settings.
+    ``specs``: the run's nested specs (device resolved); ``encoder``: its encoder resolved (``resolve_run``
+    passes both). Paths, ``video`` and unused settings are left out, so e.g. the proprio floor or the expert
+    ceiling rows are shared by sweeps that differ only in encoder settings.
     """
-    source = encoder if isinstance(encoder, ResolvedEncoder) else resolve_encoder_choice(cfg.encoder_choice())
-    encoder = source.label
-    d: dict[str, Any] = {"protocol": PROTOCOL_VERSION, "encoder": encoder, "episodes": cfg.episodes,
-                         "horizon": cfg.horizon, "test_seed_offset": EVAL_SEED_OFFSET}
-    if cfg.mount_shift != DEFAULT_MOUNT_SHIFT:  # the default keeps the run ids of earlier tables
-        d["mount_shift"] = cfg.mount_shift
-    if encoder == CEILING:
+    env, ev = specs.env, specs.evaluation
+    d: dict[str, Any] = {"protocol": PROTOCOL_VERSION, "encoder": encoder.label, "episodes": ev.episodes,
+                         "horizon": ev.horizon, "test_seed_offset": EVAL_SEED_OFFSET}
+    if env.mount_shift != DEFAULT_MOUNT_SHIFT:  # the default keeps the run ids of earlier tables
+        d["mount_shift"] = env.mount_shift
+    if encoder.label == CEILING:
         return d | {"expert_noise": 0.0}
-    from rclip_policy.baselines.bc import BCConfig  # noqa: PLC0415 - torch, after the cheap checks of the CLI
-
-    bc = identity_fields(BCConfig(steps=cfg.steps, eval_every=cfg.eval_every, hidden=cfg.bc_hidden))
-    d |= {"camera": cfg.camera, "image_size": cfg.image_size, "demos": cfg.demos, "noise": cfg.noise,
-          "val_episodes": cfg.val_episodes, "val_seed_offset": VAL_SEED_OFFSET, "multitask": cfg.multitask,
-          "train_tasks": list(tasks) if cfg.multitask else None, "device": cfg.device, "eval_envs": cfg.eval_envs,
-          "bc": bc}
-    if encoder != FLOOR:
-        d |= _encoder_settings(cfg, source)
+    d |= {"camera": env.camera, "image_size": env.image_size, "demos": specs.demos.demos, "noise": specs.demos.noise,
+          "val_episodes": ev.val_episodes, "val_seed_offset": VAL_SEED_OFFSET, "multitask": multitask,
+          "train_tasks": list(tasks) if multitask else None, "device": specs.device, "eval_envs": ev.eval_envs,
+          "bc": identity_fields(specs.training.bc_config())}
+    if encoder.label != FLOOR:
+        d |= _encoder_settings(specs.training, encoder)
     return d
 
 
-def _encoder_settings(cfg: KitchenRunConfig, source: ResolvedEncoder) -> dict[str, Any]:
+def _encoder_settings(training: TrainingSpec, source: ResolvedEncoder) -> dict[str, Any]:
     from rclip_policy.baselines.heads import LIVHeadConfig  # noqa: PLC0415 - torch
 
-    liv = identity_fields(LIVHeadConfig(kind=cfg.head, steps=cfg.liv_steps if cfg.head != "identity" else 0))
-    return encoder_identity(source) | {"head": cfg.head, "liv_steps": liv["steps"], "liv": liv}
+    head = training.head
+    liv = identity_fields(LIVHeadConfig(kind=head, steps=training.liv_steps if head != "identity" else 0))
+    return encoder_identity(source) | {"head": head, "liv_steps": liv["steps"], "liv": liv}
 
 
 @dataclass(frozen=True)
@@ -85,6 +84,8 @@ class ResolvedRun:
         units: the training units with the run id of every record they produce, in run order.
         source: the encoder names resolved once (``encoder_source.ResolvedEncoder``, on the resolved device): the
             label, the run id's encoder part and the build all read it.
+        specs: the nested specs (``pipeline.specs``: env, demos, training, evaluation, folders, device, threads)
+            the stages below read, each the part it needs.
     """
 
     cfg: KitchenRunConfig
@@ -93,10 +94,11 @@ class ResolvedRun:
     settings: dict[str, Any] = field(hash=False)
     units: tuple[RunUnit, ...]
     source: ResolvedEncoder = field(hash=False)
+    specs: RunSpecs = field(hash=False)
 
     @property
     def records_dir(self) -> Path:
-        return self.cfg.out / "records"
+        return self.specs.folders.records
 
     def run_ids(self) -> list[str]:
         """Every record's run id, in run order."""
@@ -111,15 +113,16 @@ def resolve_run(cfg: KitchenRunConfig | ResolvedRun) -> ResolvedRun:
         return cfg
     source, tasks = check_config(cfg)
     cfg = replace(cfg, device=resolve_device(cfg.device))  # the run id holds the device used
-    source = replace(source, choice=cfg.encoder_choice())  # the same names, built on the device used
+    specs = cfg.specs()
+    source = replace(source, choice=specs.encoder)  # the same names, built on the device used
     encoder = source.label
-    settings = run_config(cfg, source, tasks)
+    settings = run_config(specs, source, tasks, cfg.multitask)
     chash = config_hash(settings)
     groups = [tuple(tasks)] if cfg.multitask and encoder != CEILING else [(t,) for t in tasks]
     # Seed-major order: an interrupted multi-seed sweep has complete seeds for every task it reached.
     units = tuple(RunUnit(g, seed, {t: run_id(encoder, t, seed, chash) for t in g}) for seed in cfg.seeds
                   for g in groups)
-    return ResolvedRun(cfg, encoder, tuple(tasks), settings, units, source)
+    return ResolvedRun(cfg, encoder, tuple(tasks), settings, units, source, specs)
 
 
 def planned_runs(cfg: KitchenRunConfig | ResolvedRun) -> list[RunUnit]:

@@ -62,7 +62,7 @@ def resume_trained(s: Any, unit: Any, tasks: Sequence[str]) -> TrainedPolicy | N
         return None
     if facts.get("run_id") != unit.run_ids[tasks[0]] or saved.meta.get("encoder_fingerprint") != _fingerprint(s.encoder):
         return None
-    device = s.cfg.device
+    device = s.device
     final, best = saved.policy("final", device), saved.policy("best", device)
     result = BCResult(policy=final, final_state=final.state_dict(), best_state=best.state_dict(),
                       best_step=int(facts["best_step"]), best_success=float(facts["best_success"]),

@@ -35,7 +35,7 @@ def run_kitchen(cfg: KitchenRunConfig | ResolvedRun, progress: bool = True) -> l
     """
     run = resolve_run(cfg)
     records = _train_and_test(run, progress)
-    evaluate_shifts(run.cfg, records, progress)
+    evaluate_shifts(run, records, progress)
     return records
 
 
@@ -66,6 +66,6 @@ class _Units:
 
 def _train_and_test(run: ResolvedRun, progress: bool) -> list[RunRecord]:
     units = _Units(run, progress)
-    done = run_pending(run.units, units.files, units.work, threads=run.cfg.threads, start=units.start,
+    done = run_pending(run.units, units.files, units.work, threads=run.specs.threads, start=units.start,
                        close=units.close, progress=progress, desc=f"runs {run.encoder}")
     return [done[record_path(run.records_dir, rid)] for rid in run.run_ids()]

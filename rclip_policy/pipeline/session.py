@@ -1,7 +1,7 @@
 """``Session``: what the units of one ``run_kitchen`` call (or of one ``evaluate_runs`` group) share: the resolved
-run (``identity.ResolvedRun``, read only), the evaluation envs, the frozen encoder, the demos and their features
-(collected / encoded once per task), and the records' contents (a trained policy is saved beside its record
-first; the loop, ``pending.run_pending``, writes the record)."""
+run (``identity.ResolvedRun``, read only: its env, demos, evaluation and folders specs), the evaluation envs, the
+frozen encoder, the demos and their features (collected / encoded once per task), and the records' contents (a
+trained policy is saved beside its record first; the loop, ``pending.run_pending``, writes the record)."""
 
 from __future__ import annotations
 
@@ -15,8 +15,7 @@ import numpy as np
 from rclip_policy.baselines.bc import BCPolicy
 from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.common.seeds import eval_seeds, val_seeds
-from rclip_policy.data.demos import DemoConfig, collect_demos, load_demos
-from rclip_policy.envs.kitchen import ResetRandomization
+from rclip_policy.data.demos import collect_demos, load_demos
 from rclip_policy.envs.shifts import ShiftSet
 from rclip_policy.rollouts.feature_cache import EpisodeFeatures, cached_features, dataset_identity
 from rclip_policy.eval.records import RunRecord, record_path
@@ -29,13 +28,7 @@ from rclip_policy.pipeline.identity import ResolvedRun, RunUnit, resolve_run
 from rclip_policy.pipeline.saved import save_run_policy
 from rclip_policy.pipeline.training import TrainedPolicy
 
-__all__ = ["Session", "demo_config"]
-
-
-def demo_config(cfg: KitchenRunConfig, task: str) -> DemoConfig:
-    """The demonstrations ``cfg`` trains on for ``task``."""
-    return DemoConfig(task, episodes=cfg.demos, noise=cfg.noise, image_size=cfg.image_size, camera=cfg.camera,
-                      mount_shift=cfg.mount_shift)
+__all__ = ["Session"]
 
 
 class Session:
@@ -48,11 +41,13 @@ class Session:
     def __init__(self, run: KitchenRunConfig | ResolvedRun, progress: bool, shift: ShiftSet | None = None) -> None:
         self.run = run = resolve_run(run)  # a ResolvedRun is taken as it is
         self.cfg, self.encoder_name, self.tasks, self.progress = run.cfg, run.encoder, run.tasks, progress
-        cfg, self.records_dir = run.cfg, run.records_dir
-        self.workers = resolve_workers(cfg.eval_workers)  # demo collection, validation and test episodes
-        self.evaluator = make_evaluator(self.workers, cfg.threads, image_size=cfg.image_size, camera=cfg.camera,
-                                        n_envs=cfg.eval_envs, horizon=cfg.horizon, shift=shift,
-                                        randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
+        self.records_dir, env, ev = run.records_dir, run.specs.env, run.specs.evaluation
+        self.device, self.training, self.evaluation, self.folders = (run.specs.device, run.specs.training, ev,
+                                                                      run.specs.folders)
+        self.workers = resolve_workers(ev.eval_workers)  # demo collection, validation and test episodes
+        self.evaluator = make_evaluator(self.workers, run.specs.threads, image_size=env.image_size,
+                                        camera=env.camera, n_envs=ev.eval_envs, horizon=ev.horizon, shift=shift,
+                                        randomization=env.randomization())
         self.encoder: Any = None
         self.timings: dict[str, float] = {}
         self._feats: dict[str, list[EpisodeFeatures]] = {}
@@ -77,16 +72,17 @@ class Session:
         """The task's demo features (demos collected if needed; raw proprio/actions for the proprio row)."""
         if task in self._feats:
             return self._feats[task]
-        cfg = self.cfg
+        demos, folders = self.run.specs.demos, self.folders
         t0 = time.perf_counter()
-        ds_dir = collect_demos(demo_config(cfg, task), cfg.data_dir, progress=self.progress, workers=self.workers)
+        ds_dir = collect_demos(demos.config(task), folders.data_dir, progress=self.progress, workers=self.workers)
         t_demos, t0 = time.perf_counter() - t0, time.perf_counter()
         if self.encoder is None:  # proprio floor: no frames needed beyond proprio and actions
             feats = [EpisodeFeatures(e.task, e.instruction, e.seed, np.zeros((e.length + 1, 0), np.float32),
                                      np.zeros((1, 0), np.float32), e.proprio, e.actions) for e in load_demos(ds_dir)]
         else:
-            res = cached_features(self.encoder, lambda: load_demos(ds_dir), cfg.cache_dir, dataset_identity(ds_dir),
-                                  image_size=cfg.image_size, progress=self.progress, label=ds_dir.name)
+            res = cached_features(self.encoder, lambda: load_demos(ds_dir), folders.cache_dir,
+                                  dataset_identity(ds_dir), image_size=demos.env.image_size, progress=self.progress,
+                                  label=ds_dir.name)
             feats, self.cache_hits[task] = res.features, res.hit
         self.task_timings[task] = {"demos": t_demos, "encode": time.perf_counter() - t0}
         self._feats[task] = feats
@@ -94,11 +90,11 @@ class Session:
 
     # -- evaluation ------------------------------------------------------------------------------------
     def _agent(self, policy: BCPolicy, head: LIVHead | None) -> FeatureAgent:
-        return FeatureAgent(policy, self.encoder, head, self.cfg.device)
+        return FeatureAgent(policy, self.encoder, head, self.device)
 
     def validate(self, tasks: Sequence[str], policy: BCPolicy, head: LIVHead | None, step: int | None = None) -> float:
         """Mean validation success over ``tasks`` (checkpoint selection; never the test seeds)."""
-        seeds = val_seeds(self.cfg.val_episodes)
+        seeds = val_seeds(self.evaluation.val_episodes)
         at = f" step {step}" if step is not None else ""
         return float(np.mean([self.evaluator.evaluate(self._agent(policy, head), t, seeds, progress=self.progress,
                                                       desc=f"validation {t}{at}").success_rate for t in tasks]))
@@ -107,7 +103,7 @@ class Session:
              which: str = "best", seeds: Sequence[int] | None = None) -> RolloutResult:
         """Test episodes of ``task`` (``seeds``, default the run's ``eval_seeds(episodes)``); ``which`` (best /
         final checkpoint) labels the progress bar."""
-        seeds = eval_seeds(self.cfg.episodes) if seeds is None else seeds
+        seeds = eval_seeds(self.evaluation.episodes) if seeds is None else seeds
         return self.evaluator.evaluate(self._agent(policy, head), task, seeds, video=video, progress=self.progress,
                                        desc=f"test {which} checkpoint {self.encoder_name} {task}")
 
@@ -115,7 +111,7 @@ class Session:
         """The expert's test outcomes on ``task`` (computed once: they do not depend on the seed)."""
         t0 = time.perf_counter()
         if task not in self._expert:
-            res = self.evaluator.evaluate(ExpertAgent(noise=0.0), task, eval_seeds(self.cfg.episodes),
+            res = self.evaluator.evaluate(ExpertAgent(noise=0.0), task, eval_seeds(self.evaluation.episodes),
                                           progress=self.progress, desc=f"expert {task}")
             self._expert[task] = res.successes
         return self._expert[task], time.perf_counter() - t0

@@ -10,8 +10,7 @@ from rclip_policy.eval.records import RunRecord
 from rclip_policy.eval.stats import CellStats
 from rclip_policy.common.rows import CEILING, FLOOR, row_label
 from rclip_policy.eval.tables import Summary, final_checkpoint_records, format_cell, summarize
-from rclip_policy.pipeline.config import KitchenRunConfig, check_settings
-from rclip_policy.pipeline.session import demo_config
+from rclip_policy.pipeline.identity import ResolvedRun
 
 __all__ = ["print_summary", "summary_text", "describe_outputs"]
 
@@ -68,10 +67,10 @@ def print_summary(records: Sequence[RunRecord], *, echo: bool = True, n_resample
     return text
 
 
-def describe_outputs(cfg: KitchenRunConfig, records: Sequence[RunRecord], reused: Collection[str] = ()) -> str:
+def describe_outputs(run: ResolvedRun, records: Sequence[RunRecord], reused: Collection[str] = ()) -> str:
     """Where the run's outputs are, one line each; ``reused``: run ids found finished before this call."""
     n_old = sum(r.run_id in reused for r in records)
-    records_dir = cfg.out / "records"
+    folders, records_dir = run.specs.folders, run.records_dir
     if records and n_old == len(records):
         lines = [f"records: all {n_old} reused from {records_dir}/ (finished earlier; nothing was rerun; "
                  f"delete a run's folder to redo it)"]
@@ -79,13 +78,13 @@ def describe_outputs(cfg: KitchenRunConfig, records: Sequence[RunRecord], reused
         lines = [f"records: {records_dir}/ ({len(records) - n_old} new" + (f", {n_old} reused)" if n_old else ")")]
     encoders = {r.encoder for r in records}
     if encoders - {CEILING}:
-        demo_dirs = [d for t in check_settings(cfg) if (d := dataset_dir(demo_config(cfg, t), cfg.data_dir)).exists()]
+        demo_dirs = [d for t in run.tasks if (d := dataset_dir(run.specs.demos.config(t), folders.data_dir)).exists()]
         if demo_dirs:
             lines.append("demos: " + ", ".join(f"{d}/" for d in demo_dirs))
     if encoders - {CEILING, FLOOR}:
-        lines.append(f"feature cache: {cfg.cache_dir}/")
+        lines.append(f"feature cache: {folders.cache_dir}/")
     videos = [v for r in records if (v := (r.config.get("details") or {}).get("video"))]
     if videos:
         lines.append("videos: " + ", ".join(videos))
-    lines.append(f"tables: rclip-bench table {cfg.out}")
+    lines.append(f"tables: rclip-bench table {folders.out}")
     return "\n".join(lines) + "\n"

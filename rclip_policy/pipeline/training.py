@@ -11,10 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from rclip_policy.baselines.bc import BCConfig, BCDataset, BCPolicy, BCResult, train_bc
-from rclip_policy.baselines.heads import LIVHead, LIVHeadConfig, train_liv_head
+from rclip_policy.baselines.bc import BCDataset, BCPolicy, BCResult, train_bc
+from rclip_policy.baselines.heads import LIVHead, train_liv_head
 from rclip_policy.rollouts.feature_cache import EpisodeFeatures
-from rclip_policy.pipeline.config import KitchenRunConfig
+from rclip_policy.pipeline.specs import TrainingSpec
 
 __all__ = ["TrainedPolicy", "train_policy", "bc_dataset"]
 
@@ -57,21 +57,21 @@ def bc_dataset(feats: Sequence[EpisodeFeatures], head: LIVHead | None, device: t
     return BCDataset.from_episodes(rows)
 
 
-def train_policy(feats: Sequence[EpisodeFeatures], cfg: KitchenRunConfig, seed: int, *, use_features: bool = True,
-                 evaluate: Callable[[BCPolicy, LIVHead | None, int], float] | None = None,
+def train_policy(feats: Sequence[EpisodeFeatures], spec: TrainingSpec, seed: int, device: str | torch.device = "cpu",
+                 *, use_features: bool = True, evaluate: Callable[[BCPolicy, LIVHead | None, int], float] | None = None,
                  progress: bool = False, text_terms: bool = True) -> TrainedPolicy:
-    """LIV head (when ``use_features``) + BC on cached features; ``evaluate(policy, head, step)`` -> success rate.
+    """LIV head (when ``use_features``) + BC of ``spec`` (``KitchenRunConfig.specs().training``) on cached
+    features, on ``device``; ``evaluate(policy, head, step)`` -> success rate.
 
     ``progress`` shows a bar for the LIV-head and the BC steps (with the loss). ``text_terms=False`` trains the
     head without LIV's image-text terms (text features outside the image space: one-hot, another model's).
     """
     _seed_everything(seed)
-    device = torch.device(cfg.device)
+    device = torch.device(device)
     head, history, t0 = None, [], time.perf_counter()
     if use_features:
-        head_cfg = LIVHeadConfig(kind=cfg.head, steps=cfg.liv_steps, seed=seed)
-        head, history = train_liv_head([f.image for f in feats], [f.text for f in feats], head_cfg, device,
-                                       progress=progress, text_terms=text_terms)
+        head, history = train_liv_head([f.image for f in feats], [f.text for f in feats], spec.head_config(seed),
+                                       device, progress=progress, text_terms=text_terms)
     t_liv = time.perf_counter() - t0
     dataset = bc_dataset(feats, head, device)
     val_time = [0.0]
@@ -83,7 +83,7 @@ def train_policy(feats: Sequence[EpisodeFeatures], cfg: KitchenRunConfig, seed: 
         return score
 
     t0 = time.perf_counter()
-    bc_cfg = BCConfig(steps=cfg.steps, eval_every=cfg.eval_every, seed=seed, hidden=cfg.bc_hidden)
-    result = train_bc(dataset, bc_cfg, device, _evaluate if evaluate is not None else None, progress=progress)
+    result = train_bc(dataset, spec.bc_config(seed), device, _evaluate if evaluate is not None else None,
+                      progress=progress)
     t_bc = time.perf_counter() - t0 - val_time[0]
     return TrainedPolicy(result, head, history, {"liv": t_liv, "bc": t_bc, "val_eval": val_time[0]})

@@ -25,21 +25,21 @@ def run_expert_unit(s: Session, unit: RunUnit, todo: Sequence[str]) -> Iterator[
     """The noiseless scripted expert on the test seeds of every ``todo`` task: (record file, record) each."""
     for task in todo:
         outcomes, secs = s.expert_outcomes(task)
-        details = {"checkpoint": "scripted expert (noise 0)", "test_seeds": eval_seeds(s.cfg.episodes)}
+        details = {"checkpoint": "scripted expert (noise 0)", "test_seeds": eval_seeds(s.evaluation.episodes)}
         yield s.record(unit, task, outcomes, {"test_eval": secs, "total": secs}, details, None)
 
 
 def evaluate_checkpoints(s: Session, unit: RunUnit, task: str, trained: TrainedPolicy) -> tuple[list[bool], dict]:
     """Test outcomes of the best checkpoint (returned) and the final one (in the details)."""
-    res, cfg = trained.result, s.cfg
-    video = cfg.out / "videos" / f"{unit.run_ids[task]}.mp4" if cfg.video else None
+    res, steps = trained.result, s.training.steps
+    video = s.folders.out / "videos" / f"{unit.run_ids[task]}.mp4" if s.evaluation.video else None
     best = s.test(task, res.load("best"), trained.head, video, which="best")
     # The best checkpoint IS the final one when the last evaluation won, there was none, or the weights are
     # equal: test once, record it for both.
-    same = res.best_step == cfg.steps or res.same_checkpoints()
+    same = res.best_step == steps or res.same_checkpoints()
     final = best if same else s.test(task, res.load("final"), trained.head, which="final")
     details = {
-        "checkpoint": "best", "best_step": res.best_step, "final_step": cfg.steps,
+        "checkpoint": "best", "best_step": res.best_step, "final_step": steps,
         "best_test_success": best.success_rate, "final_test_success": final.success_rate,
         "final_outcomes": [bool(o) for o in final.successes], "test_seeds": best.seeds,
         "episode_lengths": best.lengths, "final_episode_lengths": final.lengths,
@@ -53,7 +53,7 @@ def evaluate_checkpoints(s: Session, unit: RunUnit, task: str, trained: TrainedP
 def _validation(s: Session, unit: RunUnit,
                 on_score: Callable[[str], None] | None) -> Callable[[BCPolicy, LIVHead | None, int], float] | None:
     """The BC validation hook of ``unit`` (None without validation episodes); ``on_score`` gets a status line."""
-    if s.cfg.val_episodes <= 0:
+    if s.evaluation.val_episodes <= 0:
         return None
 
     def evaluate(policy: BCPolicy, head: LIVHead | None, step: int) -> float:
@@ -87,7 +87,7 @@ def _train(s: Session, unit: RunUnit, todo: Sequence[str], on_score: Callable[[s
     """Train the unit's policy on its tasks' features and keep it in the ``todo`` run folders before any test
     episode (``pipeline.resume``); its timings include the demos' and the encoding's."""
     feats = [f for t in unit.tasks for f in s.features(t)]
-    trained = train_policy(feats, s.cfg, unit.seed, use_features=s.encoder is not None,
+    trained = train_policy(feats, s.training, unit.seed, s.device, use_features=s.encoder is not None,
                            evaluate=_validation(s, unit, on_score), progress=s.progress,
                            text_terms=s.encoder is not None and text_terms_note(s.encoder) == "on")
     trained.timings = {k: sum(s.task_timings[t][k] for t in unit.tasks) for k in ("demos", "encode")} | trained.timings

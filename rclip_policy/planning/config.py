@@ -14,6 +14,7 @@ from pathlib import Path
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.tasks import get_task
 from rclip_policy.pipeline.encoder_source import EncoderChoice
+from rclip_policy.pipeline.specs import DemoSpec, EnvSpec, Folders
 from rclip_policy.common.rows import PLAN_CEILING, PLAN_FLOOR
 from rclip_policy.planning.warmstart import check_warm_start
 
@@ -28,6 +29,9 @@ PUBLISHED_BUDGET = {"samples": 128, "iterations": 1, "horizon": 50}  # LIV Table
 @dataclass
 class PlanConfig:
     """One planning invocation: one row (encoder + head, or oracle, or warm start) on some tasks and seeds.
+
+    Flat, one field per ``rclip-bench plan`` option; the parts it shares with ``rclip-bench kitchen`` are read as
+    kitchen's specs (``pipeline.specs``): ``encoder_choice()``, ``env_spec()``, ``demo_spec()``, ``folders()``.
 
     Attributes:
         encoder: encoder name (``rclip-bench encoders``); ignored for ``reward`` oracle / none.
@@ -93,6 +97,18 @@ class PlanConfig:
     def encoder_choice(self) -> EncoderChoice:
         """The encoder part of these settings (``pipeline.encoder_source``: label, identity, build), as kitchen's."""
         return EncoderChoice(self.encoder, weights=self.weights, device=self.device)
+
+    def env_spec(self) -> EnvSpec:
+        """Rendering and reset randomisation of the planned episodes and the head's demos, as kitchen's."""
+        return EnvSpec(self.image_size, self.camera, self.mount_shift)
+
+    def demo_spec(self) -> DemoSpec:
+        """The demos ``head='liv'`` trains its head on: the same datasets as kitchen's with these settings."""
+        return DemoSpec(self.env_spec(), self.demos, self.noise)
+
+    def folders(self) -> Folders:
+        """Records under ``out``, demos, encoded demo features (kitchen's folders)."""
+        return Folders(self.out, self.data_dir, self.cache_dir)
 
     def __post_init__(self) -> None:
         self.tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)

@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 
 from rclip_policy.common.hashing import config_hash, identity_fields
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, eval_seeds
-from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
+from rclip_policy.envs.kitchen import KitchenPixelEnv
 from rclip_policy.eval.records import RunRecord, record_path, run_id
 from rclip_policy.pipeline.encoder_source import ResolvedEncoder, encoder_identity, resolve_encoder_choice
 from rclip_policy.pipeline.pending import run_pending
@@ -116,17 +116,18 @@ def _scorer(cfg: PlanConfig, encoder: Any, task: str, seed: int, progress: bool)
     if cfg.head == "liv":
         from rclip_policy.planning.heads import train_task_head  # noqa: PLC0415
 
-        head = train_task_head(encoder, cfg, task, seed, progress)
+        head = train_task_head(encoder, task, seed, demos=cfg.demo_spec(), folders=cfg.folders(),
+                               liv_steps=cfg.liv_steps, device=cfg.device, progress=progress)
     return LIVScorer(encoder, head, cfg.device, cfg.gamma)
 
 
 def _env(cfg: PlanConfig, task: str, encoder: Any) -> KitchenPixelEnv:
     from rclip_policy.encoders.contract import declared  # noqa: PLC0415
 
-    frames = cfg.reward == "liv"
-    return KitchenPixelEnv(task, image_size=cfg.image_size, camera=cfg.camera, horizon=cfg.episode_length,
-                           randomization=ResetRandomization.with_mount_shift(cfg.mount_shift),
-                           render_observations=frames, render_mask=frames and declared(encoder).needs_mask)
+    frames, env = cfg.reward == "liv", cfg.env_spec()
+    return KitchenPixelEnv(task, image_size=env.image_size, camera=env.camera, horizon=cfg.episode_length,
+                           randomization=env.randomization(), render_observations=frames,
+                           render_mask=frames and declared(encoder).needs_mask)
 
 
 def _record(cfg: PlanConfig, source: ResolvedEncoder | None, task: str, seed: int, rid: str,
@@ -164,7 +165,7 @@ class _Rows:
         self.env: tuple[str, KitchenPixelEnv] | None = None
 
     def files(self, key: tuple[str, int]) -> list[Path]:
-        return [record_path(self.cfg.out / "records", self.ids[key])]
+        return [record_path(self.cfg.folders().records, self.ids[key])]
 
     def start(self) -> None:
         self.encoder = _build_encoder(self.source) if self.source is not None else None
