@@ -31,7 +31,7 @@ def test_train_policy_is_deterministic() -> None:
     def evaluate(policy, head, step):  # a deterministic function of the weights, like a seeded rollout
         return float(torch.sigmoid(policy.net[0].weight.sum()).item() > 0.5) * step / 30
 
-    runs = [train_policy(feats, cfg, seed, evaluate=evaluate) for seed in (3, 3, 4)]
+    runs = [train_policy(feats, cfg.specs().training, seed, evaluate=evaluate) for seed in (3, 3, 4)]
     a, b, c = (r.result for r in runs)
     assert a.loss_curve == b.loss_curve and a.eval_curve == b.eval_curve and a.best_step == b.best_step
     for k, v in a.final_state.items():
@@ -181,7 +181,7 @@ def test_gymnasium_robotics_import_notice_is_not_printed() -> None:
 
 
 def test_one_kitchen_command_resolves_its_run_once(tmp_path, monkeypatch):
-    """The CLI resolves the config once (``resolve_run``: one ``validate_config``) and passes the resolved run
+    """The CLI resolves the config once (``resolve_run``: one ``check_config``) and passes the resolved run
     down; a rerun reuses the record without running anything."""
     from typer.testing import CliRunner
 
@@ -189,8 +189,8 @@ def test_one_kitchen_command_resolves_its_run_once(tmp_path, monkeypatch):
     from rclip_policy.pipeline import identity
 
     calls = []
-    real = identity.validate_config
-    monkeypatch.setattr(identity, "validate_config", lambda cfg: calls.append(cfg.device) or real(cfg))
+    real = identity.check_config
+    monkeypatch.setattr(identity, "check_config", lambda cfg: calls.append(cfg.device) or real(cfg))
     args = ["kitchen", "--encoder", "expert", "--task", "slide_cabinet", "--episodes", "1", "--horizon", "3",
             "--out", str(tmp_path), "--device", "auto"]
     for expected in (1, 2):

@@ -41,7 +41,7 @@ EVAL0 = 1_000_000
 def _trained(seed: int = 3):
     cfg = KitchenRunConfig(steps=30, eval_every=10, liv_steps=5, head="mlp")
     scores = {10: 0.0, 20: 1.0, 30: 0.5}  # the best checkpoint (step 20) is not the final one
-    return cfg, train_policy(_features(), cfg, seed, evaluate=lambda policy, head, step: scores[step])
+    return cfg, train_policy(_features(), cfg.specs().training, seed, evaluate=lambda policy, head, step: scores[step])
 
 
 def test_saved_policy_gives_identical_actions(tmp_path: Path) -> None:
@@ -151,7 +151,7 @@ def test_evaluate_skips_finished_files_and_redoes_damaged_ones(fake_demos, monke
 
 def test_evaluate_refuses_a_changed_encoder(fake_demos, monkeypatch, saved_run) -> None:
     run_dir = saved_run.run_dir
-    monkeypatch.setattr(encoders, "build_encoder", lambda *a, **k: FakeEncoder(frame_text=True, seed=1))
+    monkeypatch.setattr(encoders, "build_target", lambda *a, **k: FakeEncoder(frame_text=True, seed=1))
     with pytest.raises(EncoderMismatchError, match="rebuilt encoder 'random' has fingerprint .* trained on"):
         evaluate_runs([run_dir], episodes=1, progress=False)
     from rclip_policy.encoders import weights as W
