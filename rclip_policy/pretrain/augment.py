@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -27,7 +28,7 @@ import torch.nn.functional as F
 
 from rclip_policy.encoders.configs import MASK_MEAN, MASK_STD
 
-__all__ = ["AugmentConfig", "AugmentParams", "draw_params", "augment", "augment_uint8", "augment_normalised", "tile_params"]
+__all__ = ["AugmentConfig", "AugmentParams", "draw_params", "augment", "augment_uint8", "augment_normalised", "augment_encoder_inputs", "tile_params"]
 
 # ITU-R 601 luma weights: saturation changes blend towards this grey
 _LUMA = (0.299, 0.587, 0.114)
@@ -170,3 +171,11 @@ def augment_uint8(rgb: np.ndarray, masks: np.ndarray | None, p: AugmentParams
     y, my = augment(x, p, m)
     out = (y * 255.0).round().clamp(0, 255).byte().permute(0, 2, 3, 1).numpy()
     return out, (None if my is None else my[:, 0].round().numpy().astype(masks.dtype))
+
+
+def augment_encoder_inputs(encoder: Any, pixels: torch.Tensor, p: AugmentParams, alpha: torch.Tensor | None = None
+                           ) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """:func:`augment_normalised` with ``encoder``'s own image normalisation (its ``image_mean`` / ``image_std``):
+    what stages 1 and 2 apply to their preprocessed batches."""
+    mean, std = (torch.tensor(v, device=pixels.device).view(1, 3, 1, 1) for v in (encoder.image_mean, encoder.image_std))
+    return augment_normalised(pixels, p, mean, std, alpha)

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from rclip_policy.encoders.base import FrozenEncoder
-from rclip_policy.pretrain.augment import AugmentConfig, augment_normalised, draw_params
+from rclip_policy.pretrain.augment import AugmentConfig, augment_encoder_inputs, draw_params
 from rclip_policy.pretrain.captions import caption_positives, counterfactual, scene_caption, unique_captions
 from rclip_policy.pretrain.crops import crop_positives, sample_object_crops
 from rclip_policy.pretrain.datasets import SceneSet
@@ -123,7 +123,6 @@ def train_clip_stage(
     n_scene = (bsz - n_crop) // cfg.views
     if cfg.consistency and cfg.views < 2:
         raise ValueError("ClipStageConfig.consistency needs views >= 2")
-    mean, std = (torch.tensor(v, device=device).view(1, 3, 1, 1) for v in (encoder.image_mean, encoder.image_std))
 
     def step_fn(step: int) -> dict[str, float]:
         rng = np.random.default_rng([cfg.seed, 1, step])
@@ -141,7 +140,7 @@ def train_clip_stage(
             pos = np.concatenate([pos, crop_positives(caps, objs, crop_states)])
             img_in = torch.cat([img_in, encoder.preprocess_rgb(np.stack(views)).float()])
         if cfg.augment.active:  # drawn after the batch, so the batch is that of the same config without augmentation
-            img_in, _ = augment_normalised(img_in, draw_params(rng, len(img_in), cfg.augment), mean, std)
+            img_in, _ = augment_encoder_inputs(encoder, img_in, draw_params(rng, len(img_in), cfg.augment))
         pos = torch.from_numpy(pos).to(device)
         img = model.encode_image(img_in)
         txt = encode_captions(encoder, [c.text for c in caps]) if text is None else text([c.text for c in caps])

@@ -21,7 +21,7 @@ import torch
 
 from rclip_policy.encoders import alpha_finetune_param_groups
 from rclip_policy.encoders.alpha import AlphaCLIPEncoder
-from rclip_policy.pretrain.augment import AugmentConfig, augment_normalised, draw_params
+from rclip_policy.pretrain.augment import AugmentConfig, augment_encoder_inputs, draw_params
 from rclip_policy.pretrain.captions import (
     caption_positives,
     counterfactual,
@@ -110,7 +110,6 @@ def train_alpha_stage(
     if cfg.consistency and cfg.views < 2:
         raise ValueError("AlphaStageConfig.consistency needs views >= 2")
     n_scene = bsz // cfg.views
-    mean, std = (torch.tensor(v, device=device).view(1, 3, 1, 1) for v in (encoder.image_mean, encoder.image_std))
 
     def step_fn(step: int) -> dict[str, float]:
         rng = np.random.default_rng([cfg.seed, 2, step])
@@ -132,7 +131,7 @@ def train_alpha_stage(
         alpha = encoder.preprocess_mask(masks, len(idx)).float()
         img_in = pixels[idx].to(device, torch.float32)
         if cfg.augment.active:
-            img_in, alpha = augment_normalised(img_in, draw_params(rng, len(idx), cfg.augment), mean, std, alpha)
+            img_in, alpha = augment_encoder_inputs(encoder, img_in, draw_params(rng, len(idx), cfg.augment), alpha)
         img = model.visual(img_in, alpha)
         loss = multi_positive_contrastive_loss(img, text(texts), pos, scale)
         consistency = view_consistency_loss(img, cfg.views) if cfg.consistency else torch.zeros(())
