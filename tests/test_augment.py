@@ -16,7 +16,7 @@ from rclip_policy.pretrain.augment import (
     draw_params,
     tile_params,
 )
-from rclip_policy.pretrain.losses import view_consistency_loss
+from rclip_policy.pretrain.losses import feature_distillation_loss, view_consistency_loss
 from rclip_policy.pretrain.presets import V3_AUGMENT
 
 
@@ -119,6 +119,20 @@ def test_view_consistency_by_hand() -> None:
         view_consistency_loss(f, 1)
     with pytest.raises(ValueError, match="whole number"):
         view_consistency_loss(f, 2)
+
+
+def test_feature_distillation_by_hand() -> None:
+    s = torch.tensor([[1.0, 0.0], [0.0, 2.0], [3.0, 0.0], [1.0, 1.0]])
+    # rows: parallel (0), orthogonal (1), opposite (2), 45 degrees (1 - 1/sqrt 2) -> mean (4 - 1/sqrt 2) / 4
+    t = torch.tensor([[5.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]])
+    assert float(feature_distillation_loss(s, t)) == pytest.approx((4 - 2 ** -0.5) / 4)
+    assert float(feature_distillation_loss(s, 2 * s)) == pytest.approx(0.0, abs=1e-6)
+    student = s.clone().requires_grad_(True)
+    teacher = t.clone().requires_grad_(True)
+    feature_distillation_loss(student, teacher).backward()
+    assert student.grad is not None and teacher.grad is None  # the teacher's features are constants
+    with pytest.raises(ValueError, match="differ in shape"):
+        feature_distillation_loss(s, t[:3])
 
 
 def test_pair_stream_moves_both_frames_alike_and_keeps_the_pairs() -> None:

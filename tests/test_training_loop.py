@@ -88,6 +88,22 @@ def test_clip_stage_with_frozen_text_and_two_augmented_views_trains_the_image_to
         train_clip_stage(enc, _tiny_scenes(8), ClipStageConfig(steps=1, batch_size=8, consistency=1.0), progress=False)
 
 
+def test_clip_stage_distillation_starts_at_zero_against_its_own_copy_and_leaves_the_teacher_unchanged():
+    """A teacher equal to the student and no augmentation: the distillation term is 0 at the first step (the same
+    images through the same weights) and grows as the student moves; the teacher's weights do not move."""
+    torch.set_num_threads(1)
+    enc, teacher = build_encoder("clip", weights=TINY), build_encoder("clip", weights=TINY)
+    frozen = {k: v.clone() for k, v in teacher.model.state_dict().items()}
+    cfg = ClipStageConfig(steps=4, batch_size=8, lr=2e-3, warmup=1, log_every=1, train_text=False, distill=1.0,
+                          teacher=TINY)
+    hist = train_clip_stage(enc, _tiny_scenes(8), cfg, progress=False, teacher=teacher)["history"]
+    assert hist[0]["distill"] == pytest.approx(0.0, abs=1e-6)
+    assert hist[-1]["distill"] > 1e-4
+    assert all(torch.equal(frozen[k], v) for k, v in teacher.model.state_dict().items())
+    with pytest.raises(ValueError, match="needs a teacher"):
+        train_clip_stage(enc, _tiny_scenes(8), ClipStageConfig(steps=1, batch_size=8, distill=1.0), progress=False)
+
+
 # ------------------------------------------------------------------------------------------------ the loop
 def _toy_problem(seed: int = 0):
     """A 3-d linear regression, batches drawn from the step: (model, optimizer, step_fn)."""

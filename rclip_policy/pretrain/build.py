@@ -61,13 +61,20 @@ STORAGE_DTYPE = torch.float16
 
 
 # ---------------------------------------------------------------------------------------------------- stages
+def _teacher(kind: str, scfg: Any, cfg: BuildConfig) -> Any:
+    """The frozen distillation teacher of a stage (``scfg.teacher``, an encoder of ``kind``), or None."""
+    if not getattr(scfg, "teacher", None):
+        return None
+    return build_encoder(kind, weights=scfg.teacher, seed=cfg.seed, device=cfg.device)
+
+
 def _stage_clip(cfg: BuildConfig, data: PretrainData, recipe: dict, progress: bool, tag: dict) -> Path:
     scfg = stage_config("clip", cfg)
     enc = build_encoder("clip", weights=scfg.init or "random:RCLIP-Mini", seed=cfg.seed, device=cfg.device)
     scenes = SceneSet.load(data.scenes)
     t0 = time.perf_counter()
     metrics = train_clip_stage(enc, scenes, scfg, state_path=cfg.work / "clip.train.pt", progress=progress, tag=tag,
-                               restart=cfg.restart)
+                               restart=cfg.restart, teacher=_teacher("clip", scfg, cfg))
     add_timing(cfg.work, "clip_wall", time.perf_counter() - t0)
     enc.weights = f"shipped:{SHIPPED_NAMES['clip']}"
     prov = stage_provenance(cfg, "clip", scfg, recipe, tag, metrics, metrics["seconds"], None)
@@ -83,7 +90,7 @@ def _stage_alpha(cfg: BuildConfig, data: PretrainData, recipe: dict, progress: b
     scenes = SceneSet.load(data.scenes)
     t0 = time.perf_counter()
     metrics = train_alpha_stage(enc, scenes, scfg, state_path=cfg.work / "alpha.train.pt", progress=progress,
-                                tag=tag, restart=cfg.restart)
+                                tag=tag, restart=cfg.restart, teacher=_teacher("alpha", scfg, cfg))
     add_timing(cfg.work, "alpha_wall", time.perf_counter() - t0)
     enc.weights = f"shipped:{SHIPPED_NAMES['alpha']}"
     prov = stage_provenance(cfg, "alpha", scfg, recipe, tag, metrics, metrics["seconds"], SHIPPED_NAMES["clip"])

@@ -1,5 +1,6 @@
 """The losses of stages 1 and 2: symmetric InfoNCE with several positives per image and caption, and the
-view-consistency term between augmented views of one scene (build v3).
+view-consistency term between augmented views of one scene, and the distillation term that ties an augmented
+view's feature to a frozen teacher's feature of the same view unaugmented (build v3).
 
 Pure functions of features and the positives matrix (:func:`.captions.caption_positives`); the adapter's loss
 (stage 3) is :func:`rclip_policy.pretrain.adapter_losses.robotic_clip_loss`.
@@ -10,7 +11,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["multi_positive_contrastive_loss", "view_consistency_loss"]
+__all__ = ["multi_positive_contrastive_loss", "view_consistency_loss", "feature_distillation_loss"]
 
 
 def multi_positive_contrastive_loss(
@@ -56,3 +57,20 @@ def view_consistency_loss(image_features: torch.Tensor, views: int) -> torch.Ten
     cos = f @ f.transpose(1, 2)  # (N, V, V)
     off = ~torch.eye(views, dtype=torch.bool, device=f.device)
     return 1.0 - cos[:, off].mean()
+
+
+def feature_distillation_loss(student_features: torch.Tensor, teacher_features: torch.Tensor) -> torch.Tensor:
+    """Mean cosine distance, ``1 - cos``, between each row of ``student_features`` and the same row of
+    ``teacher_features`` (both (N, D); the teacher's are taken as constants).
+
+    Build v3 feeds the student an augmented view and the teacher (the frozen start weights) the same view
+    unaugmented, so the student learns to give a moved or re-lit frame the feature the teacher gives the canonical
+    frame: invariance, without losing the state detail the teacher's canonical features hold (continuing v2 with
+    augmentation alone lost the stove knob's state within 100 steps). 0 for parallel rows, 1 for orthogonal ones,
+    2 for opposite ones."""
+    if student_features.shape != teacher_features.shape:
+        raise ValueError(f"student {tuple(student_features.shape)} and teacher {tuple(teacher_features.shape)} "
+                         "features differ in shape")
+    s = F.normalize(student_features, dim=-1)
+    t = F.normalize(teacher_features.detach(), dim=-1)
+    return 1.0 - (s * t).sum(-1).mean()

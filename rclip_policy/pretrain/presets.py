@@ -35,15 +35,17 @@ V3_AUGMENT = AugmentConfig(shift=4 / 128, scale=0.03, rotate_deg=1.5, brightness
 
 V3_STAGE_CONFIGS: dict[str, Any] = {
     # Stage 1 continues build v2's CLIP-mini (init): its image tower only, against v2's frozen text tower, for 600
-    # steps at 1e-4, every view augmented and each scene shown twice with its two views pulled together
-    # (consistency 1; v2's two augmented views of a scene are 0.45 apart in cosine distance, different scenes
-    # 0.75). Two recipes that failed Gate 1 on the way (results/encoders.md, "Build v3"): from scratch with this
-    # augmentation the light switch and stove knob were still at chance at step 2000 of 3000; continuing v2 with
-    # both towers trained (lr 2e-4, consistency 2) merged the cabinet's and the stove's state captions within 100
-    # steps.
+    # steps at 1e-4, every view augmented, and each augmented view's feature tied to v2's feature of the same view
+    # unaugmented (distill 5, v2 the frozen teacher): the canonical features, which hold the state detail, stay
+    # v2's while moved and re-lit views are mapped onto them. Three recipes that failed Gate 1 on the way
+    # (results/encoders.md, "Build v3"): from scratch with this augmentation the light switch and stove knob were
+    # still at chance at step 2000 of 3000; continuing v2 with both towers trained (lr 2e-4, consistency 2) merged
+    # the cabinet's and the stove's state captions within 100 steps; the image tower alone with two views and a
+    # consistency term but no teacher lost the stove knob in its first 100 steps (93.5 -> 52%, 73% at the end).
     "clip": replace(V2_STAGE_CONFIGS["clip"], steps=600, lr=1e-4, warmup=50, init="shipped:clip-mini@v2",
-                    train_text=False, augment=V3_AUGMENT, views=2, consistency=1.0),
-    "alpha": replace(V2_STAGE_CONFIGS["alpha"], augment=V3_AUGMENT, views=2, consistency=1.0),
+                    train_text=False, augment=V3_AUGMENT, distill=5.0, teacher="shipped:clip-mini@v2"),
+    # Stage 2 as v2's on the new CLIP-mini, augmented, with v2's Alpha-CLIP-mini as the teacher.
+    "alpha": replace(V2_STAGE_CONFIGS["alpha"], augment=V3_AUGMENT, distill=5.0, teacher="shipped:alpha-mini@v2"),
     "robotic": replace(V2_STAGE_CONFIGS["robotic"], augment=V3_AUGMENT),
 }
 

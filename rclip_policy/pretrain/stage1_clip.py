@@ -8,7 +8,9 @@ scenes). Captions mix single-object state sentences (the zero-shot prompts' form
 scene captions, and each batch adds the counterfactual of every caption (one clause's state flipped), so "the X
 is open" always meets "the X is closed". A share of each batch can be object-centred crops (:mod:`.crops`).
 Build v3 augments every view (:mod:`.augment`) and shows each drawn scene ``views`` times, differently augmented,
-adding ``consistency`` x the cosine distance between a scene's views (:func:`.losses.view_consistency_loss`).
+adding ``consistency`` x the cosine distance between a scene's views (:func:`.losses.view_consistency_loss`)
+and ``distill`` x the cosine distance between each augmented view's feature and a frozen teacher's feature of the
+same view unaugmented (:func:`.losses.feature_distillation_loss`; the teacher is built by the caller).
 Batch ``s`` is drawn from ``default_rng([seed, 1, s])``; the loop is :func:`.loop.train_stage`'s.
 """
 
@@ -27,7 +29,11 @@ from rclip_policy.pretrain.augment import AugmentConfig, augment_encoder_inputs,
 from rclip_policy.pretrain.captions import caption_positives, counterfactual, scene_caption, unique_captions
 from rclip_policy.pretrain.crops import crop_positives, sample_object_crops
 from rclip_policy.pretrain.datasets import SceneSet
-from rclip_policy.pretrain.losses import multi_positive_contrastive_loss, view_consistency_loss
+from rclip_policy.pretrain.losses import (
+    feature_distillation_loss,
+    multi_positive_contrastive_loss,
+    view_consistency_loss,
+)
 from rclip_policy.pretrain.loop import train_stage
 from rclip_policy.pretrain.towers import TextCache, encode_captions, preprocess_all
 
@@ -59,6 +65,11 @@ class ClipStageConfig:
             cached by string) and tunes the image tower only against them, as a continuation of a build whose text
             tower already tells every state apart (build v3: from v2, where tuning both towers merged "the cabinet
             is open" and "... closed" again within 100 steps).
+        distill: weight of the distillation term (needs a ``teacher``; 0 = none): each augmented view's image feature
+            is pulled towards the teacher's feature of the same view unaugmented, so a moved or re-lit frame gets
+            the canonical frame's feature and the teacher's state detail is kept.
+        teacher: weights of the frozen teacher (a ``build_encoder`` spec of a CLIP-kind encoder, e.g.
+            ``shipped:clip-mini@v2``, the start weights of build v3); None = no teacher.
         init: weights the stage starts from (a ``build_encoder`` weight spec, e.g. ``shipped:clip-mini@v2``: a
             continuation of that build); None = random initialisation (``random:RCLIP-Mini``, as in v2).
         seed: batch sampling and caption seed (the model's init seed is the build's).
@@ -80,6 +91,8 @@ class ClipStageConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     views: int = 1
     consistency: float = 0.0
+    distill: float = 0.0
+    teacher: str | None = None
     train_text: bool = True
     init: str | None = None
     seed: int = 0
@@ -98,11 +111,13 @@ def _param_groups_wd(named: Sequence[tuple[str, torch.nn.Parameter]], lr: float,
 def train_clip_stage(
     encoder: FrozenEncoder, scenes: SceneSet, cfg: ClipStageConfig, *, state_path: Path | None = None,
     progress: bool = True, tag: dict[str, Any] | None = None, restart: bool = False,
+    teacher: FrozenEncoder | None = None,
 ) -> dict[str, Any]:
     """Train ``encoder.model`` (both towers) in place on ``scenes``; returns metrics (steps, seconds, history).
 
     ``state_path``: the resumable training state (a state saved with another ``cfg`` or ``tag`` is refused unless
-    ``restart``); ``tag``: what else the result depends on (the build's data and backbone)."""
+    ``restart``); ``tag``: what else the result depends on (the build's data and backbone); ``teacher``: the
+    frozen encoder of ``cfg.teacher`` (needed when ``cfg.distill`` > 0; same preprocessing as ``encoder``)."""
     model = encoder.model
     device = encoder.device
     pixels = preprocess_all(encoder, scenes.rgb)
@@ -123,6 +138,10 @@ def train_clip_stage(
     n_scene = (bsz - n_crop) // cfg.views
     if cfg.consistency and cfg.views < 2:
         raise ValueError("ClipStageConfig.consistency needs views >= 2")
+    if cfg.distill and teacher is None:
+        raise ValueError("ClipStageConfig.distill needs a teacher encoder (ClipStageConfig.teacher)")
+    if teacher is not None:
+        teacher.model.eval().requires_grad_(False)
 
     def step_fn(step: int) -> dict[str, float]:
         rng = np.random.default_rng([cfg.seed, 1, step])
@@ -139,6 +158,10 @@ def train_clip_stage(
         if n_crop:
             pos = np.concatenate([pos, crop_positives(caps, objs, crop_states)])
             img_in = torch.cat([img_in, encoder.preprocess_rgb(np.stack(views)).float()])
+        target = None
+        if cfg.distill:  # the teacher sees the views unaugmented
+            with torch.no_grad():
+                target = teacher.model.encode_image(img_in)
         if cfg.augment.active:  # drawn after the batch, so the batch is that of the same config without augmentation
             img_in, _ = augment_encoder_inputs(encoder, img_in, draw_params(rng, len(img_in), cfg.augment))
         pos = torch.from_numpy(pos).to(device)
@@ -146,7 +169,8 @@ def train_clip_stage(
         txt = encode_captions(encoder, [c.text for c in caps]) if text is None else text([c.text for c in caps])
         loss = multi_positive_contrastive_loss(img, txt, pos, model.logit_scale.exp())
         consistency = view_consistency_loss(img[:len(idx)], cfg.views) if cfg.consistency else torch.zeros(())
-        loss = loss + cfg.consistency * consistency
+        distill = feature_distillation_loss(img, target) if target is not None else torch.zeros(())
+        loss = loss + cfg.consistency * consistency + cfg.distill * distill
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_([p for _, p in trained], 1.0)
@@ -154,7 +178,7 @@ def train_clip_stage(
         with torch.no_grad():
             model.logit_scale.clamp_(0, max_log)
         return {"loss": loss.item(), "logit_scale": model.logit_scale.exp().item(), "captions": float(len(caps)),
-                "consistency": consistency.item()}
+                "consistency": consistency.item(), "distill": distill.item()}
 
     return train_stage("clip", encoder, opt, step_fn, cfg, state_path=state_path, progress=progress, tag=tag,
                        restart=restart)

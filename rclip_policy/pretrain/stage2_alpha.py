@@ -6,7 +6,8 @@ Alpha-CLIP; text features are therefore cached by string, :class:`.towers.TextCa
 (one object's mask from ``bits``, a caption about that object) with whole-image samples (all-ones mask, a scene
 caption), as Alpha-CLIP mixes region and whole-image data; objects with nearly empty masks are skipped. Build v3
 augments image and alpha channel by the same move (:mod:`.augment`) and can show each drawn scene ``views`` times
-with stage 1's view-consistency term. Batch
+with stage 1's view-consistency term, and tie each augmented view's feature to a frozen teacher's feature of the
+same view and mask unaugmented (``distill``; build v3's teacher is v2's alpha-mini). Batch
 ``s`` is drawn from ``default_rng([seed, 2, s])``; the loop is :func:`.loop.train_stage`'s.
 """
 
@@ -31,7 +32,11 @@ from rclip_policy.pretrain.captions import (
     unique_captions,
 )
 from rclip_policy.pretrain.datasets import SceneSet, min_mask_pixels, object_masks
-from rclip_policy.pretrain.losses import multi_positive_contrastive_loss, view_consistency_loss
+from rclip_policy.pretrain.losses import (
+    feature_distillation_loss,
+    multi_positive_contrastive_loss,
+    view_consistency_loss,
+)
 from rclip_policy.pretrain.loop import train_stage
 from rclip_policy.pretrain.objects import OBJECTS
 from rclip_policy.pretrain.towers import TextCache, preprocess_all
@@ -54,6 +59,8 @@ class AlphaStageConfig:
         counterfactuals: add the one-clause-flipped twin of every stated caption.
         augment / views / consistency: as :class:`.stage1_clip.ClipStageConfig`'s (the alpha channel moves with
             the image; a scene's views share its region and mask).
+        distill / teacher: as :class:`.stage1_clip.ClipStageConfig`'s; ``teacher`` names an Alpha-CLIP-kind
+            encoder (e.g. ``shipped:alpha-mini@v2``), which sees the unaugmented image and mask.
     """
 
     steps: int = 600
@@ -69,6 +76,8 @@ class AlphaStageConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     views: int = 1
     consistency: float = 0.0
+    distill: float = 0.0
+    teacher: str | None = None
     seed: int = 0
     ckpt_every: int = 100
     log_every: int = 10
@@ -88,9 +97,10 @@ def sample_regions(states: np.ndarray, pixel_counts: np.ndarray, rng: np.random.
 def train_alpha_stage(
     encoder: AlphaCLIPEncoder, scenes: SceneSet, cfg: AlphaStageConfig, *, state_path: Path | None = None,
     progress: bool = True, tag: dict[str, Any] | None = None, restart: bool = False,
+    teacher: AlphaCLIPEncoder | None = None,
 ) -> dict[str, Any]:
     """Tune ``encoder``'s visual tower (conv1_alpha + the rest at a lower lr) in place; text tower frozen.
-    ``state_path`` / ``tag`` / ``restart``: as in :func:`.stage1_clip.train_clip_stage`."""
+    ``state_path`` / ``tag`` / ``restart`` / ``teacher``: as in :func:`.stage1_clip.train_clip_stage`."""
     model = encoder.model
     device = encoder.device
     pixels = preprocess_all(encoder, scenes.rgb)
@@ -109,6 +119,10 @@ def train_alpha_stage(
     scale = model.logit_scale.exp().detach()
     if cfg.consistency and cfg.views < 2:
         raise ValueError("AlphaStageConfig.consistency needs views >= 2")
+    if cfg.distill and teacher is None:
+        raise ValueError("AlphaStageConfig.distill needs a teacher encoder (AlphaStageConfig.teacher)")
+    if teacher is not None:
+        teacher.model.eval().requires_grad_(False)
     n_scene = bsz // cfg.views
 
     def step_fn(step: int) -> dict[str, float]:
@@ -130,18 +144,24 @@ def train_alpha_stage(
                 masks[j] = object_masks(scenes.bits[idx[j]], int(r))
         alpha = encoder.preprocess_mask(masks, len(idx)).float()
         img_in = pixels[idx].to(device, torch.float32)
+        target = None
+        if cfg.distill:  # the teacher sees the views and masks unaugmented
+            with torch.no_grad():
+                target = teacher.model.visual(img_in, alpha)
         if cfg.augment.active:
             img_in, alpha = augment_encoder_inputs(encoder, img_in, draw_params(rng, len(idx), cfg.augment), alpha)
         img = model.visual(img_in, alpha)
         loss = multi_positive_contrastive_loss(img, text(texts), pos, scale)
         consistency = view_consistency_loss(img, cfg.views) if cfg.consistency else torch.zeros(())
-        loss = loss + cfg.consistency * consistency
+        distill = feature_distillation_loss(img, target) if target is not None else torch.zeros(())
+        loss = loss + cfg.consistency * consistency + cfg.distill * distill
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_([p for g in groups for p in g["params"]], 1.0)
         opt.step()
         return {"loss": loss.item(), "regions": float((regions >= 0).mean()), "captions": float(len(caps)),
-                "alpha_norm": model.visual.conv1_alpha.weight.norm().item(), "consistency": consistency.item()}
+                "alpha_norm": model.visual.conv1_alpha.weight.norm().item(), "consistency": consistency.item(),
+                "distill": distill.item()}
 
     return train_stage("alpha", encoder, opt, step_fn, cfg, state_path=state_path, progress=progress, tag=tag,
                        restart=restart)

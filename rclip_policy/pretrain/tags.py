@@ -26,7 +26,7 @@ __all__ = ["LATER_OPTIONS", "cfg_tag", "tag_json", "stage_config", "stage_tag", 
 # does not make checkpoints built before it look stale (their tags were written without it).
 LATER_OPTIONS = {"object_weights": None, "crop_share": 0.0, "crop_weights": None, "crop_min_side": 32,
                  "augment": asdict(AugmentConfig()), "views": 1, "consistency": 0.0, "init": None,
-                 "train_text": True}
+                 "train_text": True, "distill": 0.0, "teacher": None}
 
 
 def cfg_tag(stage_cfg: Any) -> dict[str, Any]:
@@ -46,6 +46,13 @@ def stage_config(name: str, cfg: BuildConfig) -> Any:
     return cfg.stage_configs[name]
 
 
+def _with_teacher(tag: dict[str, Any], scfg: Any) -> dict[str, Any]:
+    """``tag`` plus the distillation teacher's weights fingerprint, when the stage has a teacher."""
+    if getattr(scfg, "teacher", None):
+        tag["teacher_fingerprint"] = weights_fingerprint(scfg.teacher)
+    return tag
+
+
 def stage_tag(name: str, cfg: BuildConfig, data: PretrainData) -> dict[str, Any]:
     """What output ``name`` is built from: its data, its base checkpoint in ``cfg.out`` (which must exist) and
     its settings. ``cfg`` must be resolved."""
@@ -54,10 +61,11 @@ def stage_tag(name: str, cfg: BuildConfig, data: PretrainData) -> dict[str, Any]
         tag = {"stage": "clip", "data": data.scenes.name, "backbone": "RCLIP-Mini", "cfg": cfg_tag(scfg)}
         if getattr(scfg, "init", None):  # a continuation: the starting weights' content, not only their name
             tag["init_fingerprint"] = weights_fingerprint(scfg.init)
-        return tag
+        return _with_teacher(tag, scfg)
     if name == "alpha":
         base = checkpoint_paths(cfg.out / SHIPPED_NAMES["clip"])[0]
-        return {"stage": "alpha", "data": data.scenes.name, "base_sha256": file_sha256(base), "cfg": cfg_tag(scfg)}
+        return _with_teacher({"stage": "alpha", "data": data.scenes.name, "base_sha256": file_sha256(base),
+                              "cfg": cfg_tag(scfg)}, scfg)
     base = checkpoint_paths(cfg.out / SHIPPED_NAMES["alpha"])[0]
     return {"stage": name, "data": data.clips.name, "exclude": list(cfg.exclude), "base_sha256": file_sha256(base),
             "cfg": cfg_tag(scfg)}
