@@ -93,6 +93,21 @@ def test_draws_are_seeded_and_one_range_does_not_change_the_others() -> None:
     assert len(t) == 8 and np.array_equal(t.shift[:4], t.shift[4:])
 
 
+def test_a_share_p_of_the_views_is_augmented_and_the_rest_left_canonical() -> None:
+    full = draw_params(np.random.default_rng(3), 200, replace(V3_AUGMENT, p=1.0))
+    half = draw_params(np.random.default_rng(3), 200, V3_AUGMENT)
+    kept = (half.scale == 1.0) & (half.sigma == 0.0) & np.all(half.shift == 0.0, 1) & np.all(half.gain == 1.0, 1)
+    assert 0.35 < kept.mean() < 0.65  # p = 0.5
+    assert np.all(half.brightness[kept] == 1.0) and np.all(half.angle[kept] == 0.0)
+    # the transformed rows are the p = 1 draws themselves: p is drawn last
+    assert np.array_equal(half.shift[~kept], full.shift[~kept]) and np.array_equal(half.gain[~kept], full.gain[~kept])
+    x = torch.rand(200, 3, 16, 16)
+    y, _ = augment(x, half)
+    idx = torch.as_tensor(np.flatnonzero(kept))
+    assert torch.allclose(y[idx], x[idx], atol=1e-5)
+    assert not replace(V3_AUGMENT, p=0.0).active and V3_AUGMENT.active
+
+
 def test_normalised_inputs_round_trip_and_alpha_moves_with_the_image() -> None:
     mean = torch.tensor([0.48, 0.46, 0.41]).view(1, 3, 1, 1)
     std = torch.tensor([0.27, 0.26, 0.28]).view(1, 3, 1, 1)

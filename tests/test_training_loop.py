@@ -200,3 +200,21 @@ def test_clip_pair_stream_is_deterministic_and_has_distinct_instructions():
             f1, f2 = int(b.rgb_t1[i, 0, 0, 0]), int(b.rgb_t2[i, 0, 0, 0])
             forward = any(instr == a.forward for a in ACTIONS)
             assert (f1 < f2) if forward else (f1 > f2)
+
+
+def test_alpha_stage_distillation_starts_at_zero_against_its_own_copy_and_leaves_the_teacher_unchanged():
+    """Stage 2's teacher sees the same image and mask unaugmented; with a copy of the student and no augmentation
+    its term is 0 at the first step and the teacher does not move."""
+    from rclip_policy.pretrain.stage2_alpha import AlphaStageConfig, train_alpha_stage  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+    enc, teacher = build_encoder("alpha", weights=TINY), build_encoder("alpha", weights=TINY)
+    frozen = {k: v.clone() for k, v in teacher.model.state_dict().items()}
+    cfg = AlphaStageConfig(steps=3, batch_size=8, lr=5e-3, rest_scale=1.0, warmup=1, log_every=1, distill=1.0,
+                           teacher=TINY)
+    hist = train_alpha_stage(enc, _tiny_scenes(8), cfg, progress=False, teacher=teacher)["history"]
+    assert hist[0]["distill"] == pytest.approx(0.0, abs=1e-6)
+    assert hist[-1]["distill"] > 1e-5
+    assert all(torch.equal(frozen[k], v) for k, v in teacher.model.state_dict().items())
+    with pytest.raises(ValueError, match="needs a teacher"):
+        train_alpha_stage(enc, _tiny_scenes(8), AlphaStageConfig(steps=1, batch_size=8, distill=1.0), progress=False)

@@ -45,6 +45,9 @@ class AugmentConfig:
         brightness / contrast / saturation: multiplicative factors in [1 - x, 1 + x].
         channel_gain: per-channel colour gains in [1 - x, 1 + x] (a colour cast).
         blur_p: probability of a Gaussian blur; blur_sigma: its largest sigma, in pixels of the batch.
+        p: share of the samples that are transformed; the others keep their canonical view (identity), so a
+            distillation term can hold the canonical features where the teacher has them (build v3: without
+            canonical views the stove knob's state was lost in the first 100 steps even with a teacher).
     """
 
     shift: float = 0.0
@@ -56,11 +59,12 @@ class AugmentConfig:
     channel_gain: float = 0.0
     blur_p: float = 0.0
     blur_sigma: float = 1.0
+    p: float = 1.0
 
     @property
     def active(self) -> bool:
-        return any((self.shift, self.scale, self.rotate_deg, self.brightness, self.contrast, self.saturation,
-                    self.channel_gain, self.blur_p))
+        return self.p > 0 and any((self.shift, self.scale, self.rotate_deg, self.brightness, self.contrast,
+                                   self.saturation, self.channel_gain, self.blur_p))
 
 
 @dataclass
@@ -90,7 +94,23 @@ def draw_params(rng: np.random.Generator, n: int, cfg: AugmentConfig) -> Augment
     brightness, contrast, saturation, gain = u(cfg.brightness), u(cfg.contrast), u(cfg.saturation), u(cfg.channel_gain, 3)
     blur = rng.random(n) < cfg.blur_p
     sigma = np.where(blur, rng.uniform(0.3, max(cfg.blur_sigma, 0.3), size=n), 0.0)
-    return AugmentParams(shift, scale, angle, brightness, contrast, saturation, gain, sigma)
+    out = AugmentParams(shift, scale, angle, brightness, contrast, saturation, gain, sigma)
+    if cfg.p < 1.0:  # drawn last (and only then), so p = 1 draws exactly what it did before the option
+        keep = rng.random(n) >= cfg.p
+        out = _identity_where(out, keep)
+    return out
+
+
+def _identity_where(p: AugmentParams, keep: np.ndarray) -> AugmentParams:
+    """``p`` with the rows ``keep`` set to the identity transform (no move, unit gains, no blur)."""
+    ident = {"shift": 0.0, "scale": 1.0, "angle": 0.0, "brightness": 1.0, "contrast": 1.0, "saturation": 1.0,
+             "gain": 1.0, "sigma": 0.0}
+    out = {}
+    for f, v in ident.items():
+        a = getattr(p, f).copy()
+        a[keep] = v
+        out[f] = a
+    return AugmentParams(**out)
 
 
 def tile_params(p: AugmentParams, times: int) -> AugmentParams:

@@ -29,9 +29,10 @@ V2_STAGE_CONFIGS: dict[str, Any] = {
 
 # Build v3's view augmentation (issue 29): moves of up to 4 px of the 128 px render (a camera move of ~1 cm gives
 # ~3 px), 3% zoom, 1.5 degrees of roll, +-30% brightness, +-20% contrast and saturation, +-8% colour casts, and a
-# light blur on a fifth of the views. pretrain.shift_ranges documents it and checks it against its limits.
+# light blur on a fifth of the views; half of the views are left canonical (p 0.5), where the distillation term
+# holds the teacher's features. pretrain.shift_ranges documents it and checks it against its limits.
 V3_AUGMENT = AugmentConfig(shift=4 / 128, scale=0.03, rotate_deg=1.5, brightness=0.3, contrast=0.2, saturation=0.2,
-                           channel_gain=0.08, blur_p=0.2, blur_sigma=1.0)
+                           channel_gain=0.08, blur_p=0.2, blur_sigma=1.0, p=0.5)
 
 V3_STAGE_CONFIGS: dict[str, Any] = {
     # Stage 1 continues build v2's CLIP-mini (init): its image tower only, against v2's frozen text tower, for 600
