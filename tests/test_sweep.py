@@ -198,6 +198,18 @@ def test_dry_run_estimates_the_units_to_run_from_the_finished_ones(tmp_path: Pat
         in res.output, res.output
 
 
+def test_run_units_refuses_a_partial_body_before_ray() -> None:
+    """``ray.remote`` refuses a ``functools.partial`` (sessions 15-16 shipped a sweep that did so on every run with
+    Ray): the body's fixed arguments travel as ``kwargs``, and anything but a plain function is refused up front."""
+    from functools import partial  # noqa: PLC0415
+
+    from rclip_policy.pipeline.ray_units import run_units  # noqa: PLC0415
+    from rclip_policy.pipeline.sweep import _run_unit  # noqa: PLC0415
+
+    with pytest.raises(TypeError, match="module-level function"):
+        run_units([], partial(_run_unit, eval_workers=1), SweepOptions(workers=1))
+
+
 def test_ray_is_imported_by_the_sweep_only() -> None:
     """`kitchen` and the package work without Ray in the process; the sweep module imports it on use."""
     code = ("import sys, rclip_policy.cli, rclip_policy.pipeline.run, rclip_policy.pipeline.sweep; "

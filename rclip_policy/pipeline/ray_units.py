@@ -19,6 +19,8 @@ Ray is imported here only, inside ``run_units``: nothing else in the package imp
 
 from __future__ import annotations
 
+import inspect
+
 import logging
 import os
 import re
@@ -169,13 +171,17 @@ def _finished(units: Sequence[RayUnit], result: SweepResult) -> list[RayUnit]:
 def run_units(units: Sequence[RayUnit], body: Callable[[Any], list[RunRecord]],
               options: SweepOptions = SweepOptions(),
               on_done: Callable[[RayUnit, list[RunRecord] | None], None] | None = None,
-              desc: str = "units") -> SweepResult:
-    """Run ``body(unit.config)`` as a Ray task for each unit that is not finished; returns every unit's records and
-    the failures. ``body`` is a module-level function (Ray pickles it by name for the workers).
+              desc: str = "units", kwargs: dict[str, Any] | None = None) -> SweepResult:
+    """Run ``body(unit.config, **kwargs)`` as a Ray task for each unit that is not finished; returns every unit's
+    records and the failures. ``body`` is a module-level function (Ray pickles it by name for the workers;
+    ``ray.remote`` refuses a ``functools.partial``, hence ``kwargs``).
 
     ``on_done(unit, records or None)`` is called as each unit finishes (None: it failed). KeyboardInterrupt
     cancels the outstanding units and propagates (finished records are on disk already)."""
     options.check()
+    if not inspect.isfunction(body):
+        raise TypeError(f"run_units needs a module-level function as the unit body, not {type(body).__name__}; "
+                        "pass fixed arguments as kwargs")
     result = SweepResult()
     todo = _finished(units, result)
     if not todo:
@@ -184,7 +190,8 @@ def run_units(units: Sequence[RayUnit], body: Callable[[Any], list[RunRecord]],
 
     owns = _start_ray(ray, options)
     remote = ray.remote(body)
-    refs = {remote.options(name=u.label(), **_task_options(u.config.threads, options)).remote(u.config): u
+    kw = kwargs or {}
+    refs = {remote.options(name=u.label(), **_task_options(u.config.threads, options)).remote(u.config, **kw): u
             for u in todo}
     bar = tqdm(total=len(refs), desc=desc, unit="unit", disable=not options.progress)
     try:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from functools import partial
 
 import numpy as np
 
@@ -142,5 +141,5 @@ def run_sweep(units: Sequence[SweepUnit], options: SweepOptions = SweepOptions()
     ``on_done(unit, records or None)`` is called as each unit finishes (None: it failed). KeyboardInterrupt
     cancels the outstanding units and propagates (finished records are on disk already). A unit's evaluation
     uses the CPUs it reserves (``eval_workers`` 0 becomes ``cpus_per_run``)."""
-    body = partial(_run_unit, eval_workers=max(1, int(options.cpus_per_run)))
-    return run_units(units, body, options, on_done, desc="sweep")
+    return run_units(units, _run_unit, options, on_done, desc="sweep",
+                     kwargs={"eval_workers": max(1, int(options.cpus_per_run))})
