@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from rclip_policy.eval.records import RunRecord
     from rclip_policy.pipeline import KitchenRunConfig
 
-__all__ = ["FakeEncoder", "SceneStateEncoder", "FakeKitchenEnv", "FakePixelEnv", "TINY", "TEXTS", "frames",
+__all__ = ["committed_weights", "FakeEncoder", "SceneStateEncoder", "FakeKitchenEnv", "FakePixelEnv", "TINY", "TEXTS", "frames",
            "randomize_alpha", "FEATURE_DIM", "episode", "episode_features", "tiny_run_config", "fake_saved_run",
            "EVAL0", "seeded_record", "experiment_module"]
 
@@ -371,3 +371,25 @@ def experiment_module(script: str, name: str) -> Iterator[ModuleType]:
         yield mod
     finally:
         sys.modules.pop(name, None)
+
+
+def committed_weights(config: dict[str, Any]) -> str | None:
+    """The weight spec that makes a committed record's run again: its ``shipped:<name>`` pinned to the build whose
+    fingerprint it holds (``shipped:clip-mini@v2``; the weights folder holds a later build now), any other spec as
+    it is. Skips the test where that build's files are only in git history and this is not a git checkout."""
+    import pytest  # noqa: PLC0415
+
+    from rclip_policy.common.errors import MissingWeightsError  # noqa: PLC0415
+    from rclip_policy.encoders.versions import BUILDS  # noqa: PLC0415
+    from rclip_policy.encoders.weights import weights_fingerprint  # noqa: PLC0415
+
+    spec = config.get("weights")
+    if not spec or not spec.startswith("shipped:") or "@" in spec:
+        return spec
+    for version in reversed(list(BUILDS)):  # the newest first: it is in the weights folder, the others in git
+        try:
+            if weights_fingerprint(f"{spec}@{version}") == config.get("weights_fingerprint"):
+                return f"{spec}@{version}"
+        except MissingWeightsError:
+            pytest.skip(f"build {version}'s files are only in git history, and this is not a git checkout")
+    raise AssertionError(f"no shipped build has the fingerprint {config.get('weights_fingerprint')} of {spec}")

@@ -49,7 +49,7 @@ def plugin():
 
 @pytest.mark.parametrize("kw, label, targets", [
     ({"encoder": "alpha-clip"}, "alpha", [ENCODERS["alpha"]]),
-    ({"encoder": "clip", "weights": "shipped:clip-mini@v2"}, "clip", [ENCODERS["clip"]]),
+    ({"encoder": "clip", "weights": "shipped:clip-mini@v3"}, "clip", [ENCODERS["clip"]]),
     ({"encoder": "timm:test_vit", "text_encoder": "robotic-clip"}, "timm:test_vit+text:robotic",
      ["test_vit", ENCODERS["robotic"]]),
     ({"encoder": "Robotic-CLIP", "text": "onehot"}, "robotic+text:onehot", [ENCODERS["robotic"]]),
@@ -70,10 +70,10 @@ def test_label_identity_and_build_read_one_resolution(tmp_path: Path, lookups, b
 
 
 def test_a_versioned_name_resolves_to_the_weights_given(tmp_path: Path, lookups) -> None:
-    """``shipped:clip-mini@v2`` is built as given and identified as the default it was (committed run ids)."""
-    versioned = resolve_run(_tiny(tmp_path, encoder="clip", weights="shipped:clip-mini@v2"))
+    """``shipped:clip-mini@v3`` is built as given and identified as the default it is (so committed run ids stay found after a rebuild)."""
+    versioned = resolve_run(_tiny(tmp_path, encoder="clip", weights="shipped:clip-mini@v3"))
     default = resolve_run(_tiny(tmp_path, encoder="clip"))
-    assert versioned.source.image.weights == "shipped:clip-mini@v2"
+    assert versioned.source.image.weights == "shipped:clip-mini@v3"
     assert default.source.image.weights == ENCODERS["clip"].weights
     assert versioned.run_ids() == default.run_ids()
 

@@ -14,6 +14,7 @@ from rclip_policy.eval.records import load_records
 from rclip_policy.pipeline import KitchenRunConfig, planned_runs, train_policy
 from rclip_policy.pipeline.specs import TrainingSpec
 
+from fakes import committed_weights
 from fakes import episode_features as _features
 from fakes import tiny_run_config as _tiny
 
@@ -127,8 +128,9 @@ def test_run_id_of_a_fixed_config_is_pinned() -> None:
 
 
 def test_published_records_of_the_shipped_encoders_keep_their_run_ids(tmp_path: Path) -> None:
-    """Every record of the latest published table (all six rows, made with the shipped weights) is found again
-    by a config with its settings: ``rclip-bench kitchen`` resumes from it instead of redoing it."""
+    """Every record of a published table (all six rows, made with the then shipped build v2) is found again by a
+    config with its settings and the build's versioned name (``shipped:clip-mini@v2``, restored from git history
+    now that v3 is shipped): ``rclip-bench kitchen`` resumes from it instead of redoing it."""
     bundle = Path(__file__).resolve().parents[1] / "results" / "kitchen-per-task-mount10-jitter0" / "records.jsonl"
     recs = load_records([bundle])
     assert len(recs) == 60 and len({r.encoder for r in recs}) == 6
@@ -136,7 +138,7 @@ def test_published_records_of_the_shipped_encoders_keep_their_run_ids(tmp_path: 
         c = r.config
         cfg = _tiny(tmp_path, encoder=r.encoder, tasks=(r.task,), seeds=(r.seed,), demos=50, episodes=10,
                     val_episodes=2, steps=20_000, eval_every=10_000, liv_steps=500, image_size=128, horizon=None,
-                    mount_shift=c["mount_shift"], weights=c.get("weights"), expert="v1")
+                    mount_shift=c["mount_shift"], weights=committed_weights(c), expert="v1")
         assert planned_runs(cfg)[0].run_ids[r.task] == r.run_id, (r.encoder, r.task, r.seed)
 
 
@@ -253,7 +255,7 @@ def test_committed_planning_records_keep_their_run_ids_from_their_configs() -> N
                        gamma=c["gamma"])
         if c["reward"] == "liv":
             kw |= dict(encoder=c["encoder"], head=c["head"], camera=c["camera"], image_size=c["image_size"],
-                       device=c["device"], weights=c.get("weights"))
+                       device=c["device"], weights=committed_weights(c))
             if c["head"] == "liv":
                 kw |= dict(demos=c["demos"], noise=c["noise"], liv_steps=c["liv"]["steps"])
         assert planned_ids(PlanConfig(**kw)) == {(r.task, r.seed): r.run_id}, r.run_id

@@ -16,6 +16,7 @@ from rclip_policy.encoders.versions import BUILDS, _restore_from_git, versioned_
 from rclip_policy.encoders.weights import WEIGHTS_DIR, parse_weights, shipped_path, weights_fingerprint
 
 V2 = BUILDS["v2"]
+V3 = BUILDS["v3"]
 SMALL = "robotic-mini"  # stored on alpha-mini, which is stored on clip-mini
 
 
@@ -24,25 +25,46 @@ def _cache(tmp_path, monkeypatch):
     monkeypatch.setenv("RCLIP_WEIGHTS_CACHE", str(tmp_path / "cache"))
 
 
-def _copy_chain(dest: Path) -> None:
+def _v2_files(dest: Path) -> Path:
+    """``dest`` with build v2's files, restored from git history (the weights folder holds v3 now)."""
+    probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{V2.commit}^{{commit}}"],
+                           capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"not a git checkout with commit {V2.commit}")
+    assert _restore_from_git(SMALL, V2, WEIGHTS_DIR, dest)
+    return dest
+
+
+def _copy_chain(src: Path, dest: Path) -> None:
     dest.mkdir(parents=True, exist_ok=True)
     for stem in ("clip-mini", "alpha-mini", SMALL):
         for ext in (".safetensors", ".json"):
-            shutil.copyfile(WEIGHTS_DIR / f"{stem}{ext}", dest / f"{stem}{ext}")
+            shutil.copyfile(src / f"{stem}{ext}", dest / f"{stem}{ext}")
 
 
-def test_v2_is_the_build_in_the_weights_folder_now() -> None:
-    for name, sha in V2.sha256.items():
+def test_v3_is_the_build_in_the_weights_folder_now() -> None:
+    for name, sha in V3.sha256.items():
         assert json.loads((WEIGHTS_DIR / f"{name}.json").read_text())["sha256"] == sha
-        assert shipped_path(f"{name}@v2") == shipped_path(name)
-        assert weights_fingerprint(f"shipped:{name}@v2") == weights_fingerprint(f"shipped:{name}")
+        assert shipped_path(f"{name}@v3") == shipped_path(name)
+        assert weights_fingerprint(f"shipped:{name}@v3") == weights_fingerprint(f"shipped:{name}")
     assert [str(p) for p in parse_weights("clip-mini@v2")] == ["shipped:clip-mini@v2"]  # bare shorthand
 
 
+def test_v2_is_no_longer_taken_from_the_weights_folder(tmp_path) -> None:
+    """The top-level files are v3's now: asking for v2 restores v2's files from git history (or says where)."""
+    probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{V2.commit}^{{commit}}"],
+                           capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"not a git checkout with commit {V2.commit}")
+    path = shipped_path("clip-mini@v2")
+    assert path != shipped_path("clip-mini") and file_sha256(path) == V2.sha256["clip-mini"]
+    assert weights_fingerprint("shipped:clip-mini@v2") != weights_fingerprint("shipped:clip-mini")
+
+
 def test_a_kept_old_build_folder_is_found_and_a_rebuilt_top_level_file_is_not_taken(tmp_path) -> None:
-    weights = tmp_path / "weights"
-    _copy_chain(weights / "v2")
-    _copy_chain(weights)
+    weights, v2 = tmp_path / "weights", _v2_files(tmp_path / "v2-files")
+    _copy_chain(v2, weights / "v2")
+    _copy_chain(v2, weights)
     meta = json.loads((weights / "alpha-mini.json").read_text())
     meta["sha256"] = "0" * 64  # the top-level alpha-mini is now another build
     (weights / "alpha-mini.json").write_text(json.dumps(meta))
@@ -54,7 +76,7 @@ def test_a_kept_old_build_folder_is_found_and_a_rebuilt_top_level_file_is_not_ta
 
 
 def test_refusals_name_the_valid_versions_and_names() -> None:
-    with pytest.raises(UnknownNameError, match="valid versions: v1, v2"):
+    with pytest.raises(UnknownNameError, match="valid versions: v1, v2, v3"):
         shipped_path("clip-mini@v9")
     with pytest.raises(UnknownNameError, match="valid: clip-mini"):
         shipped_path("clop-mini@v2")
@@ -75,7 +97,7 @@ def test_an_old_build_is_restored_from_git_history(tmp_path) -> None:
 @pytest.mark.parametrize("folder, version", [("kitchen-per-task", "v1"), ("kitchen-per-task-mount10-jitter0", "v2")])
 def test_versioned_names_give_the_weights_fingerprints_of_the_committed_tables(folder, version) -> None:
     """The records of a committed table hold the fingerprint of the weights they were made with: the versioned
-    name of their build gives it (v1 from git history, v2 from the weights folder)."""
+    name of their build gives it (v1 and v2 from git history)."""
     probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{BUILDS[version].commit}^{{commit}}"],
                            capture_output=True)
     if probe.returncode != 0:
@@ -100,9 +122,9 @@ def test_a_versioned_name_gets_the_run_identity_of_its_build_as_the_default() ->
 
     assert unversioned("shipped:clip-mini@v2") == unversioned("clip-mini@v2") == "shipped:clip-mini"
     assert unversioned("file:x@v2.pt") == "file:x@v2.pt" and unversioned(None) is None
-    for name, weights in (("clip", "shipped:clip-mini@v2"), ("robotic", "robotic-mini@v2")):
+    for name, weights in (("clip", "shipped:clip-mini@v3"), ("robotic", "robotic-mini@v3")):
         assert encoder_identity(KitchenRunConfig(encoder=name, weights=weights).encoder_choice()) == \
-            encoder_identity(KitchenRunConfig(encoder=name).encoder_choice())  # v2 is the default: the same run id
+            encoder_identity(KitchenRunConfig(encoder=name).encoder_choice())  # v3 is the default: the same run id
 
 
 @pytest.mark.parametrize("folder, version", [("kitchen-per-task-mount10-jitter0", "v2")])

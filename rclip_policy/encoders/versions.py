@@ -1,7 +1,8 @@
 """Versioned names of the shipped builds: ``shipped:<name>@<version>``, e.g. ``shipped:clip-mini@v2``.
 
-``shipped:clip-mini`` names whatever build ``rclip_policy/weights/`` holds now (v2); ``shipped:clip-mini@v2`` names
-one build for good (``@v1``: the session-2 build of the first policy tables), so a committed table made with it
+``shipped:clip-mini`` names whatever build ``rclip_policy/weights/`` holds now (v3); ``shipped:clip-mini@v2`` names
+one build for good (``@v1``: the session-2 build of the first policy tables; ``@v2``: the build of every table
+made before 2026-12-21), so a committed table made with it
 stays reproducible after a rebuild. :data:`BUILDS` records each build's files by their sha256 (the ``sha256`` of
 each JSON sidecar) and a commit whose ``rclip_policy/weights/`` holds them. :func:`versioned_path` finds the files, first match wins:
 
@@ -53,6 +54,12 @@ BUILDS: dict[str, ShippedBuild] = {b.version: b for b in (
         "robotic-mini": "cda410d39b882a4eb2fe5b59b204945863513476e1a99f51e25c6b1ff419e175",
         "robotic-mini-notriplet": "18bb2f74f132c154fb18a2a9d7341412c127b9da430085388defdab6f9b3d2ff",
     }, "the session-7 build: camera jitter 0, object crops, 2500 stage-1 steps (results/encoders.md)"),
+    ShippedBuild("v3", "2026-12-20", "f61f6cb", {
+        "clip-mini": "4053461e951c5dd9eefc59fba93177a0298e382bacd7275d73e9d0a6667ff8d3",
+        "alpha-mini": "5f8ae42d0c2bf4fa329bbf72b55715ed55cce6f3b5202641f7e49b66e8be4e94",
+        "robotic-mini": "1ab4ea375de4d0b9bfb486a5598ca25ad6689b97e552b0f7051f6ee41622dd4a",
+        "robotic-mini-notriplet": "973e30f4faff12a7a5975e1e54b3343eae2c383851f171ef050352ec2b64d78a",
+    }, "the session-17 build: v2 continued with half the views augmented and distilled from v2 (results/encoders.md)"),
 )}
 
 

@@ -48,8 +48,9 @@ class BuildConfig:
             shipped weights, else ``work``).
         restart: start the stages that need training from scratch, overwriting their saved training states
             (without it, a state saved with other settings or inputs is refused, naming what changed).
-        recipe: which build's per-stage settings (``presets.RECIPES``): "v2" (the shipped build of 2026-12-16)
-            or "v3" (augmented views; a candidate that does not keep Gate 1 yet, results/encoders.md).
+        recipe: which build's per-stage settings (``presets.RECIPES``): "v3" (the shipped build of 2026-12-20, which
+            continues v2 and distils from it, so it needs v2's files) or "v2" (the build of 2026-12-16, from
+            random initialisation).
         stage_configs: per-stage settings (default: the ``recipe``'s, or ``SMOKE_STAGE_CONFIGS`` for a smoke
             build); ``seed`` and ``substitution`` above override theirs.
     """
@@ -69,7 +70,7 @@ class BuildConfig:
     gates: bool = True
     results: Path | None = None
     restart: bool = False
-    recipe: str = "v2"
+    recipe: str = "v3"
     stage_configs: dict[str, Any] | None = field(default=None, repr=False)
 
     def validate(self) -> None:

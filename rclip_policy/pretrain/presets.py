@@ -1,5 +1,6 @@
 """The per-stage settings of each build recipe (:data:`RECIPES`; :data:`FULL_STAGE_CONFIGS` is the shipped one,
-v2; v3 is the augmented candidate) and of the smoke build (tests, CI).
+v3, which continues v2 and needs v2's files; v2 rebuilds the build of the tables made before 2026-12-21) and of
+the smoke build (tests, CI).
 
 Step counts are chosen from step times measured on the 2 CPU cores (results/encoders.md): stage 1 ~0.85-1.3 s/step
 at batch 128, stage 2 ~0.6-1.2 s/step, stage 3 ~0.16-0.35 s/step (12 pairs, per adapter).
@@ -51,7 +52,7 @@ V3_STAGE_CONFIGS: dict[str, Any] = {
 }
 
 RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS}  # = config.RECIPE_NAMES
-FULL_STAGE_CONFIGS = RECIPES["v2"]  # the shipped build's (v3 does not keep Gate 1 yet: results/encoders.md)
+FULL_STAGE_CONFIGS = RECIPES["v3"]  # the shipped build's (since 2026-12-20; results/encoders.md)
 
 SMOKE_STAGE_CONFIGS: dict[str, Any] = {  # v3's code paths (augmentation, two views) for a few steps
     "clip": ClipStageConfig(steps=3, batch_size=12, warmup=1, ckpt_every=2, log_every=1, augment=V3_AUGMENT,
