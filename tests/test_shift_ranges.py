@@ -19,12 +19,14 @@ from rclip_policy.pretrain.shift_ranges import LIMITS, check_build, check_recipe
 def test_every_shift_family_has_a_row_and_the_text_follows_the_recipe() -> None:
     rows = family_ranges()
     assert list(rows) == shift_names()
-    # the shipped recipe (v2): the fixed camera, no view augmentation
-    assert rows["camera"].pretraining == "the fixed benchmark camera" and "brightness" not in rows["light"].pretraining
+    # the shipped recipe (v3): the fixed camera, half of the training views moved in 2-D by up to 4 px of 128
+    assert rows["camera"].pretraining.startswith(
+        "the fixed benchmark camera; training views (50% of them) moved in 2-D by up to 3.12%")
     assert "U(0.6, 1.3)" in rows["light"].pretraining and "+-15%" in rows["texture"].pretraining
-    v3 = family_ranges(augment=V3_AUGMENT)  # the candidate: training views moved in 2-D by up to 4 px of 128
-    assert v3["camera"].pretraining.startswith("the fixed benchmark camera; training views moved in 2-D by up to 3.12%")
-    assert "brightness x [0.7, 1.3]" in v3["light"].pretraining
+    assert "brightness x [0.7, 1.3]" in rows["light"].pretraining
+    assert family_ranges(augment=V3_AUGMENT) == rows
+    v2 = family_ranges(augment=AugmentConfig())  # v2: no view augmentation
+    assert v2["camera"].pretraining == "the fixed benchmark camera" and "brightness" not in v2["light"].pretraining
     other = family_ranges(SceneRecipe(light_range=(0.7, 1.2), tint=0.1), camera_jitter=0.4)
     assert "U(0.7, 1.2)" in other["light"].pretraining and "+-10%" in other["texture"].pretraining
     assert "+-2 deg" in other["camera"].pretraining

@@ -76,12 +76,13 @@ def family_ranges(recipe: SceneRecipe = SceneRecipe(), camera_jitter: float = Bu
     cam = ("the fixed benchmark camera" if camera_jitter == 0 else
            f"jitter {camera_jitter:g}: look-at +-{5 * camera_jitter:g} cm, distance +-{10 * camera_jitter:g} cm, "
            f"azimuth and elevation +-{5 * camera_jitter:g} deg")
+    share = "" if aug.p >= 1 else f" ({_pct(aug.p)} of them)"
     if aug.shift or aug.scale or aug.rotate_deg:
-        cam += (f"; training views moved in 2-D by up to {100 * aug.shift:.3g}% of the side, zoomed +-{_pct(aug.scale)}"
+        cam += (f"; training views{share} moved in 2-D by up to {100 * aug.shift:.3g}% of the side, zoomed +-{_pct(aug.scale)}"
                 f", rolled +-{aug.rotate_deg:g} deg")
     light = (f"diffuse intensity x U({lo:g}, {hi:g}), colour x U(0.85, 1.15) per channel; direction never")
     if aug.brightness or aug.contrast or aug.channel_gain:
-        light += (f"; training views' brightness x [{1 - aug.brightness:g}, {1 + aug.brightness:g}], contrast and "
+        light += (f"; training views'{share} brightness x [{1 - aug.brightness:g}, {1 + aug.brightness:g}], contrast and "
                   f"saturation +-{_pct(max(aug.contrast, aug.saturation))}, colour casts +-{_pct(aug.channel_gain)}")
     lim = LIMITS
     rows = (
