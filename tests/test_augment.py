@@ -1,4 +1,4 @@
-"""Build v3's view augmentation (``pretrain.augment``) and view-consistency loss, on hand-made images and features."""
+"""Build v3's view augmentation (``encoders.augment``) and view-consistency loss, on hand-made images and features."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from rclip_policy.pretrain.augment import (
+from rclip_policy.encoders.augment import (
     AugmentConfig,
     augment,
     augment_normalised,

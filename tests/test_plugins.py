@@ -294,7 +294,7 @@ def test_importing_encoders_pulls_in_no_simulator():
     assert res.returncode == 0, res.stdout + res.stderr
 
 
-LAYERS = ["contract", "digest", "configs", "query", "base", "clip", "alpha", "robotic", "kinds",
+LAYERS = ["contract", "digest", "configs", "augment", "query", "base", "clip", "alpha", "robotic", "kinds",
           "checkpoint", "versions", "weights", "registry", "plugins", "names", "adapters", "text", "featurize",
           "factory"]
 

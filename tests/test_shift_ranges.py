@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from rclip_policy.cli import app
 from rclip_policy.envs.shifts import CameraShift, LightShift, ShiftSet, TextureShift, shift_names
-from rclip_policy.pretrain.augment import AugmentConfig
+from rclip_policy.encoders.augment import AugmentConfig
 from rclip_policy.pretrain.config import RECIPE_NAMES, BuildConfig
 from rclip_policy.pretrain.scenes import SceneRecipe, randomize_appearance
 from rclip_policy.pretrain.presets import RECIPES, V3_AUGMENT

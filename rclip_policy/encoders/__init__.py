@@ -11,7 +11,8 @@ What a frozen encoder needs at run time, and nothing of its training (the build'
 training are in :mod:`rclip_policy.pretrain`). Modules, in import order (each imports only modules before it;
 ``tests/test_plugins.py`` checks it): ``contract`` (what the benchmark calls, ``declared``: what an encoder
 declares, read in one place; the probe), ``digest`` (``state_digest``, weights hashing without open_clip),
-``configs`` (open_clip configs RCLIP-Tiny / RCLIP-Mini, adapter config), ``query`` (action/object extraction),
+``configs`` (open_clip configs RCLIP-Tiny / RCLIP-Mini, adapter config), ``augment`` (batched image augmentation of
+encoder inputs: the build's training views and ``kitchen --augment``'s demo views), ``query`` (action/object extraction),
 ``base`` (the shipped encoders' base class), ``clip`` / ``alpha`` / ``robotic`` (the three families), ``kinds``
 (kind -> class), ``checkpoint`` (safetensors + JSON), ``versions`` (the shipped builds by version,
 ``shipped:clip-mini@v2``), ``weights`` (weight sources), ``registry`` (built-in names), ``plugins`` (register_encoder, entry points, ``module:factory``), ``names`` (what a name means; no

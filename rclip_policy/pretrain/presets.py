@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-from rclip_policy.pretrain.augment import AugmentConfig
+from rclip_policy.encoders.augment import AugmentConfig
 from rclip_policy.pretrain.stage1_clip import ClipStageConfig
 from rclip_policy.pretrain.stage2_alpha import AlphaStageConfig
 from rclip_policy.pretrain.stage3_robotic import RoboticStageConfig

@@ -35,7 +35,7 @@ class Limits:
     camera_jitter: float = 0.5  # x (+-5 cm look-at, +-10 cm distance, +-5 deg): +-2.5 degrees at most
     light_range: tuple[float, float] = (0.5, 1.5)  # light intensity factor
     tint: float = 0.25  # per-channel tint of the model's own materials and colours, +-
-    # the training views' 2-D augmentation (pretrain.augment): far inside the held-out 5 cm / 5 degree camera move
+    # the training views' 2-D augmentation (encoders.augment): far inside the held-out 5 cm / 5 degree camera move
     image_shift: float = 0.04  # of the image side (5 px at 128)
     image_rotate_deg: float = 2.5
     image_scale: float = 0.05
@@ -69,7 +69,7 @@ def _shipped_augment() -> Any:
 def family_ranges(recipe: SceneRecipe = SceneRecipe(), camera_jitter: float = BuildConfig.camera_jitter,
                   augment: Any = None) -> dict[str, FamilyRange]:
     """The table for a build with ``recipe`` (the scene renders' appearance), ``camera_jitter`` (the build's
-    option; it overrides the recipe's) and ``augment`` (the training views' :class:`.augment.AugmentConfig`; None:
+    option; it overrides the recipe's) and ``augment`` (the training views' :class:`rclip_policy.encoders.augment.AugmentConfig`; None:
     the shipped build's); the defaults describe the shipped build."""
     aug = augment if augment is not None else _shipped_augment()
     lo, hi = recipe.light_range

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from rclip_policy.encoders.base import FrozenEncoder
-from rclip_policy.pretrain.augment import AugmentConfig, augment_encoder_inputs, draw_params
+from rclip_policy.encoders.augment import AugmentConfig, augment_encoder_inputs, draw_params
 from rclip_policy.pretrain.captions import caption_positives, counterfactual, scene_caption, unique_captions
 from rclip_policy.pretrain.crops import crop_positives, sample_object_crops
 from rclip_policy.pretrain.datasets import SceneSet

@@ -22,7 +22,7 @@ import torch
 
 from rclip_policy.encoders import alpha_finetune_param_groups
 from rclip_policy.encoders.alpha import AlphaCLIPEncoder
-from rclip_policy.pretrain.augment import AugmentConfig, augment_encoder_inputs, draw_params
+from rclip_policy.encoders.augment import AugmentConfig, augment_encoder_inputs, draw_params
 from rclip_policy.pretrain.captions import (
     caption_positives,
     counterfactual,

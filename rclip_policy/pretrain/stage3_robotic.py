@@ -18,7 +18,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from rclip_policy.encoders import robotic_from_alpha
-from rclip_policy.pretrain.augment import AugmentConfig, augment_uint8, draw_params, tile_params
+from rclip_policy.encoders.augment import AugmentConfig, augment_uint8, draw_params, tile_params
 from rclip_policy.pretrain.adapter_training import AdapterBatch, AdapterTrainConfig, train_adapter
 from rclip_policy.encoders.alpha import AlphaCLIPEncoder
 from rclip_policy.encoders.configs import default_adapter_config

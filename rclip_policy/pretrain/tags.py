@@ -16,7 +16,7 @@ from typing import Any
 from rclip_policy.common.hashing import file_sha256
 from rclip_policy.encoders.checkpoint import checkpoint_paths
 from rclip_policy.encoders.weights import weights_fingerprint
-from rclip_policy.pretrain.augment import AugmentConfig
+from rclip_policy.encoders.augment import AugmentConfig
 from rclip_policy.pretrain.config import SHIPPED_NAMES, BuildConfig
 from rclip_policy.pretrain.data import PretrainData
 

@@ -1,8 +1,13 @@
-"""Image augmentation of the build's training views (v3): small 2-D moves and photometric changes, batched in torch.
+"""Image augmentation of encoder inputs, batched in torch: small 2-D moves and photometric changes.
+
+Two users: the encoder build's training views (v3, ``rclip_policy.pretrain``: stages 1-3) and the policy's
+demonstration views (``kitchen --augment``, :mod:`rclip_policy.data.views`: K augmented views per demo frame,
+encoded once by the frozen encoder and cached beside its features).
 
 Why: the v2 encoders moved their features further under a one-pixel camera move or a 2-pixel translation than a
-whole task moves them (results/encoders.md, Gate 4). Augmenting the training views, as DrQ's random shift does for
-RL encoders and CLIP's own random crops do, teaches the towers that such changes do not change the scene.
+whole task moves them (results/encoders.md, Gate 4), and a policy trained on the canonical frames only has never
+seen a frame that differs from them. Augmenting the views, as DrQ's random shift does for RL encoders and CLIP's own
+random crops do, teaches the towers (or the policy) that such changes do not change the scene.
 
 * :class:`AugmentConfig`: the ranges (all 0 = no augmentation, the v2 build).
 * :func:`draw_params`: one sample's transform per row, from a numpy generator (the build's per-step seeded rng, so a
@@ -12,8 +17,8 @@ RL encoders and CLIP's own random crops do, teaches the towers that such changes
   repeated at the border, as DrQ's replicate padding), per-sample brightness, contrast, saturation, channel gains
   and an optional Gaussian blur.
 
-The geometric range is documented as the build's camera randomisation in :mod:`.shift_ranges`; it stays far inside
-the held-out camera part (``camera=0.05``: a 5 cm, 5 degree move).
+The build's geometric range is documented as its camera randomisation in ``rclip_policy.pretrain.shift_ranges``;
+it stays far inside the held-out camera part (``camera=0.05``: a 5 cm, 5 degree move).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rclip_policy.encoders.configs import MASK_MEAN, MASK_STD
+from .configs import MASK_MEAN, MASK_STD
 
 __all__ = ["AugmentConfig", "AugmentParams", "draw_params", "augment", "augment_uint8", "augment_normalised", "augment_encoder_inputs", "tile_params"]
 
