@@ -23,6 +23,7 @@ def sweep_grid_options() -> list[inspect.Parameter]:
     """The grid options of ``rclip-bench sweep``: ``--task`` and one per ``KitchenRunConfig`` option of
     ``kitchen``, all unset by default (unset: the grid file's values, else kitchen's default, shown in the help)."""
     from rclip_policy.pipeline.config import KitchenRunConfig, settings  # noqa: PLC0415
+    from rclip_policy.pipeline.grid import SEMICOLON_AXES  # noqa: PLC0415
 
     hints = typing.get_type_hints(KitchenRunConfig)
     task_help = ("task slugs, 'each' (one policy per task) or 'multi' (one multi-task policy); comma-separated values "
@@ -34,7 +35,8 @@ def sweep_grid_options() -> list[inspect.Parameter]:
             continue
         shown = (s.show or str)(default) if default is not None else "none"
         typ = bool if hints[name] is bool else str
-        extra = ("" if typ is bool or name == "seeds" else "; one value here (sweep over several in a --grid file)"
+        extra = ("" if typ is bool or name == "seeds" else "; ';'-separated values sweep over them"
+                 if name in SEMICOLON_AXES else "; one value here (sweep over several in a --grid file)"
                  if s.parse else SWEEP_HELP_SUFFIX)
         option = typer.Option(help=f"{s.help}{extra} (kitchen default: {shown})")
         params.append(inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None,

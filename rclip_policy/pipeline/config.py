@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
+from rclip_policy.data.views import NO_AUGMENT, DemoAugment, augment_label
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
@@ -151,6 +152,13 @@ class KitchenRunConfig:
                                          note="1024-1024 did not fit the five tasks better as one multi-task "
                                               "policy (``benchmarks/bc_fit.py``).", parse=parse_widths,
                                          show=format_ints)
+    augment: str = setting(NO_AUGMENT, "augment the demo frames before the frozen encoder (K views per frame, "
+                                       "encoded once and cached; BC and the LIV head train on them): 'none', a "
+                                       "preset (drq, color) or key=value pairs, e.g. 'drq', "
+                                       "'shift=4,brightness=0.3,views=4' (docs/augment.md)",
+                           note="``data.views.DemoAugment``: parsed into its canonical label (presets expanded). "
+                                "Part of the run id when not 'none' (encoder rows only: the proprio floor has no "
+                                "frames), so the committed tables keep theirs.", parse=augment_label)
     out: Path = setting(Path("runs"), "output folder: records in OUT/records/<run_id>/record.json, videos in "
                                       "OUT/videos/")
     data_dir: Path = setting(Path("data/demos"), "where demonstration datasets are collected / found")
@@ -198,6 +206,7 @@ class KitchenRunConfig:
         self.eval_shift = parse_shift_sets(self.eval_shift) if isinstance(self.eval_shift, str) else \
             tuple(parse_shift_sets(str(x))[0] for x in self.eval_shift)  # canonical labels
         self.out, self.data_dir, self.cache_dir = Path(self.out), Path(self.data_dir), Path(self.cache_dir)
+        self.augment = augment_label(self.augment)  # canonical: 'drq' and 'shift=4' are one setting
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able copy (paths as strings, tuples as lists)."""
@@ -214,7 +223,8 @@ class KitchenRunConfig:
         env = EnvSpec(self.image_size, self.camera, self.mount_shift)
         return RunSpecs(
             encoder=self.encoder_choice(), env=env, demos=DemoSpec(env, self.demos, self.noise, self.expert),
-            training=TrainingSpec(self.head, self.liv_steps, self.steps, self.eval_every, self.bc_hidden),
+            training=TrainingSpec(self.head, self.liv_steps, self.steps, self.eval_every, self.bc_hidden,
+                                  DemoAugment.parse(self.augment)),
             evaluation=EvalSpec(self.episodes, self.val_episodes, self.horizon, self.eval_envs, self.eval_workers,
                                 self.video, self.eval_shift, self.eval_shift_episodes, self.eval_shift_checkpoint),
             folders=Folders(self.out, self.data_dir, self.cache_dir), device=self.device, threads=self.threads)

@@ -14,7 +14,8 @@ over it. A TOML grid file::
     bc_hidden = [[256, 256], [1024, 1024]]   # fields whose value is a list take a list of lists
 
 On the command line the same names are options (``--mount-shift 0.04,0.1``: comma-separated values); options
-override the file. ``seeds`` and ``bc_hidden`` take one value on the command line (``0-2``, ``256,256``).
+override the file. ``seeds`` and ``bc_hidden`` take one value on the command line (``0-2``, ``256,256``);
+``augment``'s values are separated by ';' (``--augment 'none;drq'``; in a file: ``augment = ["none", "drq"]``).
 
 Nothing here imports torch: a bad name or value is refused before any heavy import (``expand_grid`` runs
 ``check_settings`` on every unit; the sweep then resolves each point once, ``identity.resolve_run``).
@@ -39,13 +40,14 @@ from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.pipeline.config import KitchenRunConfig, check_settings, settings
 
-__all__ = ["TASK_KEY", "EACH", "ALL", "GridPoint", "grid_keys", "read_grid", "axes_from_toml", "axes_from_text",
-           "merge_axes", "task_groups", "expand_grid"]
+__all__ = ["TASK_KEY", "SEMICOLON_AXES", "EACH", "ALL", "GridPoint", "grid_keys", "read_grid", "axes_from_toml",
+           "axes_from_text", "merge_axes", "task_groups", "expand_grid"]
 
 TASK_KEY = "task"
 EACH, ALL = "each", "all"
 _DERIVED = ("tasks", "multitask")  # set through `task`
 _UNIT_AXES = ("encoder", TASK_KEY, "seeds")  # what a unit is; the other varied settings make its grid point
+SEMICOLON_AXES = ("augment",)  # command-line values separated by ';' (each value is comma-separated key=value pairs)
 
 
 def grid_keys() -> list[str]:
@@ -155,7 +157,8 @@ def read_grid(path: str | Path) -> dict[str, list[Any]]:
 
 def axes_from_text(values: Mapping[str, str | bool | None]) -> dict[str, list[Any]]:
     """Setting -> list of values, from command-line option text (None: not given). Comma-separated text sweeps,
-    except for ``seeds`` and ``bc_hidden`` (one value each, parsed as on ``kitchen``)."""
+    except for ``seeds`` and ``bc_hidden`` (one value each, parsed as on ``kitchen``) and ``augment`` (its values
+    are separated by ';': ``--augment 'none;drq;shift=2,views=8'``)."""
     _check_keys(list(values), "command line")
     out = {}
     for name, text in values.items():
@@ -164,6 +167,8 @@ def axes_from_text(values: Mapping[str, str | bool | None]) -> dict[str, list[An
         where = f"--{name.replace('_', '-')}"
         if isinstance(text, bool) or name == "seeds" or (name != TASK_KEY and _kind(name) is tuple):
             out[name] = _axis(name, text, where)
+        elif name in SEMICOLON_AXES:  # values that hold commas themselves: ';' separates them
+            out[name] = _axis(name, [v.strip() for v in text.split(";") if v.strip()], where)
         else:
             out[name] = _axis(name, [v.strip() for v in text.split(",") if v.strip()], where)
     return out

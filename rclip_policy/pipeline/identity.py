@@ -63,7 +63,10 @@ def _encoder_settings(training: TrainingSpec, source: ResolvedEncoder) -> dict[s
 
     head = training.head
     liv = identity_fields(LIVHeadConfig(kind=head, steps=training.liv_steps if head != "identity" else 0))
-    return encoder_identity(source) | {"head": head, "liv_steps": liv["steps"], "liv": liv}
+    out = encoder_identity(source) | {"head": head, "liv_steps": liv["steps"], "liv": liv}
+    if training.augment.active:  # the default (none) keeps the run ids of earlier tables
+        out["augment"] = training.augment.label
+    return out
 
 
 @dataclass(frozen=True)

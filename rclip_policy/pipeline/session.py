@@ -1,7 +1,8 @@
 """``Session``: what the units of one ``run_kitchen`` call (or of one ``evaluate_runs`` group) share: the resolved
 run (``identity.ResolvedRun``, read only: its env, demos, evaluation and folders specs), the evaluation envs, the
-frozen encoder, the demos and their features (collected / encoded once per task), and the records' contents (a
-trained policy is saved beside its record first; the loop, ``pending.run_pending``, writes the record)."""
+frozen encoder, the demos and their features (collected / encoded once per task; with ``--augment`` also the
+features of the frames' augmented views, ``data.views``), and the records' contents (a trained policy is saved
+beside its record first; the loop, ``pending.run_pending``, writes the record)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from rclip_policy.baselines.bc import BCPolicy
 from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.common.seeds import eval_seeds, val_seeds
 from rclip_policy.data.demos import collect_demos, load_demos
+from rclip_policy.data.views import DemoViews
 from rclip_policy.envs.shifts import ShiftSet
 from rclip_policy.rollouts.feature_cache import EpisodeFeatures, cached_features, dataset_identity
 from rclip_policy.eval.records import RunRecord, record_path
@@ -51,6 +53,8 @@ class Session:
         self.encoder: Any = None
         self.timings: dict[str, float] = {}
         self._feats: dict[str, list[EpisodeFeatures]] = {}
+        self._views: dict[str, list[EpisodeFeatures]] = {}
+        self._datasets: dict[str, Path] = {}  # task -> its demo dataset folder
         self.task_timings: dict[str, dict[str, float]] = {}  # task -> demos / encode seconds
         self.cache_hits: dict[str, bool] = {}  # task -> were its features read from the cache
         self._expert: dict[str, list[bool]] = {}
@@ -74,7 +78,7 @@ class Session:
             return self._feats[task]
         demos, folders = self.run.specs.demos, self.folders
         t0 = time.perf_counter()
-        ds_dir = collect_demos(demos.config(task), folders.data_dir, progress=self.progress, workers=self.workers)
+        ds_dir = self._demos(task)
         t_demos, t0 = time.perf_counter() - t0, time.perf_counter()
         if self.encoder is None:  # proprio floor: no frames needed beyond proprio and actions
             feats = [EpisodeFeatures(e.task, e.instruction, e.seed, np.zeros((e.length + 1, 0), np.float32),
@@ -87,6 +91,31 @@ class Session:
         self.task_timings[task] = {"demos": t_demos, "encode": time.perf_counter() - t0}
         self._feats[task] = feats
         return feats
+
+    def views(self, task: str) -> list[EpisodeFeatures]:
+        """The features of the task's augmented demo views (``--augment``; cached beside the features, keyed on
+        the spec), view-major; [] without augmentation or encoder. Their encoding time is added to the task's
+        ``encode`` timing, their cache hit to its ``cache_hits`` (a hit only when both were read)."""
+        aug = self.training.augment
+        if not aug.active or self.encoder_name in KITCHEN_BASELINES:
+            return []
+        if task not in self._views:
+            self.features(task)  # the demos (and the unaugmented features) first
+            ds_dir, t0 = self._demos(task), time.perf_counter()
+            res = cached_features(self.encoder, lambda: DemoViews(load_demos(ds_dir), aug), self.folders.cache_dir,
+                                  dataset_identity(ds_dir), image_size=self.run.specs.demos.env.image_size,
+                                  progress=self.progress, label=f"{ds_dir.name}-views", views=aug.feature_identity())
+            self._views[task] = res.features
+            self.cache_hits[task] = self.cache_hits.get(task, True) and res.hit
+            self.task_timings[task]["encode"] += time.perf_counter() - t0
+        return self._views[task]
+
+    def _demos(self, task: str) -> Path:
+        """The task's demo dataset folder (collected on first use)."""
+        if task not in self._datasets:
+            self._datasets[task] = collect_demos(self.run.specs.demos.config(task), self.folders.data_dir,
+                                                 progress=self.progress, workers=self.workers)
+        return self._datasets[task]
 
     # -- evaluation ------------------------------------------------------------------------------------
     def _agent(self, policy: BCPolicy, head: LIVHead | None) -> FeatureAgent:

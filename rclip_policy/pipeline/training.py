@@ -16,7 +16,7 @@ from rclip_policy.baselines.heads import LIVHead, train_liv_head
 from rclip_policy.rollouts.feature_cache import EpisodeFeatures
 from rclip_policy.pipeline.specs import TrainingSpec
 
-__all__ = ["TrainedPolicy", "train_policy", "bc_dataset"]
+__all__ = ["TrainedPolicy", "train_policy", "training_episodes", "bc_dataset"]
 
 
 @dataclass
@@ -43,6 +43,22 @@ def _seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def training_episodes(feats: Sequence[EpisodeFeatures], views: Sequence[EpisodeFeatures], spec: TrainingSpec
+                      ) -> tuple[list[EpisodeFeatures], list[EpisodeFeatures]]:
+    """(BC's episodes, the LIV head's) from the demos' features and their augmented views' (``--augment``).
+
+    BC takes every view as extra samples (``clean``: the unaugmented episodes too): its batches are drawn uniformly
+    with replacement, so a sample is a uniform frame in a uniform view, the same distribution as drawing one of
+    the K views per frame at each step, with ``train_bc`` unchanged and its input normalisation computed over the
+    frames it trains on. The LIV head takes the same episodes (``liv``) or the unaugmented ones (``liv=0``)."""
+    feats = list(feats)
+    if not views:
+        return feats, feats
+    aug = spec.augment
+    bc = (feats if aug.clean else []) + list(views)
+    return bc, (bc if aug.liv else feats)
+
+
 @torch.no_grad()
 def bc_dataset(feats: Sequence[EpisodeFeatures], head: LIVHead | None, device: torch.device) -> BCDataset:
     """BC samples with the head applied exactly as at test time (``FeatureAgent``)."""
@@ -59,21 +75,25 @@ def bc_dataset(feats: Sequence[EpisodeFeatures], head: LIVHead | None, device: t
 
 def train_policy(feats: Sequence[EpisodeFeatures], spec: TrainingSpec, seed: int, device: str | torch.device = "cpu",
                  *, use_features: bool = True, evaluate: Callable[[BCPolicy, LIVHead | None, int], float] | None = None,
-                 progress: bool = False, text_terms: bool = True) -> TrainedPolicy:
+                 progress: bool = False, text_terms: bool = True,
+                 views: Sequence[EpisodeFeatures] = ()) -> TrainedPolicy:
     """LIV head (when ``use_features``) + BC of ``spec`` (``KitchenRunConfig.specs().training``) on cached
     features, on ``device``; ``evaluate(policy, head, step)`` -> success rate.
 
     ``progress`` shows a bar for the LIV-head and the BC steps (with the loss). ``text_terms=False`` trains the
     head without LIV's image-text terms (text features outside the image space: one-hot, another model's).
+    ``views``: the features of the demos' augmented views (``--augment``, ``spec.augment``), trained on as
+    :func:`training_episodes` says; none: exactly the training on ``feats`` alone.
     """
     _seed_everything(seed)
     device = torch.device(device)
+    bc_feats, head_feats = training_episodes(feats, views, spec)
     head, history, t0 = None, [], time.perf_counter()
     if use_features:
-        head, history = train_liv_head([f.image for f in feats], [f.text for f in feats], spec.head_config(seed),
-                                       device, progress=progress, text_terms=text_terms)
+        head, history = train_liv_head([f.image for f in head_feats], [f.text for f in head_feats],
+                                       spec.head_config(seed), device, progress=progress, text_terms=text_terms)
     t_liv = time.perf_counter() - t0
-    dataset = bc_dataset(feats, head, device)
+    dataset = bc_dataset(bc_feats, head, device)
     val_time = [0.0]
 
     def _evaluate(policy: BCPolicy, step: int) -> float:

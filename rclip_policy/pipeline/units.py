@@ -87,9 +87,10 @@ def _train(s: Session, unit: RunUnit, todo: Sequence[str], on_score: Callable[[s
     """Train the unit's policy on its tasks' features and keep it in the ``todo`` run folders before any test
     episode (``pipeline.resume``); its timings include the demos' and the encoding's."""
     feats = [f for t in unit.tasks for f in s.features(t)]
+    views = [f for t in unit.tasks for f in s.views(t)]  # --augment's views ([] without)
     trained = train_policy(feats, s.training, unit.seed, s.device, use_features=s.encoder is not None,
                            evaluate=_validation(s, unit, on_score), progress=s.progress,
-                           text_terms=s.encoder is not None and text_terms_note(s.encoder) == "on")
+                           text_terms=s.encoder is not None and text_terms_note(s.encoder) == "on", views=views)
     trained.timings = {k: sum(s.task_timings[t][k] for t in unit.tasks) for k in ("demos", "encode")} | trained.timings
     keep_trained(s, unit, todo, trained)
     return trained

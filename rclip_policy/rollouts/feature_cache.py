@@ -6,8 +6,10 @@ or BC. So it is done once per (encoder, dataset) and reused by every later run.
 
 Cache key: a SHA-1 over (cache format, encoder name, weight source, the encoder's ``fingerprint`` (weights +
 preprocessing, from the encoder contract), the dataset's identity (its ``rclip.json`` content), the encoder's
-preprocessing (input size, mean/std, ...), the dataset's image size and the text mode). Any change of weights or data gives a new file; stale files are
-never read. A corrupt file is recomputed with a warning.
+preprocessing (input size, mean/std, ...), the dataset's image size and the text mode, and for augmented views
+of the frames (``kitchen --augment``, ``data.views``) the views' spec; without views the key is what it always
+was). Any change of weights or data gives a new file; stale files are never read. A corrupt file is recomputed
+with a warning.
 
 Per episode (:class:`EpisodeFeatures`): image features (T+1, D); text features (T+1, D) for frame-dependent
 encoders (row t from the episode's first frame and frame t) else (1, D) (the instruction alone);
@@ -124,8 +126,10 @@ def _preprocess_config(encoder: Any) -> dict[str, Any]:
     return fn() if callable(fn) else {"image_size": getattr(encoder, "image_size", None)}
 
 
-def cache_key(encoder: Any, dataset_id: str, image_size: int | None = None) -> str:
-    """Content hash of everything the cached features depend on (see the module docstring)."""
+def cache_key(encoder: Any, dataset_id: str, image_size: int | None = None,
+              views: dict[str, Any] | None = None) -> str:
+    """Content hash of everything the cached features depend on (see the module docstring); ``views``: the
+    augmented views' spec (``DemoAugment.feature_identity()``), None for the frames as recorded."""
     parts = {
         "format": CACHE_FORMAT,
         "encoder": getattr(encoder, "name", type(encoder).__name__),
@@ -136,6 +140,8 @@ def cache_key(encoder: Any, dataset_id: str, image_size: int | None = None) -> s
         "image_size": image_size,
         "text_mode": text_mode(encoder),
     }
+    if views is not None:  # only then: the keys of the frames as recorded stay the ones already on disk
+        parts["views"] = views
     return config_hash(parts, length=None, algorithm="sha1")
 
 
@@ -195,7 +201,8 @@ def _load(path: Path, key: str) -> list[EpisodeFeatures]:
 
 def cached_features(encoder: Any, episodes: Sequence[Episode] | Callable[[], Sequence[Episode]],
                     cache_dir: str | Path, dataset_id: str, *, image_size: int | None = None,
-                    batch_size: int = 64, progress: bool = False, label: str = "features") -> CacheResult:
+                    batch_size: int = 64, progress: bool = False, label: str = "features",
+                    views: dict[str, Any] | None = None) -> CacheResult:
     """Features of ``episodes`` from the cache, or encoded and cached.
 
     Args:
@@ -209,12 +216,14 @@ def cached_features(encoder: Any, episodes: Sequence[Episode] | Callable[[], Seq
         batch_size: frames per encoder pass.
         progress: show a progress bar while encoding.
         label: readable prefix of the file name (e.g. the dataset folder's name).
+        views: when ``episodes`` are augmented views of the dataset's (``data.views.DemoViews``), their spec
+            (``DemoAugment.feature_identity()``): part of the key.
 
     Safe to call from several processes at once: on a miss one encodes (holding the entry's lock,
     ``common.locks.entry_lock``) and the others wait and read its file (``hit`` True for them).
     """
     t0 = time.perf_counter()
-    key = cache_key(encoder, dataset_id, image_size)
+    key = cache_key(encoder, dataset_id, image_size, views)
     safe = "".join(c if c.isalnum() or c in "-_." else "-" for c in f"{getattr(encoder, 'name', 'enc')}-{label}")
     path = Path(cache_dir) / f"{safe}-{key[:16]}.npz"
     seen = _stamp(path)
