@@ -1,5 +1,6 @@
 """The per-stage settings of each build recipe (:data:`RECIPES`; :data:`FULL_STAGE_CONFIGS` is the shipped one,
-v2; v3 is the augmented candidate) and of the smoke build (tests, CI).
+v3, which continues v2 and needs v2's files; v2 rebuilds the build of the tables made before 2026-12-21) and of
+the smoke build (tests, CI).
 
 Step counts are chosen from step times measured on the 2 CPU cores (results/encoders.md): stage 1 ~0.85-1.3 s/step
 at batch 128, stage 2 ~0.6-1.2 s/step, stage 3 ~0.16-0.35 s/step (12 pairs, per adapter).
@@ -29,9 +30,10 @@ V2_STAGE_CONFIGS: dict[str, Any] = {
 
 # Build v3's view augmentation (issue 29): moves of up to 4 px of the 128 px render (a camera move of ~1 cm gives
 # ~3 px), 3% zoom, 1.5 degrees of roll, +-30% brightness, +-20% contrast and saturation, +-8% colour casts, and a
-# light blur on a fifth of the views. pretrain.shift_ranges documents it and checks it against its limits.
+# light blur on a fifth of the views; half of the views are left canonical (p 0.5), where the distillation term
+# holds the teacher's features. pretrain.shift_ranges documents it and checks it against its limits.
 V3_AUGMENT = AugmentConfig(shift=4 / 128, scale=0.03, rotate_deg=1.5, brightness=0.3, contrast=0.2, saturation=0.2,
-                           channel_gain=0.08, blur_p=0.2, blur_sigma=1.0)
+                           channel_gain=0.08, blur_p=0.2, blur_sigma=1.0, p=0.5)
 
 V3_STAGE_CONFIGS: dict[str, Any] = {
     # Stage 1 continues build v2's CLIP-mini (init): its image tower only, against v2's frozen text tower, for 600
@@ -50,7 +52,7 @@ V3_STAGE_CONFIGS: dict[str, Any] = {
 }
 
 RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS}  # = config.RECIPE_NAMES
-FULL_STAGE_CONFIGS = RECIPES["v2"]  # the shipped build's (v3 does not keep Gate 1 yet: results/encoders.md)
+FULL_STAGE_CONFIGS = RECIPES["v3"]  # the shipped build's (since 2026-12-20; results/encoders.md)
 
 SMOKE_STAGE_CONFIGS: dict[str, Any] = {  # v3's code paths (augmentation, two views) for a few steps
     "clip": ClipStageConfig(steps=3, batch_size=12, warmup=1, ckpt_every=2, log_every=1, augment=V3_AUGMENT,
