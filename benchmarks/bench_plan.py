@@ -19,7 +19,6 @@ from rclip_policy.pipeline.encoder_source import build_run_encoder
 from rclip_policy.planning.config import PlanConfig
 from rclip_policy.planning.episode import Timer, plan_episode
 from rclip_policy.planning.rewards import LIVScorer, OracleScorer
-from rclip_policy.planning.run import mppi_params
 from rclip_policy.planning.sim import rollout, save_state
 from rclip_policy.planning.warmstart import prior_sequence
 
@@ -48,7 +47,7 @@ def time_budget(env: KitchenPixelEnv, cfg: PlanConfig, scorer, steps: int) -> tu
     """Seconds per planning step over ``steps`` planned steps of one episode, and the per-part timer."""
     prior = prior_sequence(cfg.tasks[0], 50, True, cfg.image_size, cfg.camera)
     timer = Timer()
-    out = plan_episode(env, eval_seeds(1)[0], steps, prior, scorer, mppi_params(cfg), np.random.default_rng(0), timer)
+    out = plan_episode(env, eval_seeds(1)[0], steps, prior, scorer, cfg.specs().mppi, np.random.default_rng(0), timer)
     return out.seconds / out.length, timer
 
 

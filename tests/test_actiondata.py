@@ -163,12 +163,13 @@ def test_training_from_shards_resumes_and_loads_as_robotic_in_every_command(shar
     from fakes import tiny_run_config
     from rclip_policy.pipeline.encoder_source import build_run_encoder
     from rclip_policy.planning.config import PlanConfig
-    from rclip_policy.planning.run import _build_encoder, plan_encoder
+    from rclip_policy.planning.identity import resolve_plan
+    from rclip_policy.planning.run import _build_encoder
 
     kitchen = tiny_run_config(tmp_path, encoder="robotic", weights=weights).encoder_choice()
     assert build_run_encoder(kitchen).kind == "robotic"
     plan = PlanConfig(encoder="robotic", weights=weights, tasks=("switch_on_light",))
-    assert _build_encoder(plan_encoder(plan)).kind == "robotic"
+    assert _build_encoder(resolve_plan(plan).source).kind == "robotic"
 
 
 def test_cli_synth_queries_and_clean_errors(tmp_path):

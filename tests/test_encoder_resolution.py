@@ -99,3 +99,61 @@ def test_baselines_need_no_look_up_and_no_build(tmp_path: Path, lookups, builds,
     finally:
         session.close()
     assert lookups == [] and builds == [] and session.encoder is None
+
+
+# ------------------------------------------------------------------------------------------------- planning
+@pytest.fixture
+def plan_checks(monkeypatch) -> list[object]:
+    """Every ``check_plan_config`` call, wherever it is made (the CLI and the resolver)."""
+    from rclip_policy.planning import config as plan_config
+    from rclip_policy.planning import identity as plan_identity
+
+    seen: list[object] = []
+    real = plan_config.check_plan_config
+    counted = lambda cfg: seen.append(cfg) or real(cfg)  # noqa: E731
+    monkeypatch.setattr(plan_config, "check_plan_config", counted)
+    monkeypatch.setattr(plan_identity, "check_plan_config", counted)
+    return seen
+
+
+@pytest.mark.render  # one planned step of four samples per row: a few seconds of rendering
+def test_a_plan_command_resolves_each_row_once(tmp_path: Path, lookups, plan_checks, plugin) -> None:
+    """``rclip-bench plan`` with two rows: each row's values checked once and its encoder name looked up once,
+    though the row's label, its run ids, the build and the records all read it (``planning.identity``)."""
+    from typer.testing import CliRunner
+
+    from rclip_policy.cli import app
+    from rclip_policy.eval.records import load_records
+
+    args = ["plan", "--encoder", plugin, "--head", "identity", "--task", "open_microwave", "--seeds", "0-1",
+            "--episodes", "1", "--samples", "4", "--horizon", "1", "--episode-length", "1", "--no-progress",
+            "--out", str(tmp_path / "runs")]
+    res = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+    assert res.exit_code == 0, res.output
+    assert len(load_records([tmp_path / "runs"])) == 2  # two seeds of one row, planned
+    assert lookups == [plugin] and len(plan_checks) == 1
+
+
+def test_plan_units_carry_the_resolved_row_to_the_worker(tmp_path: Path, lookups, plan_checks, plugin,
+                                                         monkeypatch) -> None:
+    """``plan --workers N``: the driver resolves each row once; a unit's Ray task gets the row resolved (it
+    pickles, as Ray's cloudpickle sends it) and its body resolves nothing again."""
+    import cloudpickle
+
+    from rclip_policy.planning import parallel, run as plan_run
+    from rclip_policy.planning.config import PlanConfig
+    from rclip_policy.planning.identity import ResolvedPlan
+
+    cfgs = [PlanConfig(encoder=plugin, head=h, tasks=("open_microwave", "slide_cabinet"), seeds=(0, 1),
+                       out=tmp_path / "runs") for h in ("identity", "liv")]
+    units = parallel.plan_units(cfgs)
+    assert len(units) == 8 and lookups == [plugin, plugin] and len(plan_checks) == 2  # once per row
+    bodies: list[ResolvedPlan] = []
+    monkeypatch.setattr(plan_run, "run_pending", lambda keys, files, work, **kw: bodies.append(keys) or {
+        files(k)[0]: k for k in keys})
+    for u in units:
+        sent = cloudpickle.loads(cloudpickle.dumps(u.config))  # what a worker receives
+        assert isinstance(sent, ResolvedPlan) and sent.ids == u.config.ids and sent.specs == u.config.specs
+        parallel._plan_unit(sent)
+    assert bodies == [list(u.config.ids) for u in units]  # each body ran its one (task, seed)
+    assert lookups == [plugin, plugin] and len(plan_checks) == 2  # and no worker resolved anything again

@@ -15,7 +15,7 @@ from rclip_policy.data import demos as demos_mod
 from rclip_policy.planning import heads
 from rclip_policy.planning.config import PlanConfig, check_plan_config, row_label
 from rclip_policy.planning.mppi import MPPI, MPPIParams, mppi_weights, perturb
-from rclip_policy.planning.run import planned_ids, plan_settings
+from rclip_policy.planning.identity import planned_ids, resolve_plan
 
 TARGET = np.array([0.5, -0.3])
 
@@ -90,17 +90,17 @@ def test_bad_settings_are_refused_with_what_to_change(change, message):
 def test_reach_warm_start_has_its_own_run_ids_and_leaves_the_default_s_unchanged():
     default, reach = PlanConfig(reward="oracle"), PlanConfig(reward="oracle", warm_start_kind="reach")
     # the settings the default's records were written with, before warm-start kinds existed
-    assert plan_settings(default, "open_microwave")["warm_start"] == {
+    assert resolve_plan(default).settings["open_microwave"]["warm_start"] == {
         "enabled": True, "source": "scripted expert, first phase, then hold", "canonical_seed": 0}
-    assert plan_settings(reach, "open_microwave")["warm_start"]["kind"] == "reach"
+    assert resolve_plan(reach).settings["open_microwave"]["warm_start"]["kind"] == "reach"
     assert set(planned_ids(default).values()).isdisjoint(planned_ids(reach).values())
 
 
 def test_row_labels():
-    assert row_label(PlanConfig(), "robotic") == "robotic (pre-trained)"
-    assert row_label(PlanConfig(head="liv"), "clip") == "clip (LIV fine-tuned)"
-    assert row_label(PlanConfig(reward="oracle"), "clip") == "oracle"
-    assert row_label(PlanConfig(reward="none"), "clip") == "warm-start"
+    assert row_label(PlanConfig().specs().reward, "robotic") == "robotic (pre-trained)"
+    assert row_label(PlanConfig(head="liv").specs().reward, "clip") == "clip (LIV fine-tuned)"
+    assert row_label(PlanConfig(reward="oracle").specs().reward, "clip") == "oracle"
+    assert row_label(PlanConfig(reward="none").specs().reward, "clip") == "warm-start"
 
 
 def test_liv_fine_tuned_head_is_trained_on_the_task_demos_like_the_pipeline(tmp_path, monkeypatch):
@@ -116,8 +116,9 @@ def test_liv_fine_tuned_head_is_trained_on_the_task_demos_like_the_pipeline(tmp_
     monkeypatch.setattr(heads, "collect_demos", collect)
     monkeypatch.setattr(demos_mod, "load_demos", lambda path: [episode(s, t=6, size=16) for s in range(3)])
     cfg = PlanConfig(head="liv", demos=3, liv_steps=20, cache_dir=tmp_path / "cache", data_dir=tmp_path / "demos")
-    head = heads.train_task_head(FakeEncoder(frame_text=True), "switch_on_light", 0, demos=cfg.demo_spec(),
-                                 folders=cfg.folders(), liv_steps=cfg.liv_steps, device=cfg.device)
+    specs = cfg.specs()
+    head = heads.train_task_head(FakeEncoder(frame_text=True), "switch_on_light", 0, demos=specs.demos,
+                                 folders=specs.folders, liv_steps=cfg.liv_steps, device=cfg.device)
     assert seen[0].task == "switch_on_light" and seen[0].episodes == 3 and seen[0].noise == cfg.noise
     assert head.kind == "mlp" and list((tmp_path / "cache").glob("*.npz"))  # the kitchen's feature cache
     x = torch.randn(2, 8)

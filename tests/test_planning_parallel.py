@@ -23,7 +23,8 @@ from rclip_policy.eval.records import load_records
 from rclip_policy.pipeline.ray_units import SweepOptions
 from rclip_policy.planning.config import PlanConfig
 from rclip_policy.planning.parallel import plan_units, run_plan_units
-from rclip_policy.planning.run import plan_kitchen, planned_ids
+from rclip_policy.planning.identity import planned_ids
+from rclip_policy.planning.run import plan_kitchen
 
 runner = CliRunner()
 ENV = {"COLUMNS": "200"}
@@ -71,7 +72,8 @@ def test_units_are_rows_x_tasks_x_seeds_with_the_sequential_run_ids(tmp_path: Pa
     for u in units:  # each unit alone gives its own run id: one task, one seed, folders valid in any worker
         (task,), (seed,) = u.config.tasks, u.config.seeds
         assert planned_ids(u.config) == {(task, seed): u.run_ids[0]}
-        assert u.config.out.is_absolute() and u.config.data_dir == Path("demos").resolve() and not u.done()
+        folders = u.config.specs.folders
+        assert folders.out.is_absolute() and folders.data_dir == Path("demos").resolve() and not u.done()
 
 
 def test_missing_local_weights_are_refused_while_planning_the_units(tmp_path: Path) -> None:

@@ -206,15 +206,16 @@ def test_adding_a_config_field_with_a_default_keeps_every_run_id(which, tmp_path
 
 
 def test_adding_an_mppi_field_with_a_default_keeps_planning_run_ids(monkeypatch) -> None:
-    from rclip_policy.planning import run as plan_run
+    from rclip_policy.planning import config as plan_config
     from rclip_policy.planning.config import PlanConfig
+    from rclip_policy.planning.identity import planned_ids
     from rclip_policy.planning.mppi import MPPIParams
 
     cfg = PlanConfig(reward="oracle", tasks=("slide_cabinet",), seeds=(0, 1))
-    before = plan_run.planned_ids(cfg)
+    before = planned_ids(cfg)
     plus = _with_new_field(MPPIParams)
-    monkeypatch.setattr(plan_run, "MPPIParams", plus)
-    assert plan_run.planned_ids(cfg) == before
+    monkeypatch.setattr(plan_config, "MPPIParams", plus)
+    assert type(cfg.specs().mppi) is plus and planned_ids(cfg) == before
 
 
 def test_every_committed_record_keeps_its_run_id() -> None:
@@ -239,7 +240,7 @@ def test_every_committed_record_keeps_its_run_id() -> None:
 def test_committed_planning_records_keep_their_run_ids_from_their_configs() -> None:
     """A ``PlanConfig`` with each committed planning record's settings plans that record's run id again."""
     from rclip_policy.planning.config import PlanConfig
-    from rclip_policy.planning.run import planned_ids
+    from rclip_policy.planning.identity import planned_ids
 
     bundle = Path(__file__).resolve().parents[1] / "results" / "kitchen-planning" / "records.jsonl"
     recs = load_records([bundle])

@@ -42,8 +42,9 @@ def test_plan_shares_kitchens_env_demo_and_folder_specs() -> None:
     kw = {"demos": 3, "noise": 0.2, "image_size": 64, "camera": "left", "mount_shift": 0.1,
           "data_dir": Path("d"), "cache_dir": Path("c"), "out": Path("o")}
     # planning keeps the original expert (its committed table's); kitchen's default is v2: with v1 they share
-    plan, kitchen = PlanConfig(**kw).demo_spec(), KitchenRunConfig(**kw, expert="v1").specs()
-    assert plan == kitchen.demos == DemoSpec(EnvSpec(64, "left", 0.1), 3, 0.2, "v1")
+    plan, kitchen = PlanConfig(**kw).specs(), KitchenRunConfig(**kw, expert="v1").specs()
+    assert plan.demos == kitchen.demos == DemoSpec(EnvSpec(64, "left", 0.1), 3, 0.2, "v1")
+    assert plan.env == kitchen.env and plan.encoder == kitchen.encoder  # the same encoder choice, as kitchen's
     assert KitchenRunConfig(**kw).specs().demos.expert == "v2"
-    assert plan.config("open_microwave").name == kitchen.demos.config("open_microwave").name  # the same dataset
-    assert PlanConfig(**kw).folders() == kitchen.folders == Folders(Path("o"), Path("d"), Path("c"))
+    assert plan.demos.config("open_microwave").name == kitchen.demos.config("open_microwave").name  # same dataset
+    assert plan.folders == kitchen.folders == Folders(Path("o"), Path("d"), Path("c"))

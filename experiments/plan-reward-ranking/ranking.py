@@ -20,8 +20,8 @@ its goal (moved it, oracle score > 0) and the weight the encoder puts on them, t
 sample size, the oracle score the encoder's weights average to (``oracle_w``; ``oracle_mean``: uniform weights),
 and rho of the encoder's score against the end-effector's displacement and its approach to the site.
 
-Reused (not reimplemented): ``PlanConfig`` / ``run.mppi_params`` / ``run._env`` / ``run._build_encoder`` /
-``run._scorer`` (env, encoder and scorers as ``plan`` builds them), ``warmstart.prior_sequence`` and the RNG
+Reused (not reimplemented): ``PlanConfig`` / ``identity.resolve_plan`` / ``run._env`` / ``run._build_encoder`` /
+``run._scorer`` (env, encoder and scorers as ``plan`` builds them, from each row resolved once), ``warmstart.prior_sequence`` and the RNG
 stream ``run._run_one`` seeds, ``episode._planned_action`` (one executed planning step, timed as ``plan``
 times it), ``sim.save_state`` / ``rollout`` / ``restore_state``, ``pretrain.gates.spearman_rho``.
 
@@ -48,7 +48,8 @@ from rclip_policy.envs.tasks import get_task
 from rclip_policy.planning.config import PlanConfig
 from rclip_policy.planning.episode import Timer, _planned_action
 from rclip_policy.planning.mppi import MPPI, mppi_weights, perturb
-from rclip_policy.planning.run import _build_encoder, _env, _scorer, mppi_params
+from rclip_policy.planning.identity import resolve_plan
+from rclip_policy.planning.run import _build_encoder, _env, _scorer
 from rclip_policy.planning.sim import restore_state, rollout, save_state
 from rclip_policy.planning.warmstart import prior_sequence
 from rclip_policy.pretrain.gates import spearman_rho
@@ -166,7 +167,7 @@ def probe_state(env: Any, obs: dict, mean: np.ndarray, scorers: dict[str, Any], 
                 cfg: RankingConfig) -> tuple[dict[str, np.ndarray], dict[str, float]]:
     """Score ``cfg.samples`` perturbations of ``mean`` from the env's current state with every scorer; the env is
     left in that state. Returns the per-sample arrays (``state_rows``' input) and seconds per part."""
-    p = mppi_params(cfg.plan)
+    p = cfg.plan.specs().mppi
     site, ee = _site_ids(env)
     state, joints = save_state(env), list(env.task.qpos_indices)
     q0, (ee0, site0) = env.data.qpos[joints].copy(), _ee_and_site(env, site, ee)
@@ -195,15 +196,15 @@ def probe_state(env: Any, obs: dict, mean: np.ndarray, scorers: dict[str, Any], 
 
 def _scorers(cfg: RankingConfig) -> tuple[dict[str, Any], Any]:
     """The oracle and each encoder's scorer as ``plan`` builds them, and the env (frames + masks rendered)."""
-    scorers: dict[str, Any] = {ORACLE: _scorer(cfg.plan, None, cfg.task, cfg.planner_seed, False)}
+    scorers: dict[str, Any] = {ORACLE: _scorer(resolve_plan(cfg.plan), None, cfg.task, cfg.planner_seed, False)}
     built = []
     for name in cfg.encoders:
-        ecfg = cfg.encoder_plan(name)
-        encoder = _build_encoder(ecfg)
-        scorers[name] = _scorer(ecfg, encoder, cfg.task, cfg.planner_seed, False)
-        built.append((scorers[name].needs_mask, ecfg, encoder))
-    _, ecfg, encoder = max(built, key=lambda b: b[0])  # an encoder with masks, if any: they are rendered too
-    env = _env(ecfg, cfg.task, encoder)  # renders the observations (and masks) the LIV rows see
+        row = resolve_plan(cfg.encoder_plan(name))  # once per row, as `plan` resolves it
+        encoder = _build_encoder(row.source)
+        scorers[name] = _scorer(row, encoder, cfg.task, cfg.planner_seed, False)
+        built.append((scorers[name].needs_mask, row, encoder))
+    _, row, encoder = max(built, key=lambda b: b[0])  # an encoder with masks, if any: they are rendered too
+    env = _env(row, cfg.task, encoder)  # renders the observations (and masks) the LIV rows see
     return scorers, env
 
 
@@ -213,7 +214,7 @@ def ranking(cfg: RankingConfig) -> tuple[list[dict], list[dict], dict[str, Any]]
     t_start = time.perf_counter()
     scorers, env = _scorers(cfg)
     names = (ORACLE, *cfg.encoders)
-    params, timer, probe_rng = mppi_params(cfg.plan), Timer(), np.random.default_rng(cfg.probe_seed)
+    params, timer, probe_rng = cfg.plan.specs().mppi, Timer(), np.random.default_rng(cfg.probe_seed)
     prior = prior_sequence(cfg.task, cfg.plan.episode_length, cfg.plan.warm_start, cfg.plan.image_size,
                            cfg.plan.camera, cfg.plan.warm_start_kind)
     rng = np.random.default_rng([cfg.planner_seed, cfg.reset_seed])  # run._run_one's stream: plan's episode

@@ -13,8 +13,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, check_encoder_name, console, \
-    expand_tasks, fail_units, interrupted, listing, print_listing, run_units_cli
+from rclip_policy.cli.base import ADDRESS, CPUS_PER_RUN, GPUS_PER_RUN, RETRIES, _fail, app, console, expand_tasks, \
+    fail_units, interrupted, listing, print_listing, run_units_cli
 from rclip_policy.envs.tasks import UnknownNameError
 
 __all__ = ["plan_configs", "plan_cmd"]
@@ -28,29 +28,24 @@ def _names(text: str, what: str) -> list[str]:
 
 
 def plan_configs(encoder: str | None, heads: str, reward: str, task: str, **kw: Any) -> list[Any]:
-    """One validated ``PlanConfig`` per (encoder, head) (one for ``--reward oracle`` / ``none``), before any work.
+    """One ``planning.identity.ResolvedPlan`` per (encoder, head) (one for ``--reward oracle`` / ``none``): every row
+    checked and resolved once, before any work (``resolve_plans``: all rows' values and names before torch, so a
+    typo is refused in about a second); the layers below only read them.
 
     ``UnknownNameError`` / ``ValueError`` saying what is wrong."""
     from rclip_policy.pipeline.config import parse_seeds  # noqa: PLC0415 - no torch
     from rclip_policy.planning.config import PlanConfig, check_plan_config  # noqa: PLC0415
+    from rclip_policy.planning.identity import resolve_plans  # noqa: PLC0415
 
     base = PlanConfig(tasks=tuple(expand_tasks(task)), reward=reward, seeds=parse_seeds(kw.pop("seeds")), **kw)
-    check_plan_config(base)
     if reward != "liv":
         cfgs = [base]
     elif encoder is None:
+        check_plan_config(base)  # a bad value is named first, as with an encoder
         raise ValueError("--reward liv needs --encoder NAME[,NAME..] (see `rclip-bench encoders`)")
     else:
         cfgs = [replace(base, encoder=e, head=h) for e in _names(encoder, "encoders") for h in _names(heads, "heads")]
-    for cfg in cfgs:
-        check_plan_config(cfg)  # every value and head name: before torch, so a typo is refused in about a second
-        if reward == "liv":
-            check_encoder_name(cfg.encoder)
-    from rclip_policy.planning.run import planned_ids  # noqa: PLC0415 - torch
-
-    for cfg in cfgs:
-        planned_ids(cfg)  # encoder names (plug-ins included) and the run ids
-    return cfgs
+    return resolve_plans(cfgs)
 
 
 def _summary(records: list[Any]) -> None:
@@ -107,7 +102,7 @@ def plan_cmd(
     ids; a failing unit is retried (--retries), then reported while the others go on (exit 1); Ctrl-C keeps what
     finished. --cpus-per-run, --gpus-per-run and --retries apply to Ray runs only."""
     try:
-        cfgs = plan_configs(encoder, head, reward, task, seeds=seeds, episodes=episodes, samples=samples,
+        plans = plan_configs(encoder, head, reward, task, seeds=seeds, episodes=episodes, samples=samples,
                             horizon=horizon, iterations=iterations, episode_length=episode_length,
                             temperature=temperature, noise_std=noise_std, warm_start_kind=warm_start, demos=demos,
                             liv_steps=liv_steps,
@@ -116,9 +111,9 @@ def plan_cmd(
     except (UnknownNameError, ValueError) as err:
         _fail(str(err))
     if options is None:
-        _run(cfgs, progress)
+        _run(plans, progress)
     else:
-        _run_on_ray(cfgs, options)
+        _run_on_ray(plans, options)
     console.print(f"`rclip-bench table {out}` builds the planning table", highlight=False)
 
 
@@ -145,13 +140,13 @@ def _weight_errors() -> tuple[type[Exception], ...]:
             errors.EncoderContractError)
 
 
-def _run(cfgs: list[Any], progress: bool) -> None:
+def _run(plans: list[Any], progress: bool) -> None:
     from rclip_policy.planning.run import plan_kitchen  # noqa: PLC0415
 
     records = []
     try:
-        for cfg in cfgs:
-            records += plan_kitchen(cfg, progress=progress)
+        for plan in plans:
+            records += plan_kitchen(plan, progress=progress)  # resolved once, by plan_configs
     except _weight_errors() as err:
         _fail(str(err), 1)
     except (UnknownNameError, ValueError) as err:
@@ -161,15 +156,15 @@ def _run(cfgs: list[Any], progress: bool) -> None:
     _summary(records)
 
 
-def _run_on_ray(cfgs: list[Any], options: Any) -> None:
+def _run_on_ray(plans: list[Any], options: Any) -> None:
     from rclip_policy.planning import parallel  # noqa: PLC0415 - torch
 
     try:
-        units = parallel.plan_units(cfgs)  # names and local checkpoints checked, finished units found: before Ray
+        units = parallel.plan_units(plans)  # names and local checkpoints checked, finished units found: before Ray
     except _weight_errors() as err:
         _fail(str(err), 1)
     result = run_units_cli(units, lambda on_done: parallel.run_plan_units(units, options, on_done),
                            log_units=not options.progress)
     _summary(parallel.unit_records(units, result.records))
     if result.failures:
-        fail_units(result.failures, len(units), cfgs[0].out / "plan-failures.log")
+        fail_units(result.failures, len(units), plans[0].specs.folders.out / "plan-failures.log")

@@ -43,8 +43,9 @@ _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 @dataclass(frozen=True)
 class RayUnit:
-    """One Ray task: ``config`` (picklable, with absolute folders, ``out`` and ``threads``) and the run ids of the
-    records it writes under ``config.out / "records"``."""
+    """One Ray task: ``config`` (picklable, with absolute folders; what the body is called with) and the run ids of
+    the records it writes under ``records_dir()`` (by default ``config.out / "records"``; a unit whose config is a
+    resolved run says where its own go)."""
 
     config: Any
     run_ids: tuple[str, ...]
@@ -53,9 +54,17 @@ class RayUnit:
         """What the progress bar, Ray and the failure report call the unit."""
         return ", ".join(self.run_ids)
 
+    def records_dir(self) -> Path:
+        """Where the unit's records go."""
+        return self.config.out / "records"
+
+    def threads(self) -> int:
+        """OpenMP / MKL / llvmpipe threads of the unit's worker (``thread_env``)."""
+        return self.config.threads
+
     def done(self) -> bool:
         """Whether all the unit's records exist (and are valid)."""
-        return all(is_done(self.config.out / "records", rid) for rid in self.run_ids)
+        return all(is_done(self.records_dir(), rid) for rid in self.run_ids)
 
 
 @dataclass(frozen=True)
@@ -161,7 +170,7 @@ def _finished(units: Sequence[RayUnit], result: SweepResult) -> list[RayUnit]:
     todo = []
     for u in units:
         if u.done():
-            result.records |= {rid: read_record(record_path(u.config.out / "records", rid)) for rid in u.run_ids}
+            result.records |= {rid: read_record(record_path(u.records_dir(), rid)) for rid in u.run_ids}
             result.reused |= set(u.run_ids)
         else:
             todo.append(u)
@@ -191,7 +200,7 @@ def run_units(units: Sequence[RayUnit], body: Callable[[Any], list[RunRecord]],
     owns = _start_ray(ray, options)
     remote = ray.remote(body)
     kw = kwargs or {}
-    refs = {remote.options(name=u.label(), **_task_options(u.config.threads, options)).remote(u.config, **kw): u
+    refs = {remote.options(name=u.label(), **_task_options(u.threads(), options)).remote(u.config, **kw): u
             for u in todo}
     bar = tqdm(total=len(refs), desc=desc, unit="unit", disable=not options.progress)
     try:

@@ -145,6 +145,11 @@ class Folders:
     def records(self) -> Path:
         return self.out / "records"
 
+    def absolute(self) -> Folders:
+        """These folders made absolute: a Ray worker may run elsewhere (another cwd, another node). Folders are not
+        part of a run id."""
+        return Folders(self.out.resolve(), self.data_dir.resolve(), self.cache_dir.resolve())
+
 
 @dataclass(frozen=True)
 class RunSpecs:

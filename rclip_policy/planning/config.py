@@ -16,6 +16,8 @@ from rclip_policy.envs.tasks import get_task
 from rclip_policy.pipeline.encoder_source import EncoderChoice
 from rclip_policy.pipeline.specs import DemoSpec, EnvSpec, Folders
 from rclip_policy.common.rows import PLAN_CEILING, PLAN_FLOOR
+from rclip_policy.planning.mppi import MPPIParams
+from rclip_policy.planning.specs import EpisodeSpec, PlanSpecs, RewardSpec
 from rclip_policy.planning.warmstart import check_warm_start
 
 __all__ = ["PlanConfig", "HEADS", "REWARDS", "PUBLISHED_BUDGET", "check_plan_config",
@@ -30,8 +32,9 @@ PUBLISHED_BUDGET = {"samples": 128, "iterations": 1, "horizon": 50}  # LIV Table
 class PlanConfig:
     """One planning invocation: one row (encoder + head, or oracle, or warm start) on some tasks and seeds.
 
-    Flat, one field per ``rclip-bench plan`` option; the parts it shares with ``rclip-bench kitchen`` are read as
-    kitchen's specs (``pipeline.specs``): ``encoder_choice()``, ``env_spec()``, ``demo_spec()``, ``folders()``.
+    Flat, one field per ``rclip-bench plan`` option; ``specs()`` splits it into the nested specs the planning
+    layers read (``planning.specs``), the parts it shares with ``rclip-bench kitchen`` as kitchen's own
+    (``pipeline.specs``). ``planning.identity.resolve_plan`` validates and resolves it once.
 
     Attributes:
         encoder: encoder name (``rclip-bench encoders``); ignored for ``reward`` oracle / none.
@@ -97,21 +100,20 @@ class PlanConfig:
     cache_dir: Path = field(default=Path("cache"))
     threads: int = 1
 
-    def encoder_choice(self) -> EncoderChoice:
-        """The encoder part of these settings (``pipeline.encoder_source``: label, identity, build), as kitchen's."""
-        return EncoderChoice(self.encoder, weights=self.weights, device=self.device)
-
-    def env_spec(self) -> EnvSpec:
-        """Rendering and reset randomisation of the planned episodes and the head's demos, as kitchen's."""
-        return EnvSpec(self.image_size, self.camera, self.mount_shift)
-
-    def demo_spec(self) -> DemoSpec:
-        """The demos ``head='liv'`` trains its head on: the same datasets as kitchen's with these settings."""
-        return DemoSpec(self.env_spec(), self.demos, self.noise, self.expert)
-
-    def folders(self) -> Folders:
-        """Records under ``out``, demos, encoded demo features (kitchen's folders)."""
-        return Folders(self.out, self.data_dir, self.cache_dir)
+    def specs(self) -> PlanSpecs:
+        """These settings as the nested specs the planning layers read (``planning.specs``): the one place that
+        maps the flat fields onto them (the shared parts are kitchen's ``EncoderChoice``, ``EnvSpec``,
+        ``DemoSpec`` and ``Folders``)."""
+        env = EnvSpec(self.image_size, self.camera, self.mount_shift)
+        return PlanSpecs(
+            encoder=EncoderChoice(self.encoder, weights=self.weights, device=self.device), env=env,
+            demos=DemoSpec(env, self.demos, self.noise, self.expert),
+            folders=Folders(self.out, self.data_dir, self.cache_dir),
+            episodes=EpisodeSpec(self.episodes, self.episode_length, self.warm_start, self.warm_start_kind),
+            reward=RewardSpec(self.reward, self.head, self.gamma, self.liv_steps),
+            mppi=MPPIParams(self.samples, self.horizon, self.iterations, self.temperature, self.noise_std,
+                            self.smoothing),
+            device=self.device, threads=self.threads)
 
     def __post_init__(self) -> None:
         self.tasks = (self.tasks,) if isinstance(self.tasks, str) else tuple(self.tasks)
@@ -150,11 +152,11 @@ def check_plan_config(cfg: PlanConfig) -> list[str]:
     return tasks
 
 
-def row_label(cfg: PlanConfig, encoder_label: str) -> str:
-    """The table row (the records' ``encoder`` field): ``robotic (pre-trained)``, ``robotic (LIV fine-tuned)``,
-    ``oracle`` or ``warm-start``."""
-    if cfg.reward == "oracle":
+def row_label(reward: RewardSpec, encoder_label: str) -> str:
+    """The table row (the records' ``encoder`` field) of a row's ``reward`` spec: ``robotic (pre-trained)``,
+    ``robotic (LIV fine-tuned)``, ``oracle`` or ``warm-start``."""
+    if reward.reward == "oracle":
         return PLAN_CEILING
-    if cfg.reward == "none":
+    if reward.reward == "none":
         return PLAN_FLOOR
-    return f"{encoder_label} ({'pre-trained' if cfg.head == 'identity' else 'LIV fine-tuned'})"
+    return f"{encoder_label} ({'pre-trained' if reward.head == 'identity' else 'LIV fine-tuned'})"

@@ -24,7 +24,7 @@ Score = Callable[[np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class MPPIParams:
-    """The planner's knobs (``PlanConfig`` documents them and holds the defaults; ``run.mppi_params`` converts)."""
+    """The planner's knobs (``PlanConfig`` documents them and holds the defaults; ``PlanConfig.specs()`` converts)."""
 
     samples: int
     horizon: int

@@ -1,11 +1,12 @@
 """``plan_units`` / ``run_plan_units``: ``rclip-bench plan --workers N`` (or ``--address``), one Ray task per
 (row, task, planner seed), run by the sweep's engine (``pipeline.ray_units``).
 
-A unit is a row's ``PlanConfig`` narrowed to one task and one planner seed, with absolute folders; its Ray task
-calls ``plan_kitchen`` on it, the sequential code path, so its record, run id and resume are exactly the
-sequential run's: neither the settings hash (``plan_settings(cfg, task)``) nor the random streams (per planner
-seed and test episode; the LIV head seeded by the planner seed) depend on the config's other tasks or seeds.
-Finished units are read back before Ray starts; a rerun runs only what is missing.
+A unit is a row resolved once in the driver (``planning.identity.ResolvedPlan``) narrowed to one task and one
+planner seed, with absolute folders (``ResolvedPlan.unit``); its Ray task calls ``plan_kitchen`` on it, the
+sequential code path, which takes it as it is (no second resolution in the worker), so its record, run id and
+resume are exactly the sequential run's: neither the settings hash nor the random streams (per planner seed and
+test episode; the LIV head seeded by the planner seed) depend on the row's other tasks or seeds. Finished units
+are read back before Ray starts; a rerun runs only what is missing.
 
 ``--head liv`` units train their head on the task's demos and their features through the locked caches
 (``data.demos.collect_demos``, ``rollouts.feature_cache.cached_dataset_features``, ``common.locks``): workers that
@@ -15,51 +16,56 @@ need the same demos or features wait for the one that makes them, then read them
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from pathlib import Path
 
 from rclip_policy.eval.records import RunRecord
 from rclip_policy.pipeline.encoder_source import check_local_weights
-from rclip_policy.pipeline.ray_units import RayUnit, SweepOptions, SweepResult, absolute_folders, run_units
+from rclip_policy.pipeline.ray_units import RayUnit, SweepOptions, SweepResult, run_units
 from rclip_policy.planning.config import PlanConfig
-from rclip_policy.planning.run import plan_encoder, plan_kitchen, plan_row, planned_ids
+from rclip_policy.planning.identity import ResolvedPlan, resolve_plans
+from rclip_policy.planning.run import plan_kitchen
 
 __all__ = ["PlanUnit", "plan_units", "run_plan_units", "unit_records"]
 
 
 @dataclass(frozen=True)
 class PlanUnit(RayUnit):
-    """One Ray task: ``config`` (one row, one task, one planner seed, absolute folders), the run id of its record
-    and its ``row`` (the record's ``encoder`` field)."""
+    """One Ray task: ``config`` (one row resolved, narrowed to one task and one planner seed, absolute folders) and
+    the run id of its record."""
 
-    config: PlanConfig
+    config: ResolvedPlan
     run_ids: tuple[str, ...]
-    row: str = ""
 
     def label(self) -> str:
         """e.g. ``robotic (LIV fine-tuned) open_microwave s1``."""
-        return f"{self.row} {self.config.tasks[0]} s{self.config.seeds[0]}"
+        return f"{self.config.row} {self.config.tasks[0]} s{self.config.seeds[0]}"
+
+    def records_dir(self) -> Path:
+        return self.config.records_dir
+
+    def threads(self) -> int:
+        return self.config.specs.threads
 
 
-def plan_units(cfgs: Sequence[PlanConfig]) -> list[PlanUnit]:
+def plan_units(cfgs: Sequence[PlanConfig | ResolvedPlan]) -> list[PlanUnit]:
     """One unit per (row, task, planner seed) of ``cfgs``, in the sequential order (rows, then tasks, then seeds),
-    each run id once. Validated before any work: ``UnknownNameError`` / ``ValueError`` (``planned_ids``) and
-    ``MissingWeightsError`` (a local checkpoint not on disk: refused here, not by every worker after retries)."""
+    each run id once. Validated before any work (rows given as configs are resolved here, once):
+    ``UnknownNameError`` / ``ValueError`` (``resolve_plans``) and ``MissingWeightsError`` (a local checkpoint not on
+    disk: refused here, not by every worker after retries)."""
     units: dict[str, PlanUnit] = {}
-    for cfg in cfgs:
-        source = plan_encoder(cfg)  # once per row
-        ids = planned_ids(cfg, source)
-        if source is not None:
-            check_local_weights(source)
-        row = plan_row(cfg, source)
-        for (task, seed), rid in ids.items():
+    for plan in resolve_plans(cfgs):
+        if plan.source is not None:
+            check_local_weights(plan.source)
+        for (task, seed), rid in plan.ids.items():
             if rid not in units:
-                units[rid] = PlanUnit(absolute_folders(replace(cfg, tasks=(task,), seeds=(seed,))), (rid,), row)
+                units[rid] = PlanUnit(plan.unit(task, seed), (rid,))
     return list(units.values())
 
 
-def _plan_unit(cfg: PlanConfig) -> list[RunRecord]:
-    """The body of a unit's Ray task (in the worker process)."""
-    return plan_kitchen(cfg, progress=False)
+def _plan_unit(plan: ResolvedPlan) -> list[RunRecord]:
+    """The body of a unit's Ray task (in the worker process): the row as the driver resolved it."""
+    return plan_kitchen(plan, progress=False)
 
 
 def run_plan_units(units: Sequence[PlanUnit], options: SweepOptions = SweepOptions(),
