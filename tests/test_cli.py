@@ -87,8 +87,8 @@ def test_kitchen_task_each_is_one_policy_per_task_with_the_per_task_run_ids(tmp_
 
     from rclip_policy import pipeline
 
-    seen = []
-    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
+    seen = _given_configs(monkeypatch)
+    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: [])
     monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
     for task in ("each", "all", "slide_cabinet"):
         res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--task", task, "--out", str(tmp_path)])
@@ -158,8 +158,17 @@ def test_every_config_field_has_a_kitchen_option_with_its_default_and_bound():
 def _capture(monkeypatch, records=()):
     from rclip_policy import pipeline
 
-    seen = []
-    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or list(records))
+    seen = _given_configs(monkeypatch)
+    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: list(records))
+    return seen
+
+
+def _given_configs(monkeypatch) -> list:
+    """The flat configs the kitchen command resolves (``pipeline.resolve_run``, once per command), in order."""
+    from rclip_policy import pipeline
+
+    seen, real = [], pipeline.resolve_run
+    monkeypatch.setattr(pipeline, "resolve_run", lambda cfg: seen.append(cfg) or real(cfg))
     return seen
 
 
@@ -320,8 +329,8 @@ def test_kitchen_passes_plugin_encoder_and_text_source(monkeypatch):
     """--encoder timm:<model> --text-encoder NAME reach the config unchanged; bad combinations are clean errors."""
     from rclip_policy import pipeline
 
-    seen = []
-    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
+    seen = _given_configs(monkeypatch)
+    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: [])
     monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
     monkeypatch.setattr(pipeline, "describe_outputs", lambda run, records, reused: "")
     res = runner.invoke(app, ["kitchen", "--encoder", "timm:test_vit@32", "--weights", "random", "--text-encoder",

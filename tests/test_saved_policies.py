@@ -10,6 +10,7 @@ only re-evaluate a saved run get their own copy of one trained once per session 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from rclip_policy.pipeline import (EncoderMismatchError, KitchenRunConfig, Polic
                                    resolve_run, validate_config)
 from rclip_policy.pipeline import evaluate as evaluate_mod
 from rclip_policy.pipeline import pending as pending_mod
-from rclip_policy.pipeline.saved import POLICY_JSON, POLICY_WEIGHTS
+from rclip_policy.pipeline.saved import POLICY_JSON, POLICY_WEIGHTS, REBUILD_FIELDS, SavedPolicy, rebuild_settings
 
 from fakes import FakeEncoder, fake_saved_run
 from fakes import episode_features as _features
@@ -48,7 +49,7 @@ def test_saved_policy_gives_identical_actions(tmp_path: Path) -> None:
     cfg, trained = _trained()
     res = trained.result
     assert res.best_step == 20 and not torch.equal(res.best_state["net.0.weight"], res.final_state["net.0.weight"])
-    save_run_policy(tmp_path, run_id="r", encoder="fake", task="switch_on_light", seed=3, cfg=cfg,
+    save_run_policy(tmp_path, run_id="r", encoder="fake", task="switch_on_light", seed=3, specs=cfg.specs(),
                     train_tasks=("switch_on_light",), trained=trained, encoder_obj=FakeEncoder())
     saved = load_run_policy(tmp_path)
     x = torch.randn(7, res.policy.in_dim, generator=torch.Generator().manual_seed(0))
@@ -68,7 +69,7 @@ def test_saved_policy_gives_identical_actions(tmp_path: Path) -> None:
 
 def test_missing_or_damaged_policy_files_are_clear_errors(tmp_path: Path) -> None:
     cfg, trained = _trained()
-    save_run_policy(tmp_path, run_id="r", encoder="fake", task="switch_on_light", seed=3, cfg=cfg,
+    save_run_policy(tmp_path, run_id="r", encoder="fake", task="switch_on_light", seed=3, specs=cfg.specs(),
                     train_tasks=("switch_on_light",), trained=trained, encoder_obj=FakeEncoder())
     weights = tmp_path / POLICY_WEIGHTS
     blob = bytearray(weights.read_bytes())
@@ -82,6 +83,40 @@ def test_missing_or_damaged_policy_files_are_clear_errors(tmp_path: Path) -> Non
     weights.unlink()
     with pytest.raises(PolicyFileError, match=f"{POLICY_WEIGHTS} is missing.*rerun `rclip-bench kitchen`"):
         load_run_policy(tmp_path)
+
+
+# The ``config`` of a saved policy made before the settings were written from the specs: the quick start's run
+# (robotic, open_microwave, seed 0), made 2026-12-20 16:36 UTC at commit 78f2ed7; its policy.json's ``config`` as it
+# is.
+OLD_SAVED_CONFIG = {"camera": "default", "device": "cpu", "encoder": "robotic", "encoder_object": False,
+                    "eval_envs": 1, "head": "mlp", "horizon": None, "image_size": 128, "mount_shift": 0.04,
+                    "text": "encoder", "text_encoder": None, "weights": None}
+
+
+@pytest.mark.parametrize("kw", [
+    {"encoder": "random"},
+    {"encoder": "proprio", "horizon": 7, "eval_envs": 2, "mount_shift": 0.1},
+    {"encoder": "Robotic-CLIP", "text": "onehot", "head": "linear", "camera": "left", "image_size": 64},
+    {"encoder": "timm:test_vit@32", "weights": "random", "text_encoder": "clip", "device": "auto"},
+    {"encoder": FakeEncoder()},
+])
+def test_saved_settings_come_from_the_specs_as_the_flat_fields_gave_them(tmp_path: Path, kw) -> None:
+    """policy.json's ``config`` is written from the run's specs (``rebuild_settings``) with the keys and values the
+    flat config's fields gave (``to_dict``, device resolved: how every saved policy so far was written), and reads
+    back (``SavedPolicy.run_config``) into a run with the same settings."""
+    cfg = _tiny(tmp_path, **kw)
+    run = resolve_run(cfg)
+    flat = dataclasses.replace(cfg, device=run.specs.device).to_dict()
+    written = rebuild_settings(run.specs)
+    assert written == {k: flat[k] for k in REBUILD_FIELDS} | {"encoder_object": not isinstance(cfg.encoder, str)}
+    if isinstance(cfg.encoder, str):
+        again = SavedPolicy({"task": run.tasks[0], "config": written}, {}, tmp_path).run_config()
+        assert rebuild_settings(resolve_run(again).specs) == written
+
+
+def test_a_policy_saved_before_reads_back_into_the_same_settings(tmp_path: Path) -> None:
+    cfg = SavedPolicy({"task": "open_microwave", "config": OLD_SAVED_CONFIG}, {}, tmp_path).run_config()
+    assert rebuild_settings(resolve_run(cfg).specs) == OLD_SAVED_CONFIG
 
 
 # ------------------------------------------------------------------------------------------- re-evaluation
@@ -236,7 +271,7 @@ def test_device_auto_resolves_to_cpu_here_and_keeps_cpu_run_ids(tmp_path: Path) 
     if torch.cuda.is_available():
         pytest.skip("a CUDA machine: auto means cuda there")
     cfg = _tiny(tmp_path, encoder="random", device="auto")
-    assert resolve_run(cfg).cfg.device == "cpu" and cfg.device == "auto"  # resolved into the run's own copy
+    assert resolve_run(cfg).specs.device == "cpu" and cfg.device == "auto"  # resolved into the run's own specs
     auto = planned_runs(_tiny(tmp_path, encoder="random", device="auto"))[0].run_ids
     assert auto == planned_runs(_tiny(tmp_path, encoder="random", device="cpu"))[0].run_ids
     with pytest.raises(ValueError, match="CUDA is not available here; use --device cpu or auto"):

@@ -220,8 +220,8 @@ class KitchenRunConfig:
             folders=Folders(self.out, self.data_dir, self.cache_dir), device=self.device, threads=self.threads)
 
     def encoder_name_or_label(self) -> str:
-        """``encoder`` as text: the name given, or an encoder object's ``name``."""
-        return self.encoder if isinstance(self.encoder, str) else str(getattr(self.encoder, "name", "encoder"))
+        """``encoder`` as text: the name given, or an encoder object's ``name`` (``EncoderChoice.name``)."""
+        return self.encoder_choice().name()
 
 
 def settings(cls: type = KitchenRunConfig) -> dict[str, tuple[Any, Setting]]:

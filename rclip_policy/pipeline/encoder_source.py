@@ -45,6 +45,10 @@ class EncoderChoice:
     weights: str | None = None
     device: str = "cpu"
 
+    def name(self) -> str:
+        """``encoder`` as text: the name given, or an encoder object's ``name`` (what a saved policy stores)."""
+        return self.encoder if isinstance(self.encoder, str) else str(getattr(self.encoder, "name", "encoder"))
+
 
 @dataclass(frozen=True)
 class ResolvedName:

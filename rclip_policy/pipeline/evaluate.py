@@ -188,7 +188,7 @@ def _evaluate_run(runner: _Runner, run_dir: Path, rec: RunRecord, todo: Sequence
     """The evaluation records of ``todo`` checkpoints of one run (nothing written yet)."""
     if rec.encoder == CEILING:  # nothing saved: the scripted expert, from the record's settings
         s = runner.session(runner.expert_config(rec))
-        res = s.evaluator.evaluate(ExpertAgent(noise=0.0, version=s.cfg.expert), rec.task, seeds, progress=s.progress,
+        res = s.evaluator.evaluate(ExpertAgent(noise=0.0, version=s.run.specs.demos.expert), rec.task, seeds, progress=s.progress,
                                    desc=f"expert {rec.task}")
         return {"best": (_evaluation_record(rec, "best", res, first, s, 0.0), res)}
     saved = load_run_policy(run_dir)

@@ -80,18 +80,17 @@ class ResolvedRun:
     """A ``KitchenRunConfig`` resolved and validated once, at the top of a command; everything below reads it.
 
     Attributes:
-        cfg: a copy of the config with the device resolved (``auto`` -> ``cuda`` / ``cpu``); never changed later.
         encoder: the encoder's label (records, tables, run ids): ``source.label``.
         tasks: the task slugs (``all`` expanded).
         settings: per task, what its run ids hash (``run_config`` of the unit that trains it).
         units: the training units with the run id of every record they produce, in run order.
         source: the encoder names resolved once (``encoder_source.ResolvedEncoder``, on the resolved device): the
             label, the run id's encoder part and the build all read it.
-        specs: the nested specs (``pipeline.specs``: env, demos, training, evaluation, folders, device, threads)
-            the stages below read, each the part it needs.
+        specs: the nested specs (``pipeline.specs``: env, demos, training, evaluation, folders, device resolved
+            (``auto`` -> ``cuda`` / ``cpu``), threads) the stages below read, each the part it needs; a saved
+            policy's settings are written from them too (``saved.rebuild_settings``).
     """
 
-    cfg: KitchenRunConfig
     encoder: str
     tasks: tuple[str, ...]
     settings: dict[str, dict[str, Any]] = field(hash=False)
@@ -124,7 +123,7 @@ def resolve_run(cfg: KitchenRunConfig | ResolvedRun) -> ResolvedRun:
     # Seed-major order: an interrupted multi-seed sweep has complete seeds for every task it reached.
     units = tuple(RunUnit(g, seed, {t: run_id(encoder, t, seed, config_hash(settings[t])) for t in g})
                   for seed in cfg.seeds for g in groups)
-    return ResolvedRun(cfg, encoder, tuple(tasks), settings, units, source, specs)
+    return ResolvedRun(encoder, tuple(tasks), settings, units, source, specs)
 
 
 def planned_runs(cfg: KitchenRunConfig | ResolvedRun) -> list[RunUnit]:

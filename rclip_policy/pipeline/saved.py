@@ -8,10 +8,11 @@ BC run implies its policy; the expert ceiling has nothing to save):
   identity head or the proprio floor);
 * ``policy.json``: what rebuilds and re-tests them: ``format``, ``run_id``, ``encoder`` (the label), ``task``,
   ``seed``, ``train_tasks``, ``policy`` (``BCPolicy.spec()``), ``head`` (``LIVHead.spec()``, null for the floor),
-  ``best_step``, ``final_step``, ``config`` (the settings that rebuild the encoder and the test envs: ``encoder``,
-  ``weights``, ``text_encoder``, ``text``, ``head``, ``image_size``, ``camera``, ``mount_shift``, ``horizon``,
-  ``eval_envs``, ``device``; ``encoder_object``: whether the encoder was a Python object, which cannot be rebuilt
-  from its name), ``encoder_identity`` (the run id's encoder part: weight spec, shipped-weights fingerprint,
+  ``best_step``, ``final_step``, ``config`` (the settings that rebuild the encoder and the test envs, named as
+  ``KitchenRunConfig``'s fields (``REBUILD_FIELDS``) and written from the run's specs (``rebuild_settings``):
+  ``encoder``, ``weights``, ``text_encoder``, ``text``, ``head``, ``image_size``, ``camera``, ``mount_shift``,
+  ``horizon``, ``eval_envs``, ``device``; ``encoder_object``: whether the encoder was a Python object, which cannot
+  be rebuilt from its name), ``encoder_identity`` (the run id's encoder part: weight spec, shipped-weights fingerprint,
   text source), ``encoder_fingerprint`` and ``encoder_dtype`` (the encoder contract's fingerprint of the encoder the
   policy was trained on, and the dtype it ran in) and ``sha256`` (of ``policy.safetensors``: a damaged file is
   refused, not half-loaded).
@@ -39,19 +40,32 @@ from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.common.errors import CheckpointError
 from rclip_policy.common.io import atomic_write_bytes, atomic_write_json
 from rclip_policy.pipeline.config import KitchenRunConfig
-from rclip_policy.pipeline.encoder_source import ResolvedEncoder, encoder_dtype, encoder_identity
+from rclip_policy.pipeline.encoder_source import ResolvedEncoder, encoder_dtype, encoder_identity, \
+    resolve_encoder_choice
+from rclip_policy.pipeline.specs import RunSpecs
 from rclip_policy.pipeline.training import TrainedPolicy
 
 __all__ = ["POLICY_FORMAT", "POLICY_JSON", "POLICY_WEIGHTS", "REBUILD_FIELDS", "PolicyFileError", "SavedPolicy",
-           "save_run_policy", "load_run_policy", "has_saved_policy"]
+           "rebuild_settings", "save_run_policy", "load_run_policy", "has_saved_policy"]
 
 POLICY_FORMAT = 1
 POLICY_JSON = "policy.json"
 POLICY_WEIGHTS = "policy.safetensors"
 CHECKPOINTS = ("best", "final")
-# The KitchenRunConfig fields that rebuild a saved policy's encoder and test envs.
+# The KitchenRunConfig fields that rebuild a saved policy's encoder and test envs (policy.json's ``config`` keys,
+# the same in every saved policy made so far: ``SavedPolicy.run_config`` reads them back).
 REBUILD_FIELDS = ("encoder", "weights", "text_encoder", "text", "head", "image_size", "camera", "mount_shift",
                   "horizon", "eval_envs", "device")
+
+
+def rebuild_settings(specs: RunSpecs) -> dict[str, Any]:
+    """policy.json's ``config``: the ``REBUILD_FIELDS`` read from the run's specs (device resolved), each the value
+    the flat ``KitchenRunConfig`` field had (``to_dict``), plus ``encoder_object``."""
+    enc, env, ev = specs.encoder, specs.env, specs.evaluation
+    return {"encoder": enc.name(), "weights": enc.weights, "text_encoder": enc.text_encoder, "text": enc.text,
+            "head": specs.training.head, "image_size": env.image_size, "camera": env.camera,
+            "mount_shift": env.mount_shift, "horizon": ev.horizon, "eval_envs": ev.eval_envs, "device": specs.device,
+            "encoder_object": not isinstance(enc.encoder, str)}
 
 
 class PolicyFileError(CheckpointError):
@@ -71,26 +85,26 @@ def _tensors(trained: TrainedPolicy) -> dict[str, torch.Tensor]:
     return {k: v.detach().to("cpu").contiguous().clone() for k, v in out.items()}
 
 
-def save_run_policy(run_dir: str | Path, *, run_id: str, encoder: str, task: str, seed: int, cfg: KitchenRunConfig,
+def save_run_policy(run_dir: str | Path, *, run_id: str, encoder: str, task: str, seed: int, specs: RunSpecs,
                     train_tasks: tuple[str, ...], trained: TrainedPolicy, encoder_obj: Any | None,
                     source: ResolvedEncoder | None = None) -> Path:
     """Write ``policy.safetensors`` then ``policy.json`` into ``run_dir`` (atomically); returns the JSON's path.
 
-    ``encoder`` is the run's label, ``encoder_obj`` the frozen encoder the policy was trained on (None: floor),
-    ``source`` the run's encoder resolved (``ResolvedRun.source``; None: ``cfg``'s choice is resolved here)."""
+    ``encoder`` is the run's label, ``specs`` its nested specs (``ResolvedRun.specs``), ``encoder_obj`` the frozen
+    encoder the policy was trained on (None: floor), ``source`` the run's encoder resolved (``ResolvedRun.source``;
+    None: the specs' choice is resolved here)."""
     run_dir = Path(run_dir)
     blob = st_save(_tensors(trained))
     atomic_write_bytes(run_dir / POLICY_WEIGHTS, blob)
-    settings = cfg.to_dict()
+    identity = encoder_identity(source or resolve_encoder_choice(specs.encoder)) if encoder_obj is not None else None
     meta = {
         "format": POLICY_FORMAT, "run_id": run_id, "encoder": encoder, "task": task, "seed": int(seed),
         "train_tasks": list(train_tasks), "policy": trained.result.policy.spec(),
         "head": trained.head.spec() if trained.head is not None else None,
-        "best_step": trained.result.best_step, "final_step": cfg.steps,
-        "config": {k: settings[k] for k in REBUILD_FIELDS} | {"encoder_object": not isinstance(cfg.encoder, str)},
-        "encoder_identity": encoder_identity(source or cfg.encoder_choice()) if encoder_obj is not None else None,
+        "best_step": trained.result.best_step, "final_step": specs.training.steps,
+        "config": rebuild_settings(specs), "encoder_identity": identity,
         "encoder_fingerprint": str(encoder_obj.fingerprint) if encoder_obj is not None else None,
-        "encoder_dtype": encoder_dtype(cfg.device) if encoder_obj is not None else None,
+        "encoder_dtype": encoder_dtype(specs.device) if encoder_obj is not None else None,
         "sha256": hashlib.sha256(blob).hexdigest(),
     }
     return atomic_write_json(run_dir / POLICY_JSON, meta, sort_keys=True)

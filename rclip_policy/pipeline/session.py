@@ -40,7 +40,7 @@ class Session:
 
     def __init__(self, run: KitchenRunConfig | ResolvedRun, progress: bool, shift: ShiftSet | None = None) -> None:
         self.run = run = resolve_run(run)  # a ResolvedRun is taken as it is
-        self.cfg, self.encoder_name, self.tasks, self.progress = run.cfg, run.encoder, run.tasks, progress
+        self.encoder_name, self.tasks, self.progress = run.encoder, run.tasks, progress
         self.records_dir, env, ev = run.records_dir, run.specs.env, run.specs.evaluation
         self.device, self.training, self.evaluation, self.folders = (run.specs.device, run.specs.training, ev,
                                                                       run.specs.folders)
@@ -121,7 +121,7 @@ class Session:
     def save_policy(self, unit: RunUnit, task: str, trained: TrainedPolicy) -> Path:
         """Save ``trained`` into the run folder of (``unit``, ``task``) (``pipeline.saved``); returns the JSON's path."""
         return save_run_policy(record_path(self.records_dir, unit.run_ids[task]).parent, run_id=unit.run_ids[task],
-                               encoder=self.encoder_name, task=task, seed=unit.seed, cfg=self.cfg,
+                               encoder=self.encoder_name, task=task, seed=unit.seed, specs=self.run.specs,
                                train_tasks=unit.tasks, trained=trained, encoder_obj=self.encoder,
                                source=self.run.source)
 
