@@ -157,3 +157,41 @@ def test_plan_units_carry_the_resolved_row_to_the_worker(tmp_path: Path, lookups
         parallel._plan_unit(sent)
     assert bodies == [list(u.config.ids) for u in units]  # each body ran its one (task, seed)
     assert lookups == [plugin, plugin] and len(plan_checks) == 2  # and no worker resolved anything again
+
+
+# ---------------------------------------------------------------------------------------------------- sweep
+def test_sweep_units_carry_the_resolved_run_to_the_worker(tmp_path: Path, lookups, monkeypatch) -> None:
+    """``rclip-bench sweep``: each grid point is checked and its encoder looked up once, in the driver; a unit's
+    Ray task gets its run resolved (it pickles, as Ray's cloudpickle sends it) and its body resolves nothing
+    again; a config's ``eval_workers`` 0 becomes the unit's CPUs (set in the driver)."""
+    import cloudpickle
+
+    from rclip_policy.pipeline import config, run as run_mod, sweep
+    from rclip_policy.pipeline.grid import axes_from_toml, expand_grid
+    from rclip_policy.pipeline.identity import ResolvedRun
+
+    checks: list[object] = []
+    real = config.check_settings
+    monkeypatch.setattr(config, "check_settings", lambda cfg: checks.append(cfg) or real(cfg))
+    points = expand_grid(axes_from_toml({"encoder": ["alpha-clip", "proprio"], "task": "slide_cabinet",
+                                         "seeds": "0-1", "out": str(tmp_path / "runs")}))
+    units = sweep.plan_sweep(points)
+    assert len(units) == len(points) == 4 and len(checks) == 4 and lookups == ["alpha-clip", "alpha-clip"]
+    assert [u.label() for u in units[:2]] == ["alpha-clip slide_cabinet s0", "proprio slide_cabinet s0"]
+    bodies: list[tuple[tuple, int]] = []
+
+    def fake_pending(pending, files, work, **kw):
+        bodies.append((tuple(pending), work.__self__.run.specs.evaluation.eval_workers))
+        return {path: None for unit in pending for path in files(unit)}
+
+    def ray_units(units_, body, options, on_done, desc):  # run_units without Ray: each body on what Ray sends
+        for u in units_:
+            sent = cloudpickle.loads(cloudpickle.dumps(u.config))
+            assert isinstance(sent, ResolvedRun) and sent.run_ids() == list(u.run_ids)
+            body(sent)
+
+    monkeypatch.setattr(run_mod, "run_pending", fake_pending)
+    monkeypatch.setattr(sweep, "run_units", ray_units)
+    sweep.run_sweep(units, sweep.SweepOptions(workers=2, cpus_per_run=2, progress=False))
+    assert bodies == [(u.config.units, 2) for u in units]  # each body ran its one unit, on the unit's 2 CPUs
+    assert len(checks) == 4 and lookups == ["alpha-clip", "alpha-clip"]  # and no worker resolved anything again

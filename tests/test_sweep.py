@@ -12,13 +12,14 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from rclip_policy.cli import app
 from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.envs.tasks import task_names
 from rclip_policy.eval.records import RunRecord, load_records, record_path, write_record
-from rclip_policy.pipeline import KitchenRunConfig, planned_runs, run_kitchen
+from rclip_policy.pipeline import KitchenRunConfig, planned_runs, resolve_run, run_kitchen
 from rclip_policy.pipeline.grid import axes_from_text, axes_from_toml, expand_grid, read_grid
 from rclip_policy.pipeline.sweep import SweepOptions, plan_sweep, point_records, run_sweep
 
@@ -98,12 +99,12 @@ def test_sweep_units_have_the_run_ids_of_the_equivalent_kitchen_commands(tmp_pat
             kitchen += [rid for u in planned_runs(cfg) for rid in u.run_ids.values()]
     assert swept == sorted(set(kitchen))  # the expert has no multi-task policy: its units coincide, and are run once
     assert len(units) == 3 * (2 * (5 + 1) + 5)  # per seed: proprio, clip per task + multi-task; expert per task
-    assert all(u.config.out.is_absolute() for u in units)  # workers may run in another folder
+    assert all(u.config.specs.folders.out.is_absolute() for u in units)  # workers may run in another folder
 
 
 def test_plan_sweep_resolves_each_grid_point_once(monkeypatch) -> None:
     """One check of the settings per grid point (``resolve_run``; the sweep validated them twice before), the
-    point's own device never rewritten."""
+    point's own device never rewritten; its units hold the device resolved (in the driver: the run ids name it)."""
     from rclip_policy.pipeline import config
 
     points = expand_grid(axes_from_toml({"encoder": ["proprio", "expert"], "task": "slide_cabinet", "seeds": "0-1",
@@ -113,7 +114,8 @@ def test_plan_sweep_resolves_each_grid_point_once(monkeypatch) -> None:
     monkeypatch.setattr(config, "check_settings", lambda cfg: calls.append(cfg.device) or real(cfg))
     units = plan_sweep(points)
     assert calls == ["auto"] * len(points) and len(points) == 4  # (encoder, seed) points
-    assert len(units) == 4 and {u.config.device for u in units} == {"auto"}
+    assert len(units) == 4 and {p.config.device for p in points} == {"auto"}
+    assert {u.config.specs.device for u in units} == {"cuda" if torch.cuda.is_available() else "cpu"}
 
 
 def test_coinciding_units_run_once_and_count_for_every_grid_point(tmp_path: Path) -> None:
@@ -167,7 +169,7 @@ def test_dry_run_estimates_the_units_to_run_from_the_finished_ones(tmp_path: Pat
     from rclip_policy.pipeline.sweep import SweepUnit, estimate_sweep
 
     def unit(enc: str, *tasks: str, multi: bool = False) -> SweepUnit:
-        return SweepUnit(KitchenRunConfig(encoder=enc, tasks=tasks, multitask=multi), ("rid",))
+        return SweepUnit(resolve_run(KitchenRunConfig(encoder=enc, tasks=tasks, multitask=multi)), ("rid",))
 
     def rec(task: str, total: float) -> RunRecord:
         return RunRecord("clip", task, 0, {}, "c", {}, [True], timings={"total": total})

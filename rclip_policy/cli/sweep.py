@@ -114,7 +114,7 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
             console.print(f"\n[bold]{label}[/]", highlight=False)
         if records:
             show_markdown(pipeline.print_summary(records, echo=False))
-    outs = sorted({str(u.config.out) for u in units})
+    outs = sorted({str(u.config.specs.folders.out) for u in units})
     new = len(result.records) - len(result.reused)
     console.print(f"records: {', '.join(f'{o}/records/' for o in outs)} ({new} new, {len(result.reused)} reused); "
                   f"tables: {_table_hint(outs, points)}", highlight=False)
@@ -131,7 +131,7 @@ def _estimate_line(units: Sequence[Any], finished: Sequence[bool], options: Any)
     from rclip_policy.pipeline.sweep import estimate_sweep  # noqa: PLC0415
 
     todo = [u for u, f in zip(units, finished) if not f]
-    done = [(u, [read_record(record_path(u.config.out / "records", rid)) for rid in u.run_ids])
+    done = [(u, [read_record(record_path(u.records_dir(), rid)) for rid in u.run_ids])
             for u, f in zip(units, finished) if f]
     head = f"{len(todo)} of {len(units)} unit(s) to run"
     if not todo:

@@ -82,6 +82,7 @@ class ResolvedRun:
     Attributes:
         encoder: the encoder's label (records, tables, run ids): ``source.label``.
         tasks: the task slugs (``all`` expanded).
+        multitask: whether the tasks train one policy (``KitchenRunConfig.multitask``).
         settings: per task, what its run ids hash (``run_config`` of the unit that trains it).
         units: the training units with the run id of every record they produce, in run order.
         source: the encoder names resolved once (``encoder_source.ResolvedEncoder``, on the resolved device): the
@@ -93,6 +94,7 @@ class ResolvedRun:
 
     encoder: str
     tasks: tuple[str, ...]
+    multitask: bool
     settings: dict[str, dict[str, Any]] = field(hash=False)
     units: tuple[RunUnit, ...]
     source: ResolvedEncoder = field(hash=False)
@@ -101,6 +103,23 @@ class ResolvedRun:
     @property
     def records_dir(self) -> Path:
         return self.specs.folders.records
+
+    def unit(self, unit: RunUnit) -> ResolvedRun:
+        """This run narrowed to one of its training units, with absolute folders: a sweep's Ray task
+        (``pipeline.sweep``), run by ``run_kitchen`` as it is. A unit's settings and run ids are the run's: they
+        depend on its own tasks only (the expert ceiling's tasks are one unit each)."""
+        specs = replace(self.specs, folders=self.specs.folders.absolute())
+        multitask = self.multitask and len(self.units) == 1  # the expert's tasks of a multi-task point: one each
+        settings = {t: self.settings[t] for t in unit.tasks}
+        return replace(self, tasks=unit.tasks, multitask=multitask, settings=settings, units=(unit,), specs=specs)
+
+    def with_eval_workers(self, workers: int) -> ResolvedRun:
+        """This run with ``workers`` evaluation processes where it asked for one per core (``eval_workers`` 0);
+        not part of a run id."""
+        if self.specs.evaluation.eval_workers:
+            return self
+        return replace(self, specs=replace(self.specs, evaluation=replace(self.specs.evaluation,
+                                                                          eval_workers=workers)))
 
     def run_ids(self) -> list[str]:
         """Every record's run id, in run order."""
@@ -123,7 +142,7 @@ def resolve_run(cfg: KitchenRunConfig | ResolvedRun) -> ResolvedRun:
     # Seed-major order: an interrupted multi-seed sweep has complete seeds for every task it reached.
     units = tuple(RunUnit(g, seed, {t: run_id(encoder, t, seed, config_hash(settings[t])) for t in g})
                   for seed in cfg.seeds for g in groups)
-    return ResolvedRun(encoder, tuple(tasks), settings, units, source, specs)
+    return ResolvedRun(encoder, tuple(tasks), cfg.multitask, settings, units, source, specs)
 
 
 def planned_runs(cfg: KitchenRunConfig | ResolvedRun) -> list[RunUnit]:

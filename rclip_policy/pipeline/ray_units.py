@@ -1,14 +1,15 @@
 """``run_units``: units of work as Ray tasks, each one call of a picklable ``body(config) -> list[RunRecord]``.
 
 The engine behind ``rclip-bench sweep`` (kitchen units, ``pipeline.sweep``) and ``rclip-bench plan --workers``
-(planning units, ``planning.parallel``). A unit (``RayUnit``) is a config with absolute folders and the run ids of
-the records its body writes under ``config.out / "records"``; units whose records all exist are read back, not
-run, before Ray starts (so a rerun resumes, and a finished one starts no Ray).
+(planning units, ``planning.parallel``). A unit (``RayUnit``) is a run resolved once in the driver (a
+``ResolvedRun`` or ``ResolvedPlan`` with absolute folders: the worker gets it as it is) and the run ids of the
+records its body writes under ``config.records_dir``; units whose records all exist are read back, not run, before
+Ray starts (so a rerun resumes, and a finished one starts no Ray).
 
 Ray runs locally (``address=None``: a fresh local instance with ``workers`` CPUs) or joins a cluster
 (``address``: its nodes need this package installed and the config's folders on a shared file system, given as
 paths valid on every node). Each unit asks for ``cpus_per_run`` CPUs and ``gpus_per_run`` (fractional) GPUs, and
-its worker runs with ``config.threads`` OpenMP / MKL / Mesa llvmpipe threads (``thread_env``; the body sets torch's
+its worker runs with the run's ``threads`` OpenMP / MKL / Mesa llvmpipe threads (``thread_env``; the body sets torch's
 own), so N workers on N cores do not oversubscribe them.
 
 A unit that raises is retried ``retries`` times (Ray's ``max_retries`` / ``retry_exceptions``), then reported
@@ -25,7 +26,7 @@ import logging
 import os
 import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,7 @@ from tqdm.auto import tqdm
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.eval.records import RunRecord, is_done, read_record, record_path
 
-__all__ = ["RayUnit", "absolute_folders", "SweepOptions", "UnitFailure", "SweepResult", "run_units", "thread_env",
+__all__ = ["RayUnit", "SweepOptions", "UnitFailure", "SweepResult", "run_units", "thread_env",
            "write_failures"]
 
 _SOURCE_ROOT = Path(__file__).resolve().parents[2]  # the folder holding this rclip_policy package
@@ -43,9 +44,9 @@ _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 @dataclass(frozen=True)
 class RayUnit:
-    """One Ray task: ``config`` (picklable, with absolute folders; what the body is called with) and the run ids of
-    the records it writes under ``records_dir()`` (by default ``config.out / "records"``; a unit whose config is a
-    resolved run says where its own go)."""
+    """One Ray task: ``config``, what its body is called with: a run resolved once in the driver (a kitchen
+    ``ResolvedRun`` or a planning ``ResolvedPlan``, narrowed to the unit, with absolute folders; picklable, so the
+    worker resolves nothing again), and the run ids of the records it writes under ``config.records_dir``."""
 
     config: Any
     run_ids: tuple[str, ...]
@@ -56,11 +57,11 @@ class RayUnit:
 
     def records_dir(self) -> Path:
         """Where the unit's records go."""
-        return self.config.out / "records"
+        return self.config.records_dir
 
     def threads(self) -> int:
-        """OpenMP / MKL / llvmpipe threads of the unit's worker (``thread_env``)."""
-        return self.config.threads
+        """OpenMP / MKL / llvmpipe threads of the unit's worker (``thread_env``): the run's own."""
+        return self.config.specs.threads
 
     def done(self) -> bool:
         """Whether all the unit's records exist (and are valid)."""
@@ -119,12 +120,6 @@ class SweepResult:
     records: dict[str, RunRecord] = field(default_factory=dict)
     reused: set[str] = field(default_factory=set)
     failures: list[UnitFailure] = field(default_factory=list)
-
-
-def absolute_folders(cfg: Any) -> Any:
-    """``cfg`` (a dataclass with ``out``, ``data_dir``, ``cache_dir``) with those folders absolute: workers may run
-    elsewhere (another cwd, another node). Folders are not part of a run id."""
-    return replace(cfg, out=cfg.out.resolve(), data_dir=cfg.data_dir.resolve(), cache_dir=cfg.cache_dir.resolve())
 
 
 def _cores() -> int:

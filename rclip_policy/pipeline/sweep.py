@@ -1,9 +1,12 @@
 """``run_sweep``: the units of a grid (``pipeline.grid``) as Ray tasks, each one ``run_kitchen`` call.
 
-A unit is one ``KitchenRunConfig`` with one encoder, one task (or multi-task group) and one seed; its Ray task
-calls ``run_kitchen(config)``, so its records, run ids and resume are exactly ``rclip-bench kitchen``'s: the same
-files in ``config.out / "records"``. ``plan_sweep`` validates every unit (names, bounds, heads, text sources)
-before Ray starts, drops units whose run ids another unit already produces, and finds the finished ones.
+A unit is one grid point resolved once in the driver (``identity.resolve_run`` -> ``ResolvedRun``: names, bounds,
+heads, text sources, device, run ids) and narrowed to one training unit (one encoder, one task or multi-task group,
+one seed; ``ResolvedRun.unit``); its Ray task calls ``run_kitchen`` on that resolved run, which takes it as it is
+(the worker resolves nothing again), so its records, run ids and resume are exactly ``rclip-bench kitchen``'s: the
+same files in its ``records_dir``. ``plan_sweep`` drops units whose run ids another unit already produces, and
+finds the finished ones, before Ray starts. ``--device auto`` is resolved in the driver too: the run ids name the
+device the units run on.
 
 How the units run (local Ray or a cluster, resources, thread limits, retries, failures, Ctrl-C, the progress
 bar) is ``pipeline.ray_units``, shared with ``rclip-bench plan --workers``; its options, result and failure
@@ -23,11 +26,10 @@ import numpy as np
 
 from rclip_policy.eval.records import RunRecord
 from rclip_policy.pipeline.encoder_source import check_local_weights
-from rclip_policy.pipeline.config import KitchenRunConfig
 from rclip_policy.pipeline.grid import GridPoint
-from rclip_policy.pipeline.identity import resolve_run
-from rclip_policy.pipeline.ray_units import RayUnit, SweepOptions, SweepResult, UnitFailure, absolute_folders, \
-    run_units, thread_env, write_failures
+from rclip_policy.pipeline.identity import ResolvedRun, resolve_run
+from rclip_policy.pipeline.ray_units import RayUnit, SweepOptions, SweepResult, UnitFailure, run_units, \
+    thread_env, write_failures
 
 __all__ = ["SweepUnit", "SweepOptions", "UnitFailure", "SweepResult", "SweepEstimate", "plan_sweep", "run_sweep",
            "estimate_sweep", "thread_env", "point_records", "write_failures"]
@@ -35,36 +37,35 @@ __all__ = ["SweepUnit", "SweepOptions", "UnitFailure", "SweepResult", "SweepEsti
 
 @dataclass(frozen=True)
 class SweepUnit(RayUnit):
-    """One Ray task: ``config`` (one encoder, one task group, one seed, absolute folders) and the run ids of the
-    records it writes; ``points`` are the labels of the grid points it belongs to (several when units coincide,
-    e.g. the proprio floor under an encoder-only setting)."""
+    """One Ray task: ``config`` (a grid point resolved, narrowed to one encoder, one task group, one seed, absolute
+    folders) and the run ids of the records it writes; ``points`` are the labels of the grid points it belongs to
+    (several when units coincide, e.g. the proprio floor under an encoder-only setting)."""
 
-    config: KitchenRunConfig
+    config: ResolvedRun
     run_ids: tuple[str, ...]
     points: tuple[str, ...] = ("",)
 
     def label(self) -> str:
         """e.g. ``clip open_microwave s0 (mount_shift=0.1)``."""
-        cfg = self.config
-        tasks = "all tasks (multi-task)" if cfg.multitask else "+".join(cfg.tasks)
+        run = self.config
+        tasks = "all tasks (multi-task)" if run.multitask else "+".join(run.tasks)
         point = f" ({self.points[0]})" if self.points[0] else ""
-        return f"{cfg.encoder_name_or_label()} {tasks} s{cfg.seeds[0]}{point}"
+        return f"{run.specs.encoder.name()} {tasks} s{run.units[0].seed}{point}"
 
 
 # --------------------------------------------------------------------------------------------------- plan
 def plan_sweep(points: Sequence[GridPoint]) -> list[SweepUnit]:
     """The units of a grid, each point resolved once (``identity.resolve_run``: ``UnknownNameError`` /
-    ``ValueError`` before any work), one unit per distinct set of run ids, in grid order."""
+    ``ValueError`` before any work; the workers get it resolved), one unit per distinct set of run ids, in grid
+    order."""
     units: dict[tuple[str, ...], SweepUnit] = {}
     for p in points:
         resolved = resolve_run(p.config)
         check_local_weights(resolved.source)  # a missing checkpoint fails here, not in every worker after retries
-        runs = resolved.units  # one seed, one task group: one training unit (the expert: one per task)
-        for run in runs:
-            cfg = p.config if len(runs) == 1 else replace(p.config, tasks=run.tasks, multitask=False)
+        for run in resolved.units:  # one seed, one task group: one training unit (the expert: one per task)
             rids = tuple(run.run_ids.values())
             if rids not in units:
-                units[rids] = SweepUnit(absolute_folders(cfg), rids, (p.label(),))
+                units[rids] = SweepUnit(resolved.unit(run), rids, (p.label(),))
             elif p.label() not in units[rids].points:
                 units[rids] = replace(units[rids], points=(*units[rids].points, p.label()))
     return list(units.values())
@@ -110,14 +111,14 @@ def estimate_sweep(todo: Sequence[SweepUnit], finished: Sequence[tuple[SweepUnit
     for unit, records in finished:
         secs = _unit_seconds(records)
         if secs is not None:
-            cfg = unit.config
-            exact.setdefault((cfg.encoder_name_or_label(), cfg.tasks, cfg.multitask), []).append(secs)
-            shaped.setdefault((cfg.encoder_name_or_label(), len(cfg.tasks), cfg.multitask), []).append(secs)
+            run = unit.config
+            exact.setdefault((run.specs.encoder.name(), run.tasks, run.multitask), []).append(secs)
+            shaped.setdefault((run.specs.encoder.name(), len(run.tasks), run.multitask), []).append(secs)
     seconds, estimated, unknown = 0.0, 0, 0
     for u in todo:
-        cfg = u.config
-        name = cfg.encoder_name_or_label()
-        times = exact.get((name, cfg.tasks, cfg.multitask)) or shaped.get((name, len(cfg.tasks), cfg.multitask))
+        run = u.config
+        name = run.specs.encoder.name()
+        times = exact.get((name, run.tasks, run.multitask)) or shaped.get((name, len(run.tasks), run.multitask))
         if times:
             seconds, estimated = seconds + float(np.median(times)), estimated + 1
         else:
@@ -126,11 +127,12 @@ def estimate_sweep(todo: Sequence[SweepUnit], finished: Sequence[tuple[SweepUnit
 
 
 # ----------------------------------------------------------------------------------------------------- run
-def _run_unit(cfg: KitchenRunConfig, eval_workers: int = 1) -> list[RunRecord]:
-    """The body of a unit's Ray task (in the worker process); ``eval_workers`` stands in for a config's 0 (auto)."""
+def _run_unit(run: ResolvedRun) -> list[RunRecord]:
+    """The body of a unit's Ray task (in the worker process): the unit as the driver resolved it (``run_kitchen``
+    resolves nothing again)."""
     from rclip_policy.pipeline.run import run_kitchen  # noqa: PLC0415 - torch, in the worker
 
-    return run_kitchen(cfg if cfg.eval_workers else replace(cfg, eval_workers=eval_workers), progress=False)
+    return run_kitchen(run, progress=False)
 
 
 def run_sweep(units: Sequence[SweepUnit], options: SweepOptions = SweepOptions(),
@@ -140,6 +142,7 @@ def run_sweep(units: Sequence[SweepUnit], options: SweepOptions = SweepOptions()
 
     ``on_done(unit, records or None)`` is called as each unit finishes (None: it failed). KeyboardInterrupt
     cancels the outstanding units and propagates (finished records are on disk already). A unit's evaluation
-    uses the CPUs it reserves (``eval_workers`` 0 becomes ``cpus_per_run``)."""
-    return run_units(units, _run_unit, options, on_done, desc="sweep",
-                     kwargs={"eval_workers": max(1, int(options.cpus_per_run))})
+    uses the CPUs it reserves (``eval_workers`` 0 becomes ``cpus_per_run``, in the driver: not in a run id)."""
+    workers = max(1, int(options.cpus_per_run))
+    sized = [replace(u, config=u.config.with_eval_workers(workers)) for u in units]
+    return run_units(sized, _run_unit, options, on_done, desc="sweep")

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 from rclip_policy.eval.records import RunRecord
 from rclip_policy.pipeline.encoder_source import check_local_weights
@@ -40,12 +39,6 @@ class PlanUnit(RayUnit):
     def label(self) -> str:
         """e.g. ``robotic (LIV fine-tuned) open_microwave s1``."""
         return f"{self.config.row} {self.config.tasks[0]} s{self.config.seeds[0]}"
-
-    def records_dir(self) -> Path:
-        return self.config.records_dir
-
-    def threads(self) -> int:
-        return self.config.specs.threads
 
 
 def plan_units(cfgs: Sequence[PlanConfig | ResolvedPlan]) -> list[PlanUnit]:
