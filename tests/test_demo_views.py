@@ -191,11 +191,11 @@ def test_kitchen_and_sweep_take_augment(monkeypatch, tmp_path: Path) -> None:
     from rclip_policy import pipeline
 
     seen = []
-    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.cfg) or [])
+    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.specs.training.augment) or [])
     monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
     res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--augment", "drq,views=2", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
-    assert seen[0].augment == "shift=4,views=2"
+    assert seen[0].label == "shift=4,views=2"
     res = runner.invoke(app, ["kitchen", "--augment", "shift=4,bogus=1"], env={"COLUMNS": "200"})
     assert res.exit_code == 2 and "unknown key 'bogus'; valid keys: shift" in res.output
 
