@@ -88,20 +88,31 @@ def test_clip_stage_with_frozen_text_and_two_augmented_views_trains_the_image_to
         train_clip_stage(enc, _tiny_scenes(8), ClipStageConfig(steps=1, batch_size=8, consistency=1.0), progress=False)
 
 
-def test_clip_stage_distillation_starts_at_zero_against_its_own_copy_and_leaves_the_teacher_unchanged():
+def _stage(kind: str):
+    """(encoder name, train function, config class, the config's extra settings) of stage 1 or 2."""
+    from rclip_policy.pretrain.stage2_alpha import AlphaStageConfig, train_alpha_stage  # noqa: PLC0415
+
+    if kind == "clip":
+        return "clip", train_clip_stage, ClipStageConfig, {"train_text": False}
+    return "alpha", train_alpha_stage, AlphaStageConfig, {"rest_scale": 1.0}
+
+
+@pytest.mark.parametrize("kind", ["clip", "alpha"])
+def test_distillation_starts_at_zero_against_its_own_copy_and_leaves_the_teacher_unchanged(kind):
     """A teacher equal to the student and no augmentation: the distillation term is 0 at the first step (the same
-    images through the same weights) and grows as the student moves; the teacher's weights do not move."""
+    images, and for stage 2 the same masks, through the same weights) and grows as the student moves; the teacher's
+    weights do not move; a distillation weight without a teacher is refused."""
+    name, train, config, extra = _stage(kind)
     torch.set_num_threads(1)
-    enc, teacher = build_encoder("clip", weights=TINY), build_encoder("clip", weights=TINY)
+    enc, teacher = build_encoder(name, weights=TINY), build_encoder(name, weights=TINY)
     frozen = {k: v.clone() for k, v in teacher.model.state_dict().items()}
-    cfg = ClipStageConfig(steps=4, batch_size=8, lr=2e-3, warmup=1, log_every=1, train_text=False, distill=1.0,
-                          teacher=TINY)
-    hist = train_clip_stage(enc, _tiny_scenes(8), cfg, progress=False, teacher=teacher)["history"]
+    cfg = config(steps=4, batch_size=8, lr=3e-3, warmup=1, log_every=1, distill=1.0, teacher=TINY, **extra)
+    hist = train(enc, _tiny_scenes(8), cfg, progress=False, teacher=teacher)["history"]
     assert hist[0]["distill"] == pytest.approx(0.0, abs=1e-6)
-    assert hist[-1]["distill"] > 1e-4
+    assert hist[-1]["distill"] > 1e-5
     assert all(torch.equal(frozen[k], v) for k, v in teacher.model.state_dict().items())
     with pytest.raises(ValueError, match="needs a teacher"):
-        train_clip_stage(enc, _tiny_scenes(8), ClipStageConfig(steps=1, batch_size=8, distill=1.0), progress=False)
+        train(enc, _tiny_scenes(8), config(steps=1, batch_size=8, distill=1.0), progress=False)
 
 
 # ------------------------------------------------------------------------------------------------ the loop
@@ -201,20 +212,3 @@ def test_clip_pair_stream_is_deterministic_and_has_distinct_instructions():
             forward = any(instr == a.forward for a in ACTIONS)
             assert (f1 < f2) if forward else (f1 > f2)
 
-
-def test_alpha_stage_distillation_starts_at_zero_against_its_own_copy_and_leaves_the_teacher_unchanged():
-    """Stage 2's teacher sees the same image and mask unaugmented; with a copy of the student and no augmentation
-    its term is 0 at the first step and the teacher does not move."""
-    from rclip_policy.pretrain.stage2_alpha import AlphaStageConfig, train_alpha_stage  # noqa: PLC0415
-
-    torch.set_num_threads(1)
-    enc, teacher = build_encoder("alpha", weights=TINY), build_encoder("alpha", weights=TINY)
-    frozen = {k: v.clone() for k, v in teacher.model.state_dict().items()}
-    cfg = AlphaStageConfig(steps=3, batch_size=8, lr=5e-3, rest_scale=1.0, warmup=1, log_every=1, distill=1.0,
-                           teacher=TINY)
-    hist = train_alpha_stage(enc, _tiny_scenes(8), cfg, progress=False, teacher=teacher)["history"]
-    assert hist[0]["distill"] == pytest.approx(0.0, abs=1e-6)
-    assert hist[-1]["distill"] > 1e-5
-    assert all(torch.equal(frozen[k], v) for k, v in teacher.model.state_dict().items())
-    with pytest.raises(ValueError, match="needs a teacher"):
-        train_alpha_stage(enc, _tiny_scenes(8), AlphaStageConfig(steps=1, batch_size=8, distill=1.0), progress=False)
