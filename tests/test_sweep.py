@@ -202,7 +202,7 @@ def test_dry_run_estimates_the_units_to_run_from_the_finished_ones(tmp_path: Pat
 
 def test_run_units_refuses_a_partial_body_before_ray() -> None:
     """``ray.remote`` refuses a ``functools.partial`` (sessions 15-16 shipped a sweep that did so on every run with
-    Ray): the body's fixed arguments travel as ``kwargs``, and anything but a plain function is refused up front."""
+    Ray): anything but a plain function is refused up front; what a unit needs travels in its config."""
     from functools import partial  # noqa: PLC0415
 
     from rclip_policy.pipeline.ray_units import run_units  # noqa: PLC0415

@@ -175,17 +175,17 @@ def _finished(units: Sequence[RayUnit], result: SweepResult) -> list[RayUnit]:
 def run_units(units: Sequence[RayUnit], body: Callable[[Any], list[RunRecord]],
               options: SweepOptions = SweepOptions(),
               on_done: Callable[[RayUnit, list[RunRecord] | None], None] | None = None,
-              desc: str = "units", kwargs: dict[str, Any] | None = None) -> SweepResult:
-    """Run ``body(unit.config, **kwargs)`` as a Ray task for each unit that is not finished; returns every unit's
-    records and the failures. ``body`` is a module-level function (Ray pickles it by name for the workers;
-    ``ray.remote`` refuses a ``functools.partial``, hence ``kwargs``).
+              desc: str = "units") -> SweepResult:
+    """Run ``body(unit.config)`` as a Ray task for each unit that is not finished; returns every unit's records and
+    the failures. ``body`` is a module-level function (Ray pickles it by name for the workers; ``ray.remote``
+    refuses a ``functools.partial``): whatever else it needs travels in the unit's config.
 
     ``on_done(unit, records or None)`` is called as each unit finishes (None: it failed). KeyboardInterrupt
     cancels the outstanding units and propagates (finished records are on disk already)."""
     options.check()
     if not inspect.isfunction(body):
         raise TypeError(f"run_units needs a module-level function as the unit body, not {type(body).__name__}; "
-                        "pass fixed arguments as kwargs")
+                        "put what it needs in the unit's config")
     result = SweepResult()
     todo = _finished(units, result)
     if not todo:
@@ -194,8 +194,7 @@ def run_units(units: Sequence[RayUnit], body: Callable[[Any], list[RunRecord]],
 
     owns = _start_ray(ray, options)
     remote = ray.remote(body)
-    kw = kwargs or {}
-    refs = {remote.options(name=u.label(), **_task_options(u.threads(), options)).remote(u.config, **kw): u
+    refs = {remote.options(name=u.label(), **_task_options(u.threads(), options)).remote(u.config): u
             for u in todo}
     bar = tqdm(total=len(refs), desc=desc, unit="unit", disable=not options.progress)
     try:

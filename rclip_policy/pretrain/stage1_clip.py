@@ -35,7 +35,7 @@ from rclip_policy.pretrain.losses import (
     view_consistency_loss,
 )
 from rclip_policy.pretrain.loop import train_stage
-from rclip_policy.pretrain.towers import TextCache, encode_captions, preprocess_all
+from rclip_policy.pretrain.towers import TextCache, encode_captions, frozen_teacher, preprocess_all
 
 __all__ = ["ClipStageConfig", "train_clip_stage"]
 
@@ -138,10 +138,7 @@ def train_clip_stage(
     n_scene = (bsz - n_crop) // cfg.views
     if cfg.consistency and cfg.views < 2:
         raise ValueError("ClipStageConfig.consistency needs views >= 2")
-    if cfg.distill and teacher is None:
-        raise ValueError("ClipStageConfig.distill needs a teacher encoder (ClipStageConfig.teacher)")
-    if teacher is not None:
-        teacher.model.eval().requires_grad_(False)
+    teacher = frozen_teacher(teacher, cfg.distill, "ClipStageConfig")
 
     def step_fn(step: int) -> dict[str, float]:
         rng = np.random.default_rng([cfg.seed, 1, step])

@@ -39,7 +39,7 @@ from rclip_policy.pretrain.losses import (
 )
 from rclip_policy.pretrain.loop import train_stage
 from rclip_policy.pretrain.objects import OBJECTS
-from rclip_policy.pretrain.towers import TextCache, preprocess_all
+from rclip_policy.pretrain.towers import TextCache, frozen_teacher, preprocess_all
 
 __all__ = ["AlphaStageConfig", "sample_regions", "train_alpha_stage"]
 
@@ -119,10 +119,7 @@ def train_alpha_stage(
     scale = model.logit_scale.exp().detach()
     if cfg.consistency and cfg.views < 2:
         raise ValueError("AlphaStageConfig.consistency needs views >= 2")
-    if cfg.distill and teacher is None:
-        raise ValueError("AlphaStageConfig.distill needs a teacher encoder (AlphaStageConfig.teacher)")
-    if teacher is not None:
-        teacher.model.eval().requires_grad_(False)
+    teacher = frozen_teacher(teacher, cfg.distill, "AlphaStageConfig")
     n_scene = bsz // cfg.views
 
     def step_fn(step: int) -> dict[str, float]:

@@ -1,5 +1,5 @@
 """What stages 1 and 2 do with the encoder's towers: preprocess every frame once, encode captions fast, cache the
-features of a frozen text tower.
+features of a frozen text tower, freeze a distillation teacher.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import torch
 from rclip_policy.encoders.base import FrozenEncoder
 from rclip_policy.encoders.robotic import text_features_from_embeddings
 
-__all__ = ["preprocess_all", "encode_text_fast", "encode_captions", "TextCache"]
+__all__ = ["preprocess_all", "encode_text_fast", "encode_captions", "TextCache", "frozen_teacher"]
 
 
 def preprocess_all(encoder: FrozenEncoder, rgb: np.ndarray, chunk: int = 256) -> torch.Tensor:
@@ -50,3 +50,13 @@ class TextCache:
                 f = encode_captions(self.encoder, missing).float()
             self.features.update(zip(missing, f))
         return torch.stack([self.features[t] for t in texts])
+
+
+def frozen_teacher(teacher: FrozenEncoder | None, distill: float, stage: str) -> FrozenEncoder | None:
+    """``teacher`` in eval mode with no gradients (None stays None); ValueError when a stage's ``distill`` weight
+    is set without one (``stage`` names the config in the message)."""
+    if distill and teacher is None:
+        raise ValueError(f"{stage}.distill needs a teacher encoder ({stage}.teacher)")
+    if teacher is not None:
+        teacher.model.eval().requires_grad_(False)
+    return teacher
