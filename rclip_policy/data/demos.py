@@ -31,7 +31,8 @@ from rclip_policy.envs.tasks import get_task
 from rclip_policy.experts.scripted import make_expert
 from rclip_policy.experts.versions import DEFAULT_EXPERT, ORIGINAL_EXPERT, demo_expert, get_expert
 
-__all__ = ["DemoConfig", "DatasetError", "collect_demos", "load_demos", "rollout_expert", "dataset_dir", "EVAL_SEED_OFFSET"]
+__all__ = ["DemoConfig", "DatasetError", "collect_demos", "load_demos", "rollout_expert", "dataset_dir", "write_minari",
+           "EVAL_SEED_OFFSET"]
 
 # Evaluation episodes use seeds from here on, so they never share a reset with a demonstration.
 META_FILE = "rclip.json"
@@ -223,7 +224,10 @@ def _stage(cfg: DemoConfig, staging: Path, progress: bool) -> list[Episode]:
     return kept
 
 
-def _write_minari(cfg: DemoConfig, episodes: list[Episode], out: Path, seconds: float) -> Path:
+def write_minari(cfg: DemoConfig, episodes: list[Episode], out: Path, seconds: float, name: str | None = None,
+                 extra_meta: dict | None = None) -> Path:
+    """Pack ``episodes`` (collected with ``cfg``) into the Minari dataset ``rclip/<name>-v0`` under ``out``
+    (``name``: ``cfg.name``), with its ``rclip.json`` sidecar (``extra_meta`` added to it); returns its folder."""
     import minari  # noqa: PLC0415 - heavy import, only needed here
     from minari.data_collector import EpisodeBuffer  # noqa: PLC0415
 
@@ -236,14 +240,15 @@ def _write_minari(cfg: DemoConfig, episodes: list[Episode], out: Path, seconds: 
         )
         for i, ep in enumerate(episodes)
     ]
-    target = dataset_dir(cfg, out)
+    name = name or cfg.name
+    target = Path(out) / "rclip" / f"{name}-v0"
     with _minari_root(out), warnings.catch_warnings():
         # Minari warns about metadata (author e-mail, code permalink, env spec) that a local dataset lacks.
         warnings.simplefilter("ignore", UserWarning)
         if target.exists():
             shutil.rmtree(target)
         minari.create_dataset_from_buffers(
-            cfg.dataset_id, buffers, observation_space=probe.observation_space, action_space=probe.action_space,
+            f"rclip/{name}-v0", buffers, observation_space=probe.observation_space, action_space=probe.action_space,
             algorithm_name=f"rclip scripted expert (noise {cfg.noise:g})" +
                            ("" if cfg.demo_expert == ORIGINAL_EXPERT else f", version {cfg.expert}"),
             author="rclip-bench",
@@ -253,7 +258,7 @@ def _write_minari(cfg: DemoConfig, episodes: list[Episode], out: Path, seconds: 
     meta = {
         "task": cfg.task, "instruction": get_task(cfg.task).instruction, "config": cfg.meta_config(),
         "seeds": [ep.seed for ep in episodes], "steps": [ep.length for ep in episodes], "collect_seconds": seconds,
-    }
+    } | (extra_meta or {})
     (target / META_FILE).write_text(json.dumps(meta, indent=1))
     return target
 
@@ -280,7 +285,7 @@ def collect_demos(cfg: DemoConfig, out: Path | str = "data/demos", progress: boo
 
             prestage(cfg, staging, workers, stage_seed, staged, progress)
         episodes = _stage(cfg, staging, progress and workers <= 1)
-        path = _write_minari(cfg, episodes, out, time.perf_counter() - t0)
+        path = write_minari(cfg, episodes, out, time.perf_counter() - t0)
         shutil.rmtree(staging, ignore_errors=True)
     return path
 

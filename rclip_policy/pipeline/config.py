@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
+from rclip_policy.data.demo_shift import NO_DEMO_SHIFT, DemoShift, demo_shift_label
 from rclip_policy.data.views import NO_AUGMENT, DemoAugment, augment_label
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
@@ -159,6 +160,16 @@ class KitchenRunConfig:
                            note="``data.views.DemoAugment``: parsed into its canonical label (presets expanded). "
                                 "Part of the run id when not 'none' (encoder rows only: the proprio floor has no "
                                 "frames), so the committed tables keep theirs.", parse=augment_label)
+    demo_shift: str = setting(NO_DEMO_SHIFT, "render each demo again K times under a random camera move, light "
+                                             "change and surface recolouring inside the training range (rendered "
+                                             "and encoded once, cached; BC and the LIV head train on them too): "
+                                             "'none' or family=max pairs, e.g. 'camera=0.005,light=0.2,texture=0.1,"
+                                             "views=2' (limits camera 0.01, light 0.3, texture 0.2; "
+                                             "docs/demo-randomisation.md)",
+                              note="``data.demo_shift.DemoShift``: parsed into its canonical label. Part of the run "
+                                   "id when not 'none' (encoder rows only), so the committed tables keep theirs; "
+                                   "composes with --augment (both sets of views are trained on).",
+                              parse=demo_shift_label)
     out: Path = setting(Path("runs"), "output folder: records in OUT/records/<run_id>/record.json, videos in "
                                       "OUT/videos/")
     data_dir: Path = setting(Path("data/demos"), "where demonstration datasets are collected / found")
@@ -207,6 +218,7 @@ class KitchenRunConfig:
             tuple(parse_shift_sets(str(x))[0] for x in self.eval_shift)  # canonical labels
         self.out, self.data_dir, self.cache_dir = Path(self.out), Path(self.data_dir), Path(self.cache_dir)
         self.augment = augment_label(self.augment)  # canonical: 'drq' and 'shift=4' are one setting
+        self.demo_shift = demo_shift_label(self.demo_shift)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able copy (paths as strings, tuples as lists)."""
@@ -224,7 +236,7 @@ class KitchenRunConfig:
         return RunSpecs(
             encoder=self.encoder_choice(), env=env, demos=DemoSpec(env, self.demos, self.noise, self.expert),
             training=TrainingSpec(self.head, self.liv_steps, self.steps, self.eval_every, self.bc_hidden,
-                                  DemoAugment.parse(self.augment)),
+                                  DemoAugment.parse(self.augment), DemoShift.parse(self.demo_shift)),
             evaluation=EvalSpec(self.episodes, self.val_episodes, self.horizon, self.eval_envs, self.eval_workers,
                                 self.video, self.eval_shift, self.eval_shift_episodes, self.eval_shift_checkpoint),
             folders=Folders(self.out, self.data_dir, self.cache_dir), device=self.device, threads=self.threads)

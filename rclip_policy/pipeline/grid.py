@@ -15,7 +15,8 @@ over it. A TOML grid file::
 
 On the command line the same names are options (``--mount-shift 0.04,0.1``: comma-separated values); options
 override the file. ``seeds`` and ``bc_hidden`` take one value on the command line (``0-2``, ``256,256``);
-``augment``'s values are separated by ';' (``--augment 'none;drq'``; in a file: ``augment = ["none", "drq"]``).
+``augment``'s and ``demo_shift``'s values are separated by ';' (``--augment 'none;drq'``,
+``--demo-shift 'none;camera=0.005'``; in a file: ``augment = ["none", "drq"]``).
 
 Nothing here imports torch: a bad name or value is refused before any heavy import (``expand_grid`` runs
 ``check_settings`` on every unit; the sweep then resolves each point once, ``identity.resolve_run``).
@@ -47,7 +48,7 @@ TASK_KEY = "task"
 EACH, ALL = "each", "all"
 _DERIVED = ("tasks", "multitask")  # set through `task`
 _UNIT_AXES = ("encoder", TASK_KEY, "seeds")  # what a unit is; the other varied settings make its grid point
-SEMICOLON_AXES = ("augment",)  # command-line values separated by ';' (each value is comma-separated key=value pairs)
+SEMICOLON_AXES = ("augment", "demo_shift")  # command-line values separated by ';' (each value is comma-separated key=value pairs)
 
 
 def grid_keys() -> list[str]:
@@ -157,8 +158,8 @@ def read_grid(path: str | Path) -> dict[str, list[Any]]:
 
 def axes_from_text(values: Mapping[str, str | bool | None]) -> dict[str, list[Any]]:
     """Setting -> list of values, from command-line option text (None: not given). Comma-separated text sweeps,
-    except for ``seeds`` and ``bc_hidden`` (one value each, parsed as on ``kitchen``) and ``augment`` (its values
-    are separated by ';': ``--augment 'none;drq;shift=2,views=8'``)."""
+    except for ``seeds`` and ``bc_hidden`` (one value each, parsed as on ``kitchen``) and ``augment`` /
+    ``demo_shift`` (their values are separated by ';': ``--augment 'none;drq;shift=2,views=8'``)."""
     _check_keys(list(values), "command line")
     out = {}
     for name, text in values.items():

@@ -66,6 +66,8 @@ def _encoder_settings(training: TrainingSpec, source: ResolvedEncoder) -> dict[s
     out = encoder_identity(source) | {"head": head, "liv_steps": liv["steps"], "liv": liv}
     if training.augment.active:  # the default (none) keeps the run ids of earlier tables
         out["augment"] = training.augment.label
+    if training.demo_shift.active:  # likewise
+        out["demo_shift"] = training.demo_shift.label
     return out
 
 

@@ -1,13 +1,14 @@
 """``Session``: what the units of one ``run_kitchen`` call (or of one ``evaluate_runs`` group) share: the resolved
 run (``identity.ResolvedRun``, read only: its env, demos, evaluation and folders specs), the evaluation envs, the
 frozen encoder, the demos and their features (collected / encoded once per task; with ``--augment`` also the
-features of the frames' augmented views, ``data.views``), and the records' contents (a trained policy is saved
+features of the frames' augmented views, ``data.views``, and with ``--demo-shift`` those of the demos' randomised
+renders, ``data.demo_renders``), and the records' contents (a trained policy is saved
 beside its record first; the loop, ``pending.run_pending``, writes the record)."""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ import numpy as np
 from rclip_policy.baselines.bc import BCPolicy
 from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.common.seeds import eval_seeds, val_seeds
+from rclip_policy.data.demo_renders import collect_renders
 from rclip_policy.data.demos import collect_demos, load_demos
 from rclip_policy.data.views import DemoViews
 from rclip_policy.envs.shifts import ShiftSet
@@ -93,22 +95,47 @@ class Session:
         return feats
 
     def views(self, task: str) -> list[EpisodeFeatures]:
-        """The features of the task's augmented demo views (``--augment``; cached beside the features, keyed on
-        the spec), view-major; [] without augmentation or encoder. Their encoding time is added to the task's
-        ``encode`` timing, their cache hit to its ``cache_hits`` (a hit only when both were read)."""
-        aug = self.training.augment
-        if not aug.active or self.encoder_name in KITCHEN_BASELINES:
+        """The features of the task's extra training views, view-major: the frames' augmented views
+        (``--augment``), then the demos' randomised renders (``--demo-shift``); [] without either or without an
+        encoder. Each is cached beside the features (keyed on its spec); the renders' time is added to the task's
+        ``demos`` timing, the encoding to its ``encode``, their cache hits to its ``cache_hits`` (a hit only when
+        every file was read)."""
+        if self.encoder_name in KITCHEN_BASELINES:
             return []
         if task not in self._views:
             self.features(task)  # the demos (and the unaugmented features) first
-            ds_dir, t0 = self._demos(task), time.perf_counter()
-            res = cached_features(self.encoder, lambda: DemoViews(load_demos(ds_dir), aug), self.folders.cache_dir,
-                                  dataset_identity(ds_dir), image_size=self.run.specs.demos.env.image_size,
-                                  progress=self.progress, label=f"{ds_dir.name}-views", views=aug.feature_identity())
-            self._views[task] = res.features
-            self.cache_hits[task] = self.cache_hits.get(task, True) and res.hit
-            self.task_timings[task]["encode"] += time.perf_counter() - t0
+            self._views[task] = self._augmented(task) + self._renders(task)
         return self._views[task]
+
+    def _augmented(self, task: str) -> list[EpisodeFeatures]:
+        aug = self.training.augment
+        if not aug.active:
+            return []
+        ds_dir = self._demos(task)
+        return self._encoded(task, lambda: DemoViews(load_demos(ds_dir), aug), dataset_identity(ds_dir),
+                             f"{ds_dir.name}-views", aug.feature_identity())
+
+    def _renders(self, task: str) -> list[EpisodeFeatures]:
+        spec = self.training.demo_shift
+        if not spec.active:
+            return []
+        self._demos(task)
+        t0 = time.perf_counter()
+        path = collect_renders(self.run.specs.demos.config(task), spec, self.folders.data_dir,
+                               progress=self.progress, workers=self.workers)
+        self.task_timings[task]["demos"] += time.perf_counter() - t0
+        return self._encoded(task, lambda: load_demos(path), dataset_identity(path), path.name, None)
+
+    def _encoded(self, task: str, episodes: Callable[[], Sequence[Any]], identity: str, label: str,
+                 views: dict[str, Any] | None) -> list[EpisodeFeatures]:
+        """``cached_features`` of one set of views, its time and hit added to the task's."""
+        t0 = time.perf_counter()
+        res = cached_features(self.encoder, episodes, self.folders.cache_dir, identity,
+                              image_size=self.run.specs.demos.env.image_size, progress=self.progress, label=label,
+                              views=views)
+        self.cache_hits[task] = self.cache_hits.get(task, True) and res.hit
+        self.task_timings[task]["encode"] += time.perf_counter() - t0
+        return res.features
 
     def _demos(self, task: str) -> Path:
         """The task's demo dataset folder (collected on first use)."""

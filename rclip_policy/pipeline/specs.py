@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rclip_policy.data.demo_shift import DemoShift
 from rclip_policy.data.views import DemoAugment
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.pipeline.encoder_source import EncoderChoice
@@ -87,6 +88,7 @@ class TrainingSpec:
         eval_every: BC steps between validation evaluations.
         bc_hidden: BC MLP hidden widths.
         augment: the augmented views of the demo frames trained on (``data.views.DemoAugment``; the default: none).
+        demo_shift: the randomised renders of the demos trained on (``data.demo_shift.DemoShift``; default: none).
     """
 
     head: str = "mlp"
@@ -95,6 +97,7 @@ class TrainingSpec:
     eval_every: int = 10_000
     bc_hidden: tuple[int, ...] = (256, 256)
     augment: DemoAugment = DemoAugment()
+    demo_shift: DemoShift = DemoShift()
 
     def head_config(self, seed: int = 0) -> Any:
         """The ``baselines.heads.LIVHeadConfig`` the head is trained with."""

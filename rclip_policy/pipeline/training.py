@@ -45,12 +45,14 @@ def _seed_everything(seed: int) -> None:
 
 def training_episodes(feats: Sequence[EpisodeFeatures], views: Sequence[EpisodeFeatures], spec: TrainingSpec
                       ) -> tuple[list[EpisodeFeatures], list[EpisodeFeatures]]:
-    """(BC's episodes, the LIV head's) from the demos' features and their augmented views' (``--augment``).
+    """(BC's episodes, the LIV head's) from the demos' features and their extra views' (``--augment``'s augmented
+    frames and ``--demo-shift``'s randomised renders, ``Session.views``).
 
     BC takes every view as extra samples (``clean``: the unaugmented episodes too): its batches are drawn uniformly
     with replacement, so a sample is a uniform frame in a uniform view, the same distribution as drawing one of
     the K views per frame at each step, with ``train_bc`` unchanged and its input normalisation computed over the
-    frames it trains on. The LIV head takes the same episodes (``liv``) or the unaugmented ones (``liv=0``)."""
+    frames it trains on. The LIV head takes the same episodes (``liv``) or the unaugmented ones (``liv=0``).
+    ``--augment``'s ``clean`` and ``liv`` keys choose alike for the renders (without ``--augment``: both 1)."""
     feats = list(feats)
     if not views:
         return feats, feats
@@ -82,7 +84,8 @@ def train_policy(feats: Sequence[EpisodeFeatures], spec: TrainingSpec, seed: int
 
     ``progress`` shows a bar for the LIV-head and the BC steps (with the loss). ``text_terms=False`` trains the
     head without LIV's image-text terms (text features outside the image space: one-hot, another model's).
-    ``views``: the features of the demos' augmented views (``--augment``, ``spec.augment``), trained on as
+    ``views``: the features of the demos' augmented views and randomised renders (``--augment``,
+    ``--demo-shift``), trained on as
     :func:`training_episodes` says; none: exactly the training on ``feats`` alone.
     """
     _seed_everything(seed)
