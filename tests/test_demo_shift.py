@@ -147,6 +147,41 @@ def test_a_mismatched_render_is_refused() -> None:
         check_same_motion(ep, ep.proprio[:-1], ep.actions[:-1], "demo 0 view 0")
 
 
+def test_an_interrupted_collection_keeps_its_finished_renders(tmp_path: Path, monkeypatch) -> None:
+    """Renders are staged one by one: after a crash at the third render a rerun renders only the missing ones,
+    then packs all, view-major (rendering and Minari replaced by synthetic episodes and a recorder)."""
+    from rclip_policy.data import demo_renders  # noqa: PLC0415
+    from rclip_policy.data.demos import DemoConfig, save_staged  # noqa: PLC0415
+
+    demos, made, packed, crash = [episode(s, t=3) for s in (4, 9)], [], [], [True]
+    monkeypatch.setattr(demo_renders, "load_demos", lambda path: demos)
+    (tmp_path / "rclip" / "clean-v0").mkdir(parents=True)
+    (tmp_path / "rclip" / "clean-v0" / "rclip.json").write_text("{}")
+    monkeypatch.setattr(demo_renders, "dataset_dir", lambda cfg, out: Path(out) / "rclip" / "clean-v0")
+
+    def render(cfg, spec, staging, view, seed, proprio, actions):
+        if len(made) == 2 and crash[0]:
+            raise KeyboardInterrupt  # the run is stopped while rendering its third
+        made.append((view, seed))
+        save_staged(demo_renders._stage_path(staging, view, seed), episode(seed, t=3))
+
+    def pack(cfg, episodes, out, seconds, name, extra_meta):
+        packed.append(([e.seed for e in episodes], extra_meta["views"], name))
+        return Path(out) / "rclip" / f"{name}-v0"
+
+    monkeypatch.setattr(demo_renders, "_stage_render", render)
+    monkeypatch.setattr(demo_renders, "write_minari", pack)
+    cfg, spec = DemoConfig("switch_on_light", episodes=2), DemoShift.parse("light=0.1,views=2")
+    with pytest.raises(KeyboardInterrupt):
+        demo_renders.collect_renders(cfg, spec, tmp_path, progress=False)
+    assert made == [(0, 4), (0, 9)]
+    assert not packed and not (tmp_path / "rclip" / f"{demo_renders.renders_name(cfg, spec)}-v0").exists()
+    crash[0] = False  # the rerun goes through
+    demo_renders.collect_renders(cfg, spec, tmp_path, progress=False)
+    assert made == [(0, 4), (0, 9), (1, 4), (1, 9)]  # the finished two were not rendered again
+    assert packed == [([4, 9, 4, 9], [0, 0, 1, 1], demo_renders.renders_name(cfg, spec))]
+
+
 @pytest.mark.render
 def test_a_render_of_a_real_demo_has_its_states_and_actions_and_other_pixels(demo_dataset, tmp_path) -> None:
     """Renders of the 2-demo, 32 px session dataset (copied: the fixture stays as it is): their own dataset
