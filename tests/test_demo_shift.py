@@ -1,7 +1,8 @@
 """``kitchen --demo-shift SPEC`` (``data.demo_shift``, ``data.demo_renders``): the spec's parsing, canonical label
 and refusals, the training range kept below the evaluation's held-out shifts, the per-(demo, view) draws, a real
 render of a tiny demo dataset (the demo's states and actions, other pixels), the run id (unchanged by the
-default), a tiny run end to end on fakes, and the CLI and the sweep axis, in-process.
+default) and a tiny run end to end on fakes. The CLI and the sweep axis: tests/test_demo_views.py
+(``test_kitchen_and_sweep_take_the_view_options``).
 
 Fast, except the one test that renders (2 short demos at 32 px, one view: a few seconds; marked ``render``).
 """
@@ -16,20 +17,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from rclip_policy.cli import app
 from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.data.demo_shift import (DEMO_SHIFT_LIMITS, DemoShift, SeededShiftSet, demo_shift_label,
                                           view_magnitudes, view_shift)
 from rclip_policy.envs.shifts import LightShift, ShiftScene, ShiftSet
 from rclip_policy.pipeline import KitchenRunConfig, planned_runs, run_kitchen
-from rclip_policy.pipeline.grid import axes_from_text, expand_grid
 
 from fakes import FakeEncoder, episode
 from fakes import tiny_run_config as _tiny
-
-runner = CliRunner()
 
 
 # ------------------------------------------------------------------------------------------------ the spec
@@ -267,32 +263,3 @@ def test_a_tiny_randomised_run_end_to_end(tmp_path: Path, fake_demos, fake_rende
                           progress=False)  # they compose: the augmented frames' file is added, the renders' read
     assert both.config["demo_shift"] == "camera=0.005,views=2" and both.config["augment"] == "shift=4,views=1"
     assert len(set((tmp_path / "cache").glob("*.npz")) - set(before)) == 2 and len(fake_renders) == 2
-
-
-# -------------------------------------------------------------------------------------------- the commands
-def test_kitchen_and_sweep_take_demo_shift(monkeypatch, tmp_path: Path) -> None:
-    from rclip_policy import pipeline  # noqa: PLC0415
-
-    seen = []
-    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.specs.training.demo_shift) or [])
-    monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
-    res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--demo-shift", "light=0.2,camera=0.005",
-                              "--out", str(tmp_path)])
-    assert res.exit_code == 0, res.output
-    assert seen[0].label == "camera=0.005,light=0.2,views=2"
-    res = runner.invoke(app, ["kitchen", "--demo-shift", "kettle=0.1"], env={"COLUMNS": "200"})
-    assert res.exit_code == 2 and "'kettle' is refused" in res.output
-
-    axes = axes_from_text({"demo_shift": "none; camera=0.005", "encoder": "random"})
-    assert axes["demo_shift"] == ["none", "camera=0.005,views=2"]
-    points = expand_grid(axes, KitchenRunConfig(tasks=("switch_on_light",)))
-    assert [p.config.demo_shift for p in points] == ["none", "camera=0.005,views=2"]
-    assert points[1].label() == "demo_shift=camera=0.005,views=2"
-    args = ["sweep", "--encoder", "random", "--task", "switch_on_light", "--demo-shift", "none;camera=0.005",
-            "--out", str(tmp_path / "runs"), "--dry-run"]
-    res = runner.invoke(app, args, env={"COLUMNS": "200"})
-    assert res.exit_code == 0, res.output
-    for spec in ("none", "camera=0.005"):
-        (rid,) = planned_runs(KitchenRunConfig(encoder="random", tasks=("switch_on_light",), demo_shift=spec,
-                                               out=tmp_path / "runs"))[0].run_ids.values()
-        assert rid in res.output

@@ -187,28 +187,37 @@ def test_a_tiny_augmented_run_end_to_end(tmp_path: Path, fake_demos, saved_run, 
 
 
 # -------------------------------------------------------------------------------------------- the commands
-def test_kitchen_and_sweep_take_augment(monkeypatch, tmp_path: Path) -> None:
+@pytest.mark.parametrize("option, given, label, bad, says, grid", [
+    ("augment", "drq,views=2", "shift=4,views=2", "shift=4,bogus=1", "unknown key 'bogus'; valid keys: shift",
+     "none;drq"),
+    ("demo_shift", "light=0.2,camera=0.005", "camera=0.005,light=0.2,views=2", "kettle=0.1", "'kettle' is refused",
+     "none;camera=0.005"),  # --demo-shift (data.demo_shift, tests/test_demo_shift.py)
+])
+def test_kitchen_and_sweep_take_the_view_options(option: str, given: str, label: str, bad: str, says: str,
+                                                 grid: str, monkeypatch, tmp_path: Path) -> None:
     from rclip_policy import pipeline
 
     seen = []
-    monkeypatch.setattr(pipeline, "run_kitchen", lambda run: seen.append(run.specs.training.augment) or [])
+    monkeypatch.setattr(pipeline, "run_kitchen",
+                        lambda run: seen.append(getattr(run.specs.training, option)) or [])
     monkeypatch.setattr(pipeline, "print_summary", lambda records, **kw: "")
-    res = runner.invoke(app, ["kitchen", "--encoder", "proprio", "--augment", "drq,views=2", "--out", str(tmp_path)])
+    flag = "--" + option.replace("_", "-")
+    res = runner.invoke(app, ["kitchen", "--encoder", "proprio", flag, given, "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
-    assert seen[0].label == "shift=4,views=2"
-    res = runner.invoke(app, ["kitchen", "--augment", "shift=4,bogus=1"], env={"COLUMNS": "200"})
-    assert res.exit_code == 2 and "unknown key 'bogus'; valid keys: shift" in res.output
+    assert seen[0].label == label
+    res = runner.invoke(app, ["kitchen", flag, bad], env={"COLUMNS": "200"})
+    assert res.exit_code == 2 and says in res.output
 
-    axes = axes_from_text({"augment": "none; drq,views=2", "encoder": "random"})
-    assert axes["augment"] == ["none", "shift=4,views=2"]
+    axes = axes_from_text({option: f"none; {given}", "encoder": "random"})
+    assert axes[option] == ["none", label]
     points = expand_grid(axes, KitchenRunConfig(tasks=("switch_on_light",)))
-    assert [p.config.augment for p in points] == ["none", "shift=4,views=2"]
-    assert points[1].label() == "augment=shift=4,views=2"
-    args = ["sweep", "--encoder", "random", "--task", "switch_on_light", "--augment", "none;drq",
+    assert [getattr(p.config, option) for p in points] == ["none", label]
+    assert points[1].label() == f"{option}={label}"
+    args = ["sweep", "--encoder", "random", "--task", "switch_on_light", flag, grid,
             "--out", str(tmp_path / "runs"), "--dry-run"]
     res = runner.invoke(app, args, env={"COLUMNS": "200"})
     assert res.exit_code == 0, res.output
-    for aug in ("none", "drq"):
-        (rid,) = planned_runs(KitchenRunConfig(encoder="random", tasks=("switch_on_light",), augment=aug,
+    for value in grid.split(";"):
+        (rid,) = planned_runs(KitchenRunConfig(encoder="random", tasks=("switch_on_light",), **{option: value},
                                                out=tmp_path / "runs"))[0].run_ids.values()
         assert rid in res.output
