@@ -30,7 +30,7 @@ from rclip_policy.baselines._io import load_module, save_module
 from torch import nn
 
 __all__ = ["BCConfig", "BCDataset", "BCPolicy", "BCResult", "train_bc", "save_policy", "load_policy",
-           "PROPRIO_DIM", "ACTION_DIM"]
+           "feature_noise", "PROPRIO_DIM", "ACTION_DIM"]
 
 PROPRIO_DIM = 9
 ACTION_DIM = 9
@@ -49,6 +49,10 @@ class BCConfig:
         seed: seeds initialisation and batch sampling.
         min_std: input dims whose training std is below this are centred but not scaled.
         log_every: the loss curve records the batch loss every this many steps.
+        input_noise: std of the Gaussian noise added to the encoder features (image and text) of every training
+            batch, in units of each dimension's training-set std (0: none, the default of every table). Frames
+            the policy never saw (a moved camera, another light) move the features; the noise teaches it that
+            moves of that size carry no information (``--bc-noise``, docs/augment.md).
     """
 
     hidden: tuple[int, ...] = (256, 256)
@@ -59,6 +63,7 @@ class BCConfig:
     seed: int = 0
     min_std: float = 1e-3
     log_every: int = 100
+    input_noise: float = 0.0
 
     # What run ids hash (``common.hashing.identity_fields``): these fields always, the seed never (the run id holds
     # it), a field added later only when set away from its default.
@@ -233,6 +238,20 @@ class BCResult:
         return policy.eval()
 
 
+def feature_noise(batch: torch.Tensor, scale: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """``batch`` plus Gaussian noise of std ``scale`` (one value per input dim: ``input_noise`` x the training
+    std on the feature dims, 0 on proprioception and on constant dims), drawn from ``generator``."""
+    eps = torch.randn(batch.shape, generator=generator).to(batch.device)
+    return batch + eps * scale
+
+
+def _noise_scale(inputs: np.ndarray, n_features: int, sigma: float, device: torch.device) -> torch.Tensor:
+    """Per-dim noise std: ``sigma`` x the training std of the encoder-feature dims; proprioception gets none."""
+    scale = np.zeros(inputs.shape[1], np.float32)
+    scale[:n_features] = sigma * inputs[:, :n_features].std(axis=0)
+    return torch.as_tensor(scale, device=device)
+
+
 def _state_copy(module: nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in module.state_dict().items()}
 
@@ -255,6 +274,9 @@ def train_bc(dataset: BCDataset, cfg: BCConfig, device: torch.device | str,
     policy.to(device)
     x = torch.as_tensor(inputs, device=device)
     y = torch.as_tensor(dataset.actions, dtype=torch.float32, device=device)
+    if cfg.input_noise < 0:
+        raise ValueError(f"input_noise must be >= 0 (a std in training-std units), got {cfg.input_noise}")
+    scale = _noise_scale(inputs, di + dt, cfg.input_noise, device) if cfg.input_noise > 0 else None
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     eval_curve: list[tuple[int, float]] = []
@@ -264,7 +286,8 @@ def train_bc(dataset: BCDataset, cfg: BCConfig, device: torch.device | str,
     for step in bar:
         policy.train()
         idx = torch.randint(0, len(x), (cfg.batch_size,), generator=gen).to(device)
-        loss = torch.mean((policy(x[idx]) - y[idx]) ** 2)
+        xb = x[idx] if scale is None else feature_noise(x[idx], scale, gen)  # no draw at 0: old runs unchanged
+        loss = torch.mean((policy(xb) - y[idx]) ** 2)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -159,6 +159,10 @@ class KitchenRunConfig:
                            note="``data.views.DemoAugment``: parsed into its canonical label (presets expanded). "
                                 "Part of the run id when not 'none' (encoder rows only: the proprio floor has no "
                                 "frames), so the committed tables keep theirs.", parse=augment_label)
+    bc_noise: float = setting(0.0, "BC's Gaussian noise on the encoder features of each training batch, in "
+                                   "units of each dimension's training std (0: none)",
+                              note="``BCConfig.input_noise``: a policy-side robustness option beside --augment "
+                                   "(docs/augment.md). In the run id (BC's settings) only when not 0.", min=0.0)
     out: Path = setting(Path("runs"), "output folder: records in OUT/records/<run_id>/record.json, videos in "
                                       "OUT/videos/")
     data_dir: Path = setting(Path("data/demos"), "where demonstration datasets are collected / found")
@@ -224,7 +228,7 @@ class KitchenRunConfig:
         return RunSpecs(
             encoder=self.encoder_choice(), env=env, demos=DemoSpec(env, self.demos, self.noise, self.expert),
             training=TrainingSpec(self.head, self.liv_steps, self.steps, self.eval_every, self.bc_hidden,
-                                  DemoAugment.parse(self.augment)),
+                                  DemoAugment.parse(self.augment), self.bc_noise),
             evaluation=EvalSpec(self.episodes, self.val_episodes, self.horizon, self.eval_envs, self.eval_workers,
                                 self.video, self.eval_shift, self.eval_shift_episodes, self.eval_shift_checkpoint),
             folders=Folders(self.out, self.data_dir, self.cache_dir), device=self.device, threads=self.threads)

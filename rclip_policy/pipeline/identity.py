@@ -52,10 +52,17 @@ def run_config(specs: RunSpecs, encoder: ResolvedEncoder, tasks: Sequence[str], 
     d |= {"camera": env.camera, "image_size": env.image_size, "demos": specs.demos.demos, "noise": specs.demos.noise,
           "val_episodes": ev.val_episodes, "val_seed_offset": VAL_SEED_OFFSET, "multitask": multitask,
           "train_tasks": list(tasks) if multitask else None, "device": specs.device, "eval_envs": ev.eval_envs,
-          "bc": identity_fields(specs.training.bc_config())}
+          "bc": identity_fields(_bc_config(specs.training, encoder))}
     if encoder.label != FLOOR:
         d |= _encoder_settings(specs.training, encoder)
     return d
+
+
+def _bc_config(training: TrainingSpec, encoder: ResolvedEncoder) -> Any:
+    """BC's config as hashed: the proprio floor has no features to add noise to, so its row stays shared by
+    sweeps that differ only in ``bc_noise``."""
+    cfg = training.bc_config()
+    return replace(cfg, input_noise=0.0) if encoder.label == FLOOR else cfg
 
 
 def _encoder_settings(training: TrainingSpec, source: ResolvedEncoder) -> dict[str, Any]:

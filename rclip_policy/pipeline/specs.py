@@ -87,6 +87,7 @@ class TrainingSpec:
         eval_every: BC steps between validation evaluations.
         bc_hidden: BC MLP hidden widths.
         augment: the augmented views of the demo frames trained on (``data.views.DemoAugment``; the default: none).
+        bc_noise: BC's Gaussian feature noise, in training-std units (``BCConfig.input_noise``; 0: none).
     """
 
     head: str = "mlp"
@@ -95,6 +96,7 @@ class TrainingSpec:
     eval_every: int = 10_000
     bc_hidden: tuple[int, ...] = (256, 256)
     augment: DemoAugment = DemoAugment()
+    bc_noise: float = 0.0
 
     def head_config(self, seed: int = 0) -> Any:
         """The ``baselines.heads.LIVHeadConfig`` the head is trained with."""
@@ -106,7 +108,8 @@ class TrainingSpec:
         """The ``baselines.bc.BCConfig`` of the BC policy."""
         from rclip_policy.baselines.bc import BCConfig  # noqa: PLC0415 - torch
 
-        return BCConfig(steps=self.steps, eval_every=self.eval_every, seed=seed, hidden=self.bc_hidden)
+        return BCConfig(steps=self.steps, eval_every=self.eval_every, seed=seed, hidden=self.bc_hidden,
+                        input_noise=self.bc_noise)
 
 
 @dataclass(frozen=True)
