@@ -160,6 +160,10 @@ class KitchenRunConfig:
                            note="``data.views.DemoAugment``: parsed into its canonical label (presets expanded). "
                                 "Part of the run id when not 'none' (encoder rows only: the proprio floor has no "
                                 "frames), so the committed tables keep theirs.", parse=augment_label)
+    bc_noise: float = setting(0.0, "BC's Gaussian noise on the encoder features of each training batch, in "
+                                   "units of each dimension's training std (0: none)",
+                              note="``BCConfig.input_noise``: a policy-side robustness option beside --augment "
+                                   "(docs/augment.md). In the run id (BC's settings) only when not 0.", min=0.0)
     demo_shift: str = setting(NO_DEMO_SHIFT, "render each demo again K times under a random camera move, light "
                                              "change and surface recolouring inside the training range (rendered "
                                              "and encoded once, cached; BC and the LIV head train on them too): "
@@ -236,7 +240,7 @@ class KitchenRunConfig:
         return RunSpecs(
             encoder=self.encoder_choice(), env=env, demos=DemoSpec(env, self.demos, self.noise, self.expert),
             training=TrainingSpec(self.head, self.liv_steps, self.steps, self.eval_every, self.bc_hidden,
-                                  DemoAugment.parse(self.augment), DemoShift.parse(self.demo_shift)),
+                                  DemoAugment.parse(self.augment), self.bc_noise, DemoShift.parse(self.demo_shift)),
             evaluation=EvalSpec(self.episodes, self.val_episodes, self.horizon, self.eval_envs, self.eval_workers,
                                 self.video, self.eval_shift, self.eval_shift_episodes, self.eval_shift_checkpoint),
             folders=Folders(self.out, self.data_dir, self.cache_dir), device=self.device, threads=self.threads)
