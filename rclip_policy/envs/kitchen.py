@@ -21,7 +21,9 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from rclip_policy.envs.meshes import install_model, scene_model
 from rclip_policy.envs.render import FreeCamera, SceneRenderer, VisualGeom, object_geom_ids, resolve_camera
+from rclip_policy.envs.scenes import DEFAULT_SCENE, SceneVersion, get_scene
 from rclip_policy.envs.shifts import ShiftScene, ShiftSet, VisualSnapshot, as_shift_set
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT, TaskSpec, get_task
 
@@ -67,12 +69,17 @@ def _import_kitchen_env() -> Any:
     return KitchenEnv
 
 
-def _kitchen_robot(env_key: str | None) -> Any:
-    """The gymnasium-robotics kitchen env (gives us the kitchen model and the Franka servo logic)."""
+def _kitchen_robot(env_key: str | None, scene: SceneVersion) -> Any:
+    """The gymnasium-robotics kitchen env (gives us the kitchen model and the Franka servo logic), drawing
+    ``scene`` (``envs.scenes``; another version's model replaces the loaded one: the same physics)."""
     KitchenEnv = _import_kitchen_env()  # noqa: N806 - a class
 
     tasks = [env_key] if env_key is not None else ["microwave"]  # left door: the env's key is irrelevant to us
-    return KitchenEnv(tasks_to_complete=tasks, terminate_on_tasks_completed=False)
+    kitchen = KitchenEnv(tasks_to_complete=tasks, terminate_on_tasks_completed=False)
+    model = scene_model(scene)
+    if model is not None:
+        install_model(kitchen, model)
+    return kitchen
 
 
 class KitchenPixelEnv(gym.Env):
@@ -105,7 +112,9 @@ class KitchenPixelEnv(gym.Env):
         render_observations: bool = True,
         render_mask: bool = True,
         shift: ShiftSet | str | None = None,
+        scene: str | SceneVersion = DEFAULT_SCENE,
     ) -> None:
+        self.scene = get_scene(scene)  # an unknown name fails here, listing the valid ones
         self.task = task if isinstance(task, TaskSpec) else get_task(task)
         self.instruction = self.task.instruction
         self.image_size = int(image_size)
@@ -116,7 +125,7 @@ class KitchenPixelEnv(gym.Env):
         self.render_observations = bool(render_observations)
         # False: the mask stays zero (saves the segmentation pass, ~20 of a ~50 ms step, for mask-free encoders).
         self.render_mask = bool(render_mask)
-        self._kitchen = _kitchen_robot(self.task.env_key)
+        self._kitchen = _kitchen_robot(self.task.env_key, self.scene)
         self._robot = self._kitchen.robot_env
         self.model: mujoco.MjModel = self._robot.model
         self.data: mujoco.MjData = self._robot.data
