@@ -76,6 +76,15 @@ def one_eval_process() -> None:
         yield
 
 
+@pytest.fixture(scope="session", autouse=True)
+def session_mesh_cache(tmp_path_factory) -> None:
+    """Decimated meshes (``--scene light-arm``, ``envs.meshes``) go to a folder of the session, not the user's
+    cache (worker processes inherit it)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("RCLIP_MESH_CACHE", str(tmp_path_factory.mktemp("meshes")))
+        yield
+
+
 @pytest.fixture
 def fake_encoder() -> FakeEncoder:
     """A frame-free fake encoder (text features from the instruction only)."""

@@ -122,3 +122,14 @@ def test_the_expert_version_names_a_dataset_only_where_it_changes_the_task():
     assert "expert" not in old.meta_config() and demos.dataset_dir(micro, "d") != demos.dataset_dir(old, "d")
     with pytest.raises(UnknownNameError, match="valid versions: v1, v2"):
         DemoConfig("open_microwave", expert="v9")
+
+
+def test_the_scene_names_a_dataset_only_when_not_the_default():
+    """v1 keeps the names and metadata of the datasets made before scene versions (and so their cached
+    features); another scene's frames get their own dataset, metadata and env."""
+    assert CFG.scene == "v1" and "scene" not in CFG.meta_config()
+    light = DemoConfig("switch_on_light", episodes=2, image_size=32, scene="light-arm")
+    assert light.name == CFG.name + "-scene-light-arm" and light.meta_config()["scene"] == "light-arm"
+    assert demos.dataset_dir(light, "d") != demos.dataset_dir(CFG, "d")
+    with pytest.raises(UnknownNameError, match="valid scenes: v1, light-arm"):
+        DemoConfig("switch_on_light", scene="v2")

@@ -72,3 +72,13 @@ def test_power_leaves_out_pairs_with_one_seed_instead_of_printing_nan(tmp_path):
     assert res.exit_code == 0, res.output
     assert "2 pair(s) left out" in res.stderr and "robotic vs clip (1/2 seeds" in res.stderr
     assert "| clip | alpha |" in res.stdout and "robotic" not in res.stdout and "nan" not in res.stdout
+
+
+def test_records_of_another_scene_never_pool_with_the_default_scenes():
+    """An encoder record without ``scene`` was rendered in v1; light-arm's are their own group. The floor and
+    ceiling rows see no frames: they fit both."""
+    old, light = _rec("clip", 0, [1, 0]), _rec("clip", 1, [1, 1], scene="light-arm")
+    floor, expert = _rec("proprio", 0, [0, 0]), _rec("expert", 0, [1, 1])
+    groups = settings_groups([old, light, floor, expert])
+    assert groups == {(("scene", "v1"),): [old, floor, expert], (("scene", "light-arm"),): [light, floor, expert]}
+    assert list(settings_groups([old, floor, expert])) == [()]  # the committed tables: one group, as before

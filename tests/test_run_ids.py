@@ -70,6 +70,25 @@ def test_mount_shift_reaches_demos_and_evaluation_and_the_run_id(tmp_path: Path)
         validate_config(_tiny(tmp_path, mount_shift=-0.1))
 
 
+def test_the_scene_enters_the_run_id_of_encoder_rows_only_when_not_the_default(tmp_path: Path) -> None:
+    """v1 keeps every run id; light-arm gives encoder rows new ones and reaches the demos and the evaluator; the
+    proprio floor and the expert ceiling never see a frame (the same physics): their ids stay."""
+    from rclip_policy.pipeline import Session, resolve_run
+
+    default, light = _tiny(tmp_path, encoder="random"), _tiny(tmp_path, encoder="random", scene="light-arm")
+    assert "scene" not in resolve_run(default).settings["switch_on_light"]
+    assert resolve_run(light).settings["switch_on_light"]["scene"] == "light-arm"
+    assert planned_runs(light)[0].run_ids != planned_runs(default)[0].run_ids
+    for row in ("proprio", "expert"):
+        assert planned_runs(_tiny(tmp_path, encoder=row, scene="light-arm"))[0].run_ids == \
+            planned_runs(_tiny(tmp_path, encoder=row))[0].run_ids
+    run = resolve_run(light)
+    assert run.specs.demos.config("switch_on_light").scene == "light-arm"
+    s = Session(light, progress=False)
+    assert s.evaluator.envs("switch_on_light", 1, render=False)[0].scene.name == "light-arm"
+    s.close()
+
+
 def test_bc_hidden_reaches_the_policy_and_the_run_id(tmp_path: Path) -> None:
     from rclip_policy.pipeline import resolve_run, validate_config
 

@@ -29,7 +29,8 @@ from rclip_policy.pipeline import (EncoderMismatchError, KitchenRunConfig, Polic
                                    resolve_run, validate_config)
 from rclip_policy.pipeline import evaluate as evaluate_mod
 from rclip_policy.pipeline import pending as pending_mod
-from rclip_policy.pipeline.saved import POLICY_JSON, POLICY_WEIGHTS, REBUILD_FIELDS, SavedPolicy, rebuild_settings
+from rclip_policy.pipeline.saved import POLICY_JSON, POLICY_WEIGHTS, OPTIONAL_REBUILD_FIELDS, REBUILD_FIELDS, SavedPolicy, \
+    rebuild_settings
 
 from fakes import FakeEncoder, fake_saved_run
 from fakes import episode_features as _features
@@ -96,6 +97,7 @@ OLD_SAVED_CONFIG = {"camera": "default", "device": "cpu", "encoder": "robotic", 
 @pytest.mark.parametrize("kw", [
     {"encoder": "random"},
     {"encoder": "proprio", "horizon": 7, "eval_envs": 2, "mount_shift": 0.1},
+    {"encoder": "random", "scene": "light-arm"},
     {"encoder": "Robotic-CLIP", "text": "onehot", "head": "linear", "camera": "left", "image_size": 64},
     {"encoder": "timm:test_vit@32", "weights": "random", "text_encoder": "clip", "device": "auto"},
     {"encoder": FakeEncoder()},
@@ -108,7 +110,9 @@ def test_saved_settings_come_from_the_specs_as_the_flat_fields_gave_them(tmp_pat
     run = resolve_run(cfg)
     flat = dataclasses.replace(cfg, device=run.specs.device).to_dict()
     written = rebuild_settings(run.specs)
-    assert written == {k: flat[k] for k in REBUILD_FIELDS} | {"encoder_object": not isinstance(cfg.encoder, str)}
+    optional = {k: flat[k] for k, default in OPTIONAL_REBUILD_FIELDS.items() if flat[k] != default}
+    assert written == {k: flat[k] for k in REBUILD_FIELDS} | {"encoder_object": not isinstance(cfg.encoder, str)} \
+        | optional
     if isinstance(cfg.encoder, str):
         again = SavedPolicy({"task": run.tasks[0], "config": written}, {}, tmp_path).run_config()
         assert rebuild_settings(resolve_run(again).specs) == written

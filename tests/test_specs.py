@@ -16,7 +16,8 @@ UNIT_FIELDS = {"tasks", "multitask", "seeds"}
 CHANGED = {"encoder": "clip", "text_encoder": "clip", "text": "onehot", "weights": "random", "device": "cuda",
            "camera": "left", "out": Path("elsewhere"), "data_dir": Path("d2"), "cache_dir": Path("c2"),
            "head": "linear", "video": True, "eval_shift": ("camera=0.05",), "eval_shift_checkpoint": "best",
-           "horizon": 7, "bc_hidden": (8,), "mount_shift": 0.1, "noise": 0.3, "expert": "v1", "augment": "drq"}
+           "horizon": 7, "bc_hidden": (8,), "mount_shift": 0.1, "noise": 0.3, "expert": "v1", "augment": "drq",
+           "scene": "light-arm"}
 
 
 def test_every_setting_reaches_one_spec() -> None:

@@ -8,6 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from rclip_policy.cli.base import _fail, app, console, expand_tasks, interrupted, listing, print_listing, warn
+from rclip_policy.envs.scenes import DEFAULT_SCENE, scene_names
 from rclip_policy.envs.tasks import TASKS, UnknownNameError
 from rclip_policy.experts.versions import DEFAULT_EXPERT, expert_names
 
@@ -33,6 +34,8 @@ def demos_cmd(
     mount_shift: Annotated[float, typer.Option(min=0.0, help="reset shift of the robot's mount, +- metres")] = 0.04,
     expert: Annotated[str, typer.Option(help=f"scripted expert version: {', '.join(expert_names())} (v1: the "
                                              "original, of every table before issue 30)")] = DEFAULT_EXPERT,
+    scene: Annotated[str, typer.Option(help=f"scene version the frames are rendered in: {', '.join(scene_names())} "
+                                            "(docs/rendering.md)")] = DEFAULT_SCENE,
     episodes: Annotated[Optional[int], typer.Option(min=1, hidden=True, help="deprecated: --demos")] = None,
 ) -> None:
     """Collect scripted-expert demonstrations as local Minari datasets (resumable: rerun after Ctrl-C)."""
@@ -48,7 +51,7 @@ def demos_cmd(
             raise UnknownNameError(f"unknown camera {camera!r}; valid cameras: {', '.join(camera_names())}")
         for slug in slugs:
             cfg = DemoConfig(slug, demos, noise, image_size, camera, first_seed, keep_failures,
-                             mount_shift=mount_shift, expert=expert)
+                             mount_shift=mount_shift, expert=expert, scene=scene)
             console.print(f"{slug}: {collect_demos(cfg, out)}")
     except UnknownNameError as err:
         _fail(str(err))

@@ -27,6 +27,7 @@ from rclip_policy.common.locks import entry_lock
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET  # noqa: F401 - re-exported
 from rclip_policy.data.episodes import Episode
 from rclip_policy.envs.kitchen import DEFAULT_MOUNT_SHIFT, KitchenPixelEnv, ResetRandomization
+from rclip_policy.envs.scenes import DEFAULT_SCENE, get_scene
 from rclip_policy.envs.tasks import get_task
 from rclip_policy.experts.scripted import make_expert
 from rclip_policy.experts.versions import DEFAULT_EXPERT, ORIGINAL_EXPERT, demo_expert, get_expert
@@ -60,6 +61,10 @@ class DemoConfig:
             and stored in its metadata when it changes the task's script (``demo_expert``), so the datasets (and
             the features cached from them) of different experts never mix while those collected before versions
             (and those of the tasks a version leaves as they were) keep their names.
+        scene: the scene version the frames are rendered in (``envs.scenes``); named in the dataset name
+            (``-scene-light-arm``) and stored in its metadata when not the default ``v1`` (the same physics, so the
+            same actions and states, but other pixels: the feature caches split), which keeps the names and
+            metadata of the datasets made before scene versions.
     """
 
     task: str
@@ -72,9 +77,11 @@ class DemoConfig:
     max_attempts: int | None = None
     mount_shift: float = DEFAULT_MOUNT_SHIFT
     expert: str = DEFAULT_EXPERT
+    scene: str = DEFAULT_SCENE
 
     def __post_init__(self) -> None:
         get_expert(self.expert)  # an unknown version fails here, listing the valid ones
+        get_scene(self.scene)
 
     @property
     def name(self) -> str:
@@ -86,6 +93,8 @@ class DemoConfig:
             name += f"-mount{int(round(self.mount_shift * 1000)):03d}mm"
         if self.demo_expert != ORIGINAL_EXPERT:  # the original keeps the names of the datasets made before versions
             name += f"-expert{self.demo_expert}"
+        if self.scene != DEFAULT_SCENE:  # the default keeps the names of the datasets made before scene versions
+            name += f"-scene-{self.scene}"
         return name
 
     @property
@@ -99,12 +108,15 @@ class DemoConfig:
         d = asdict(self)
         if self.demo_expert == ORIGINAL_EXPERT:
             del d["expert"]
+        if self.scene == DEFAULT_SCENE:
+            del d["scene"]
         return d
 
     def env(self, **kwargs) -> KitchenPixelEnv:
         """The kitchen env these demos are collected in."""
         return KitchenPixelEnv(self.task, image_size=self.image_size, camera=self.camera,
-                               randomization=ResetRandomization.with_mount_shift(self.mount_shift), **kwargs)
+                               randomization=ResetRandomization.with_mount_shift(self.mount_shift),
+                               scene=self.scene, **kwargs)
 
     @property
     def dataset_id(self) -> str:

@@ -21,7 +21,7 @@ from rclip_policy.eval.select import Where, settings_of, where_flags
 __all__ = ["PROTOCOL", "MixedSettingsError", "settings_groups", "check_one_group"]
 
 # settings that define the protocol a record was made under (dotted config paths, as ``--where`` takes them)
-PROTOCOL = ("protocol", "expert", "demos", "noise", "horizon", "episode_length", "mount_shift", "multitask",
+PROTOCOL = ("protocol", "expert", "scene", "demos", "noise", "horizon", "episode_length", "mount_shift", "multitask",
             "train_tasks", "image_size", "camera", "val_episodes", "test_seed_offset", "bc.steps", "bc.hidden",
             "mppi.samples", "mppi.horizon", "mppi.iterations", "warm_start.kind")
 

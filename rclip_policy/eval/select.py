@@ -18,6 +18,8 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from rclip_policy.common.rows import CEILING, FLOOR
+from rclip_policy.envs.scenes import DEFAULT_SCENE
 from rclip_policy.eval.records import RunRecord
 from rclip_policy.experts.versions import ORIGINAL_EXPERT, has_versions
 
@@ -33,8 +35,12 @@ def settings_of(record: RunRecord) -> dict[str, Any]:
 
     A record without ``expert`` was made by the original scripted expert (run ids leave v1 out): where a version
     changes its task's script it gets ``expert: v1``, so it never pools with v2's records of that task; on the
-    tasks no version changes it has none, and fits a table of either version (``eval.groups``)."""
+    tasks no version changes it has none, and fits a table of either version (``eval.groups``). Likewise a
+    kitchen encoder row without ``scene`` was rendered in the default scene (``scene: v1``), so it never pools with
+    another scene's; the floor and ceiling rows see no frames and have none."""
     out: dict[str, Any] = {"expert": ORIGINAL_EXPERT} if has_versions(record.task) else {}
+    if record.encoder not in (FLOOR, CEILING):
+        out["scene"] = DEFAULT_SCENE
 
     def walk(node: Mapping[str, Any], prefix: str) -> None:
         for key, value in node.items():

@@ -19,6 +19,7 @@ from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.data.views import NO_AUGMENT, DemoAugment, augment_label
+from rclip_policy.envs.scenes import DEFAULT_SCENE, get_scene, scene_names
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
@@ -148,6 +149,12 @@ class KitchenRunConfig:
                                  note="A blind policy replays the demonstrated motion well at 0.04 (58% with one "
                                       "policy per task); wider shifts make the policy look. Part of the run id "
                                       "when not the default.", min=0.0)
+    scene: str = setting(DEFAULT_SCENE, f"scene version the frames are rendered in: {', '.join(scene_names())} "
+                                        "(v1: the shipped kitchen, of every table so far; light-arm: the arm's "
+                                        "visual meshes at 10% of their faces, ~2x cheaper frames, the same physics)",
+                         note="``rclip_policy.envs.scenes``; part of the run id (encoder rows) and of the demo "
+                              "datasets' names when not v1, so features and records of different pixels never mix "
+                              "(docs/rendering.md \"Scene versions\").")
     bc_hidden: tuple[int, ...] = setting((256, 256), "BC MLP hidden widths, e.g. '1024,1024' (R3M / LIV: 256,256)",
                                          note="1024-1024 did not fit the five tasks better as one multi-task "
                                               "policy (``benchmarks/bc_fit.py``).", parse=parse_widths,
@@ -220,7 +227,7 @@ class KitchenRunConfig:
     def specs(self) -> RunSpecs:
         """These settings as the nested specs the pipeline reads (``pipeline.specs``): the one place that maps
         the flat fields onto them."""
-        env = EnvSpec(self.image_size, self.camera, self.mount_shift)
+        env = EnvSpec(self.image_size, self.camera, self.mount_shift, self.scene)
         return RunSpecs(
             encoder=self.encoder_choice(), env=env, demos=DemoSpec(env, self.demos, self.noise, self.expert),
             training=TrainingSpec(self.head, self.liv_steps, self.steps, self.eval_every, self.bc_hidden,
@@ -272,6 +279,7 @@ def check_settings(cfg: KitchenRunConfig) -> list[str]:
     if not cfg.seeds:
         raise ValueError("seeds must not be empty")
     get_expert(cfg.expert)  # UnknownNameError listing the versions
+    get_scene(cfg.scene)
     for name, (_, s) in settings(type(cfg)).items():
         value = getattr(cfg, name)
         if s.min is not None and value is not None and not value >= s.min:  # `not >=` also refuses NaN

@@ -20,6 +20,7 @@ from typing import Any
 from rclip_policy.common.hashing import config_hash, identity_fields
 from rclip_policy.common.rows import CEILING, FLOOR
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, VAL_SEED_OFFSET
+from rclip_policy.envs.scenes import DEFAULT_SCENE
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.eval.records import run_id
 from rclip_policy.experts.versions import ORIGINAL_EXPERT, demo_expert
@@ -55,6 +56,8 @@ def run_config(specs: RunSpecs, encoder: ResolvedEncoder, tasks: Sequence[str], 
           "bc": identity_fields(specs.training.bc_config())}
     if encoder.label != FLOOR:
         d |= _encoder_settings(specs.training, encoder)
+        if env.scene != DEFAULT_SCENE:  # other pixels (the same physics: the floor and ceiling rows keep theirs)
+            d["scene"] = env.scene
     return d
 
 

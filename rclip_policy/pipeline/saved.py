@@ -11,7 +11,7 @@ BC run implies its policy; the expert ceiling has nothing to save):
   ``best_step``, ``final_step``, ``config`` (the settings that rebuild the encoder and the test envs, named as
   ``KitchenRunConfig``'s fields (``REBUILD_FIELDS``) and written from the run's specs (``rebuild_settings``):
   ``encoder``, ``weights``, ``text_encoder``, ``text``, ``head``, ``image_size``, ``camera``, ``mount_shift``,
-  ``horizon``, ``eval_envs``, ``device``; ``encoder_object``: whether the encoder was a Python object, which cannot
+  ``horizon``, ``eval_envs``, ``device``, and ``scene`` when not the default v1; ``encoder_object``: whether the encoder was a Python object, which cannot
   be rebuilt from its name), ``encoder_identity`` (the run id's encoder part: weight spec, shipped-weights fingerprint,
   text source), ``encoder_fingerprint`` and ``encoder_dtype`` (the encoder contract's fingerprint of the encoder the
   policy was trained on, and the dtype it ran in) and ``sha256`` (of ``policy.safetensors``: a damaged file is
@@ -39,13 +39,15 @@ from rclip_policy.baselines.bc import BCPolicy
 from rclip_policy.baselines.heads import LIVHead
 from rclip_policy.common.errors import CheckpointError
 from rclip_policy.common.io import atomic_write_bytes, atomic_write_json
+from rclip_policy.envs.scenes import DEFAULT_SCENE
 from rclip_policy.pipeline.config import KitchenRunConfig
 from rclip_policy.pipeline.encoder_source import ResolvedEncoder, encoder_dtype, encoder_identity, \
     resolve_encoder_choice
 from rclip_policy.pipeline.specs import RunSpecs
 from rclip_policy.pipeline.training import TrainedPolicy
 
-__all__ = ["POLICY_FORMAT", "POLICY_JSON", "POLICY_WEIGHTS", "REBUILD_FIELDS", "PolicyFileError", "SavedPolicy",
+__all__ = ["POLICY_FORMAT", "POLICY_JSON", "POLICY_WEIGHTS", "REBUILD_FIELDS", "OPTIONAL_REBUILD_FIELDS", "PolicyFileError",
+           "SavedPolicy",
            "rebuild_settings", "save_run_policy", "load_run_policy", "has_saved_policy"]
 
 POLICY_FORMAT = 1
@@ -56,6 +58,8 @@ CHECKPOINTS = ("best", "final")
 # the same in every saved policy made so far: ``SavedPolicy.run_config`` reads them back).
 REBUILD_FIELDS = ("encoder", "weights", "text_encoder", "text", "head", "image_size", "camera", "mount_shift",
                   "horizon", "eval_envs", "device")
+# Written only when not the field's default (a policy saved before the field existed was made at the default).
+OPTIONAL_REBUILD_FIELDS = {"scene": DEFAULT_SCENE}
 
 
 def rebuild_settings(specs: RunSpecs) -> dict[str, Any]:
@@ -65,7 +69,12 @@ def rebuild_settings(specs: RunSpecs) -> dict[str, Any]:
     return {"encoder": enc.name(), "weights": enc.weights, "text_encoder": enc.text_encoder, "text": enc.text,
             "head": specs.training.head, "image_size": env.image_size, "camera": env.camera,
             "mount_shift": env.mount_shift, "horizon": ev.horizon, "eval_envs": ev.eval_envs, "device": specs.device,
-            "encoder_object": not isinstance(enc.encoder, str)}
+            "encoder_object": not isinstance(enc.encoder, str)} | _optional_settings(specs)
+
+
+def _optional_settings(specs: RunSpecs) -> dict[str, Any]:
+    values = {"scene": specs.env.scene}
+    return {k: v for k, v in values.items() if v != OPTIONAL_REBUILD_FIELDS[k]}
 
 
 class PolicyFileError(CheckpointError):
@@ -149,7 +158,7 @@ class SavedPolicy:
     def run_config(self, **overrides: Any) -> KitchenRunConfig:
         """A ``KitchenRunConfig`` that rebuilds the policy's encoder and test envs (``overrides``: e.g. device,
         eval_envs, out); its other fields are the defaults and play no part in re-testing."""
-        kw = {k: v for k, v in self.meta["config"].items() if k in REBUILD_FIELDS}
+        kw = {k: v for k, v in self.meta["config"].items() if k in REBUILD_FIELDS or k in OPTIONAL_REBUILD_FIELDS}
         kw |= {k: v for k, v in overrides.items() if v is not None}
         return KitchenRunConfig(tasks=(self.meta["task"],), **kw)
 

@@ -49,7 +49,7 @@ class Session:
         self.workers = resolve_workers(ev.eval_workers)  # demo collection, validation and test episodes
         self.evaluator = make_evaluator(self.workers, run.specs.threads, image_size=env.image_size,
                                         camera=env.camera, n_envs=ev.eval_envs, horizon=ev.horizon, shift=shift,
-                                        randomization=env.randomization())
+                                        randomization=env.randomization(), scene=env.scene)
         self.encoder: Any = None
         self.timings: dict[str, float] = {}
         self._feats: dict[str, list[EpisodeFeatures]] = {}

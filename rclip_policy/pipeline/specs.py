@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rclip_policy.data.views import DemoAugment
+from rclip_policy.envs.scenes import DEFAULT_SCENE
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.pipeline.encoder_source import EncoderChoice
 
@@ -38,11 +39,13 @@ class EnvSpec:
         image_size: rendered frame size in pixels.
         camera: camera name (``envs.render.CAMERAS``).
         mount_shift: reset shift of the robot's mount, +- metres.
+        scene: the scene version drawn (``envs.scenes``; the same physics in every one).
     """
 
     image_size: int = 128
     camera: str = "default"
     mount_shift: float = DEFAULT_MOUNT_SHIFT
+    scene: str = DEFAULT_SCENE
 
     def randomization(self) -> ResetRandomization:
         """The reset randomisation of these envs (the default joint noise and this mount shift)."""
@@ -73,7 +76,8 @@ class DemoSpec:
         from rclip_policy.data.demos import DemoConfig  # noqa: PLC0415 - MuJoCo
 
         return DemoConfig(task, episodes=self.demos, noise=self.noise, image_size=self.env.image_size,
-                          camera=self.env.camera, mount_shift=self.env.mount_shift, expert=self.expert)
+                          camera=self.env.camera, mount_shift=self.env.mount_shift, expert=self.expert,
+                          scene=self.env.scene)
 
 
 @dataclass(frozen=True)

@@ -80,7 +80,7 @@ class ParallelEvaluator:
     Args:
         workers: worker processes (started on first use, kept until ``close``).
         threads: torch threads per worker (the run's ``threads``: the same arithmetic as one process).
-        image_size, camera, n_envs, horizon, randomization, shift: as for ``KitchenEvaluator``.
+        image_size, camera, n_envs, horizon, randomization, shift, scene: as for ``KitchenEvaluator``.
 
     ``peak_rss_mb``: the largest peak resident memory a worker reported (MB).
     """

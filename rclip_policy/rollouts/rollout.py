@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 
 from rclip_policy.common.seeds import VAL_SEED_OFFSET, eval_seeds, val_seeds
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
+from rclip_policy.envs.scenes import DEFAULT_SCENE, get_scene
 from rclip_policy.envs.shifts import ShiftSet, as_shift_set
 from rclip_policy.encoders.featurize import StepFeaturizer
 from rclip_policy.encoders.contract import declared
@@ -190,12 +191,14 @@ class KitchenEvaluator:
         horizon: episode length override (None: the task's horizon).
         randomization: the envs' reset randomisation (must match the demos' for a fair test).
         shift: an evaluation-time shift of every env (``envs.shifts``; a ``ShiftSet``, its text, or None).
+        scene: the scene version drawn (``envs.scenes``; must match the demos').
     """
 
     def __init__(self, image_size: int = 128, camera: str = "default", n_envs: int = 1,
                  horizon: int | None = None, randomization: ResetRandomization = ResetRandomization(),
-                 shift: ShiftSet | str | None = None) -> None:
+                 shift: ShiftSet | str | None = None, scene: str = DEFAULT_SCENE) -> None:
         self.image_size, self.camera, self.horizon = int(image_size), camera, horizon
+        self.scene = get_scene(scene).name
         self.randomization = randomization
         self.shift = as_shift_set(shift)
         self.n_envs = max(1, int(n_envs))
@@ -207,7 +210,7 @@ class KitchenEvaluator:
         while len(pool) < n:
             pool.append(KitchenPixelEnv(task, image_size=self.image_size, camera=self.camera, horizon=self.horizon,
                                         randomization=self.randomization, render_observations=render,
-                                        render_mask=mask, shift=self.shift))
+                                        render_mask=mask, shift=self.shift, scene=self.scene))
         return pool[:n]
 
     def evaluate(self, agent: Agent, task: str, seeds: Sequence[int], video: str | Path | None = None,
