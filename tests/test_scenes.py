@@ -145,3 +145,26 @@ def test_decimations_are_cached_keyed_and_pinned(mesh_cache, state_envs):
         meshes.scene_model("light-arm")
     (mesh_cache / files[0]).unlink()
     meshes._compiled.cache_clear()
+
+
+def test_a_missing_decimation_library_is_refused_before_any_work(monkeypatch, tmp_path):
+    """``check_scene`` (kitchen / sweep's ``check_settings``, ``demos``): the install line, not a traceback at the
+    first env; the default scene needs no library."""
+    import importlib.util
+
+    from typer.testing import CliRunner
+
+    from rclip_policy.cli import app
+    from rclip_policy.envs.scenes import check_scene
+    from rclip_policy.pipeline import KitchenRunConfig
+    from rclip_policy.pipeline.config import check_settings
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda n, *a: None if n == "fast_simplification" else real(n, *a))
+    assert check_scene("v1").name == "v1"
+    with pytest.raises(ValueError, match="pip install 'fast-simplification"):
+        check_settings(KitchenRunConfig(scene="light-arm", out=tmp_path))
+    res = CliRunner().invoke(app, ["demos", "--task", "open_microwave", "--scene", "light-arm", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "fast-simplification" in res.output and not any(tmp_path.iterdir())
+    res = CliRunner().invoke(app, ["demos", "--scene", "heavy", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "valid scenes: v1, light-arm" in res.output

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from rclip_policy.cli.base import _fail, app, console, expand_tasks, interrupted, listing, print_listing, warn
-from rclip_policy.envs.scenes import DEFAULT_SCENE, scene_names
+from rclip_policy.envs.scenes import DEFAULT_SCENE, check_scene, scene_names
 from rclip_policy.envs.tasks import TASKS, UnknownNameError
 from rclip_policy.experts.versions import DEFAULT_EXPERT, expert_names
 
@@ -45,6 +45,10 @@ def demos_cmd(
     from rclip_policy.data.demos import DatasetError, DemoConfig, collect_demos  # noqa: PLC0415
     from rclip_policy.envs.render import camera_names  # noqa: PLC0415
 
+    try:
+        check_scene(scene)
+    except (UnknownNameError, ValueError) as err:  # a typo, or the scene's decimation library is missing
+        _fail(str(err))
     try:
         slugs = expand_tasks(task)
         if camera not in camera_names():

@@ -69,7 +69,7 @@ def _import_kitchen_env() -> Any:
     return KitchenEnv
 
 
-def _kitchen_robot(env_key: str | None, scene: SceneVersion) -> Any:
+def _kitchen_robot(env_key: str | None, scene: str | SceneVersion = DEFAULT_SCENE) -> Any:
     """The gymnasium-robotics kitchen env (gives us the kitchen model and the Franka servo logic), drawing
     ``scene`` (``envs.scenes``; another version's model replaces the loaded one: the same physics)."""
     KitchenEnv = _import_kitchen_env()  # noqa: N806 - a class

@@ -19,6 +19,7 @@ from __future__ import annotations
 import copy
 import functools
 import hashlib
+import importlib.util
 import io
 import os
 from pathlib import Path
@@ -30,7 +31,7 @@ import mujoco
 import numpy as np
 
 from rclip_policy.common.io import atomic_write_bytes
-from rclip_policy.envs.scenes import SceneVersion, get_scene
+from rclip_policy.envs.scenes import DECIMATION_HINT, SceneVersion, get_scene
 
 __all__ = ["ARM_VISUAL_MESHES", "SceneBuildError", "kitchen_xml", "mesh_cache_dir", "scene_model", "install_model",
            "arm_mesh_digest"]
@@ -38,7 +39,6 @@ __all__ = ["ARM_VISUAL_MESHES", "SceneBuildError", "kitchen_xml", "mesh_cache_di
 # The Panda's visual link meshes (gymnasium-robotics' franka_assets/assets.xml); finger_viz is the 32-face
 # collision finger and stays.
 ARM_VISUAL_MESHES = tuple(f"link{i}_viz" for i in range(8)) + ("hand_viz",)
-INSTALL_HINT = "pip install 'fast-simplification>=0.2,<0.3' (or: pip install 'rclip-bench[scenes]')"
 
 
 class SceneBuildError(RuntimeError):
@@ -46,10 +46,12 @@ class SceneBuildError(RuntimeError):
 
 
 def kitchen_xml() -> Path:
-    """gymnasium-robotics' kitchen model (the XML ``KitchenEnv`` loads)."""
-    import gymnasium_robotics  # noqa: PLC0415
-
-    root = Path(gymnasium_robotics.__file__).parent / "envs" / "assets" / "kitchen_franka"
+    """gymnasium-robotics' kitchen model (the XML ``KitchenEnv`` loads); found without importing the package, whose
+    first import prints a notice (``kitchen._import_kitchen_env``)."""
+    spec = importlib.util.find_spec("gymnasium_robotics")
+    if spec is None or spec.origin is None:
+        raise SceneBuildError("gymnasium-robotics is not installed: pip install -e . (pyproject.toml pins it)")
+    root = Path(spec.origin).parent / "envs" / "assets" / "kitchen_franka"
     return root / "kitchen_assets" / "kitchen_env_model.xml"
 
 
@@ -77,7 +79,8 @@ def _decimate(vert: np.ndarray, face: np.ndarray, fraction: float) -> tuple[np.n
     try:
         import fast_simplification  # noqa: PLC0415 - only non-default scenes need it
     except ImportError as err:
-        raise SceneBuildError(f"a scene with lighter arm meshes needs fast-simplification: {INSTALL_HINT}") from err
+        raise SceneBuildError(f"a scene with lighter arm meshes needs fast-simplification: {DECIMATION_HINT}") \
+            from err
     v, f = fast_simplification.simplify(vert, face, target_reduction=1.0 - fraction)
     return np.ascontiguousarray(v, np.float32), np.ascontiguousarray(f, np.int32)
 

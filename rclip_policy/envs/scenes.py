@@ -12,11 +12,14 @@ This module holds the registry only (no MuJoCo import); ``envs.meshes`` builds a
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass
 
 from rclip_policy.common.errors import UnknownNameError
 
-__all__ = ["SceneVersion", "SCENES", "DEFAULT_SCENE", "scene_names", "get_scene"]
+__all__ = ["SceneVersion", "SCENES", "DEFAULT_SCENE", "DECIMATION_HINT", "scene_names", "get_scene", "check_scene"]
+
+DECIMATION_HINT = "pip install 'fast-simplification>=0.2,<0.3' (or: pip install 'rclip-bench[scenes]')"
 
 
 @dataclass(frozen=True)
@@ -67,3 +70,13 @@ def get_scene(name: str | SceneVersion) -> SceneVersion:
     if name not in SCENES:
         raise UnknownNameError(f"unknown scene {name!r}; valid scenes: {', '.join(SCENES)}")
     return SCENES[name]
+
+
+def check_scene(name: str | SceneVersion) -> SceneVersion:
+    """``get_scene``, and for a scene with decimated meshes a ``ValueError`` saying what to install when the
+    decimation library is missing: before any work, not at the first env."""
+    scene = get_scene(name)
+    if scene.arm_fraction is not None and importlib.util.find_spec("fast_simplification") is None:
+        raise ValueError(f"scene {scene.name!r} decimates the arm's meshes with fast-simplification, which is not "
+                         f"installed: {DECIMATION_HINT}")
+    return scene

@@ -19,7 +19,7 @@ from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
 from rclip_policy.data.views import NO_AUGMENT, DemoAugment, augment_label
-from rclip_policy.envs.scenes import DEFAULT_SCENE, get_scene, scene_names
+from rclip_policy.envs.scenes import DEFAULT_SCENE, check_scene, scene_names
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.envs.shifts import format_shift_sets, parse_shift_sets
 from rclip_policy.envs.tasks import get_task, task_names
@@ -279,7 +279,7 @@ def check_settings(cfg: KitchenRunConfig) -> list[str]:
     if not cfg.seeds:
         raise ValueError("seeds must not be empty")
     get_expert(cfg.expert)  # UnknownNameError listing the versions
-    get_scene(cfg.scene)
+    check_scene(cfg.scene)  # UnknownNameError listing the scenes; ValueError: the decimation library is missing
     for name, (_, s) in settings(type(cfg)).items():
         value = getattr(cfg, name)
         if s.min is not None and value is not None and not value >= s.min:  # `not >=` also refuses NaN
