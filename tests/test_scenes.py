@@ -143,7 +143,10 @@ def test_decimations_are_cached_keyed_and_pinned(mesh_cache, state_envs):
     meshes._compiled.cache_clear()
     with pytest.raises(meshes.SceneBuildError, match="differ from the registered ones"):
         meshes.scene_model("light-arm")
-    (mesh_cache / files[0]).unlink()
+    (mesh_cache / files[0]).write_bytes(b"not a zip")  # a damaged entry is made again
+    meshes._compiled.cache_clear()
+    meshes.scene_model("light-arm")
+    assert (mesh_cache / files[0]).read_bytes() == first[files[0]]
     meshes._compiled.cache_clear()
 
 

@@ -22,6 +22,8 @@ import hashlib
 import importlib.util
 import io
 import os
+import zipfile
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
@@ -92,8 +94,11 @@ def _cached_decimation(source: Path, vert: np.ndarray, face: np.ndarray, fractio
     key = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
     path = mesh_cache_dir() / f"{source.stem}-{key}-f{fraction:g}.npz"
     if path.is_file():
-        with np.load(path) as z:
-            return z["vert"], z["face"]
+        try:
+            with np.load(path) as z:
+                return z["vert"], z["face"]
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile):  # a damaged entry is made again
+            pass
     v, f = _decimate(vert, face, fraction)
     buf = io.BytesIO()
     np.savez(buf, vert=v, face=f)
@@ -128,16 +133,21 @@ def _light_arm_spec(fraction: float) -> tuple[mujoco.MjSpec, str]:
     return spec, arm_mesh_digest(meshes)
 
 
+def _version(package: str) -> str:
+    try:
+        return version(package)
+    except PackageNotFoundError:
+        return "not installed"
+
+
 @functools.lru_cache(maxsize=None)
 def _compiled(name: str) -> mujoco.MjModel:
     scene = get_scene(name)
     spec, digest = _light_arm_spec(float(scene.arm_fraction))
     if scene.mesh_digest is not None and digest != scene.mesh_digest:
-        import fast_simplification  # noqa: PLC0415
-
         raise SceneBuildError(
             f"scene {name!r}: the decimated arm meshes differ from the registered ones (digest {digest[:16]}, "
-            f"expected {scene.mesh_digest[:16]}; fast-simplification {fast_simplification.__version__}, mujoco "
+            f"expected {scene.mesh_digest[:16]}; fast-simplification {_version('fast-simplification')}, mujoco "
             f"{mujoco.__version__}): this machine would render other pixels under the same scene name. Delete "
             f"{mesh_cache_dir()} and retry; if it persists, install the pinned versions (pyproject.toml).")
     return spec.compile()
