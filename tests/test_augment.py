@@ -165,3 +165,32 @@ def test_pair_stream_moves_both_frames_alike_and_keeps_the_pairs() -> None:
     assert list(aug.instructions) == list(plain.instructions)
     assert np.array_equal(aug.rgb_t1, aug.rgb_t2) and np.array_equal(aug.mask_t1, aug.mask_t2)
     assert not np.array_equal(aug.rgb_t1, plain.rgb_t1)
+
+
+def test_pair_stream_keeps_the_clean_pairs_for_the_consistency_term() -> None:
+    from rclip_policy.pretrain.datasets import ClipSet
+    from rclip_policy.pretrain.stage3_robotic import ClipPairStream
+
+    rng = np.random.default_rng(0)
+    rgb = (rng.random((2, 4, 32, 32, 3)) * 255).astype(np.uint8)
+    mask = np.zeros((2, 4, 32, 32), np.uint8)
+    mask[..., 8:16, 8:16] = 1
+    clips = ClipSet(rgb=rgb, mask=mask, action=np.array([0, 1]))
+    plain = ClipPairStream(clips, 3).batch(2)
+    aug = ClipPairStream(clips, 3, augment=replace(V3_AUGMENT, p=1.0), keep_clean=True).batch(2)
+    assert ClipPairStream(clips, 3, augment=V3_AUGMENT).batch(2).clean is None  # only when asked
+    for f in ("rgb_t1", "mask_t1", "rgb_t2", "mask_t2"):  # the clean pairs are the unaugmented stream's
+        assert np.array_equal(getattr(aug.clean, f), getattr(plain, f))
+    assert list(aug.clean.instructions) == list(plain.instructions) == list(aug.instructions)
+    assert not np.array_equal(aug.rgb_t1, plain.rgb_t1)
+
+
+def test_text_consistency_by_hand() -> None:
+    from rclip_policy.pretrain.adapter_losses import text_consistency_loss
+
+    p = torch.tensor([[1.0, 0.0], [0.0, 1.0]], requires_grad=True)
+    clean = torch.tensor([[0.0, 1.0], [0.0, 1.0]], requires_grad=True)
+    loss = text_consistency_loss(p, clean)  # squared distances 2 and 0 -> mean 1
+    assert float(loss) == pytest.approx(1.0)
+    loss.backward()
+    assert torch.allclose(p.grad, torch.tensor([[1.0, -1.0], [0.0, 0.0]])) and clean.grad is None

@@ -101,3 +101,28 @@ def test_train_adapter_without_triplet():
     enc = build_encoder("robotic-notriplet", weights=TINY)
     metrics = train_adapter(enc, adapter_batches(1), AdapterTrainConfig(steps=1, use_triplet=False, progress=False))
     assert metrics["loss"] == pytest.approx(0.1 * metrics["loss_con"], rel=1e-5)
+
+
+def _with_clean(batches):
+    """Each batch paired with a 'clean' version of itself whose later frame is another image (a stand-in for the
+    unaugmented pair): the consistency term then has something to pull towards."""
+    for i, b in enumerate(batches):
+        rgb, m = frames(len(b.instructions), 32, 32, seed=100 + i)
+        yield AdapterBatch(b.rgb_t1, b.mask_t1, b.rgb_t2, b.mask_t2, b.instructions,
+                           clean=AdapterBatch(b.rgb_t1, b.mask_t1, rgb, m, b.instructions))
+
+
+def test_consistency_term_pulls_the_text_towards_the_clean_pairs():
+    """Trained on the consistency term alone (no contrastive, no triplet term) on one batch, the adapter moves the
+    pairs' text towards their clean pairs' text; without the term the loss has no such part."""
+    batch = next(_with_clean(adapter_batches(1)))
+    enc = build_encoder("robotic", weights=TINY)
+    cfg = AdapterTrainConfig(steps=15, lr=1e-2, lam=0.0, use_triplet=False, consistency=1.0, log_every=1,
+                             progress=False)
+    metrics = train_adapter(enc, [batch] * 15, cfg)
+    cons = [row["loss_cons"] for row in metrics["history"]]
+    assert cons[0] > 0 and cons[-1] < 0.5 * cons[0]
+    assert "loss_cons" not in train_adapter(build_encoder("robotic", weights=TINY), [batch],
+                                            AdapterTrainConfig(steps=1, progress=False))
+    with pytest.raises(ValueError, match="clean pairs"):
+        train_adapter(enc, adapter_batches(1), AdapterTrainConfig(steps=1, consistency=1.0, progress=False))

@@ -12,7 +12,12 @@ With v1, v2 the image features of frames t1 < t2 and p the frame-conditioned tex
 
   on the features as given (the encoder passes L2-normalised ones, so distances lie in [0, 2]);
 
-* total ``L = lam * L_con + L_tri`` (lam = 0.1 in the paper); ``use_triplet=False`` drops L_tri (the ablation).
+* total ``L = lam * L_con + L_tri`` (lam = 0.1 in the paper); ``use_triplet=False`` drops L_tri (the ablation);
+
+* (ours, build v4) a consistency term on augmented pairs, ``L_cons = (1/B) sum_i ||p_i - sg(p~_i)||^2`` with p~ the
+  text features of the same pair unaugmented (stop-gradient): the contrastive and triplet terms only ask the text of
+  a pair to pick its action among a batch's few, so nothing stops a moved or re-lit pair from moving its text far
+  while still picking right; the policy reads that text as an input and meets such moves at test time.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 
-__all__ = ["LossTerms", "two_frame_contrastive_loss", "triplet_loss", "robotic_clip_loss"]
+__all__ = ["LossTerms", "two_frame_contrastive_loss", "triplet_loss", "robotic_clip_loss", "text_consistency_loss"]
 
 
 class LossTerms(NamedTuple):
@@ -57,3 +62,9 @@ def robotic_clip_loss(
     tri = triplet_loss(v1, v2, p, eps)
     total = lam * con + (tri if use_triplet else torch.zeros_like(tri))
     return LossTerms(total, con, tri)
+
+
+def text_consistency_loss(p: torch.Tensor, p_clean: torch.Tensor) -> torch.Tensor:
+    """L_cons: mean squared distance of each pair's text features to its unaugmented pair's, which get no
+    gradient (the clean text is the target, the augmented pair moves towards it)."""
+    return (p - p_clean.detach()).pow(2).sum(dim=-1).mean()

@@ -26,7 +26,7 @@ import torch
 
 from rclip_policy.encoders.checkpoint import checkpoint_paths, save_encoder
 from rclip_policy.encoders.robotic import RoboticCLIP
-from rclip_policy.pretrain.adapter_losses import robotic_clip_loss
+from rclip_policy.pretrain.adapter_losses import robotic_clip_loss, text_consistency_loss
 from rclip_policy.pretrain.loop import LoopConfig, train_loop
 
 __all__ = ["AdapterBatch", "AdapterTrainConfig", "train_adapter", "train_state_path"]
@@ -34,13 +34,15 @@ __all__ = ["AdapterBatch", "AdapterTrainConfig", "train_adapter", "train_state_p
 
 @dataclass
 class AdapterBatch:
-    """B training videos: frames (B,H,W,3) uint8 and masks (B,H,W) {0,1} at t1 < t2, and B instructions."""
+    """B training videos: frames (B,H,W,3) uint8 and masks (B,H,W) {0,1} at t1 < t2, and B instructions;
+    ``clean``: the same pairs before augmentation (for the consistency term; None without it)."""
 
     rgb_t1: np.ndarray | torch.Tensor
     mask_t1: np.ndarray | torch.Tensor
     rgb_t2: np.ndarray | torch.Tensor
     mask_t2: np.ndarray | torch.Tensor
     instructions: Sequence[str]
+    clean: AdapterBatch | None = None
 
 
 @dataclass
@@ -56,6 +58,8 @@ class AdapterTrainConfig:
         lam: weight of the contrastive term (paper: 0.1).
         use_triplet: False trains the "no triplet loss" ablation.
         grad_clip: max global grad norm (None: no clipping).
+        consistency: weight of the text-consistency term on augmented pairs (:func:`.adapter_losses.
+            text_consistency_loss`; 0: none, as in builds v2-v3). Needs batches with ``clean`` pairs.
         seed: seeds torch inside the loop (forked RNG: the caller's global RNG is left alone).
         log_every: record a history row every this many steps.
         ckpt_every: checkpoint every this many steps (0: only at the end).
@@ -70,6 +74,7 @@ class AdapterTrainConfig:
     lam: float = 0.1
     use_triplet: bool = True
     grad_clip: float | None = 1.0
+    consistency: float = 0.0
     seed: int = 0
     log_every: int = 10
     ckpt_every: int = 200
@@ -97,12 +102,22 @@ def _step(encoder: RoboticCLIP, batch: AdapterBatch, opt: torch.optim.Optimizer,
     v1, v2, p = encoder.training_forward(batch.rgb_t1, batch.mask_t1, batch.rgb_t2, batch.mask_t2,
                                          list(batch.instructions))
     terms = robotic_clip_loss(v1, v2, p, tau=cfg.tau, eps=cfg.eps, lam=cfg.lam, use_triplet=cfg.use_triplet)
+    total, out = terms.total, {}
+    if cfg.consistency > 0:
+        if batch.clean is None:
+            raise ValueError("consistency > 0 needs batches that carry their clean pairs (ClipPairStream with "
+                             "keep_clean=True and an active augmentation)")
+        with torch.no_grad():
+            c = batch.clean
+            _, _, p_clean = encoder.training_forward(c.rgb_t1, c.mask_t1, c.rgb_t2, c.mask_t2, list(c.instructions))
+        cons = text_consistency_loss(p, p_clean)
+        total, out = total + cfg.consistency * cons, {"loss_cons": cons.item()}
     opt.zero_grad(set_to_none=True)
-    terms.total.backward()
+    total.backward()
     if cfg.grad_clip is not None:
         torch.nn.utils.clip_grad_norm_(encoder.adapter.parameters(), cfg.grad_clip)
     opt.step()
-    return {"loss": terms.total.item(), "loss_con": terms.contrastive.item(), "loss_tri": terms.triplet.item()}
+    return {"loss": total.item(), "loss_con": terms.contrastive.item(), "loss_tri": terms.triplet.item(), **out}
 
 
 def train_adapter(
@@ -137,6 +152,8 @@ def train_adapter(
     loop = LoopConfig(steps=cfg.steps, ckpt_every=cfg.ckpt_every, log_every=cfg.log_every, progress=cfg.progress,
                       torch_seed=cfg.seed)
     settings = {k: v for k, v in asdict(cfg).items() if k not in _NOT_CHECKED_ON_RESUME}
+    if not cfg.consistency:  # added in build v4: states saved before it (without the key) still resume
+        del settings["consistency"]
     try:
         r = train_loop(encoder.name, encoder.adapter, opt, step_fn, loop,
                        state_path=train_state_path(checkpoint_path) if checkpoint_path else None,

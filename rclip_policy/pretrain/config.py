@@ -15,7 +15,7 @@ __all__ = ["STAGES", "SHIPPED_NAMES", "RECIPE_NAMES", "BuildConfig"]
 STAGES = ("clip", "alpha", "robotic", "all")
 SHIPPED_NAMES = {"clip": "clip-mini", "alpha": "alpha-mini", "robotic": "robotic-mini",
                  "robotic-notriplet": "robotic-mini-notriplet"}
-RECIPE_NAMES = ("v2", "v3")  # presets.RECIPES' keys (named here so that validating imports no torch)
+RECIPE_NAMES = ("v2", "v3", "v4")  # presets.RECIPES' keys (named here so that validating imports no torch)
 
 
 @dataclass

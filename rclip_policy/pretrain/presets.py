@@ -51,7 +51,15 @@ V3_STAGE_CONFIGS: dict[str, Any] = {
     "robotic": replace(V2_STAGE_CONFIGS["robotic"], augment=V3_AUGMENT),
 }
 
-RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS}  # = config.RECIPE_NAMES
+# Build v4 (candidate): v3's stages 1-2 unchanged; the adapter's text of an augmented pair pulled to the clean
+# pair's (consistency 5, the distillation weight of stages 1-2). v3's adapter, trained with the same augmentation
+# but no such term, moved its text features 12.9 task steps under a 3 mm camera move (v2's: 5.6), and its BC input
+# displacement rose from v2's (results/encoders.md, "Build v3 (shipped)"): see experiments/robotic-text-drift.
+V4_STAGE_CONFIGS: dict[str, Any] = {**V3_STAGE_CONFIGS,
+                                    "robotic": replace(V3_STAGE_CONFIGS["robotic"], consistency=5.0)}
+
+RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS,
+                                      "v4": V4_STAGE_CONFIGS}  # = config.RECIPE_NAMES
 FULL_STAGE_CONFIGS = RECIPES["v3"]  # the shipped build's (since 2026-12-20; results/encoders.md)
 
 SMOKE_STAGE_CONFIGS: dict[str, Any] = {  # v3's code paths (augmentation, two views) for a few steps

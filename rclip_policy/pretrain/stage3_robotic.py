@@ -40,6 +40,8 @@ class RoboticStageConfig:
         p_first: probability that a pair's earlier frame is the clip's first one (the deployment-time choice:
             the episode's first frame and the current one).
         augment: ranges of the pair augmentation (:class:`.augment.AugmentConfig`; all 0 = none, as in v2).
+        consistency: weight of the text-consistency term (augmented pair's text pulled to the clean pair's;
+            :func:`.adapter_losses.text_consistency_loss`); 0 (v2, v3): none. Needs ``augment``.
         substitution: how the adapter output enters the prompt: "replace" (the paper, shipped:
             e' = e (1 - m) + e_a m) or "add" (experiment: e' = e + e_a m, the verb's own embedding stays, so "open
             X" and "close X" remain different prompts; results/encoders.md, Gate 3).
@@ -57,6 +59,7 @@ class RoboticStageConfig:
     p_first: float = 0.5
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     substitution: str = "replace"
+    consistency: float = 0.0
     seed: int = 0
     ckpt_every: int = 250
     log_every: int = 10
@@ -64,7 +67,8 @@ class RoboticStageConfig:
     def adapter_config(self, progress: bool) -> AdapterTrainConfig:
         return AdapterTrainConfig(lr=self.lr, weight_decay=self.weight_decay, steps=self.steps, tau=self.tau,
                                   eps=self.eps, lam=self.lam, use_triplet=self.use_triplet, grad_clip=self.grad_clip,
-                                  seed=self.seed, log_every=self.log_every, ckpt_every=self.ckpt_every,
+                                  consistency=self.consistency, seed=self.seed, log_every=self.log_every,
+                                  ckpt_every=self.ckpt_every,
                                   progress=progress)
 
 
@@ -77,13 +81,15 @@ class ClipPairStream:
     order, t1 < t2 in reversed time, reverse instruction): 2 x actions pairs with distinct instructions.
     With probability ``p_first`` t1 is the first frame (of the direction's time). ``augment``: each pair's two
     frames and masks moved and recoloured alike (drawn from ``default_rng([seed, 3, s, 1])``, so the pairs are
-    those of the same stream without augmentation)."""
+    those of the same stream without augmentation). ``keep_clean``: each batch also carries those unaugmented pairs
+    (``AdapterBatch.clean``, for the consistency term)."""
 
     clips: ClipSet
     steps: int
     seed: int = 0
     p_first: float = 0.5
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+    keep_clean: bool = False
     by_action: dict[int, np.ndarray] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -111,11 +117,12 @@ class ClipPairStream:
         t2 = np.array([x[2] for x in p])
         rgb = np.concatenate([self.clips.rgb[c, t1], self.clips.rgb[c, t2]])
         mask = np.concatenate([self.clips.mask[c, t1], self.clips.mask[c, t2]])
+        b, texts = len(p), [x[3] for x in p]
+        clean = AdapterBatch(rgb[:b], mask[:b], rgb[b:], mask[b:], texts) if self.keep_clean else None
         if self.augment.active:
             params = draw_params(np.random.default_rng([self.seed, 3, step, 1]), len(p), self.augment)
             rgb, mask = augment_uint8(rgb, mask, tile_params(params, 2))
-        b = len(p)
-        return AdapterBatch(rgb[:b], mask[:b], rgb[b:], mask[b:], [x[3] for x in p])
+        return AdapterBatch(rgb[:b], mask[:b], rgb[b:], mask[b:], texts, clean=clean)
 
     def __iter__(self) -> Iterator[AdapterBatch]:
         for s in range(self.steps):
@@ -135,6 +142,9 @@ def train_robotic_stage(
     """Train ``encoder.adapter`` in place with :func:`train_adapter`, resumable from ``checkpoint_path`` (a state
     saved with other settings or another ``tag``, what else the result depends on, is refused unless
     ``restart``)."""
-    stream = ClipPairStream(clips, cfg.steps, cfg.seed, cfg.p_first, cfg.augment)
+    if cfg.consistency and not cfg.augment.active:
+        raise ValueError("RoboticStageConfig.consistency needs an augmentation (augment): without one every pair "
+                         "is its own clean pair and the term is 0")
+    stream = ClipPairStream(clips, cfg.steps, cfg.seed, cfg.p_first, cfg.augment, keep_clean=cfg.consistency > 0)
     return train_adapter(encoder, stream, cfg.adapter_config(progress), device=encoder.device,
                          checkpoint_path=checkpoint_path, tag=tag, restart=restart)
