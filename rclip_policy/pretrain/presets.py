@@ -51,12 +51,13 @@ V3_STAGE_CONFIGS: dict[str, Any] = {
     "robotic": replace(V2_STAGE_CONFIGS["robotic"], augment=V3_AUGMENT),
 }
 
-# Build v4 (candidate): v3's stages 1-2 unchanged; the adapter's text of an augmented pair pulled to the clean
-# pair's (consistency 5, the distillation weight of stages 1-2). v3's adapter, trained with the same augmentation
-# but no such term, moved its text features 12.9 task steps under a 3 mm camera move (v2's: 5.6), and its BC input
-# displacement rose from v2's (results/encoders.md, "Build v3 (shipped)"): see experiments/robotic-text-drift.
+# Build v4 (candidate, not shipped): v3's stages 1-2 unchanged; the adapter's text of an augmented pair pulled to the
+# clean pair's (consistency 0.2). v3's adapter, trained with the same augmentation but no such term, moves its text
+# features 0.41 of an episode's span under a 3 mm camera move (v2's: 0.26); at consistency 0.2 it moves 0.13 with
+# the span kept (0.33 vs 0.35) and Gate 3 unchanged (48.3 vs 47.0%); at 5 the text stopped following the episode
+# (span 0.03: a constant adapter). experiments/robotic-text-drift/README.md.
 V4_STAGE_CONFIGS: dict[str, Any] = {**V3_STAGE_CONFIGS,
-                                    "robotic": replace(V3_STAGE_CONFIGS["robotic"], consistency=5.0)}
+                                    "robotic": replace(V3_STAGE_CONFIGS["robotic"], consistency=0.2)}
 
 RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS,
                                       "v4": V4_STAGE_CONFIGS}  # = config.RECIPE_NAMES
