@@ -49,8 +49,9 @@ class BuildConfig:
         restart: start the stages that need training from scratch, overwriting their saved training states
             (without it, a state saved with other settings or inputs is refused, naming what changed).
         recipe: which build's per-stage settings (``presets.RECIPES``): "v3" (the shipped build of 2026-12-20, which
-            continues v2 and distils from it, so it needs v2's files) or "v2" (the build of 2026-12-16, from
-            random initialisation).
+            continues v2 and distils from it, so it needs v2's files), "v2" (the build of 2026-12-16, from
+            random initialisation) or "v4" (a candidate, not shipped: v3 with a text-consistency term for the
+            Robotic-CLIP adapter; experiments/robotic-text-drift).
         stage_configs: per-stage settings (default: the ``recipe``'s, or ``SMOKE_STAGE_CONFIGS`` for a smoke
             build); ``seed`` and ``substitution`` above override theirs.
     """
