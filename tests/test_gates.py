@@ -87,6 +87,25 @@ def test_robotic_gates_shapes_and_the_replacement_tie():
     assert "12-way choice" in md
 
 
+def test_the_text_span_check_catches_a_collapsed_adapter():
+    import torch
+
+    clips = _synthetic_clips()
+    enc = build_encoder("robotic", weights=TINY)
+    r = G.robotic_gates(enc, clips)
+    assert r["text_span"] > 0 and r["image_span"] > 0  # a random adapter: the frames move the text
+    with torch.no_grad():
+        enc.adapter.vit.proj.zero_()  # the adapter's output is 0 for every frame: its text no longer follows them
+    collapsed = G.robotic_gates(enc, clips)
+    assert collapsed["text_span"] == pytest.approx(0.0, abs=1e-6) and collapsed["text_span_ratio"] < 1e-5
+    assert collapsed["text_span_ok"] is False and collapsed["image_span"] == pytest.approx(r["image_span"])
+    assert "collapsed" in G.gates_markdown({"robotic": {"robotic": collapsed}})
+    # the threshold is the ratio's: the same clips pass it when it is lowered below the measured ratio
+    assert G.robotic_gates(enc, clips, span_gate=-1.0)["text_span_ok"] is True
+    clip = G.robotic_gates(build_encoder("clip", weights=TINY), clips)  # a frame-independent text: not applicable
+    assert clip["text_span_ok"] is None and np.isnan(clip["text_span_ratio"])
+
+
 # ------------------------------------------------------------------------------------------------------ probes
 def test_ridge_probe_reads_a_linear_label_and_not_noise():
     from rclip_policy.pretrain.probes import ridge_probe

@@ -185,7 +185,8 @@ def _gate_summary(gates: dict[str, Any]) -> dict[str, dict[str, Any]]:
                         "per_object_masked": a["per_object_masked"], "n_items": a["n_items"], "gate": a["gate"]}
     for name, r in gates.get("robotic", {}).items():
         if name in ("robotic", "robotic-notriplet"):
-            out[name] = {k: r[k] for k in ("choice", "object_choice", "ties", "later_closer", "spearman", "n_items")}
+            out[name] = {k: r[k] for k in ("choice", "object_choice", "ties", "later_closer", "spearman", "n_items",
+                                           "text_span", "image_span", "text_span_ratio", "text_span_ok")}
             out[name]["by_direction"] = r["by_direction"]
     return out
 

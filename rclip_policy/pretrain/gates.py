@@ -17,6 +17,11 @@
   - ``later_closer``: cos(v_last, p) > cos(v_first, p) for the clip's own instruction p.
   - ``spearman``: Spearman rho between frame index and text-frame similarity along the clip
     (Robotic-CLIP: cos(v_t, p(first, t)), the deployment-time query; others cos(v_t, t)); mean over clips.
+  - ``text_span_ratio`` (Robotic-CLIP only, gate >= ``SPAN_GATE``): the median over items of
+    ||p(first, last) - p(first, first)|| / ||v_last - v_first||, how far the clip's frames move the instruction's
+    feature relative to how far they move the image's. It catches an adapter that has collapsed to a constant
+    (its text no longer follows the episode), which the choice gate cannot see when every prompt ties with its
+    twin under the "replace" substitution.
 
 :func:`plot_similarity` draws the similarity-along-clip curves (the paper's similarity analysis).
 """
@@ -48,6 +53,10 @@ __all__ = [
 
 NAMING_PROMPT = "a photo of the {}"
 TIE_TOL = 1e-6
+# The text-span check's threshold: the instruction's feature must move at least this fraction of the image
+# feature's distance along a clip. Set between the collapsed adapter (v3 + consistency 5: 0.07) and the working
+# ones (v2 0.87, v3 0.47, v3 + consistency 0.2 0.35) on the held-out clips (results/encoders.md, "Gate 3").
+SPAN_GATE = 0.25
 
 
 def encode_images(encoder: FrozenEncoder, rgb: np.ndarray, mask: np.ndarray | None = None, batch: int = 128) -> torch.Tensor:
@@ -134,9 +143,12 @@ def _split_credit(scores: torch.Tensor, target: int) -> tuple[float, bool]:
 
 
 def _scores(encoder: FrozenEncoder, cands: list[str], target: int, v: torch.Tensor, s: torch.Tensor | None,
-            t_plain: torch.Tensor | None, order: list[int], image_mode: str) -> tuple[torch.Tensor, torch.Tensor,
-                                                                                      torch.Tensor]:
-    """One clip in one direction: (candidate scores, the target text p, similarities along the clip).
+            t_plain: torch.Tensor | None, order: list[int],
+            image_mode: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, float]:
+    """One clip in one direction: (candidate scores, the target text p, similarities along the clip, text span).
+
+    The text span is ||p(first, last) - p(first, first)||, how far the clip's frames move the instruction's
+    feature (NaN for a frame-independent text).
 
     ``v``: (T, D) image features of the clip; ``s``: its (T, E) frame embeddings (Robotic-CLIP) or None, when
     ``t_plain`` holds the frame-independent candidate texts."""
@@ -147,13 +159,14 @@ def _scores(encoder: FrozenEncoder, cands: list[str], target: int, v: torch.Tens
         # along the clip: the text of the deployment-time query (first frame, frame t)
         p_t = encoder.encode_text_with_frame_embeddings([cands[target]] * t_len, s[first].expand(t_len, -1),
                                                          s[order])
-        return p_all @ v[last], p_all[target], (p_t * v[order]).sum(-1)
+        span = float((p_t[-1] - p_t[0]).norm())
+        return p_all @ v[last], p_all[target], (p_t * v[order]).sum(-1), span
     f = v[last] if image_mode == "last" else torch.nn.functional.normalize(v[last] - v[first], dim=-1)
-    return t_plain @ f, t_plain[target], v[order] @ t_plain[target]
+    return t_plain @ f, t_plain[target], v[order] @ t_plain[target], float("nan")
 
 
 def robotic_gates(encoder: FrozenEncoder, clips: ClipSet, *, image_mode: str = "last", choice_gate: float = 0.8,
-                  order_gate: float = 0.9) -> dict[str, Any]:
+                  order_gate: float = 0.9, span_gate: float = SPAN_GATE) -> dict[str, Any]:
     """The instruction-choice, later-frame-closer and similarity-along-clip measurements (module docstring)."""
     if image_mode not in ("last", "delta"):
         raise ValueError(f"image_mode must be 'last' or 'delta', got {image_mode!r}")
@@ -166,7 +179,8 @@ def robotic_gates(encoder: FrozenEncoder, clips: ClipSet, *, image_mode: str = "
     s = torch.cat([encoder.encode_frame_embedding(flat_rgb[i:i + 128], flat_mask[i:i + 128])
                    for i in range(0, len(flat_rgb), 128)]).view(n, t_len, -1) if robotic else None
     t_plain = None if robotic else encoder.encode_text(cands)
-    rows: dict[str, list] = {"choice": [], "object": [], "ties": [], "later": [], "rho": []}
+    rows: dict[str, list] = {"choice": [], "object": [], "ties": [], "later": [], "rho": [], "text_span": [],
+                             "image_span": []}
     by_dir: dict[str, dict[str, list]] = {d: {"choice": [], "later": [], "rho": []} for d in ("forward", "reverse")}
     curves: dict[str, list[np.ndarray]] = {"forward": [], "reverse": []}
     for c in range(n):
@@ -175,8 +189,8 @@ def robotic_gates(encoder: FrozenEncoder, clips: ClipSet, *, image_mode: str = "
             order = list(range(t_len)) if direction == "forward" else list(range(t_len))[::-1]
             instr = ACTIONS[a].forward if direction == "forward" else ACTIONS[a].reverse
             target = cands.index(instr)
-            scores, p, sims = _scores(encoder, cands, target, v[c], None if s is None else s[c], t_plain, order,
-                                      image_mode)
+            scores, p, sims, text_span = _scores(encoder, cands, target, v[c], None if s is None else s[c],
+                                                 t_plain, order, image_mode)
             credit, tie = _split_credit(scores, target)
             later = bool(float(v[c, order[-1]] @ p) > float(v[c, order[0]] @ p))
             rho = spearman_rho(np.arange(t_len), sims.numpy())
@@ -185,10 +199,15 @@ def robotic_gates(encoder: FrozenEncoder, clips: ClipSet, *, image_mode: str = "
             rows["object"].append(cands[int(scores.argmax())].split()[-1] == instr.split()[-1])
             rows["later"].append(later)
             rows["rho"].append(rho)
+            rows["text_span"].append(text_span)
+            rows["image_span"].append(float((v[c, order[-1]] - v[c, order[0]]).norm()))
             for key, value in (("choice", credit), ("later", later), ("rho", rho)):
                 by_dir[direction][key].append(value)
             curves[direction].append(sims.numpy())
-    return _gate_summary(rows, by_dir, curves, choice_gate, order_gate, n, len(cands), robotic, image_mode)
+    out = _gate_summary(rows, by_dir, curves, choice_gate, order_gate, n, len(cands), robotic, image_mode)
+    out["text_span_gate"] = span_gate
+    out["text_span_ok"] = bool(out["text_span_ratio"] >= span_gate) if robotic else None
+    return out
 
 
 def _gate_summary(rows: dict[str, list], by_dir: dict[str, dict[str, list]], curves: dict[str, list[np.ndarray]],
@@ -196,6 +215,8 @@ def _gate_summary(rows: dict[str, list], by_dir: dict[str, dict[str, list]], cur
                   image_mode: str) -> dict[str, Any]:
     """``robotic_gates``' result from its per-item rows."""
     mean = lambda x: float(np.nanmean(np.asarray(x, float))) if len(x) else float("nan")  # noqa: E731
+    text_span, image_span = np.asarray(rows["text_span"], float), np.asarray(rows["image_span"], float)
+    ratio = float(np.median(text_span / np.maximum(image_span, 1e-12))) if robotic and len(text_span) else float("nan")
     return {
         "choice": mean(rows["choice"]), "choice_gate": choice_gate,
         "object_choice": mean(rows["object"]), "ties": int(np.sum(rows["ties"])),
@@ -204,6 +225,9 @@ def _gate_summary(rows: dict[str, list], by_dir: dict[str, dict[str, list]], cur
         "by_direction": {d: {k: mean(x) for k, x in r.items()} for d, r in by_dir.items()},
         "curves": {d: np.stack(x).mean(0).tolist() if x else [] for d, x in curves.items()},
         "curves_rise": {d: (np.stack(x) - np.stack(x)[:, :1]).mean(0).tolist() if x else [] for d, x in curves.items()},
+        "text_span": float(np.median(text_span)) if robotic and len(text_span) else float("nan"),
+        "image_span": float(np.median(image_span)) if len(image_span) else float("nan"),
+        "text_span_ratio": ratio,
         "n_items": len(rows["choice"]), "n_clips": n_clips, "candidates": n_cands,
         "image_features": "v_last with p(first, last)" if robotic else
         ("v_last" if image_mode == "last" else "normalise(v_last - v_first)"),
@@ -242,6 +266,13 @@ def _pct(x: float) -> str:
     return "n/a" if x != x else f"{100 * x:.1f}%"
 
 
+def _span(r: dict[str, Any]) -> str:
+    ratio = r.get("text_span_ratio", float("nan"))
+    if ratio != ratio:
+        return "n/a"
+    return f"{ratio:.2f} ({'ok' if r['text_span_ok'] else 'collapsed'}; gate {r['text_span_gate']:.2f})"
+
+
 def gates_markdown(gates: dict[str, Any]) -> str:
     """Markdown tables of the gate figures produced by :func:`rclip_policy.pretrain.build.run_gates`."""
     lines = []
@@ -266,11 +297,11 @@ def gates_markdown(gates: dict[str, Any]) -> str:
         lines.append("")
     if "robotic" in gates:
         lines += ["| encoder | image features | 12-way choice | (ties) | object only | later frame closer | "
-                  "Spearman rho (fwd / rev) |", "|---|---|---|---|---|---|---|"]
+                  "Spearman rho (fwd / rev) | text span / image span |", "|---|---|---|---|---|---|---|---|"]
         for name, r in gates["robotic"].items():
             d = r["by_direction"]
             lines.append(f"| {name} | {r['image_features']} | {_pct(r['choice'])} | {r['ties']}/{r['n_items']} | "
                          f"{_pct(r['object_choice'])} | {_pct(r['later_closer'])} | {r['spearman']:+.3f} "
-                         f"({d['forward']['rho']:+.3f} / {d['reverse']['rho']:+.3f}) |")
+                         f"({d['forward']['rho']:+.3f} / {d['reverse']['rho']:+.3f}) | {_span(r)} |")
         lines.append("")
     return "\n".join(lines)
