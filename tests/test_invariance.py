@@ -105,6 +105,41 @@ def test_held_out_views_get_their_own_verdict() -> None:
     assert "| fake | light=0.3 | held-out |" in md and "**MET**; held-out part: not met" in md
 
 
+def test_scene_views_are_reported_beside_the_gate_without_a_verdict() -> None:
+    views, cfg = _episodes()
+    cfg = ViewsConfig(tasks=cfg.tasks, seeds=cfg.seeds, frames=cfg.frames, shifts=cfg.shifts, roll=2,
+                      scenes=("light-arm",))
+    assert cfg.views[-1] == "scene light-arm"
+    for v in views:  # the scene view moves every background pixel, as the light does
+        v.rgb["scene light-arm"], v.mask["scene light-arm"] = v.rgb["light=0.3"], v.mask["light=0.3"]
+    r = inv.invariance_gate([(v, inv.episode_features(FakeEncoder(), v)) for v in views], cfg,
+                            heldout=("light=0.3",))
+    scene = r["views"]["scene light-arm"]
+    assert scene["part"] == "scene" and not scene["met"]  # moved, and reported as such ...
+    assert r["met"] is True  # ... but the gate's verdict is its gate views' (the roll here)
+    assert r["config"]["scenes"] == ["light-arm"]
+    assert "| fake | scene light-arm | scene |" in inv.invariance_markdown({"fake": r})
+
+
+@pytest.mark.parametrize("scenes, err, match", [(("v1",), ValueError, "canonical view"),
+                                                (("nope",), Exception, "valid scenes")])
+def test_views_config_refuses_a_bad_scene(scenes, err, match) -> None:
+    with pytest.raises(err, match=match):
+        ViewsConfig(tasks=("open_microwave",), scenes=scenes)
+
+
+def test_a_scene_view_renders_the_same_states_in_the_other_scene() -> None:
+    from rclip_policy.pretrain.expert_views import collect_views  # noqa: PLC0415
+
+    cfg = ViewsConfig(tasks=("switch_on_light",), seeds=(1_000_000,), frames=3, image_size=48, roll=0,
+                      scenes=("light-arm",))
+    (v,) = collect_views(cfg)  # raises when the other scene's replay reaches another state
+    canon, light = v.rgb[CANON].astype(int), v.rgb["scene light-arm"].astype(int)
+    changed = (np.abs(canon - light).max(-1) > 8).mean()
+    assert 0 < changed < 0.1  # the arm is drawn with fewer faces; the rest of the kitchen is the same
+    assert np.array_equal(v.mask[CANON], v.mask["scene light-arm"])  # the task objects' masks are untouched
+
+
 def test_gate_views_are_the_issues_plus_the_held_out_part() -> None:
     cfg = inv.gate_views_config()
     assert cfg.views[:4] == ("camera=0.003", "camera=0.01", "light=0.3", "texture=0.15")
@@ -147,6 +182,8 @@ def test_cli_gates_a_plugin_on_real_renders_and_writes_the_json(gate_plugin, tmp
     (["--encoder", "clip", "--encoder", "alpha", "--weights", "random"], "one --encoder"),
     (["--tasks", "open_fridge"], "valid tasks"),
     (["--seeds", "1"], "seeds"),
+    (["--scene", "nope"], "valid scenes"),
+    (["--scene", "v1"], "canonical view"),
 ])
 def test_cli_gates_refuses_bad_input(args, match) -> None:
     res = CliRunner().invoke(app, ["encoders", "gates", *args], env={"COLUMNS": "200"})

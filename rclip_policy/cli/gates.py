@@ -82,6 +82,9 @@ def encoders_gates_cmd(
     image_size: Annotated[int, typer.Option(min=16, help="rendered frame size in pixels (the benchmark's: 128)")] = 128,
     heldout: Annotated[bool, typer.Option(help="also the held-out part of each shift family "
                                                 "(rclip_policy/pretrain/shift_ranges.py)")] = True,
+    scene: Annotated[Optional[list[str]], typer.Option(help="also render the same states in this scene version "
+                                                            "(e.g. light-arm; repeatable): reported beside the "
+                                                            "gate's views, not part of its verdict")] = None,
     json_out: Annotated[Optional[Path], typer.Option("--json", help="merge the results into this gates JSON "
                                                                     "(its 'invariance' entry), e.g. "
                                                                     "results/encoders_gates.json")] = None,
@@ -102,7 +105,7 @@ def encoders_gates_cmd(
     names = list(encoder or DEFAULT_ENCODERS)
     try:
         cfg = inv.gate_views_config(heldout=heldout, tasks=_tasks(tasks), seeds=tuple(eval_seeds(seeds)),
-                                    frames=frames, image_size=image_size)
+                                    frames=frames, image_size=image_size, scenes=tuple(scene or ()))
         torch.set_num_threads(threads)
         runs = _runs(names, weights, device)
         built = _build(runs)

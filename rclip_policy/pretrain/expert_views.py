@@ -5,7 +5,10 @@ horizon; the episode ends at success, as a demonstration does). ``frames`` evenl
 kept and each is rendered canonically and under every shift: the same env is reset with the same seed and the
 shift, and the recorded actions are replayed, so the simulator state is identical (checked: qpos equal bit for
 bit; :func:`episode_views` raises otherwise). A pixel roll (``roll``: the canonical frames and masks translated
-sideways, wrapping around) is a control without rendering.
+sideways, wrapping around) is a control without rendering. A scene version (``scenes``, e.g. ``light-arm``:
+``envs.scenes``) is another view of the same states: the episode replayed in an env of that scene, whose physics
+is the default scene's (checked the same way), so the view measures what drawing the kitchen differently does to
+the features (issue 28: may tables move to a cheaper scene with encoders pretrained on the default one?).
 
     views = collect_views(ViewsConfig(views=("camera=0.01", "light=0.3"), roll=2))
 """
@@ -21,18 +24,24 @@ import numpy as np
 from rclip_policy.common.seeds import eval_seeds
 from rclip_policy.envs.kitchen import KitchenPixelEnv, ResetRandomization
 from rclip_policy.envs.render import object_geom_ids
+from rclip_policy.envs.scenes import DEFAULT_SCENE, check_scene
 from rclip_policy.envs.shifts import KettleShift, ShiftSet
 from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.experts.scripted import make_expert
 from rclip_policy.experts.versions import ORIGINAL_EXPERT
 
-__all__ = ["CANON", "ViewsConfig", "Views", "kept_steps", "roll_label", "episode_views", "collect_views"]
+__all__ = ["CANON", "ViewsConfig", "Views", "kept_steps", "roll_label", "scene_label", "episode_views",
+           "collect_views"]
 
 CANON = ""  # the canonical view's key
 
 
 def roll_label(pixels: int) -> str:
     return f"roll {pixels}px"
+
+
+def scene_label(scene: str) -> str:
+    return f"scene {scene}"
 
 
 @dataclass(frozen=True)
@@ -45,6 +54,7 @@ class ViewsConfig:
         frames: kept states per episode, evenly spaced, first and last included.
         shifts: shift-set labels rendered beside the canonical view (state-preserving shifts only).
         roll: also the canonical frames translated by this many pixels (0: not).
+        scenes: also the states rendered in these scene versions (``envs.scenes``; not the default ``v1``).
         mount_shift: the reset's mount shift, +- metres (the demos' randomisation).
         noise: the expert's action noise (the demos').
         image_size: frame size in pixels.
@@ -55,6 +65,7 @@ class ViewsConfig:
     frames: int = 10
     shifts: tuple[str, ...] = ()
     roll: int = 2
+    scenes: tuple[str, ...] = ()
     mount_shift: float = 0.1
     noise: float = 0.1
     image_size: int = 128
@@ -72,12 +83,15 @@ class ViewsConfig:
             raise ValueError(f"--roll must be 0 .. {self.image_size - 1} pixels, got {self.roll}")
         if self.frames < 3:
             raise ValueError(f"--frames must be >= 3 (first, last and one between), got {self.frames}")
+        for scene in self.scenes:
+            if check_scene(scene).is_default:  # UnknownNameError listing the scenes; the decimation library
+                raise ValueError(f"scene {scene!r} is the canonical view's own; give another scene version")
         object.__setattr__(self, "shifts", tuple(s.label for s in sets))
 
     @property
     def views(self) -> tuple[str, ...]:
-        """The labels of the views compared with the canonical one: the shifts, then the pixel roll."""
-        return (*self.shifts, *((roll_label(self.roll),) if self.roll else ()))
+        """The labels of the views compared with the canonical one: the shifts, the pixel roll, the scenes."""
+        return (*self.shifts, *((roll_label(self.roll),) if self.roll else ()), *map(scene_label, self.scenes))
 
 
 @dataclass
@@ -133,8 +147,10 @@ def _replay(env: KitchenPixelEnv, seed: int, actions: np.ndarray, steps: np.ndar
     return np.stack(rgb), np.stack(mask), np.stack(qpos)
 
 
-def episode_views(env: KitchenPixelEnv, seed: int, cfg: ViewsConfig) -> Views:
-    """The expert episode of ``seed`` and its kept states under no shift and every shift of ``cfg``."""
+def episode_views(env: KitchenPixelEnv, seed: int, cfg: ViewsConfig,
+                  scene_envs: dict[str, KitchenPixelEnv] | None = None) -> Views:
+    """The expert episode of ``seed`` and its kept states under no shift and every shift of ``cfg``; and in every
+    scene of ``scene_envs`` (scene name -> an env of the same task in that scene)."""
     actions, success = _expert_actions(env, seed, cfg.noise)
     steps = kept_steps(len(actions), cfg.frames)
     geoms = object_geom_ids(env.model, env.task.object_bodies)
@@ -148,6 +164,11 @@ def episode_views(env: KitchenPixelEnv, seed: int, cfg: ViewsConfig) -> Views:
         label = roll_label(cfg.roll)
         views.rgb[label], views.mask[label] = (np.roll(a, cfg.roll, axis=2) for a in
                                                (views.rgb[CANON], views.mask[CANON]))
+    for scene, other in (scene_envs or {}).items():
+        label = scene_label(scene)
+        views.rgb[label], views.mask[label], qpos = _replay(other, seed, actions, steps, None, geoms)
+        if not np.array_equal(qpos, qpos0):
+            raise RuntimeError(f"scene {scene} changed the simulator state of {env.task.slug} seed {seed}")
     return views
 
 
@@ -156,10 +177,14 @@ def collect_views(cfg: ViewsConfig) -> list[Views]:
     out = []
     for task in cfg.tasks:
         # No observation rendering while stepping: only the kept states are rendered (``_replay``).
-        env = KitchenPixelEnv(task, image_size=cfg.image_size, render_observations=False,
-                              randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
+        make = lambda scene: KitchenPixelEnv(  # noqa: E731
+            task, image_size=cfg.image_size, render_observations=False, scene=scene,
+            randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
+        env, scene_envs = make(DEFAULT_SCENE), {}
         try:
-            out += [episode_views(env, seed, cfg) for seed in cfg.seeds]
+            scene_envs = {scene: make(scene) for scene in cfg.scenes}
+            out += [episode_views(env, seed, cfg, scene_envs) for seed in cfg.seeds]
         finally:
-            env.close()
+            for e in (env, *scene_envs.values()):
+                e.close()
     return out

@@ -154,7 +154,11 @@ def invariance_gate(feats: Sequence[tuple[Views, dict]], cfg: ViewsConfig, *, nn
     """One encoder's gate from its episode features (:func:`episode_features` of each episode of ``cfg``).
 
     ``heldout``: the view labels that are the held-out part (reported, with their own verdict ``heldout_met``);
-    every other view of ``cfg.views`` is a gate view (verdict ``met``)."""
+    the scene views (``cfg.scenes``) are reported with part ``scene`` and no verdict of their own; every other
+    view of ``cfg.views`` is a gate view (verdict ``met``)."""
+    from rclip_policy.pretrain.expert_views import scene_label  # noqa: PLC0415
+
+    scenes = set(map(scene_label, cfg.scenes))
     per = per_episode_metrics(feats, cfg.views)
     pooled = {view: aggregate([m for (_, v), ms in per.items() if v == view for m in ms])
               for view in (*cfg.views, OTHER) if any(v == view for _, v in per)}
@@ -166,7 +170,8 @@ def invariance_gate(feats: Sequence[tuple[Views, dict]], cfg: ViewsConfig, *, nn
     for view in cfg.views:
         row = pooled[view]
         cells = {s: _space(row, ref, s, nn_gate) for s in SPACES}
-        rows[view] = {"part": "held-out" if view in heldout else "gate", "cos": row["cos"], **cells,
+        part = "scene" if view in scenes else "held-out" if view in heldout else "gate"
+        rows[view] = {"part": part, "cos": row["cos"], **cells,
                       "met": all(c["met"] for c in cells.values()), "n": len(feats)}
     verdict = lambda part: all(r["met"] for r in rows.values() if r["part"] == part)  # noqa: E731
     return {"views": rows, "reference": {"cos": ref["cos"], **{s: {"ratio": ref[f"ratio_{s}"], "nn": ref[f"nn_{s}"]}
@@ -175,7 +180,7 @@ def invariance_gate(feats: Sequence[tuple[Views, dict]], cfg: ViewsConfig, *, nn
             "nn_gate": nn_gate, "nn_chance": ref["nn_chance"], "episodes": len(feats),
             "config": {"tasks": list(cfg.tasks), "seeds": list(cfg.seeds), "frames": cfg.frames,
                        "image_size": cfg.image_size, "mount_shift": cfg.mount_shift, "noise": cfg.noise,
-                       "roll": roll_label(cfg.roll) if cfg.roll else None}}
+                       "roll": roll_label(cfg.roll) if cfg.roll else None, "scenes": list(cfg.scenes)}}
 
 
 def measure_invariance(encoders: dict[str, Any], cfg: ViewsConfig, *, heldout: Sequence[str] = (),
