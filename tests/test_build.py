@@ -18,7 +18,8 @@ import pytest
 from rclip_policy.encoders import build_encoder, load_encoder
 from rclip_policy.encoders import weights as weights_mod
 from rclip_policy.pretrain.cache import content_key
-from rclip_policy.pretrain.clips import ACTIONS
+from rclip_policy.pretrain.data import pretraining_data_folders, recipe_key
+from rclip_policy.pretrain.clips import ACTIONS, ClipRecipe
 from rclip_policy.pretrain.datasets import ClipSet
 from rclip_policy.pretrain.objects import OBJECTS
 from rclip_policy.pretrain.scenes import SceneRecipe
@@ -71,6 +72,18 @@ def test_content_key_keeps_the_values_of_stored_datasets():
     assert content_key(recipe) == content_key(dict(reversed(list(recipe.items()))))  # key order does not matter
 
 
+def test_the_default_scene_keeps_the_shipped_builds_data_folders_and_another_gets_its_own():
+    from rclip_policy.encoders.weights import WEIGHTS_DIR
+
+    recorded = json.loads((WEIGHTS_DIR / "clip-mini.json").read_text())["provenance"]["data"]
+    folders = pretraining_data_folders("root", "full")
+    assert {k: Path(v).name for k, v in vars(folders).items()} == {k: recorded[k]["folder"] for k in vars(folders)}
+    light = pretraining_data_folders("root", "full", scene="light-arm")
+    assert not {Path(v).name for v in vars(light).values()} & {Path(v).name for v in vars(folders).values()}
+    key = recipe_key(ClipRecipe(scene=SceneRecipe(scene_version="light-arm")), {"n": 6})
+    assert key["scene"]["scene_version"] == "light-arm" and "scene_version" not in recipe_key(ClipRecipe(), {})["scene"]
+
+
 def test_build_config_names_bad_options():
     from rclip_policy.pretrain.config import BuildConfig
 
@@ -78,6 +91,8 @@ def test_build_config_names_bad_options():
         BuildConfig(stage="robot").resolved()
     with pytest.raises(ValueError, match="unknown substitution 'swap'; valid: replace, add"):
         BuildConfig(substitution="swap").validate()
+    with pytest.raises(Exception, match="valid scenes: v1, light-arm"):
+        BuildConfig(scene="heavy-arm").validate()
     resolved = BuildConfig(smoke=True, seed=4, substitution="add", work=Path("w")).resolved()
     assert resolved.out == Path("w/smoke/smoke-weights") and resolved.results == Path("w/smoke")
     assert {c.seed for c in resolved.stage_configs.values()} == {4}
@@ -87,7 +102,8 @@ def test_build_config_names_bad_options():
     from rclip_policy.cli import app
 
     for args, message in ((["--stage", "robot"], "unknown stage 'robot'"), (["--exclude", "nope"], "unknown task 'nope'"),
-                          (["--substitution", "swap"], "unknown substitution 'swap'")):
+                          (["--substitution", "swap"], "unknown substitution 'swap'"),
+                          (["--scene", "heavy-arm"], "valid scenes: v1, light-arm")):
         res = CliRunner().invoke(app, ["encoders", "build", *args], env={"COLUMNS": "200"})
         assert res.exit_code == 2 and message in res.output, res.output
 
@@ -146,10 +162,10 @@ def test_smoke_build_end_to_end(tmp_path):
     recipe = {k: json.loads((Path(f) / "manifest.json").read_text())["recipe"] for k, f in vars(data).items()}
     assert recipe["scenes"]["camera_jitter"] == 0.0 == cfg.camera_jitter
     assert recipe["clips"]["scene"]["camera_jitter"] == 0.0 == recipe["heldout_clips"]["scene"]["camera_jitter"]
-    jittered = content_key({**asdict(SceneRecipe(image_size=64)), "n": 12, "seed": 1})
+    jittered = content_key(recipe_key(SceneRecipe(image_size=64), {"n": 12, "seed": 1}))
     assert not data.scenes.name.endswith(jittered)
     canonical = SceneRecipe(image_size=64, canonical=True)
-    assert data.heldout_scenes.name.endswith(content_key({**asdict(canonical), "n": 8, "seed": 2}))
+    assert data.heldout_scenes.name.endswith(content_key(recipe_key(canonical, {"n": 8, "seed": 2})))
 
 
 def test_clipset_of_tasks_and_select():

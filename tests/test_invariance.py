@@ -121,11 +121,13 @@ def test_scene_views_are_reported_beside_the_gate_without_a_verdict() -> None:
     assert "| fake | scene light-arm | scene |" in inv.invariance_markdown({"fake": r})
 
 
-@pytest.mark.parametrize("scenes, err, match", [(("v1",), ValueError, "canonical view"),
-                                                (("nope",), Exception, "valid scenes")])
-def test_views_config_refuses_a_bad_scene(scenes, err, match) -> None:
+@pytest.mark.parametrize("scene, scenes, err, match", [("v1", ("v1",), ValueError, "canonical view"),
+                                                       ("light-arm", ("light-arm",), ValueError, "canonical view"),
+                                                       ("v1", ("nope",), Exception, "valid scenes"),
+                                                       ("nope", (), Exception, "valid scenes")])
+def test_views_config_refuses_a_bad_scene(scene, scenes, err, match) -> None:
     with pytest.raises(err, match=match):
-        ViewsConfig(tasks=("open_microwave",), scenes=scenes)
+        ViewsConfig(tasks=("open_microwave",), scene=scene, scenes=scenes)
 
 
 def test_a_scene_view_renders_the_same_states_in_the_other_scene() -> None:
@@ -183,7 +185,9 @@ def test_cli_gates_a_plugin_on_real_renders_and_writes_the_json(gate_plugin, tmp
     (["--tasks", "open_fridge"], "valid tasks"),
     (["--seeds", "1"], "seeds"),
     (["--scene", "nope"], "valid scenes"),
-    (["--scene", "v1"], "canonical view"),
+    (["--compare-scene", "nope"], "valid scenes"),
+    (["--compare-scene", "v1"], "canonical view"),
+    (["--scene", "light-arm", "--compare-scene", "light-arm"], "canonical view"),
 ])
 def test_cli_gates_refuses_bad_input(args, match) -> None:
     res = CliRunner().invoke(app, ["encoders", "gates", *args], env={"COLUMNS": "200"})

@@ -10,6 +10,7 @@ import typer
 
 from rclip_policy.cli.base import _fail, console, encoders_app
 from rclip_policy.common.errors import UnknownNameError
+from rclip_policy.envs.scenes import DEFAULT_SCENE
 
 DEFAULT_ENCODERS = ("clip", "alpha", "robotic", "robotic-notriplet")
 
@@ -82,9 +83,12 @@ def encoders_gates_cmd(
     image_size: Annotated[int, typer.Option(min=16, help="rendered frame size in pixels (the benchmark's: 128)")] = 128,
     heldout: Annotated[bool, typer.Option(help="also the held-out part of each shift family "
                                                 "(rclip_policy/pretrain/shift_ranges.py)")] = True,
-    scene: Annotated[Optional[list[str]], typer.Option(help="also render the same states in this scene version "
-                                                            "(e.g. light-arm; repeatable): reported beside the "
-                                                            "gate's views, not part of its verdict")] = None,
+    scene: Annotated[str, typer.Option(help="scene version of the canonical and shifted renders (the scene the "
+                                            "encoders are used in)")] = DEFAULT_SCENE,
+    compare_scene: Annotated[Optional[list[str]], typer.Option(help="also render the same states in this other scene "
+                                                                    "version (e.g. light-arm; repeatable): reported "
+                                                                    "beside the gate's views, not part of its "
+                                                                    "verdict")] = None,
     json_out: Annotated[Optional[Path], typer.Option("--json", help="merge the results into this gates JSON "
                                                                     "(its 'invariance' entry), e.g. "
                                                                     "results/encoders_gates.json")] = None,
@@ -105,7 +109,8 @@ def encoders_gates_cmd(
     names = list(encoder or DEFAULT_ENCODERS)
     try:
         cfg = inv.gate_views_config(heldout=heldout, tasks=_tasks(tasks), seeds=tuple(eval_seeds(seeds)),
-                                    frames=frames, image_size=image_size, scenes=tuple(scene or ()))
+                                    frames=frames, image_size=image_size, scene=scene,
+                                    scenes=tuple(compare_scene or ()))
         torch.set_num_threads(threads)
         runs = _runs(names, weights, device)
         built = _build(runs)

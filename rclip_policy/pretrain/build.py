@@ -238,7 +238,7 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
     size = "smoke" if cfg.smoke else "full"
     t0 = time.perf_counter()
     data = render_pretraining_data(cfg.data_root, size, progress=progress, workers=cfg.render_workers,
-                                   camera_jitter=cfg.camera_jitter)
+                                   camera_jitter=cfg.camera_jitter, scene=cfg.scene)
     render_s = time.perf_counter() - t0
     if render_s > 5:
         add_timing(cfg.work, "render_wall", render_s)
@@ -260,9 +260,10 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
         t = time.perf_counter()
         gates = run_gates(cfg.out, data, stages, cfg.results, cfg.device)
         if not cfg.smoke:  # the fourth gate (minutes: renders expert states of the five tasks)
-            from rclip_policy.pretrain.invariance import gate_build  # noqa: PLC0415
+            from rclip_policy.pretrain.invariance import gate_build, gate_views_config  # noqa: PLC0415
 
-            gates["invariance"] = gate_build(cfg.out, names, device=cfg.device, log=log.info)
+            gates["invariance"] = gate_build(cfg.out, names, device=cfg.device, log=log.info,
+                                             cfg=gate_views_config(scene=cfg.scene))
         seconds["gates"] = round(time.perf_counter() - t, 1)
         _record_gates(cfg, gates, paths)
     seconds["total"] = round(time.perf_counter() - t0, 1)

@@ -88,7 +88,8 @@ class ClipMaker:
     def _env(self, action: int):
         if action not in self.envs:
             task = ACTIONS[action].task
-            env = KitchenPixelEnv(task, image_size=16, render_observations=False, horizon=task.horizon)
+            env = KitchenPixelEnv(task, image_size=16, render_observations=False, horizon=task.horizon,
+                                  scene=self.recipe.scene.scene_version)
             size = self.recipe.scene.image_size
             ren = SceneRenderer(env.model, size, size, self.recipe.scene.camera)
             originals = {"light": env.model.light_diffuse.copy(), "mat": env.model.mat_rgba.copy(), "geom": env.model.geom_rgba.copy()}

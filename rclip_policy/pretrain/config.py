@@ -10,6 +10,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from rclip_policy.envs.scenes import DEFAULT_SCENE, check_scene  # the registry only: no MuJoCo import
+
 __all__ = ["STAGES", "SHIPPED_NAMES", "RECIPE_NAMES", "BuildConfig"]
 
 STAGES = ("clip", "alpha", "robotic", "all")
@@ -38,6 +40,9 @@ class BuildConfig:
         camera_jitter: camera jitter scale of the training renders (``SceneRecipe.camera_jitter``). 0 (the shipped
             build) = the benchmark's fixed camera: under jitter 1 the light switch and the stove knob were never
             learnt (results/encoders.md, Gate 1).
+        scene: the scene version the pretraining data is drawn in and the invariance gate renders in
+            (``envs.scenes``): the default ``v1`` (every build so far) or ``light-arm`` (the Panda's visual meshes
+            decimated: a rendered step costs about half, issue 28). Another scene's data has its own cache folders.
         exclude: task slugs whose training clips stage 3 leaves out (zero-shot check; the held-out clips keep
             them). Such a build defaults ``out`` to ``<work>/exclude-<slugs>/weights`` (never the shipped
             weights) and reuses the shipped clip-mini / alpha-mini there (stages 1-2 do not see clips).
@@ -66,6 +71,7 @@ class BuildConfig:
     threads: int | None = 2
     render_workers: int = 2
     camera_jitter: float = 0.0
+    scene: str = DEFAULT_SCENE
     exclude: tuple[str, ...] = ()
     substitution: str = "replace"
     gates: bool = True
@@ -86,6 +92,7 @@ class BuildConfig:
             raise ValueError(f"unknown recipe {self.recipe!r}; valid recipes: {', '.join(RECIPE_NAMES)}")
         if self.render_workers < 1:
             raise ValueError(f"render_workers must be >= 1, got {self.render_workers}")
+        check_scene(self.scene)  # UnknownNameError listing the scenes; ValueError: the decimation library is missing
 
     def resolved(self) -> "BuildConfig":
         """The config with every default filled in: folders, results folder and per-stage settings (a ValueError

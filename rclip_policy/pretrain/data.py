@@ -15,12 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.seeds import CLIP_SEED_OFFSET, HELDOUT_CLIP_SEED_OFFSET
+from rclip_policy.envs.scenes import DEFAULT_SCENE
 from rclip_policy.pretrain.cache import build_shards, dataset_folder
 from rclip_policy.pretrain.clips import ClipRecipe, clip_shard_maker
 from rclip_policy.pretrain.scenes import SceneRecipe, scene_shard_maker
 
 __all__ = ["DataSize", "SIZES", "PretrainData", "render_pretraining_data", "pretraining_data_folders",
-           "render_scenes"]
+           "render_scenes", "recipe_key"]
 
 
 @dataclass(frozen=True)
@@ -61,18 +62,29 @@ class PretrainData:
     heldout_clips: Path
 
 
+def recipe_key(recipe: SceneRecipe | ClipRecipe, meta: dict[str, Any]) -> dict[str, Any]:
+    """The content key of a dataset rendered with ``recipe``: its fields and ``meta``, without the scene version
+    when it is the default (``SceneRecipe.scene_version``), so the folders of earlier renders stay theirs."""
+    key = asdict(recipe)
+    for d in (key, key.get("scene")):  # a SceneRecipe's own field, or a ClipRecipe's scene's
+        if isinstance(d, dict) and d.get("scene_version") == DEFAULT_SCENE:
+            del d["scene_version"]
+    return {**key, **meta}
+
+
 def _render_job(kind: str, recipe: Any, meta: dict[str, Any], shards: int, per_shard: int, offset: int | None,
                 root: Path, progress: bool) -> Path:
     """One dataset's ``build_shards`` (top level, so a worker process can run it from picklable arguments)."""
     maker = (scene_shard_maker(recipe, per_shard) if offset is None else clip_shard_maker(recipe, per_shard, offset))
-    return build_shards(kind, {**asdict(recipe), **meta}, shards, maker, root, progress)
+    return build_shards(kind, recipe_key(recipe, meta), shards, maker, root, progress)
 
 
-def _jobs(size: str, exclude: tuple[str, ...], camera_jitter: float) -> dict[str, tuple]:
+def _jobs(size: str, exclude: tuple[str, ...], camera_jitter: float, scene_version: str) -> dict[str, tuple]:
     """field -> (kind, recipe, extra key fields, shards, items per shard, clip seed offset or None)."""
     s = SIZES[size]
-    scene = SceneRecipe(image_size=s.image_size, camera_jitter=camera_jitter)
-    canon = SceneRecipe(image_size=s.image_size, canonical=True)  # jitter unused: one held-out set for all
+    scene = SceneRecipe(image_size=s.image_size, camera_jitter=camera_jitter, scene_version=scene_version)
+    # jitter unused: one held-out set for all
+    canon = SceneRecipe(image_size=s.image_size, canonical=True, scene_version=scene_version)
     clips = ClipRecipe(scene=replace(scene, arm_noise=0.0), exclude=tuple(sorted(exclude)))
     heldout_clips = replace(clips, exclude=())  # held-out clips cover every action, excluded ones included
     return {
@@ -88,25 +100,25 @@ def _jobs(size: str, exclude: tuple[str, ...], camera_jitter: float) -> dict[str
 
 
 def pretraining_data_folders(root: Path | str, size: str = "full", exclude: tuple[str, ...] = (),
-                             camera_jitter: float = 0.0) -> PretrainData:
+                             camera_jitter: float = 0.0, scene: str = DEFAULT_SCENE) -> PretrainData:
     """The folders :func:`render_pretraining_data` renders into (or reuses), without rendering anything."""
-    jobs = _jobs(size, exclude, camera_jitter)
-    return PretrainData(**{k: dataset_folder(root, kind, {**asdict(recipe), **meta})
+    jobs = _jobs(size, exclude, camera_jitter, scene)
+    return PretrainData(**{k: dataset_folder(root, kind, recipe_key(recipe, meta))
                            for k, (kind, recipe, meta, *_) in jobs.items()})
 
 
 def render_pretraining_data(root: Path | str, size: str = "full", exclude: tuple[str, ...] = (), progress: bool = True,
-                            workers: int = 1, camera_jitter: float = 0.0) -> PretrainData:
+                            workers: int = 1, camera_jitter: float = 0.0, scene: str = DEFAULT_SCENE) -> PretrainData:
     """Render (or reuse) the pretraining data; ``exclude`` leaves tasks' clips out (zero-shot check);
     ``camera_jitter`` is ``SceneRecipe.camera_jitter`` of the training scenes and clips; the shipped build's is 0
     (the benchmark's fixed camera; ``BuildConfig.camera_jitter`` says why). The held-out scenes are canonical
-    whatever it is.
+    whatever it is. ``scene``: the scene version all four datasets are drawn in (``envs.scenes``).
 
     ``workers`` > 1 renders the four datasets in that many processes (each dataset's shards are seeded by
     their index, so the result is the same): 2 workers took the full size from ~11 to ~6 min on 2 cores.
     """
     root = Path(root)
-    jobs = _jobs(size, exclude, camera_jitter)
+    jobs = _jobs(size, exclude, camera_jitter, scene)
     if workers <= 1:
         folders = {k: _render_job(*job, root, progress) for k, job in jobs.items()}
     else:

@@ -54,7 +54,9 @@ class ViewsConfig:
         frames: kept states per episode, evenly spaced, first and last included.
         shifts: shift-set labels rendered beside the canonical view (state-preserving shifts only).
         roll: also the canonical frames translated by this many pixels (0: not).
-        scenes: also the states rendered in these scene versions (``envs.scenes``; not the default ``v1``).
+        scene: the scene version of the canonical and shifted renders (``envs.scenes``; a build's invariance gate
+            renders in the scene its encoders were pretrained in).
+        scenes: also the states rendered in these other scene versions, compared with the canonical view.
         mount_shift: the reset's mount shift, +- metres (the demos' randomisation).
         noise: the expert's action noise (the demos').
         image_size: frame size in pixels.
@@ -65,6 +67,7 @@ class ViewsConfig:
     frames: int = 10
     shifts: tuple[str, ...] = ()
     roll: int = 2
+    scene: str = DEFAULT_SCENE
     scenes: tuple[str, ...] = ()
     mount_shift: float = 0.1
     noise: float = 0.1
@@ -83,8 +86,9 @@ class ViewsConfig:
             raise ValueError(f"--roll must be 0 .. {self.image_size - 1} pixels, got {self.roll}")
         if self.frames < 3:
             raise ValueError(f"--frames must be >= 3 (first, last and one between), got {self.frames}")
+        check_scene(self.scene)  # UnknownNameError listing the scenes; ValueError: the decimation library is missing
         for scene in self.scenes:
-            if check_scene(scene).is_default:  # UnknownNameError listing the scenes; the decimation library
+            if check_scene(scene).name == self.scene:
                 raise ValueError(f"scene {scene!r} is the canonical view's own; give another scene version")
         object.__setattr__(self, "shifts", tuple(s.label for s in sets))
 
@@ -180,7 +184,7 @@ def collect_views(cfg: ViewsConfig) -> list[Views]:
         make = lambda scene: KitchenPixelEnv(  # noqa: E731
             task, image_size=cfg.image_size, render_observations=False, scene=scene,
             randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
-        env, scene_envs = make(DEFAULT_SCENE), {}
+        env, scene_envs = make(cfg.scene), {}
         try:
             scene_envs = {scene: make(scene) for scene in cfg.scenes}
             out += [episode_views(env, seed, cfg, scene_envs) for seed in cfg.seeds]

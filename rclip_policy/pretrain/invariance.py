@@ -180,7 +180,8 @@ def invariance_gate(feats: Sequence[tuple[Views, dict]], cfg: ViewsConfig, *, nn
             "nn_gate": nn_gate, "nn_chance": ref["nn_chance"], "episodes": len(feats),
             "config": {"tasks": list(cfg.tasks), "seeds": list(cfg.seeds), "frames": cfg.frames,
                        "image_size": cfg.image_size, "mount_shift": cfg.mount_shift, "noise": cfg.noise,
-                       "roll": roll_label(cfg.roll) if cfg.roll else None, "scenes": list(cfg.scenes)}}
+                       "roll": roll_label(cfg.roll) if cfg.roll else None, "scene": cfg.scene,
+                       "scenes": list(cfg.scenes)}}
 
 
 def measure_invariance(encoders: dict[str, Any], cfg: ViewsConfig, *, heldout: Sequence[str] = (),

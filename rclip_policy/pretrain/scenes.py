@@ -19,6 +19,7 @@ import numpy as np
 
 from rclip_policy.envs.kitchen import KitchenPixelEnv
 from rclip_policy.envs.render import CAMERAS, SceneRenderer, object_geom_ids
+from rclip_policy.envs.scenes import DEFAULT_SCENE
 from rclip_policy.pretrain.objects import OBJECTS
 
 __all__ = ["SceneRecipe", "KitchenSceneSampler", "randomize_appearance", "scene_shard_maker", "caption_scene", "caption_object", "state_caption"]
@@ -36,6 +37,8 @@ class SceneRecipe:
         light_range: factor range of the light intensities.
         tint: half-width of the per-material RGB tint factor around 1.
         canonical: no appearance randomisation or camera jitter (the held-out "canonical kitchen" renders).
+        scene_version: the scene version drawn (``envs.scenes``; ``--scene``): the default ``v1`` is left out of
+            the datasets' content keys, so the renders made before scene versions keep their folders.
     """
 
     image_size: int = 64
@@ -45,6 +48,7 @@ class SceneRecipe:
     light_range: tuple[float, float] = (0.6, 1.3)
     tint: float = 0.15
     canonical: bool = False
+    scene_version: str = DEFAULT_SCENE
 
 
 def randomize_appearance(model: mujoco.MjModel, originals: dict[str, np.ndarray], rng: np.random.Generator, recipe: SceneRecipe) -> None:
@@ -71,7 +75,8 @@ class KitchenSceneSampler:
 
     def __init__(self, recipe: SceneRecipe = SceneRecipe()):
         self.recipe = recipe
-        self.env = KitchenPixelEnv("open_microwave", image_size=16, render_observations=False)
+        self.env = KitchenPixelEnv("open_microwave", image_size=16, render_observations=False,
+                                   scene=recipe.scene_version)
         self.model, self.data = self.env.model, self.env.data
         self.renderer = SceneRenderer(self.model, recipe.image_size, recipe.image_size, recipe.camera)
         self.geoms = [object_geom_ids(self.model, o.bodies) for o in OBJECTS]
