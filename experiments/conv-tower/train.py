@@ -66,6 +66,9 @@ def main() -> None:
     ap.add_argument("--gate-seeds", type=int, default=3)
     ap.add_argument("--gate-frames", type=int, default=10)
     a = ap.parse_args()
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")  # the stage's progress lines
     torch.set_num_threads(a.threads)
     a.out.mkdir(parents=True, exist_ok=True)
     data = render_pretraining_data(a.data_root, "full", progress=False)
