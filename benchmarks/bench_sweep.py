@@ -4,6 +4,11 @@ wall times, the speed-up and whether the two give identical per-episode outcomes
 
     python benchmarks/bench_sweep.py [--workers 2] [--encoders proprio,clip] [--tasks switch_on_light,slide_cabinet]
                                      [--seeds 0-1] [--demos 5] [--steps 400] [--episodes 10] [--keep DIR]
+    python benchmarks/bench_sweep.py --scenes v1,light-arm ...   # the same sweep once per scene version
+
+``--scenes A,B`` (issue 28's throughput goal) runs the grid as a sweep once in each scene version instead, each
+from empty folders, alternating A, B, A, B for ``--rounds`` rounds, and prints the walls, their ratio B / A, the
+summed per-phase times of the records (demos, encode, bc, val_eval, test_eval) and their ratios.
 
 Both runs use one torch / OpenMP / llvmpipe thread per unit, so the sequential run uses one core and the sweep
 N. The machine's load average is printed before each run: other processes on the cores skew the figures.
@@ -28,9 +33,9 @@ from rclip_policy.pipeline.grid import axes_from_text, expand_grid  # noqa: E402
 from rclip_policy.pipeline.sweep import SweepOptions, SweepUnit, plan_sweep, run_sweep  # noqa: E402
 
 
-def plan(args: argparse.Namespace, root: Path) -> list[SweepUnit]:
-    """The grid's units with their folders under ``root``."""
-    flags = {"encoder": args.encoders, "task": args.tasks, "seeds": args.seeds, "demos": str(args.demos),
+def plan(args: argparse.Namespace, root: Path, scene: str | None = None) -> list[SweepUnit]:
+    """The grid's units with their folders under ``root`` (in ``scene`` when given)."""
+    flags = {**({"scene": scene} if scene else {}), "encoder": args.encoders, "task": args.tasks, "seeds": args.seeds, "demos": str(args.demos),
              "episodes": str(args.episodes), "val_episodes": str(args.val_episodes), "steps": str(args.steps),
              "eval_every": str(args.eval_every), "liv_steps": str(args.liv_steps), "image_size": str(args.image_size),
              "out": str(root / "runs"), "data_dir": str(root / "demos"), "cache_dir": str(root / "cache")}
@@ -75,6 +80,37 @@ def compare(a: dict[str, RunRecord], b: dict[str, RunRecord]) -> dict[str, bool]
             "BC loss curves": agree(lambda r: r.config["details"].get("loss_curve"))}
 
 
+PHASES = ("demos", "encode", "bc", "val_eval", "test_eval", "total")
+
+
+def phases(records: dict[str, RunRecord]) -> dict[str, float]:
+    """The records' per-phase seconds, summed over units (a unit's own process time, not the sweep's wall)."""
+    return {p: sum(float((r.timings or {}).get(p, 0.0)) for r in records.values()) for p in PHASES}
+
+
+def compare_scenes(args: argparse.Namespace, root: Path) -> None:
+    """The same sweep in two scene versions, alternated, each from empty folders; walls, phases and ratios."""
+    a, b = args.scenes.split(",")
+    walls: dict[str, list[float]] = {a: [], b: []}
+    summed: dict[str, dict[str, float]] = {a: dict.fromkeys(PHASES, 0.0), b: dict.fromkeys(PHASES, 0.0)}
+    wins: dict[str, int] = {a: 0, b: 0}
+    for rnd in range(args.rounds):
+        for scene in (a, b):
+            units = plan(args, root / f"{scene}-{rnd}", scene)
+            dt, recs = timed(f"round {rnd}, scene {scene} ({len(units)} units, {args.workers} workers)", parallel,
+                             units, args.workers)
+            walls[scene].append(dt)
+            summed[scene] = {p: summed[scene][p] + v for p, v in phases(recs).items()}
+            wins[scene] += sum(sum(r.outcomes) for r in recs.values())
+    wa, wb = sum(walls[a]), sum(walls[b])
+    print(f"sweep wall, {args.rounds} round(s): {a} {wa:.1f} s, {b} {wb:.1f} s, ratio {b}/{a} {wb / wa:.2f}")
+    print(f"{'phase (summed over units)':26s} {a:>10s} {b:>10s} {'ratio':>7s}")
+    for p in PHASES:
+        x, y = summed[a][p], summed[b][p]
+        print(f"{p:26s} {x:10.1f} {y:10.1f} {(y / x if x else float('nan')):7.2f}")
+    print(f"successes (best checkpoint, all rounds): {a} {wins[a]}, {b} {wins[b]}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
@@ -89,9 +125,15 @@ def main() -> None:
     ap.add_argument("--liv-steps", type=int, default=100)
     ap.add_argument("--image-size", type=int, default=64)
     ap.add_argument("--keep", type=Path, default=None, help="keep both runs' folders here (default: deleted)")
+    ap.add_argument("--scenes", default=None, help="A,B: the sweep once per scene version instead (e.g. v1,light-arm)")
+    ap.add_argument("--rounds", type=int, default=1, help="with --scenes: alternated rounds of A then B")
     args = ap.parse_args()
     root = Path(args.keep or tempfile.mkdtemp(prefix="bench_sweep_"))
     try:
+        if args.scenes:
+            print(f"{os.cpu_count()} CPUs; grid {args.encoders} x {args.tasks} x seeds {args.seeds}", flush=True)
+            compare_scenes(args, root)
+            return
         seq_units, par_units = plan(args, root / "sequential"), plan(args, root / "sweep")
         print(f"grid: {len(seq_units)} units ({args.encoders} x {args.tasks} x seeds {args.seeds}); "
               f"{os.cpu_count()} CPUs", flush=True)

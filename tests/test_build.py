@@ -216,3 +216,19 @@ def test_exclude_build_trains_only_stage_3_on_the_shipped_stages(tmp_path):
     assert _stages_to_run(cfg) == {"robotic"}
     for stage in ("clip", "alpha"):
         assert (cfg.out / f"{SHIPPED_NAMES[stage]}.safetensors").is_file()
+
+
+def test_a_stage_records_the_commit_the_build_started_from(monkeypatch):
+    from rclip_policy.pretrain import provenance as P
+    from rclip_policy.pretrain.config import BuildConfig
+    from rclip_policy.pretrain.stage1_clip import ClipStageConfig
+
+    now = {"commit": "a" * 40, "dirty": False}
+    monkeypatch.setattr(P, "_CODE_AT_START", None)
+    monkeypatch.setattr(P, "code_version", lambda *a, **k: dict(now))
+    assert P.code_at_start()["commit"] == "a" * 40  # the build's start
+    args = (BuildConfig(), "clip", ClipStageConfig(), {}, {}, {}, 1.0, None)
+    assert "code_at_save" not in P.stage_provenance(*args)  # nothing moved
+    now["commit"] = "b" * 40  # a commit lands in the checkout while the stage trains
+    prov = P.stage_provenance(*args)
+    assert prov["commit"] == "a" * 40 and prov["code_at_save"] == {"commit": "b" * 40, "dirty": False}

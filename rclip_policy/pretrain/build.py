@@ -48,7 +48,8 @@ from rclip_policy.pretrain.config import SHIPPED_NAMES, STAGES, BuildConfig
 from rclip_policy.pretrain.data import PretrainData, render_pretraining_data
 from rclip_policy.pretrain.datasets import ClipSet, SceneSet
 from rclip_policy.pretrain.shift_ranges import check_build
-from rclip_policy.pretrain.provenance import add_timing, data_recipe, mtime, read_timing, stage_provenance, update_json
+from rclip_policy.pretrain.provenance import (add_timing, code_at_start, data_recipe, mtime, read_timing,
+                                              stage_provenance, update_json)
 from rclip_policy.pretrain.stage1_clip import train_clip_stage
 from rclip_policy.pretrain.stage2_alpha import train_alpha_stage
 from rclip_policy.pretrain.stage3_robotic import fresh_robotic, train_robotic_stage
@@ -231,6 +232,7 @@ def _stages_to_run(cfg: BuildConfig) -> set[str]:
 def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
     """Run the build; returns {"paths": {name: safetensors}, "gates": {...}, "seconds": {...}, "out", "work"}."""
     cfg = check_build(cfg)  # resolved; refused if it would randomise into the held-out shifts
+    code_at_start()  # the checkout's commit now, before anything trains: what every stage's provenance records
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     cfg.work.mkdir(parents=True, exist_ok=True)

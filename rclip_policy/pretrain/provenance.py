@@ -25,7 +25,7 @@ from rclip_policy.encoders.weights import WEIGHTS_DIR
 from rclip_policy.pretrain.config import BuildConfig
 from rclip_policy.pretrain.data import SIZES, PretrainData
 
-__all__ = ["data_recipe", "environment", "code_version", "stage_provenance", "update_json", "mtime",
+__all__ = ["data_recipe", "environment", "code_version", "code_at_start", "stage_provenance", "update_json", "mtime",
            "read_timing", "add_timing"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -54,13 +54,27 @@ def code_version(root: Path = REPO_ROOT, weights: Path = WEIGHTS_DIR) -> dict[st
     return git_state(root, exclude=[weights])
 
 
+_CODE_AT_START: dict[str, Any] | None = None
+
+
+def code_at_start() -> dict[str, Any]:
+    """``code_version()`` as it was at this process's first call (``build_encoders`` calls it before anything
+    trains): the code a long build runs is the code it imported, not what the checkout holds when a stage ends."""
+    global _CODE_AT_START
+    if _CODE_AT_START is None:
+        _CODE_AT_START = code_version()
+    return _CODE_AT_START
+
+
 def stage_provenance(cfg: BuildConfig, stage: str, stage_cfg: Any, recipe: dict[str, Any], tag: dict[str, Any],
                      metrics: dict[str, Any], seconds: float, base: str | None) -> dict[str, Any]:
+    code, now = code_at_start(), code_version()
+    changed = {} if now == code else {"code_at_save": now}  # the checkout moved on while the stage trained
     return {
         "built_by": f"rclip-bench encoders build --stage {stage}" + (" --smoke" if cfg.smoke else ""),
         "stage": stage, "base": base, "seed": cfg.seed, "recipe": "smoke" if cfg.smoke else cfg.recipe,
         "stage_config": asdict(stage_cfg),
-        "data": recipe, **code_version(), "environment": environment(cfg.threads),
+        "data": recipe, **code, **changed, "environment": environment(cfg.threads),
         "train_seconds": round(seconds, 1), "train_metrics": {k: v for k, v in metrics.items() if k != "history"},
         "loss_history_tail": metrics.get("history", [])[-5:], "build_tag": tag,
     }
