@@ -36,7 +36,8 @@ def test_default_build_finds_the_shipped_checkpoints_up_to_date():
     """The build's staleness inputs for the default config (data folders, base checkpoints, every stage setting
     including defaults) are those the shipped checkpoints were built from: ``rclip-bench encoders build`` on the
     shipped weights trains nothing (checked without rendering: the folder names are computed, not made). The
-    recipe is the one the shipped files name (v2's JSONs predate the field: "v2")."""
+    recipe is the one the last-built shipped file names (v4 rebuilt only the adapters, whose stages 1-2 are v3's
+    settings: clip-mini's JSON says v3; v2's JSONs predate the field: "v2")."""
     from dataclasses import replace
 
     from rclip_policy.pretrain.config import SHIPPED_NAMES, BuildConfig
@@ -44,7 +45,8 @@ def test_default_build_finds_the_shipped_checkpoints_up_to_date():
     from rclip_policy.pretrain.presets import RECIPES
     from rclip_policy.pretrain.tags import cfg_tag, stage_tag, tag_json, up_to_date
 
-    recipe = _shipped_json("clip-mini")["provenance"].get("recipe", "v2")
+    recipe = _shipped_json("robotic-mini")["provenance"].get("recipe", "v2")
+    assert recipe == BuildConfig.recipe  # the default recipe is the shipped build's
     cfg = BuildConfig(recipe=recipe).resolved()
     assert cfg.out.resolve() == weights_mod.WEIGHTS_DIR.resolve()
     data = pretraining_data_folders(cfg.data_root, "full", camera_jitter=cfg.camera_jitter)

@@ -201,7 +201,7 @@ def test_gate_build_keys_a_known_build_by_its_version() -> None:
     cfg = inv.gate_views_config(heldout=False, tasks=("switch_on_light",), seeds=(1_000_000, 1_000_001), frames=3,
                                 image_size=32, shifts=("light=0.3",), roll=0)
     out = inv.gate_build(WEIGHTS_DIR, ["clip"], cfg=cfg)
-    assert list(out) == ["clip@v3"]  # the shipped folder holds build v3
+    assert list(out) == ["clip@v3"]  # the shipped clip-mini is build v3's file (v4 kept it): the first build named
     r = out["clip@v3"]
     assert r["encoder"] == "clip" and r["weights"].endswith("clip-mini.safetensors") and r["weights_fingerprint"]
     assert set(r["views"]) == {"light=0.3"} and isinstance(r["met"], bool)

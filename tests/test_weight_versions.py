@@ -17,6 +17,7 @@ from rclip_policy.encoders.weights import WEIGHTS_DIR, parse_weights, shipped_pa
 
 V2 = BUILDS["v2"]
 V3 = BUILDS["v3"]
+V4 = BUILDS["v4"]
 SMALL = "robotic-mini"  # stored on alpha-mini, which is stored on clip-mini
 
 
@@ -26,7 +27,7 @@ def _cache(tmp_path, monkeypatch):
 
 
 def _v2_files(dest: Path) -> Path:
-    """``dest`` with build v2's files, restored from git history (the weights folder holds v3 now)."""
+    """``dest`` with build v2's files, restored from git history (the weights folder holds v4 now)."""
     probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{V2.commit}^{{commit}}"],
                            capture_output=True)
     if probe.returncode != 0:
@@ -42,12 +43,25 @@ def _copy_chain(src: Path, dest: Path) -> None:
             shutil.copyfile(src / f"{stem}{ext}", dest / f"{stem}{ext}")
 
 
-def test_v3_is_the_build_in_the_weights_folder_now() -> None:
-    for name, sha in V3.sha256.items():
+def test_v4_is_the_build_in_the_weights_folder_now() -> None:
+    for name, sha in V4.sha256.items():
         assert json.loads((WEIGHTS_DIR / f"{name}.json").read_text())["sha256"] == sha
-        assert shipped_path(f"{name}@v3") == shipped_path(name)
-        assert weights_fingerprint(f"shipped:{name}@v3") == weights_fingerprint(f"shipped:{name}")
+        assert shipped_path(f"{name}@v4") == shipped_path(name)
+        assert weights_fingerprint(f"shipped:{name}@v4") == weights_fingerprint(f"shipped:{name}")
     assert [str(p) for p in parse_weights("clip-mini@v2")] == ["shipped:clip-mini@v2"]  # bare shorthand
+
+
+def test_v3_shares_v4s_image_towers_and_its_adapters_come_from_git_history() -> None:
+    for name in ("clip-mini", "alpha-mini"):  # v4 kept v3's stages 1-2: the same files serve both names
+        assert V3.sha256[name] == V4.sha256[name] and shipped_path(f"{name}@v3") == shipped_path(name)
+    probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{V3.commit}^{{commit}}"],
+                           capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"not a git checkout with commit {V3.commit}")
+    for name in ("robotic-mini", "robotic-mini-notriplet"):
+        path = shipped_path(f"{name}@v3")
+        assert path != shipped_path(name) and file_sha256(path) == V3.sha256[name]
+        assert weights_fingerprint(f"shipped:{name}@v3") != weights_fingerprint(f"shipped:{name}")
 
 
 def test_v2_is_no_longer_taken_from_the_weights_folder(tmp_path) -> None:
@@ -76,7 +90,7 @@ def test_a_kept_old_build_folder_is_found_and_a_rebuilt_top_level_file_is_not_ta
 
 
 def test_refusals_name_the_valid_versions_and_names() -> None:
-    with pytest.raises(UnknownNameError, match="valid versions: v1, v2, v3"):
+    with pytest.raises(UnknownNameError, match="valid versions: v1, v2, v3, v4"):
         shipped_path("clip-mini@v9")
     with pytest.raises(UnknownNameError, match="valid: clip-mini"):
         shipped_path("clop-mini@v2")
@@ -122,9 +136,9 @@ def test_a_versioned_name_gets_the_run_identity_of_its_build_as_the_default() ->
 
     assert unversioned("shipped:clip-mini@v2") == unversioned("clip-mini@v2") == "shipped:clip-mini"
     assert unversioned("file:x@v2.pt") == "file:x@v2.pt" and unversioned(None) is None
-    for name, weights in (("clip", "shipped:clip-mini@v3"), ("robotic", "robotic-mini@v3")):
+    for name, weights in (("clip", "shipped:clip-mini@v3"), ("robotic", "robotic-mini@v4")):
         assert encoder_identity(KitchenRunConfig(encoder=name, weights=weights).encoder_choice()) == \
-            encoder_identity(KitchenRunConfig(encoder=name).encoder_choice())  # v3 is the default: the same run id
+            encoder_identity(KitchenRunConfig(encoder=name).encoder_choice())  # the default's files: the same run id
 
 
 @pytest.mark.parametrize("folder, version", [("kitchen-per-task-mount10-jitter0", "v2")])

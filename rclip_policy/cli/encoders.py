@@ -43,7 +43,7 @@ def encoders_build_cmd(
     gates: Annotated[bool, typer.Option(help="measure the quality gates afterwards")] = BuildConfig.gates,
     results: Annotated[Optional[Path], typer.Option(help="folder of encoders_gates.json and the plot (default: results/ for the shipped build, else --work)")] = BuildConfig.results,
     restart: Annotated[bool, typer.Option(help="start stages over instead of resuming (needed after changing a stage's settings or inputs)")] = BuildConfig.restart,
-    recipe: Annotated[str, typer.Option(help="per-stage settings: v3 (the shipped build: v2 continued with augmented views, distilled from v2), v4 (v3 with the adapter's text consistency) or v2 (the build of the tables made before 2026-12-21, from scratch); see results/encoders.md")] = BuildConfig.recipe,
+    recipe: Annotated[str, typer.Option(help="per-stage settings: v4 (the shipped build: v3 with the adapter's text consistency), v3 (v2 continued with augmented views, distilled from v2) or v2 (the build of the tables made before 2026-12-21, from scratch); see results/encoders.md")] = BuildConfig.recipe,
     progress: Annotated[bool, typer.Option(help="progress bars")] = True,
 ) -> None:
     """Render the pretraining data and train CLIP-mini -> Alpha-CLIP-mini -> Robotic-CLIP-mini (resumable)."""

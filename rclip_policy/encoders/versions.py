@@ -1,6 +1,6 @@
 """Versioned names of the shipped builds: ``shipped:<name>@<version>``, e.g. ``shipped:clip-mini@v2``.
 
-``shipped:clip-mini`` names whatever build ``rclip_policy/weights/`` holds now (v3); ``shipped:clip-mini@v2`` names
+``shipped:clip-mini`` names whatever build ``rclip_policy/weights/`` holds now (v4); ``shipped:clip-mini@v2`` names
 one build for good (``@v1``: the session-2 build of the first policy tables; ``@v2``: the build of every table
 made before 2026-12-21), so a committed table made with it
 stays reproducible after a rebuild. :data:`BUILDS` records each build's files by their sha256 (the ``sha256`` of
@@ -60,6 +60,13 @@ BUILDS: dict[str, ShippedBuild] = {b.version: b for b in (
         "robotic-mini": "1ab4ea375de4d0b9bfb486a5598ca25ad6689b97e552b0f7051f6ee41622dd4a",
         "robotic-mini-notriplet": "973e30f4faff12a7a5975e1e54b3343eae2c383851f171ef050352ec2b64d78a",
     }, "the session-17 build: v2 continued with half the views augmented and distilled from v2 (results/encoders.md)"),
+    ShippedBuild("v4", "2026-12-21", "a6af112", {
+        "clip-mini": "4053461e951c5dd9eefc59fba93177a0298e382bacd7275d73e9d0a6667ff8d3",
+        "alpha-mini": "5f8ae42d0c2bf4fa329bbf72b55715ed55cce6f3b5202641f7e49b66e8be4e94",
+        "robotic-mini": "0d10f01bb3b1eb79cd95f9d6e70f3bc68b7eeecd084d1ed4b662b82948e00b0a",
+        "robotic-mini-notriplet": "1e4d1e925bbc7fbae5ab47af65a624aa040bd90320932587972d696243d70710",
+    }, "the session-19 build: v3 with the Robotic-CLIP adapter's text held to its unaugmented pair (consistency "
+       "0.2); clip-mini and alpha-mini are v3's files (results/encoders.md)"),
 )}
 
 

@@ -53,10 +53,10 @@ class BuildConfig:
             shipped weights, else ``work``).
         restart: start the stages that need training from scratch, overwriting their saved training states
             (without it, a state saved with other settings or inputs is refused, naming what changed).
-        recipe: which build's per-stage settings (``presets.RECIPES``): "v3" (the shipped build of 2026-12-20, which
-            continues v2 and distils from it, so it needs v2's files), "v2" (the build of 2026-12-16, from
-            random initialisation) or "v4" (a candidate, not shipped: v3 with a text-consistency term for the
-            Robotic-CLIP adapter; experiments/robotic-text-drift).
+        recipe: which build's per-stage settings (``presets.RECIPES``): "v4" (the shipped build of 2026-12-21: v3's
+            stages 1-2 and a text-consistency term for the Robotic-CLIP adapter; experiments/robotic-text-drift),
+            "v3" (the build of 2026-12-20, which continues v2 and distils from it, so it needs v2's files) or "v2"
+            (the build of 2026-12-16, from random initialisation).
         stage_configs: per-stage settings (default: the ``recipe``'s, or ``SMOKE_STAGE_CONFIGS`` for a smoke
             build); ``seed`` and ``substitution`` above override theirs.
     """
@@ -77,7 +77,7 @@ class BuildConfig:
     gates: bool = True
     results: Path | None = None
     restart: bool = False
-    recipe: str = "v3"
+    recipe: str = "v4"
     stage_configs: dict[str, Any] | None = field(default=None, repr=False)
 
     def validate(self) -> None:

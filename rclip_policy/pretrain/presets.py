@@ -51,7 +51,7 @@ V3_STAGE_CONFIGS: dict[str, Any] = {
     "robotic": replace(V2_STAGE_CONFIGS["robotic"], augment=V3_AUGMENT),
 }
 
-# Build v4 (candidate, not shipped): v3's stages 1-2 unchanged; the adapter's text of an augmented pair pulled to the
+# Build v4 (shipped since 2026-12-21): v3's stages 1-2 unchanged; the adapter's text of an augmented pair pulled to the
 # clean pair's (consistency 0.2). v3's adapter, trained with the same augmentation but no such term, moves its text
 # features 0.41 of an episode's span under a 3 mm camera move (v2's: 0.26); at consistency 0.2 it moves 0.13 with
 # the span kept (0.33 vs 0.35) and Gate 3 unchanged (48.3 vs 47.0%); at 5 the text stopped following the episode
@@ -61,7 +61,7 @@ V4_STAGE_CONFIGS: dict[str, Any] = {**V3_STAGE_CONFIGS,
 
 RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS,
                                       "v4": V4_STAGE_CONFIGS}  # = config.RECIPE_NAMES
-FULL_STAGE_CONFIGS = RECIPES["v3"]  # the shipped build's (since 2026-12-20; results/encoders.md)
+FULL_STAGE_CONFIGS = RECIPES["v4"]  # the shipped build's (since 2026-12-21; results/encoders.md)
 
 SMOKE_STAGE_CONFIGS: dict[str, Any] = {  # v3's code paths (augmentation, two views) for a few steps
     "clip": ClipStageConfig(steps=3, batch_size=12, warmup=1, ckpt_every=2, log_every=1, augment=V3_AUGMENT,
