@@ -186,7 +186,8 @@ def collect_views(cfg: ViewsConfig) -> list[Views]:
             randomization=ResetRandomization.with_mount_shift(cfg.mount_shift))
         env, scene_envs = make(cfg.scene), {}
         try:
-            scene_envs = {scene: make(scene) for scene in cfg.scenes}
+            for scene in cfg.scenes:  # one at a time, so a failing one leaves the others closed below
+                scene_envs[scene] = make(scene)
             out += [episode_views(env, seed, cfg, scene_envs) for seed in cfg.seeds]
         finally:
             for e in (env, *scene_envs.values()):
