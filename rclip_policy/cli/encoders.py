@@ -37,7 +37,7 @@ def encoders_build_cmd(
     threads: Annotated[int, typer.Option(min=1, help="torch CPU threads")] = BuildConfig.threads,
     render_workers: Annotated[int, typer.Option(min=1, help="processes rendering the pretraining data")] = BuildConfig.render_workers,
     camera_jitter: Annotated[float, typer.Option(help="camera jitter of the training renders (0 = the fixed benchmark camera, as shipped)")] = BuildConfig.camera_jitter,
-    scene: Annotated[str, typer.Option(help="scene version the pretraining data is drawn in (v1: every build so far; light-arm: half-cost frames) and the invariance gate renders in")] = BuildConfig.scene,
+    scene: Annotated[str, typer.Option(help="scene version the pretraining data is drawn in (v1: every build so far; light-arm: a rendered step at ~0.6x) and the invariance gate renders in")] = BuildConfig.scene,
     exclude: Annotated[Optional[list[str]], typer.Option(help="leave this task's action clips out (zero-shot check; repeatable)")] = None,
     substitution: Annotated[str, typer.Option(help="Robotic-CLIP prompt substitution: replace (the paper, shipped) or add (experiment)")] = BuildConfig.substitution,
     gates: Annotated[bool, typer.Option(help="measure the quality gates afterwards")] = BuildConfig.gates,

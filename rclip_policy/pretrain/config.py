@@ -42,7 +42,8 @@ class BuildConfig:
             learnt (results/encoders.md, Gate 1).
         scene: the scene version the pretraining data is drawn in and the invariance gate renders in
             (``envs.scenes``): the default ``v1`` (every build so far) or ``light-arm`` (the Panda's visual meshes
-            decimated: a rendered step costs about half, issue 28). Another scene's data has its own cache folders.
+            decimated: a rendered step costs ~0.6x on an idle machine, issue 28). Another scene's data has its own
+            cache folders.
         exclude: task slugs whose training clips stage 3 leaves out (zero-shot check; the held-out clips keep
             them). Such a build defaults ``out`` to ``<work>/exclude-<slugs>/weights`` (never the shipped
             weights) and reuses the shipped clip-mini / alpha-mini there (stages 1-2 do not see clips).
