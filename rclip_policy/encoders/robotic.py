@@ -144,8 +144,13 @@ class RoboticCLIP(AlphaCLIPEncoder):
         with torch.no_grad():  # the image tower is frozen: no graph needed
             v1 = self.encode_image_grad(rgb_t1, mask_t1)
             v2 = self.encode_image_grad(rgb_t2, mask_t2)
+        return v1, v2, self.pair_text_features(rgb_t1, mask_t1, rgb_t2, mask_t2, texts)
+
+    def pair_text_features(self, rgb_t1: Any, mask_t1: Any, rgb_t2: Any, mask_t2: Any,
+                           texts: Sequence[str]) -> torch.Tensor:
+        """The frame-conditioned text of each (t1, t2) pair (with gradients through the adapter)."""
         s1, s2 = self.frame_embedding(rgb_t1, mask_t1), self.frame_embedding(rgb_t2, mask_t2)
-        return v1, v2, self.text_features_from_frame_embeddings(texts, s1, s2)
+        return self.text_features_from_frame_embeddings(texts, s1, s2)
 
     def encode_image_grad(self, rgb: Any, mask: Any) -> torch.Tensor:
         """``encode_image`` without inference mode (tensors usable in autograd graphs)."""

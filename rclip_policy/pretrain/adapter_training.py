@@ -109,9 +109,7 @@ def _step(encoder: RoboticCLIP, batch: AdapterBatch, opt: torch.optim.Optimizer,
                              "keep_clean=True and an active augmentation)")
         with torch.no_grad():  # the clean pairs' text only: their image features would be thrown away
             c = batch.clean
-            p_clean = encoder.text_features_from_frame_embeddings(
-                list(c.instructions), encoder.frame_embedding(c.rgb_t1, c.mask_t1),
-                encoder.frame_embedding(c.rgb_t2, c.mask_t2))
+            p_clean = encoder.pair_text_features(c.rgb_t1, c.mask_t1, c.rgb_t2, c.mask_t2, list(c.instructions))
         cons = text_consistency_loss(p, p_clean)
         total, out = total + cfg.consistency * cons, {"loss_cons": cons.item()}
     opt.zero_grad(set_to_none=True)

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from rclip_policy.envs.tasks import get_task
-from rclip_policy.pretrain.expert_views import CANON, Views, ViewsConfig, roll_label
+from rclip_policy.pretrain.expert_views import CANON, Views, ViewsConfig, roll_label, scene_label
 
 __all__ = ["GATE_SHIFTS", "GATE_ROLL", "OTHER", "NN_GATE", "SPACES", "cosine_distance", "bc_normalisation", "ratio",
            "rms_spread", "nn_hits", "nn_chance", "episode_metrics", "per_episode_metrics", "aggregate",
@@ -156,8 +156,6 @@ def invariance_gate(feats: Sequence[tuple[Views, dict]], cfg: ViewsConfig, *, nn
     ``heldout``: the view labels that are the held-out part (reported, with their own verdict ``heldout_met``);
     the scene views (``cfg.scenes``) are reported with part ``scene`` and no verdict of their own; every other
     view of ``cfg.views`` is a gate view (verdict ``met``)."""
-    from rclip_policy.pretrain.expert_views import scene_label  # noqa: PLC0415
-
     scenes = set(map(scene_label, cfg.scenes))
     per = per_episode_metrics(feats, cfg.views)
     pooled = {view: aggregate([m for (_, v), ms in per.items() if v == view for m in ms])
