@@ -35,7 +35,7 @@ def test_every_shift_family_has_a_row_and_the_text_follows_the_recipe() -> None:
 
 def test_the_shipped_recipe_is_inside_the_limits_and_a_wider_one_is_refused() -> None:
     check_recipe(SceneRecipe(), BuildConfig.camera_jitter)
-    for recipe in ("v2", "v3"):  # the build checks its own recipe (v3's view augmentation included)
+    for recipe in RECIPE_NAMES:  # the build checks its own recipe (v3's view augmentation, v5's recolouring included)
         check_build(BuildConfig(recipe=recipe))
     with pytest.raises(ValueError, match="camera jitter"):
         check_build(BuildConfig(camera_jitter=1.0))
@@ -55,7 +55,7 @@ def test_held_out_magnitudes_are_beyond_the_limits() -> None:
     assert cam.magnitude * cam.DEG_PER_M > 5 * LIMITS.camera_jitter  # degrees of pan/tilt vs the jitter's
     light = LightShift(0.6)  # intensity factor 1 +- 0.6 reaches past the limit on both sides
     assert 1 - light.magnitude < LIMITS.light_range[0] and 1 + light.magnitude > LIMITS.light_range[1]
-    assert TextureShift(0.5).magnitude > LIMITS.tint
+    assert TextureShift(0.5).magnitude > LIMITS.tint and TextureShift(0.5).magnitude > LIMITS.texture
 
 
 def test_pretraining_appearance_never_turns_lights_or_swaps_materials(microwave_env) -> None:

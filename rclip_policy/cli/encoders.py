@@ -37,13 +37,14 @@ def encoders_build_cmd(
     threads: Annotated[int, typer.Option(min=1, help="torch CPU threads")] = BuildConfig.threads,
     render_workers: Annotated[int, typer.Option(min=1, help="processes rendering the pretraining data")] = BuildConfig.render_workers,
     camera_jitter: Annotated[float, typer.Option(help="camera jitter of the training renders (0 = the fixed benchmark camera, as shipped)")] = BuildConfig.camera_jitter,
+    texture: Annotated[Optional[float], typer.Option(help="largest surface recolouring of the training renders (material swaps and colour blends, the texture shift's change; default: the recipe's, 0.3 for v5, 0 before; at most 0.3)")] = BuildConfig.texture,
     scene: Annotated[str, typer.Option(help="scene version the pretraining data is drawn in (v1: every build so far; light-arm: a rendered step at ~0.6x) and the invariance gate renders in")] = BuildConfig.scene,
     exclude: Annotated[Optional[list[str]], typer.Option(help="leave this task's action clips out (zero-shot check; repeatable)")] = None,
     substitution: Annotated[str, typer.Option(help="Robotic-CLIP prompt substitution: replace (the paper, shipped) or add (experiment)")] = BuildConfig.substitution,
     gates: Annotated[bool, typer.Option(help="measure the quality gates afterwards")] = BuildConfig.gates,
     results: Annotated[Optional[Path], typer.Option(help="folder of encoders_gates.json and the plot (default: results/ for the shipped build, else --work)")] = BuildConfig.results,
     restart: Annotated[bool, typer.Option(help="start stages over instead of resuming (needed after changing a stage's settings or inputs)")] = BuildConfig.restart,
-    recipe: Annotated[str, typer.Option(help="per-stage settings: v4 (the shipped build: v3 with the adapter's text consistency), v3 (v2 continued with augmented views, distilled from v2) or v2 (the build of the tables made before 2026-12-21, from scratch); see results/encoders.md")] = BuildConfig.recipe,
+    recipe: Annotated[str, typer.Option(help="per-stage settings: v5 (a ResNet image tower from scratch, recoloured training surfaces), v4 (the shipped build: v3 with the adapter's text consistency), v3 (v2 continued with augmented views, distilled from v2) or v2 (the build of the tables made before 2026-12-21, from scratch); see results/encoders.md")] = BuildConfig.recipe,
     progress: Annotated[bool, typer.Option(help="progress bars")] = True,
 ) -> None:
     """Render the pretraining data and train CLIP-mini -> Alpha-CLIP-mini -> Robotic-CLIP-mini (resumable)."""
@@ -58,7 +59,7 @@ def encoders_build_cmd(
     if out is None and not smoke and not exclude:  # BuildConfig's None is the shipped weights: only when named
         out = work / "weights"
     cfg = BuildConfig(stage=stage, out=out, work=work, data_root=data_root, smoke=smoke, seed=seed, device=device,
-                      threads=threads, render_workers=render_workers, camera_jitter=camera_jitter, scene=scene,
+                      threads=threads, render_workers=render_workers, camera_jitter=camera_jitter, texture=texture, scene=scene,
                       exclude=tuple(exclude or ()), substitution=substitution, gates=gates, results=results,
                       restart=restart, recipe=recipe)
     from rclip_policy.pretrain.shift_ranges import check_build  # noqa: PLC0415

@@ -1,10 +1,17 @@
-"""Alpha-CLIP on open_clip: a ViT whose patch embedding adds a convolution over the mask channel.
+"""Alpha-CLIP on open_clip: a ViT whose patch embedding adds a convolution over the mask channel (or a ResNet
+whose first stem convolution does).
 
 ``AlphaVisionTransformer`` is a subclass of open_clip's ``VisionTransformer`` that *adopts* an existing tower
 (same submodules and parameters, so state-dict keys stay open_clip's) and adds
 ``conv1_alpha = Conv2d(1, width, kernel=patch, stride=patch, bias=False)``, zero-initialised. The patch tokens
 become ``conv1(rgb) + conv1_alpha(alpha)`` before the class token and positional embedding (as in SunzeY/AlphaCLIP),
 so a zero ``conv1_alpha`` reproduces CLIP exactly. Nothing in open_clip is patched: only our instance changes.
+
+``AlphaModifiedResNet`` does the same for open_clip's ``ModifiedResNet`` (CLIP's RN family, build v5's tower):
+``conv1_alpha = Conv2d(1, width // 2, 3, stride 2, padding 1, bias=False)`` beside the stem's first convolution,
+zero-initialised, added before its batch norm. The official Alpha-CLIP releases ViTs only, so this is our
+extension by the same rule (the mask enters where the pixels first meet a learnt filter); official checkpoints
+still load into ViTs only.
 
 Mask preprocessing follows the official transform (binary mask -> 0..1 -> resize -> Normalize(0.5, 0.26); no mask =
 whole-image mask); see :meth:`FrozenEncoder.preprocess_mask`. Official checkpoints (visual tower only, OpenAI key
@@ -17,6 +24,7 @@ from typing import Any
 
 import torch
 from open_clip.model import CLIP
+from open_clip.modified_resnet import ModifiedResNet
 from open_clip.transformer import VisionTransformer, _expand_token
 from torch import nn
 
@@ -26,6 +34,7 @@ from .errors import CheckpointError
 
 __all__ = [
     "AlphaVisionTransformer",
+    "AlphaModifiedResNet",
     "AlphaCLIPEncoder",
     "add_alpha_channel",
     "convert_official_alpha_keys",
@@ -41,6 +50,28 @@ ALPHA_LR = 4e-5
 ALPHA_REST_LR_SCALE = 0.01
 
 
+def _adopt(cls: type, tower: nn.Module) -> Any:
+    """A ``cls`` instance sharing ``tower``'s attributes, parameters, buffers and submodules (so state-dict keys
+    stay open_clip's), plus a zero ``conv1_alpha`` shaped like ``tower.conv1`` but over one channel."""
+    obj = cls.__new__(cls)
+    nn.Module.__init__(obj)
+    for key, value in tower.__dict__.items():  # plain attributes: image_size, grid_size, pool_type, ...
+        if not key.startswith("_") and key != "training":  # "_*": nn.Module's own bookkeeping
+            obj.__dict__[key] = value
+    for name, p in tower._parameters.items():
+        obj.register_parameter(name, p)
+    for name, b in tower._buffers.items():
+        obj.register_buffer(name, b, persistent=name not in tower._non_persistent_buffers_set)
+    for name, m in tower._modules.items():
+        obj.add_module(name, m)
+    conv = tower.conv1
+    obj.conv1_alpha = nn.Conv2d(1, conv.out_channels, kernel_size=conv.kernel_size, stride=conv.stride,
+                                padding=conv.padding, bias=False, device=conv.weight.device, dtype=conv.weight.dtype)
+    nn.init.zeros_(obj.conv1_alpha.weight)
+    obj.train(tower.training)
+    return obj
+
+
 class AlphaVisionTransformer(VisionTransformer):
     """open_clip ViT + ``conv1_alpha``; ``forward(x, alpha=None)`` (None: plain CLIP)."""
 
@@ -49,23 +80,7 @@ class AlphaVisionTransformer(VisionTransformer):
         """Wrap an existing open_clip ViT, sharing its modules/parameters, and add a zero ``conv1_alpha``."""
         if type(vit) is not VisionTransformer:
             raise TypeError(f"expected an open_clip VisionTransformer, got {type(vit).__name__}")
-        obj = cls.__new__(cls)
-        nn.Module.__init__(obj)
-        for key, value in vit.__dict__.items():  # plain attributes: image_size, grid_size, pool_type, ...
-            if not key.startswith("_") and key != "training":  # "_*": nn.Module's own bookkeeping
-                obj.__dict__[key] = value
-        for name, p in vit._parameters.items():
-            obj.register_parameter(name, p)
-        for name, b in vit._buffers.items():
-            obj.register_buffer(name, b, persistent=name not in vit._non_persistent_buffers_set)
-        for name, m in vit._modules.items():
-            obj.add_module(name, m)
-        conv = vit.conv1
-        obj.conv1_alpha = nn.Conv2d(1, conv.out_channels, kernel_size=conv.kernel_size, stride=conv.stride,
-                                    bias=False, device=conv.weight.device, dtype=conv.weight.dtype)
-        nn.init.zeros_(obj.conv1_alpha.weight)
-        obj.train(vit.training)
-        return obj
+        return _adopt(cls, vit)
 
     def _embeds(self, x: torch.Tensor, alpha: torch.Tensor | None = None) -> torch.Tensor:
         # Same as open_clip's VisionTransformer._embeds, plus the alpha conv on the patch tokens.
@@ -86,10 +101,40 @@ class AlphaVisionTransformer(VisionTransformer):
         return (pooled, tokens) if self.output_tokens else pooled
 
 
+class AlphaModifiedResNet(ModifiedResNet):
+    """open_clip ModifiedResNet + ``conv1_alpha`` beside the stem's first convolution; ``forward(x, alpha=None)``."""
+
+    @classmethod
+    def adopt(cls, rn: ModifiedResNet) -> "AlphaModifiedResNet":
+        """Wrap an existing open_clip ModifiedResNet, sharing its modules/parameters, and add a zero ``conv1_alpha``."""
+        if type(rn) is not ModifiedResNet:
+            raise TypeError(f"expected an open_clip ModifiedResNet, got {type(rn).__name__}")
+        return _adopt(cls, rn)
+
+    def forward(self, x: torch.Tensor, alpha: torch.Tensor | None = None) -> torch.Tensor:
+        x = self.conv1(x)  # ModifiedResNet.stem, with the alpha conv added before the first batch norm
+        if alpha is not None:
+            x = x + self.conv1_alpha(alpha.to(x.dtype))
+        x = self.act1(self.bn1(x))
+        x = self.act2(self.bn2(self.conv2(x)))
+        x = self.act3(self.bn3(self.conv3(x)))
+        x = self.avgpool(x)
+        x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
+        return self.attnpool(x)
+
+
+_ALPHA_TOWERS: dict[type, type] = {VisionTransformer: AlphaVisionTransformer, ModifiedResNet: AlphaModifiedResNet}
+
+
 def add_alpha_channel(model: CLIP) -> CLIP:
-    """Give a CLIP model an Alpha-CLIP visual tower (in place; idempotent)."""
-    if not isinstance(model.visual, AlphaVisionTransformer):
-        model.visual = AlphaVisionTransformer.adopt(model.visual)
+    """Give a CLIP model an Alpha-CLIP visual tower (in place; idempotent): ViT or ModifiedResNet."""
+    if isinstance(model.visual, tuple(_ALPHA_TOWERS.values())):
+        return model
+    alpha_cls = _ALPHA_TOWERS.get(type(model.visual))
+    if alpha_cls is None:
+        raise TypeError(f"no Alpha-CLIP form of a {type(model.visual).__name__} image tower; supported: "
+                        + ", ".join(t.__name__ for t in _ALPHA_TOWERS))
+    model.visual = alpha_cls.adopt(model.visual)
     return model
 
 

@@ -38,7 +38,7 @@ from rclip_policy.common.hashing import config_hash, file_sha256
 from rclip_policy.common.io import atomic_path, atomic_write_json
 
 from .base import FrozenEncoder
-from .clip import arch_from_config, create_clip_model, load_state_dict_strict
+from .clip import create_clip_model, is_supported_config, load_state_dict_strict
 from .configs import AdapterConfig, config_registry, register_config
 from .errors import CheckpointError, MissingWeightsError
 from .kinds import KINDS, make_encoder
@@ -164,8 +164,9 @@ def _registered_backbone(name: str, model_cfg: dict[str, Any]) -> str:
     known = config_registry().get(name)
     if known is not None and {k: v for k, v in known.items() if k != "quick_gelu"} == cfg:
         return name
-    if arch_from_config(cfg) is None:
-        raise CheckpointError(f"checkpoint backbone {name!r} is not a plain open_clip ViT config")
+    if not is_supported_config(cfg):
+        raise CheckpointError(f"checkpoint backbone {name!r} is neither a plain open_clip ViT nor a ModifiedResNet "
+                              "CLIP config")
     if known is not None:
         name = f"{name}-ckpt-{config_hash(cfg, length=8, algorithm='sha1', compact=False)}"
     register_config(name, cfg)

@@ -35,6 +35,8 @@ __all__ = [
     "clip_model_from_state_dict",
     "arch_from_state_dict",
     "arch_from_config",
+    "is_resnet_config",
+    "is_supported_config",
     "backbone_for_state_dict",
     "OPENAI_EXTRA_KEYS",
 ]
@@ -69,8 +71,9 @@ def create_clip_model(backbone: str, *, seed: int = 0, quick_gelu: bool = False)
     """
     register_model_configs()
     cfg = get_model_config(backbone)
-    if arch_from_config(cfg) is None:
-        raise ValueError(f"backbone {backbone!r} is not a plain open_clip ViT CLIP; only those are supported")
+    if not is_supported_config(cfg):
+        raise ValueError(f"backbone {backbone!r} is neither a plain open_clip ViT CLIP nor a plain ModifiedResNet "
+                         "CLIP (the 'RN' family); only those are supported")
     quick_gelu = bool(quick_gelu or cfg.get("quick_gelu", False))
     with torch.random.fork_rng(devices=[]), _quiet_open_clip():
         torch.manual_seed(seed)
@@ -184,6 +187,27 @@ def arch_from_config(cfg: dict[str, Any]) -> dict[str, int] | None:
         "text_width": int(t.width),
         "text_layers": int(t.layers),
     }
+
+
+_RESNET_VISION_KEYS = {"image_size", "layers", "width", "head_width"}
+
+
+def is_resnet_config(cfg: dict[str, Any]) -> bool:
+    """A plain open_clip ModifiedResNet CLIP config (``vision_cfg.layers`` a list of 4 block counts, CLIP's RN50
+    family; open_clip builds a ``ModifiedResNet`` image tower for it) with a plain text tower."""
+    vcfg, tcfg = cfg.get("vision_cfg", {}), cfg.get("text_cfg", {})
+    vcfg = {k: v for k, v in vcfg.items() if not (k == "patch_size" and v is None)}  # open_clip's RN50: None
+    layers = vcfg.get("layers")
+    return (not set(cfg) - {"embed_dim", "vision_cfg", "text_cfg", "quick_gelu"}
+            and not set(vcfg) - _RESNET_VISION_KEYS and not set(tcfg) - _PLAIN_TEXT_KEYS
+            and isinstance(layers, (list, tuple)) and len(layers) == 4)
+
+
+def is_supported_config(cfg: dict[str, Any]) -> bool:
+    """Whether our encoders build from ``cfg``: a plain ViT CLIP (:func:`arch_from_config`) or a plain
+    ModifiedResNet CLIP (:func:`is_resnet_config`). Raw-file import (:func:`backbone_for_state_dict`) reads ViT
+    shapes only; ResNet CLIPs load from our own checkpoints and ``random:`` / ``openclip:`` specs."""
+    return arch_from_config(cfg) is not None or is_resnet_config(cfg)
 
 
 def backbone_for_state_dict(sd: dict[str, torch.Tensor], preferred: str | None = None) -> str:

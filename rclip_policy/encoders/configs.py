@@ -12,6 +12,12 @@ the same way, with ``open_clip.add_model_config`` on the folder ``model_configs/
   96 px rather than 64 px because the light switch and the stove knob cover only a few pixels of the kitchen view;
   text width 128 rather than 256 halves the 49408-row token embedding, which dominates the shipped file size.
 
+* ``RCLIP-Mini-RN``: build v5's image tower, an open_clip ModifiedResNet (CLIP's RN family: 3-conv stem, one
+  bottleneck block per stage, width 32, attention pooling; 5.4 M visual parameters) with RCLIP-Mini's text tower. Its
+  convolutions are translation-equivariant: trained by the same recipe it moves 2.5x less than the ViT under a
+  3 mm camera move and 5x less under a 2-pixel roll (experiments/conv-tower/).
+* ``RCLIP-Tiny-RN``: its test-sized twin (image 32, width 8; RCLIP-Tiny's text tower).
+
 ViT-B-16 / ViT-B-32 (and their ``-quickgelu`` twins for OpenAI weights) come with open_clip itself.
 """
 
@@ -43,7 +49,7 @@ __all__ = [
 ]
 
 MODEL_CONFIG_DIR = Path(__file__).parent / "model_configs"
-OUR_BACKBONES = ("RCLIP-Tiny", "RCLIP-Mini")
+OUR_BACKBONES = ("RCLIP-Tiny", "RCLIP-Mini", "RCLIP-Mini-RN", "RCLIP-Tiny-RN")
 
 CLIP_MEAN: tuple[float, float, float] = tuple(OPENAI_DATASET_MEAN)  # type: ignore[assignment]
 CLIP_STD: tuple[float, float, float] = tuple(OPENAI_DATASET_STD)  # type: ignore[assignment]

@@ -47,7 +47,7 @@ if TYPE_CHECKING:  # MuJoCo and the renderer are imported where a shift is appli
 __all__ = ["Shift", "CameraShift", "LightShift", "TextureShift", "DistractorShift", "KettleShift", "SHIFTS",
            "ShiftSet", "ShiftScene", "VisualSnapshot", "shift_names", "describe_shifts", "as_shift_set",
            "parse_shift_sets", "format_shift_sets", "move_camera", "surface_geoms",
-           "KETTLE_QPOS", "TEXTURE_BODIES"]
+           "KETTLE_QPOS", "TEXTURE_BODIES", "recolour_surfaces"]
 
 KETTLE_QPOS = 23  # the kettle's free joint: qpos[23:26] position, [26:30] orientation
 
@@ -214,21 +214,26 @@ class TextureShift(Shift):
                                   "the material swaps (a share = magnitude of the surfaces) outside at any magnitude")
 
     def apply(self, scene: ShiftScene, rng: np.random.Generator) -> None:
-        model, m = scene.model, self.magnitude
-        geoms = surface_geoms(model)
-        textured = np.flatnonzero((model.mat_texid >= 0).any(axis=1)) if model.mat_texid.ndim == 2 \
-            else np.flatnonzero(model.mat_texid >= 0)
-        colours, swap = rng.uniform(0, 1, (len(geoms), 3)), rng.random(len(geoms)) < m
-        new_mat = rng.choice(textured, len(geoms)) if len(textured) else None
-        for k, g in enumerate(geoms):
-            mat = int(model.geom_matid[g])
-            if swap[k] and new_mat is not None:
-                model.geom_matid[g] = mat = int(new_mat[k])
-            # A geom with the default rgba shows its material's colour; any other rgba replaces it (the texture
-            # stays), so the blend starts from the colour seen.
-            base = model.mat_rgba[mat, :3] if mat >= 0 and _default_rgba(model.geom_rgba[g]) else model.geom_rgba[g, :3]
-            model.geom_rgba[g, :3] = (1 - m) * base + m * colours[k]
-            model.geom_rgba[g, 3] = 1.0
+        recolour_surfaces(scene.model, surface_geoms(scene.model), self.magnitude, rng)
+
+
+def recolour_surfaces(model: mujoco.MjModel, geoms: np.ndarray, m: float, rng: np.random.Generator) -> None:
+    """``TextureShift``'s change at magnitude ``m`` on the surfaces ``geoms``: each one's colour blended towards a
+    random colour by ``m``, and with probability ``m`` another textured material of the model. Also what a build's
+    pretraining renders draw (``SceneRecipe.texture``), so the two stay one definition."""
+    textured = np.flatnonzero((model.mat_texid >= 0).any(axis=1)) if model.mat_texid.ndim == 2 \
+        else np.flatnonzero(model.mat_texid >= 0)
+    colours, swap = rng.uniform(0, 1, (len(geoms), 3)), rng.random(len(geoms)) < m
+    new_mat = rng.choice(textured, len(geoms)) if len(textured) else None
+    for k, g in enumerate(geoms):
+        mat = int(model.geom_matid[g])
+        if swap[k] and new_mat is not None:
+            model.geom_matid[g] = mat = int(new_mat[k])
+        # A geom with the default rgba shows its material's colour; any other rgba replaces it (the texture
+        # stays), so the blend starts from the colour seen.
+        base = model.mat_rgba[mat, :3] if mat >= 0 and _default_rgba(model.geom_rgba[g]) else model.geom_rgba[g, :3]
+        model.geom_rgba[g, :3] = (1 - m) * base + m * colours[k]
+        model.geom_rgba[g, 3] = 1.0
 
 
 def _default_rgba(rgba: np.ndarray) -> bool:

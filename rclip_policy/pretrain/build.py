@@ -38,6 +38,7 @@ from typing import Any, Callable
 
 import torch
 
+from rclip_policy.common.errors import CheckpointError
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.encoders import build_encoder, load_encoder, save_encoder
 from rclip_policy.encoders.checkpoint import checkpoint_paths
@@ -69,9 +70,22 @@ def _teacher(kind: str, scfg: Any, cfg: BuildConfig) -> Any:
     return build_encoder(kind, weights=scfg.teacher, seed=cfg.seed, device=cfg.device)
 
 
+def _take_text_tower(enc: Any, source: Any, spec: str) -> None:
+    """Copy ``source``'s text tower and logit scale (every non-``visual.`` tensor) into ``enc`` (stage 1's
+    ``text_init``); a CheckpointError naming the tensors when the two text towers differ."""
+    own = {k: v for k, v in enc.model.state_dict().items() if not k.startswith("visual.")}
+    text = {k: v for k, v in source.model.state_dict().items() if not k.startswith("visual.")}
+    bad = sorted(set(own) ^ set(text)) + [k for k in set(own) & set(text) if own[k].shape != text[k].shape]
+    if bad:
+        raise CheckpointError(f"stage 1's text_init {spec}: its text tower does not fit the model's ({bad[:5]})")
+    enc.model.load_state_dict(text, strict=False)
+
+
 def _stage_clip(cfg: BuildConfig, data: PretrainData, recipe: dict, progress: bool, tag: dict) -> Path:
     scfg = stage_config("clip", cfg)
     enc = build_encoder("clip", weights=scfg.init or "random:RCLIP-Mini", seed=cfg.seed, device=cfg.device)
+    if getattr(scfg, "text_init", None):
+        _take_text_tower(enc, build_encoder("clip", weights=scfg.text_init, device=cfg.device), scfg.text_init)
     scenes = SceneSet.load(data.scenes)
     t0 = time.perf_counter()
     metrics = train_clip_stage(enc, scenes, scfg, state_path=cfg.work / "clip.train.pt", progress=progress, tag=tag,
@@ -240,7 +254,7 @@ def build_encoders(cfg: BuildConfig, progress: bool = True) -> dict[str, Any]:
     size = "smoke" if cfg.smoke else "full"
     t0 = time.perf_counter()
     data = render_pretraining_data(cfg.data_root, size, progress=progress, workers=cfg.render_workers,
-                                   camera_jitter=cfg.camera_jitter, scene=cfg.scene)
+                                   camera_jitter=cfg.camera_jitter, scene=cfg.scene, texture=cfg.texture or 0.0)
     render_s = time.perf_counter() - t0
     if render_s > 5:
         add_timing(cfg.work, "render_wall", render_s)

@@ -27,7 +27,7 @@ from rclip_policy.envs.render import CAMERAS, SceneRenderer, object_geom_ids
 from rclip_policy.envs.tasks import TaskSpec, get_task, pretraining_tasks
 from rclip_policy.experts.scripted import make_expert
 from rclip_policy.experts.versions import ORIGINAL_EXPERT
-from rclip_policy.pretrain.scenes import SceneRecipe, randomize_appearance
+from rclip_policy.pretrain.scenes import SceneRecipe, appearance_originals, randomize_appearance
 
 __all__ = ["ActionSpec", "ACTIONS", "pretraining_actions", "ClipRecipe", "CLIP_SEED_OFFSET", "clip_shard_maker", "all_instructions"]
 
@@ -92,7 +92,7 @@ class ClipMaker:
                                   scene=self.recipe.scene.scene_version)
             size = self.recipe.scene.image_size
             ren = SceneRenderer(env.model, size, size, self.recipe.scene.camera)
-            originals = {"light": env.model.light_diffuse.copy(), "mat": env.model.mat_rgba.copy(), "geom": env.model.geom_rgba.copy()}
+            originals = appearance_originals(env.model)
             self.envs[action] = (env, ren, object_geom_ids(env.model, task.object_bodies), originals)
         return self.envs[action]
 

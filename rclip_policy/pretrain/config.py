@@ -17,7 +17,7 @@ __all__ = ["STAGES", "SHIPPED_NAMES", "RECIPE_NAMES", "BuildConfig"]
 STAGES = ("clip", "alpha", "robotic", "all")
 SHIPPED_NAMES = {"clip": "clip-mini", "alpha": "alpha-mini", "robotic": "robotic-mini",
                  "robotic-notriplet": "robotic-mini-notriplet"}
-RECIPE_NAMES = ("v2", "v3", "v4")  # presets.RECIPES' keys (named here so that validating imports no torch)
+RECIPE_NAMES = ("v2", "v3", "v4", "v5")  # presets.RECIPES' keys (named here so that validating imports no torch)
 
 
 @dataclass
@@ -40,6 +40,10 @@ class BuildConfig:
         camera_jitter: camera jitter scale of the training renders (``SceneRecipe.camera_jitter``). 0 (the shipped
             build) = the benchmark's fixed camera: under jitter 1 the light switch and the stove knob were never
             learnt (results/encoders.md, Gate 1).
+        texture: largest surface-recolouring magnitude of the training renders (``SceneRecipe.texture``: material
+            swaps and colour blends of the kitchen's surfaces, the ``texture`` shift's change); None = the
+            recipe's (``presets.RECIPE_TEXTURE``: 0.3 for v5, 0 for the builds before). At most
+            ``shift_ranges.LIMITS.texture``: ``texture=0.5`` stays held out.
         scene: the scene version the pretraining data is drawn in and the invariance gate renders in
             (``envs.scenes``): the default ``v1`` (every build so far) or ``light-arm`` (the Panda's visual meshes
             decimated: a rendered step costs ~0.6x on an idle machine, issue 28). Another scene's data has its own
@@ -72,6 +76,7 @@ class BuildConfig:
     threads: int | None = 2
     render_workers: int = 2
     camera_jitter: float = 0.0
+    texture: float | None = None
     scene: str = DEFAULT_SCENE
     exclude: tuple[str, ...] = ()
     substitution: str = "replace"
@@ -99,7 +104,7 @@ class BuildConfig:
         """The config with every default filled in: folders, results folder and per-stage settings (a ValueError
         for a bad option; :func:`.shift_ranges.check_build` checks what the resolved config randomises)."""
         from rclip_policy.encoders.weights import WEIGHTS_DIR
-        from rclip_policy.pretrain.presets import RECIPES, SMOKE_STAGE_CONFIGS
+        from rclip_policy.pretrain.presets import RECIPE_TEXTURE, RECIPES, SMOKE_STAGE_CONFIGS
 
         self.validate()
         work = Path(self.work) / "smoke" if self.smoke else Path(self.work)
@@ -117,5 +122,6 @@ class BuildConfig:
             results = Path(self.results)
         else:  # the shipped build reports into results/; any other build into its work folder
             results = Path("results") if out.resolve() == WEIGHTS_DIR.resolve() else work
+        texture = self.texture if self.texture is not None else (0.0 if self.smoke else RECIPE_TEXTURE.get(self.recipe, 0.0))
         return replace(self, out=out, work=work, data_root=Path(self.data_root), stage_configs=configs,
-                       results=results)
+                       results=results, texture=float(texture))

@@ -69,6 +69,8 @@ def recipe_key(recipe: SceneRecipe | ClipRecipe, meta: dict[str, Any]) -> dict[s
     for d in (key, key.get("scene")):  # a SceneRecipe's own field, or a ClipRecipe's scene's
         if isinstance(d, dict) and d.get("scene_version") == DEFAULT_SCENE:
             del d["scene_version"]
+        if isinstance(d, dict) and d.get("texture") == 0.0:  # added with build v5: absent from older keys
+            del d["texture"]
     return {**key, **meta}
 
 
@@ -79,14 +81,18 @@ def _render_job(kind: str, recipe: Any, meta: dict[str, Any], shards: int, per_s
     return build_shards(kind, recipe_key(recipe, meta), shards, maker, root, progress)
 
 
-def _jobs(size: str, exclude: tuple[str, ...], camera_jitter: float, scene_version: str) -> dict[str, tuple]:
+def _jobs(size: str, exclude: tuple[str, ...], camera_jitter: float, scene_version: str,
+          texture: float = 0.0) -> dict[str, tuple]:
     """field -> (kind, recipe, extra key fields, shards, items per shard, clip seed offset or None)."""
     s = SIZES[size]
-    scene = SceneRecipe(image_size=s.image_size, camera_jitter=camera_jitter, scene_version=scene_version)
+    scene = SceneRecipe(image_size=s.image_size, camera_jitter=camera_jitter, scene_version=scene_version,
+                        texture=texture)
     # jitter unused: one held-out set for all
     canon = SceneRecipe(image_size=s.image_size, canonical=True, scene_version=scene_version)
     clips = ClipRecipe(scene=replace(scene, arm_noise=0.0), exclude=tuple(sorted(exclude)))
-    heldout_clips = replace(clips, exclude=())  # held-out clips cover every action, excluded ones included
+    # held-out clips cover every action, excluded ones included, and no surface recolouring (Gate 3 stays comparable
+    # across builds)
+    heldout_clips = replace(clips, exclude=(), scene=replace(clips.scene, texture=0.0))
     return {
         "heldout_scenes": ("scenes-heldout", canon, {"n": s.heldout_scenes_per_shard, "seed": 2},
                            s.heldout_scene_shards, s.heldout_scenes_per_shard, None),
@@ -100,25 +106,28 @@ def _jobs(size: str, exclude: tuple[str, ...], camera_jitter: float, scene_versi
 
 
 def pretraining_data_folders(root: Path | str, size: str = "full", exclude: tuple[str, ...] = (),
-                             camera_jitter: float = 0.0, scene: str = DEFAULT_SCENE) -> PretrainData:
+                             camera_jitter: float = 0.0, scene: str = DEFAULT_SCENE,
+                             texture: float = 0.0) -> PretrainData:
     """The folders :func:`render_pretraining_data` renders into (or reuses), without rendering anything."""
-    jobs = _jobs(size, exclude, camera_jitter, scene)
+    jobs = _jobs(size, exclude, camera_jitter, scene, texture)
     return PretrainData(**{k: dataset_folder(root, kind, recipe_key(recipe, meta))
                            for k, (kind, recipe, meta, *_) in jobs.items()})
 
 
 def render_pretraining_data(root: Path | str, size: str = "full", exclude: tuple[str, ...] = (), progress: bool = True,
-                            workers: int = 1, camera_jitter: float = 0.0, scene: str = DEFAULT_SCENE) -> PretrainData:
+                            workers: int = 1, camera_jitter: float = 0.0, scene: str = DEFAULT_SCENE,
+                            texture: float = 0.0) -> PretrainData:
     """Render (or reuse) the pretraining data; ``exclude`` leaves tasks' clips out (zero-shot check);
     ``camera_jitter`` is ``SceneRecipe.camera_jitter`` of the training scenes and clips; the shipped build's is 0
     (the benchmark's fixed camera; ``BuildConfig.camera_jitter`` says why). The held-out scenes are canonical
-    whatever it is. ``scene``: the scene version all four datasets are drawn in (``envs.scenes``).
+    whatever it is. ``scene``: the scene version all four datasets are drawn in (``envs.scenes``). ``texture``:
+    ``SceneRecipe.texture`` of the training scenes and clips (0: none, builds v1-v4; v5: 0.3).
 
     ``workers`` > 1 renders the four datasets in that many processes (each dataset's shards are seeded by
     their index, so the result is the same): 2 workers took the full size from ~11 to ~6 min on 2 cores.
     """
     root = Path(root)
-    jobs = _jobs(size, exclude, camera_jitter, scene)
+    jobs = _jobs(size, exclude, camera_jitter, scene, texture)
     if workers <= 1:
         folders = {k: _render_job(*job, root, progress) for k, job in jobs.items()}
     else:

@@ -20,22 +20,25 @@ __all__ = ["SceneSet", "ClipSet", "object_masks", "min_mask_pixels"]
 
 @dataclass
 class SceneSet:
-    """Static scenes: rgb (N,H,W,3) uint8, bits (N,H,W) uint8 (bit k = OBJECTS[k]), states (N, n_objects) bool."""
+    """Static scenes: rgb (N,H,W,3) uint8, bits (N,H,W) uint8 (bit k = OBJECTS[k]), states (N, n_objects) bool;
+    rgb_plain (N,H,W,3) uint8 or None: the same views with the surfaces not recoloured (``SceneRecipe.texture``)."""
 
     rgb: np.ndarray
     bits: np.ndarray
     states: np.ndarray
+    rgb_plain: np.ndarray | None = None
 
     @classmethod
     def load(cls, folder: str | Path) -> "SceneSet":
         d = load_shards(Path(folder))
-        return cls(d["rgb"], d["bits"], d["states"].astype(bool))
+        return cls(d["rgb"], d["bits"], d["states"].astype(bool), d.get("rgb_plain"))
 
     def __len__(self) -> int:
         return len(self.rgb)
 
     def subset(self, idx: np.ndarray) -> "SceneSet":
-        return SceneSet(self.rgb[idx], self.bits[idx], self.states[idx])
+        plain = None if self.rgb_plain is None else self.rgb_plain[idx]
+        return SceneSet(self.rgb[idx], self.bits[idx], self.states[idx], plain)
 
 
 @dataclass

@@ -16,7 +16,7 @@ from rclip_policy.pretrain.stage1_clip import ClipStageConfig
 from rclip_policy.pretrain.stage2_alpha import AlphaStageConfig
 from rclip_policy.pretrain.stage3_robotic import RoboticStageConfig
 
-__all__ = ["V3_AUGMENT", "RECIPES", "FULL_STAGE_CONFIGS", "SMOKE_STAGE_CONFIGS"]
+__all__ = ["V3_AUGMENT", "RECIPES", "RECIPE_TEXTURE", "FULL_STAGE_CONFIGS", "SMOKE_STAGE_CONFIGS"]
 
 V2_STAGE_CONFIGS: dict[str, Any] = {
     # A quarter of each batch is tight crops around one object, mostly the light switch and the stove knob (6x as
@@ -59,8 +59,22 @@ V3_STAGE_CONFIGS: dict[str, Any] = {
 V4_STAGE_CONFIGS: dict[str, Any] = {**V3_STAGE_CONFIGS,
                                     "robotic": replace(V3_STAGE_CONFIGS["robotic"], consistency=0.2)}
 
+# Build v5 (issue 29): a convolutional image tower (RCLIP-Mini-RN, open_clip's ModifiedResNet) from random
+# initialisation, trained by v3's stage-1 recipe against v2's frozen text tower and distilled from v2's CLIP-mini
+# (experiments/conv-tower: with the same recipe it moved 2.5x less than the ViT under camera=0.003, 5x less under
+# a 2-pixel roll, but read texture twice as much); the training renders' surfaces recoloured (RECIPE_TEXTURE: the
+# texture shift's change at U(0, 0.3)), the teachers seeing the unrecoloured views. Stages 2-3 as v4's.
+V5_STAGE_CONFIGS: dict[str, Any] = {
+    "clip": replace(V3_STAGE_CONFIGS["clip"], steps=1500, batch_size=64, lr=5e-4, warmup=50,
+                    init="random:RCLIP-Mini-RN", text_init="shipped:clip-mini@v2"),
+    "alpha": V4_STAGE_CONFIGS["alpha"],
+    "robotic": V4_STAGE_CONFIGS["robotic"],
+}
+
 RECIPES: dict[str, dict[str, Any]] = {"v2": V2_STAGE_CONFIGS, "v3": V3_STAGE_CONFIGS,
-                                      "v4": V4_STAGE_CONFIGS}  # = config.RECIPE_NAMES
+                                      "v4": V4_STAGE_CONFIGS, "v5": V5_STAGE_CONFIGS}  # = config.RECIPE_NAMES
+# The training renders' surface recolouring per recipe (BuildConfig.texture's default; absent: 0).
+RECIPE_TEXTURE: dict[str, float] = {"v5": 0.3}
 FULL_STAGE_CONFIGS = RECIPES["v4"]  # the shipped build's (since 2026-12-21; results/encoders.md)
 
 SMOKE_STAGE_CONFIGS: dict[str, Any] = {  # v3's code paths (augmentation, two views) for a few steps

@@ -22,7 +22,7 @@ from rclip_policy.envs.render import CAMERAS, SceneRenderer, object_geom_ids
 from rclip_policy.envs.scenes import DEFAULT_SCENE
 from rclip_policy.pretrain.objects import OBJECTS
 
-__all__ = ["SceneRecipe", "KitchenSceneSampler", "randomize_appearance", "scene_shard_maker", "caption_scene", "caption_object", "state_caption"]
+__all__ = ["SceneRecipe", "KitchenSceneSampler", "randomize_appearance", "appearance_originals", "undo_surfaces", "scene_shard_maker", "caption_scene", "caption_object", "state_caption"]
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,12 @@ class SceneRecipe:
         arm_noise: half-width (rad) of the uniform arm-joint perturbation around the reset posture.
         light_range: factor range of the light intensities.
         tint: half-width of the per-material RGB tint factor around 1.
+        texture: largest surface-recolouring magnitude (``envs.shifts.recolour_surfaces``, the ``texture`` shift's
+            change): each render draws ``m ~ U(0, texture)``, blends the kitchen's surfaces towards random colours by
+            ``m`` and gives a share ``m`` of them another textured material of the model. 0 (builds v1-v4) = none,
+            and the field is left out of the datasets' content keys; build v5: 0.3 (``texture=0.5`` stays held out).
+            Scene renders then also keep ``rgb_plain``, the same view with the surfaces unchanged (the stages'
+            distillation teacher sees it, so a material swap becomes a nuisance to ignore).
         canonical: no appearance randomisation or camera jitter (the held-out "canonical kitchen" renders).
         scene_version: the scene version drawn (``envs.scenes``; ``--scene``): the default ``v1`` is left out of
             the datasets' content keys, so the renders made before scene versions keep their folders.
@@ -47,17 +53,32 @@ class SceneRecipe:
     arm_noise: float = 0.6
     light_range: tuple[float, float] = (0.6, 1.3)
     tint: float = 0.15
+    texture: float = 0.0
     canonical: bool = False
     scene_version: str = DEFAULT_SCENE
 
 
-def randomize_appearance(model: mujoco.MjModel, originals: dict[str, np.ndarray], rng: np.random.Generator, recipe: SceneRecipe) -> None:
-    """Reset lights and colours to ``originals``, then (unless canonical) scale/tint them at random."""
+SurfaceUndo = tuple[np.ndarray, np.ndarray, np.ndarray]  # (geom ids, their matid, their rgba) before a recolouring
+
+
+def appearance_originals(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """What :func:`randomize_appearance` resets to: lights, material and geom colours, geom materials."""
+    return {"light": model.light_diffuse.copy(), "mat": model.mat_rgba.copy(), "geom": model.geom_rgba.copy(),
+            "matid": model.geom_matid.copy()}
+
+
+def randomize_appearance(model: mujoco.MjModel, originals: dict[str, np.ndarray], rng: np.random.Generator,
+                         recipe: SceneRecipe) -> SurfaceUndo | None:
+    """Reset lights and colours to ``originals``, then (unless canonical) scale/tint them at random and, when
+    ``recipe.texture`` > 0, recolour the surfaces; returns what undoes the surface recolouring (None: none done).
+    With ``texture`` 0 the random draws are those of the builds before it (their renders stay reproducible)."""
     model.light_diffuse[:] = originals["light"]
     model.mat_rgba[:] = originals["mat"]
     model.geom_rgba[:] = originals["geom"]
+    if "matid" in originals:
+        model.geom_matid[:] = originals["matid"]
     if recipe.canonical:
-        return
+        return None
     colour = rng.uniform(0.85, 1.15, 3)
     model.light_diffuse[:] = np.clip(originals["light"] * rng.uniform(*recipe.light_range) * colour, 0, 1)
     t = recipe.tint
@@ -68,6 +89,21 @@ def randomize_appearance(model: mujoco.MjModel, originals: dict[str, np.ndarray]
     own = ~((model.geom_matid >= 0) & np.all(np.isclose(originals["geom"], [0.5, 0.5, 0.5, 1.0]), axis=1))
     tint = rng.uniform(1 - t, 1 + t, (model.ngeom, 3))
     model.geom_rgba[own, :3] = np.clip(originals["geom"][own, :3] * tint[own], 0, 1)
+    if recipe.texture <= 0:
+        return None
+    from rclip_policy.envs.shifts import recolour_surfaces, surface_geoms  # noqa: PLC0415
+
+    geoms = surface_geoms(model)
+    undo = (geoms, model.geom_matid[geoms].copy(), model.geom_rgba[geoms].copy())
+    recolour_surfaces(model, geoms, float(rng.uniform(0, recipe.texture)), rng)
+    return undo
+
+
+def undo_surfaces(model: mujoco.MjModel, undo: SurfaceUndo) -> None:
+    """Put the surfaces back as they were before :func:`randomize_appearance` recoloured them."""
+    geoms, matid, rgba = undo
+    model.geom_matid[geoms] = matid
+    model.geom_rgba[geoms] = rgba
 
 
 class KitchenSceneSampler:
@@ -80,10 +116,11 @@ class KitchenSceneSampler:
         self.model, self.data = self.env.model, self.env.data
         self.renderer = SceneRenderer(self.model, recipe.image_size, recipe.image_size, recipe.camera)
         self.geoms = [object_geom_ids(self.model, o.bodies) for o in OBJECTS]
-        self._originals = {"light": self.model.light_diffuse.copy(), "mat": self.model.mat_rgba.copy(), "geom": self.model.geom_rgba.copy()}
+        self._originals = appearance_originals(self.model)
+        self.plain: np.ndarray | None = None  # the last sample's frame with the surfaces unchanged (texture > 0)
 
-    def _appearance(self, rng: np.random.Generator) -> None:
-        randomize_appearance(self.model, self._originals, rng, self.recipe)
+    def _appearance(self, rng: np.random.Generator) -> SurfaceUndo | None:
+        return randomize_appearance(self.model, self._originals, rng, self.recipe)
 
     def _set_states(self, rng: np.random.Generator, states: np.ndarray) -> None:
         q = self.data.qpos
@@ -100,13 +137,18 @@ class KitchenSceneSampler:
         self._set_states(rng, states)
         self.data.qpos[:7] += rng.uniform(-self.recipe.arm_noise, self.recipe.arm_noise, 7) * (not self.recipe.canonical)
         self.data.qpos[:7] = np.clip(self.data.qpos[:7], self.model.jnt_range[:7, 0], self.model.jnt_range[:7, 1])
-        self._appearance(rng)
+        undo = self._appearance(rng)
         cam = CAMERAS[self.recipe.camera]
         if not self.recipe.canonical and not isinstance(cam, str):
             self.renderer.set_camera(cam.jittered(rng, self.recipe.camera_jitter))
         mujoco.mj_forward(self.model, self.data)
         rgb = self.renderer.rgb(self.data)
         seg = self.renderer.segmentation(self.data)
+        self.plain = None
+        if self.recipe.texture > 0:  # the same view with the surfaces as they were (every sample of such a recipe)
+            if undo is not None:
+                undo_surfaces(self.model, undo)
+            self.plain = self.renderer.rgb(self.data) if undo is not None else rgb.copy()
         bits = np.zeros(seg.shape, np.uint8)
         for k, ids in enumerate(self.geoms):
             bits |= (np.isin(seg, ids).astype(np.uint8) << k)
@@ -156,7 +198,14 @@ def scene_shard_maker(recipe: SceneRecipe, per_shard: int) -> Callable[[np.rando
     def make(rng: np.random.Generator, index: int) -> dict[str, np.ndarray]:
         if not sampler:
             sampler.append(KitchenSceneSampler(recipe))
-        out = [sampler[0].sample(rng) for _ in range(per_shard)]
-        return {"rgb": np.stack([o[0] for o in out]), "bits": np.stack([o[1] for o in out]), "states": np.stack([o[2] for o in out])}
+        out, plain = [], []
+        for _ in range(per_shard):
+            out.append(sampler[0].sample(rng))
+            plain.append(sampler[0].plain)
+        shard = {"rgb": np.stack([o[0] for o in out]), "bits": np.stack([o[1] for o in out]),
+                 "states": np.stack([o[2] for o in out])}
+        if recipe.texture > 0:
+            shard["rgb_plain"] = np.stack(plain)
+        return shard
 
     return make

@@ -35,6 +35,7 @@ class Limits:
     camera_jitter: float = 0.5  # x (+-5 cm look-at, +-10 cm distance, +-5 deg): +-2.5 degrees at most
     light_range: tuple[float, float] = (0.5, 1.5)  # light intensity factor
     tint: float = 0.25  # per-channel tint of the model's own materials and colours, +-
+    texture: float = 0.3  # surface recolouring magnitude (material-swap share and colour blend; texture=0.5 held out)
     # the training views' 2-D augmentation (encoders.augment): far inside the held-out 5 cm / 5 degree camera move
     image_shift: float = 0.04  # of the image side (5 px at 128)
     image_rotate_deg: float = 2.5
@@ -93,11 +94,15 @@ def family_ranges(recipe: SceneRecipe = SceneRecipe(), camera_jitter: float = Bu
         FamilyRange("light", light, f"intensity x [{lim.light_range[0]:g}, {lim.light_range[1]:g}] (of the scene "
                                     "light or of the views' brightness), colour; never the direction",
                     "turned light directions (36 degrees) with intensity beyond the limit", ("light=0.6",)),
-        FamilyRange("texture", f"the model's own materials and colours tinted +-{_pct(recipe.tint)}",
-                    f"tints of the model's own materials and colours <= +-{_pct(lim.tint)}; never another material "
-                    "or a random colour",
-                    "other textured materials on the surfaces and blends towards random colours (texture=0.5: "
-                    "half the surfaces swapped; texture=0.15 already swaps 15%)", ("texture=0.5",)),
+        FamilyRange("texture", f"the model's own materials and colours tinted +-{_pct(recipe.tint)}" + (
+                        f"; the surfaces recoloured as the texture shift does at a magnitude U(0, {recipe.texture:g})"
+                        " per render (that share of them given another of the model's textured materials, colours"
+                        " blended that far towards random ones)" if recipe.texture else
+                        "; never another material or a random colour"),
+                    f"tints <= +-{_pct(lim.tint)}; surface recolouring (the texture shift's change) of magnitude <= "
+                    f"{lim.texture:g}",
+                    "recolouring beyond the limit: texture=0.5 (half the surfaces swapped, colours blended half way "
+                    "to random ones)", ("texture=0.5",)),
         FamilyRange("distractor", "none (only the kitchen's own objects)", "none",
                     "every distractor shape (boxes, spheres, cylinders)", ("distractor=0.05",)),
         FamilyRange("kettle", "on the left or the right back burner", "the back burners",
@@ -126,6 +131,8 @@ def check_recipe(recipe: SceneRecipe, camera_jitter: float, augments: tuple[Any,
         bad.append(f"light range {recipe.light_range} beyond {LIMITS.light_range}")
     if recipe.tint > LIMITS.tint:
         bad.append(f"tint {recipe.tint:g} > {LIMITS.tint:g}")
+    if recipe.texture > LIMITS.texture:
+        bad.append(f"surface recolouring (texture) {recipe.texture:g} > {LIMITS.texture:g}")
     if bad:
         raise ValueError("the pretraining would randomise into the held-out shifts (pretrain.shift_ranges): "
                          + "; ".join(bad))
@@ -136,5 +143,5 @@ def check_build(cfg: BuildConfig) -> BuildConfig:
     beyond :data:`LIMITS`: e.g. ``--camera-jitter 1``). The build calls it before rendering anything."""
     cfg = cfg.resolved()
     augments = tuple(c.augment for c in (cfg.stage_configs or {}).values() if hasattr(c, "augment"))
-    check_recipe(SceneRecipe(camera_jitter=cfg.camera_jitter), cfg.camera_jitter, augments)
+    check_recipe(SceneRecipe(camera_jitter=cfg.camera_jitter, texture=cfg.texture or 0.0), cfg.camera_jitter, augments)
     return cfg

@@ -10,7 +10,8 @@ is open" always meets "the X is closed". A share of each batch can be object-cen
 Build v3 augments every view (:mod:`.augment`) and shows each drawn scene ``views`` times, differently augmented,
 adding ``consistency`` x the cosine distance between a scene's views (:func:`.losses.view_consistency_loss`)
 and ``distill`` x the cosine distance between each augmented view's feature and a frozen teacher's feature of the
-same view unaugmented (:func:`.losses.feature_distillation_loss`; the teacher is built by the caller).
+same view unaugmented (:func:`.losses.feature_distillation_loss`; the teacher is built by the caller); where the
+scenes' surfaces were recoloured (``SceneSet.rgb_plain``, build v5) the teacher sees the view as it was before.
 Batch ``s`` is drawn from ``default_rng([seed, 1, s])``; the loop is :func:`.loop.train_stage`'s.
 """
 
@@ -71,7 +72,12 @@ class ClipStageConfig:
         teacher: weights of the frozen teacher (a ``build_encoder`` spec of a CLIP-kind encoder, e.g.
             ``shipped:clip-mini@v2``, the start weights of build v3); None = no teacher.
         init: weights the stage starts from (a ``build_encoder`` weight spec, e.g. ``shipped:clip-mini@v2``: a
-            continuation of that build); None = random initialisation (``random:RCLIP-Mini``, as in v2).
+            continuation of that build, or ``random:RCLIP-Mini-RN``: another backbone from random initialisation);
+            None = random initialisation (``random:RCLIP-Mini``, as in v2).
+        text_init: weights whose text tower and logit scale replace ``init``'s before training (a CLIP-kind
+            ``build_encoder`` spec with the same text config; build v5: v2's, kept frozen with ``train_text``
+            False, so a new image tower learns against a text tower that already tells every state apart);
+            None = ``init``'s own.
         seed: batch sampling and caption seed (the model's init seed is the build's).
         ckpt_every / log_every: training-state / history period in steps.
     """
@@ -95,6 +101,7 @@ class ClipStageConfig:
     teacher: str | None = None
     train_text: bool = True
     init: str | None = None
+    text_init: str | None = None
     seed: int = 0
     ckpt_every: int = 100
     log_every: int = 10
@@ -121,6 +128,8 @@ def train_clip_stage(
     model = encoder.model
     device = encoder.device
     pixels = preprocess_all(encoder, scenes.rgb)
+    # the teacher's view of a scene whose surfaces were recoloured: the same view unrecoloured (build v5)
+    plain = preprocess_all(encoder, scenes.rgb_plain) if cfg.distill and scenes.rgb_plain is not None else pixels
     states = scenes.states
     n = len(scenes)
     bsz = min(cfg.batch_size, n)
@@ -156,9 +165,10 @@ def train_clip_stage(
             pos = np.concatenate([pos, crop_positives(caps, objs, crop_states)])
             img_in = torch.cat([img_in, encoder.preprocess_rgb(np.stack(views)).float()])
         target = None
-        if cfg.distill:  # the teacher sees the views unaugmented
+        if cfg.distill:  # the teacher sees the views unaugmented (and, where recoloured, with the surfaces as they were)
+            t_in = img_in if plain is pixels else torch.cat([plain[idx].to(device, torch.float32), img_in[len(idx):]])
             with torch.no_grad():
-                target = teacher.model.encode_image(img_in)
+                target = teacher.model.encode_image(t_in)
         if cfg.augment.active:  # drawn after the batch, so the batch is that of the same config without augmentation
             img_in, _ = augment_encoder_inputs(encoder, img_in, draw_params(rng, len(img_in), cfg.augment))
         pos = torch.from_numpy(pos).to(device)

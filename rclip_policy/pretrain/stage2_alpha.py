@@ -104,6 +104,8 @@ def train_alpha_stage(
     model = encoder.model
     device = encoder.device
     pixels = preprocess_all(encoder, scenes.rgb)
+    # the teacher's view of a recoloured scene: the same view unrecoloured (as in stage 1)
+    plain = preprocess_all(encoder, scenes.rgb_plain) if cfg.distill and scenes.rgb_plain is not None else pixels
     size = scenes.rgb.shape[1]
     counts = np.stack([object_masks(scenes.bits, k).reshape(len(scenes), -1).sum(1) for k in range(len(OBJECTS))], 1)
     min_px = min_mask_pixels(size, cfg.min_pixels_at_128)
@@ -142,9 +144,9 @@ def train_alpha_stage(
         alpha = encoder.preprocess_mask(masks, len(idx)).float()
         img_in = pixels[idx].to(device, torch.float32)
         target = None
-        if cfg.distill:  # the teacher sees the views and masks unaugmented
+        if cfg.distill:  # the teacher sees the views and masks unaugmented, the surfaces as they were
             with torch.no_grad():
-                target = teacher.model.visual(img_in, alpha)
+                target = teacher.model.visual(img_in if plain is pixels else plain[idx].to(device, torch.float32), alpha)
         if cfg.augment.active:
             img_in, alpha = augment_encoder_inputs(encoder, img_in, draw_params(rng, len(idx), cfg.augment), alpha)
         img = model.visual(img_in, alpha)

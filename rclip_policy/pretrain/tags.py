@@ -26,7 +26,7 @@ __all__ = ["LATER_OPTIONS", "cfg_tag", "tag_json", "stage_config", "stage_tag", 
 # does not make checkpoints built before it look stale (their tags were written without it).
 LATER_OPTIONS = {"object_weights": None, "crop_share": 0.0, "crop_weights": None, "crop_min_side": 32,
                  "augment": asdict(AugmentConfig()), "views": 1, "consistency": 0.0, "init": None,
-                 "train_text": True, "distill": 0.0, "teacher": None}
+                 "train_text": True, "distill": 0.0, "teacher": None, "text_init": None}
 
 
 def cfg_tag(stage_cfg: Any) -> dict[str, Any]:
@@ -58,9 +58,13 @@ def stage_tag(name: str, cfg: BuildConfig, data: PretrainData) -> dict[str, Any]
     its settings. ``cfg`` must be resolved."""
     scfg = stage_config(name, cfg)
     if name == "clip":
-        tag = {"stage": "clip", "data": data.scenes.name, "backbone": "RCLIP-Mini", "cfg": cfg_tag(scfg)}
-        if getattr(scfg, "init", None):  # a continuation: the starting weights' content, not only their name
+        init = getattr(scfg, "init", None) or ""
+        backbone = init.removeprefix("random:") if init.startswith("random:") else "RCLIP-Mini"
+        tag = {"stage": "clip", "data": data.scenes.name, "backbone": backbone, "cfg": cfg_tag(scfg)}
+        if init and not init.startswith("random:"):  # a continuation: the starting weights' content, not only their name
             tag["init_fingerprint"] = weights_fingerprint(scfg.init)
+        if getattr(scfg, "text_init", None):
+            tag["text_init_fingerprint"] = weights_fingerprint(scfg.text_init)
         return _with_teacher(tag, scfg)
     if name == "alpha":
         base = checkpoint_paths(cfg.out / SHIPPED_NAMES["clip"])[0]
