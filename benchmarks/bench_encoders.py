@@ -1,7 +1,7 @@
 """Throughput of the frozen encoders on CPU (2 threads), and the cost of the observation wrapper.
 
-Prints, for every encoder kind (clip, alpha, robotic) on the backbones RCLIP-Tiny, RCLIP-Mini, ViT-B-32 and
-ViT-B-16 (random weights: the cost does not depend on them), image-encoding frames/s at batch 1 and batch 64
+Prints, for every encoder kind (clip, alpha, robotic) on the backbones RCLIP-Tiny, RCLIP-Mini, RCLIP-Mini-RN (build v5's
+ResNet), ViT-B-32 and ViT-B-16 (random weights: the cost does not depend on them), image-encoding frames/s at batch 1 and batch 64
 from 128x128 uint8 frames (the kitchen's default render size; resizing is included), plus Robotic-CLIP's per-step
 text cost. Then the wrapper overhead per env step over the bare env, on the real kitchen env when it can be built
 and on a fake env with the same observation space.
@@ -48,7 +48,7 @@ def frames(b: int, size: int = FRAME, seed: int = 0) -> tuple[np.ndarray, np.nda
 def bench_encoders(backbones: list[str]) -> None:
     print(f"\n== image encoding, {FRAME}x{FRAME} uint8 frames -> features (frames/s, torch threads = "
           f"{torch.get_num_threads()}) ==")
-    print(f"{'backbone':<12}{'encoder':<10}{'input':>6}{'batch 1':>10}{'batch 64':>10}{'robotic text/s @64':>20}")
+    print(f"{'backbone':<15}{'encoder':<10}{'input':>6}{'batch 1':>10}{'batch 64':>10}{'robotic text/s @64':>20}")
     for backbone in backbones:
         heavy = backbone.startswith("ViT-B")
         budget = 1.0 if heavy else 1.5
@@ -64,7 +64,7 @@ def bench_encoders(backbones: list[str]) -> None:
                 t = rate(lambda: enc.encode_text_with_frames(texts, rgb64, m64, rgb64, m64), 64, budget,
                          max_iters=1 if heavy else 20)
                 text = f"{t:.0f}"
-            print(f"{backbone:<12}{kind:<10}{enc.image_size:>6}{b1:>10.1f}{b64:>10.1f}{text:>20}", flush=True)
+            print(f"{backbone:<15}{kind:<10}{enc.image_size:>6}{b1:>10.1f}{b64:>10.1f}{text:>20}", flush=True)
             del enc
 
 
@@ -137,7 +137,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    backbones = ["RCLIP-Tiny", "RCLIP-Mini"] + ([] if args.quick else ["ViT-B-32", "ViT-B-16"])
+    backbones = ["RCLIP-Tiny", "RCLIP-Mini", "RCLIP-Mini-RN"] + ([] if args.quick else ["ViT-B-32", "ViT-B-16"])
     t0 = time.perf_counter()
     bench_encoders(backbones)
     bench_wrapper("RCLIP-Mini")
