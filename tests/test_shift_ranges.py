@@ -30,6 +30,9 @@ def test_every_shift_family_has_a_row_and_the_text_follows_the_recipe() -> None:
     other = family_ranges(SceneRecipe(light_range=(0.7, 1.2), tint=0.1), camera_jitter=0.4)
     assert "U(0.7, 1.2)" in other["light"].pretraining and "+-10%" in other["texture"].pretraining
     assert "+-2 deg" in other["camera"].pretraining
+    assert "never another material" in other["texture"].pretraining  # builds v1-v4: no surface recolouring
+    v5 = family_ranges(SceneRecipe(texture=0.3))["texture"]
+    assert "U(0, 0.3)" in v5.pretraining and "never" not in v5.pretraining and "0.3" in v5.limit
     assert all(ShiftSet.parse(v) for v in heldout_views())
 
 

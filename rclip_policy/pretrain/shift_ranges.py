@@ -67,12 +67,21 @@ def _shipped_augment() -> Any:
     return FULL_STAGE_CONFIGS["clip"].augment
 
 
-def family_ranges(recipe: SceneRecipe = SceneRecipe(), camera_jitter: float = BuildConfig.camera_jitter,
+def shipped_scene_recipe() -> SceneRecipe:
+    """The scene renders' appearance recipe of the shipped build (its recipe's surface recolouring included)."""
+    from rclip_policy.pretrain.presets import RECIPE_TEXTURE  # noqa: PLC0415 (torch: only when asked)
+
+    return SceneRecipe(texture=RECIPE_TEXTURE.get(BuildConfig.recipe, 0.0))
+
+
+def family_ranges(recipe: SceneRecipe | None = None, camera_jitter: float = BuildConfig.camera_jitter,
                   augment: Any = None) -> dict[str, FamilyRange]:
     """The table for a build with ``recipe`` (the scene renders' appearance), ``camera_jitter`` (the build's
     option; it overrides the recipe's) and ``augment`` (the training views' :class:`rclip_policy.encoders.augment.AugmentConfig`; None:
-    the shipped build's); the defaults describe the shipped build."""
+    the shipped build's; ``recipe`` None: the shipped build's, :func:`shipped_scene_recipe`); the defaults describe the
+    shipped build."""
     aug = augment if augment is not None else _shipped_augment()
+    recipe = recipe if recipe is not None else shipped_scene_recipe()
     lo, hi = recipe.light_range
     cam = ("the fixed benchmark camera" if camera_jitter == 0 else
            f"jitter {camera_jitter:g}: look-at +-{5 * camera_jitter:g} cm, distance +-{10 * camera_jitter:g} cm, "
