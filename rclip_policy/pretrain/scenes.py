@@ -1,7 +1,8 @@
 """Randomised static kitchen renders for the CLIP and Alpha-CLIP stages.
 
 Each sample sets every object's state at random (open/closed, on/off, kettle left/right), perturbs the robot's
-arm, jitters the camera and randomises the appearance (light intensity and colour, material tints), then renders
+arm, jitters the camera and randomises the appearance (light intensity and colour, material tints; with
+``SceneRecipe.texture`` also the surfaces' materials and colours, keeping the unrecoloured twin), then renders
 one RGB frame and one segmentation frame. The segmentation gives every object's mask at once, stored as a bit
 field (bit k = ``OBJECTS[k]``). Captions are generated from the true states, with several phrasings
 (``caption_scene``, ``caption_object``), so a sample can be re-captioned every epoch.
