@@ -22,7 +22,8 @@ the shipped build; the kettle on the left or right back burner):
 * ``camera``: OUTSIDE (the shipped encoders saw the benchmark camera only; ``BuildConfig.camera_jitter = 0``).
 * ``light``: intensity and colour INSIDE for magnitude <= ~0.3, direction OUTSIDE (never changed in pretraining).
 * ``texture``: the colour blend OUTSIDE beyond magnitude ~0.15; the swap to other textured materials (a share of
-  the surfaces equal to the magnitude) OUTSIDE at any magnitude.
+  the surfaces equal to the magnitude) OUTSIDE at any magnitude. (Build v5, not the default yet, recolours the
+  training surfaces by this shift's own change up to magnitude 0.3: for it ``texture`` <= 0.3 is INSIDE.)
 
 The held-out part of each family, which no build's pretraining may randomise, is in ``pretrain.shift_ranges``.
 * ``distractor``: OUTSIDE (pretraining scenes hold only the kitchen's own objects).
