@@ -64,6 +64,18 @@ def test_v3_shares_v4s_image_towers_and_its_adapters_come_from_git_history() -> 
         assert weights_fingerprint(f"shipped:{name}@v3") != weights_fingerprint(f"shipped:{name}")
 
 
+def test_v5_is_kept_beside_the_default_and_loads_its_resnet_towers() -> None:
+    from rclip_policy.encoders import build_encoder  # noqa: PLC0415
+
+    v5 = BUILDS["v5"]
+    for name, sha in v5.sha256.items():
+        path = shipped_path(f"{name}@v5")
+        assert path == WEIGHTS_DIR / "v5" / f"{name}.safetensors" and file_sha256(path) == sha
+        assert weights_fingerprint(f"shipped:{name}@v5") != weights_fingerprint(f"shipped:{name}")
+    alpha = build_encoder("alpha", weights="shipped:alpha-mini@v5")
+    assert type(alpha.model.visual).__name__ == "AlphaModifiedResNet" and alpha.backbone == "RCLIP-Mini-RN"
+
+
 def test_v2_is_no_longer_taken_from_the_weights_folder(tmp_path) -> None:
     """The top-level files are v3's now: asking for v2 restores v2's files from git history (or says where)."""
     probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{V2.commit}^{{commit}}"],
@@ -90,7 +102,7 @@ def test_a_kept_old_build_folder_is_found_and_a_rebuilt_top_level_file_is_not_ta
 
 
 def test_refusals_name_the_valid_versions_and_names() -> None:
-    with pytest.raises(UnknownNameError, match="valid versions: v1, v2, v3, v4"):
+    with pytest.raises(UnknownNameError, match="valid versions: v1, v2, v3, v4, v5"):
         shipped_path("clip-mini@v9")
     with pytest.raises(UnknownNameError, match="valid: clip-mini"):
         shipped_path("clop-mini@v2")

@@ -1,6 +1,7 @@
 """Versioned names of the shipped builds: ``shipped:<name>@<version>``, e.g. ``shipped:clip-mini@v2``.
 
-``shipped:clip-mini`` names whatever build ``rclip_policy/weights/`` holds now (v4); ``shipped:clip-mini@v2`` names
+``shipped:clip-mini`` names whatever build ``rclip_policy/weights/`` holds now (v4; build v5 is kept beside it in
+``rclip_policy/weights/v5/``, ``shipped:clip-mini@v5``); ``shipped:clip-mini@v2`` names
 one build for good (``@v1``: the session-2 build of the first policy tables; ``@v2``: the build of every table
 made before 2026-12-21), so a committed table made with it
 stays reproducible after a rebuild. :data:`BUILDS` records each build's files by their sha256 (the ``sha256`` of
@@ -32,13 +33,15 @@ __all__ = ["ShippedBuild", "BUILDS", "split_version", "build_of", "build_in", "v
 
 @dataclass(frozen=True)
 class ShippedBuild:
-    """One shipped build: its version, date, a commit holding its files, and each file's sha256."""
+    """One shipped build: its version, date, a commit holding its files, and each file's sha256; ``folder``: where
+    in ``rclip_policy/weights/`` that commit holds them ("": the top level; "v5/": a build kept beside the default)."""
 
     version: str
     date: str
     commit: str
     sha256: dict[str, str]
     description: str
+    folder: str = ""
 
 
 BUILDS: dict[str, ShippedBuild] = {b.version: b for b in (
@@ -67,6 +70,13 @@ BUILDS: dict[str, ShippedBuild] = {b.version: b for b in (
         "robotic-mini-notriplet": "1e4d1e925bbc7fbae5ab47af65a624aa040bd90320932587972d696243d70710",
     }, "the session-19 build: v3 with the Robotic-CLIP adapter's text held to its unaugmented pair (consistency "
        "0.2); clip-mini and alpha-mini are v3's files (results/encoders.md)"),
+    ShippedBuild("v5", "2026-12-21", "__V5_COMMIT__", {
+        "clip-mini": "49e7947159e12e27df517a3ed2bbdfff9d81de94283209a34de2ddcf8173a064",
+        "alpha-mini": "7f5560284af924daeff6952083f45b9506704f3aad57ca896aedc952ce59547f",
+        "robotic-mini": "621937f65c597ce62cce371f133fb2110cbaadecfa5ee14d6519df8b6b6819cb",
+        "robotic-mini-notriplet": "016bd430a01e56e2560dfa8eeb966c0adcb0a541711a72ef4adf6f37fcba517c",
+    }, "the session-20 build, kept beside the default in rclip_policy/weights/v5/: a ResNet image tower from "
+       "scratch and recoloured training surfaces (results/encoders.md, 'Build v5')", folder="v5/"),
 )}
 
 
@@ -136,7 +146,8 @@ def _restore_from_git(name: str, build: ShippedBuild, weights_dir: Path, dest: P
             if target.is_file():
                 continue
             try:
-                blob = subprocess.run(["git", "-C", str(weights_dir), "show", f"{build.commit}:./{stem}{ext}"],
+                blob = subprocess.run(["git", "-C", str(weights_dir), "show",
+                                       f"{build.commit}:./{build.folder}{stem}{ext}"],
                                       capture_output=True, check=True, timeout=120).stdout
             except (OSError, subprocess.SubprocessError):
                 return False
@@ -165,6 +176,6 @@ def versioned_path(name: str, version: str, weights_dir: Path, *, must_exist: bo
         raise MissingWeightsError(
             f"shipped weights {name}@{version} ({build.description}) are not here: looked in "
             f"{', '.join(str(c) for c in candidates)}. They are in git at commit {build.commit}: from a checkout, "
-            f"`git show {build.commit}:rclip_policy/weights/{name}.safetensors` (and its .json, and the files it "
-            f"names as its base) into {weights_dir / version}")
+            f"`git show {build.commit}:rclip_policy/weights/{build.folder}{name}.safetensors` (and its .json, and "
+            f"the files it names as its base) into {weights_dir / version}")
     return cache / f"{name}.safetensors"
