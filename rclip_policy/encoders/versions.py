@@ -70,7 +70,7 @@ BUILDS: dict[str, ShippedBuild] = {b.version: b for b in (
         "robotic-mini-notriplet": "1e4d1e925bbc7fbae5ab47af65a624aa040bd90320932587972d696243d70710",
     }, "the session-19 build: v3 with the Robotic-CLIP adapter's text held to its unaugmented pair (consistency "
        "0.2); clip-mini and alpha-mini are v3's files (results/encoders.md)"),
-    ShippedBuild("v5", "2026-12-21", "__V5_COMMIT__", {
+    ShippedBuild("v5", "2026-12-21", "75866e2", {
         "clip-mini": "49e7947159e12e27df517a3ed2bbdfff9d81de94283209a34de2ddcf8173a064",
         "alpha-mini": "7f5560284af924daeff6952083f45b9506704f3aad57ca896aedc952ce59547f",
         "robotic-mini": "621937f65c597ce62cce371f133fb2110cbaadecfa5ee14d6519df8b6b6819cb",
