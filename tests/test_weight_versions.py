@@ -76,6 +76,17 @@ def test_v5_is_kept_beside_the_default_and_loads_its_resnet_towers() -> None:
     assert type(alpha.model.visual).__name__ == "AlphaModifiedResNet" and alpha.backbone == "RCLIP-Mini-RN"
 
 
+def test_a_build_kept_in_a_subfolder_is_restored_from_that_folder_in_git(tmp_path) -> None:
+    v5 = BUILDS["v5"]
+    probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{v5.commit}^{{commit}}"],
+                           capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"not a git checkout with commit {v5.commit}")
+    assert _restore_from_git(SMALL, v5, WEIGHTS_DIR, tmp_path / "v5")
+    for stem in ("clip-mini", "alpha-mini", SMALL):
+        assert file_sha256(tmp_path / "v5" / f"{stem}.safetensors") == v5.sha256[stem]
+
+
 def test_v2_is_no_longer_taken_from_the_weights_folder(tmp_path) -> None:
     """The top-level files are v3's now: asking for v2 restores v2's files from git history (or says where)."""
     probe = subprocess.run(["git", "-C", str(WEIGHTS_DIR), "cat-file", "-e", f"{V2.commit}^{{commit}}"],
