@@ -42,6 +42,8 @@ def test_alpha_resnet_is_clip_until_its_alpha_conv_learns():
     torch.testing.assert_close(alpha.encode_image(rgb, mask), clip.encode_image(rgb), atol=1e-6, rtol=0)
     randomize_alpha(alpha)
     assert not torch.allclose(alpha.encode_image(rgb, mask), alpha.encode_image(rgb))
+    with pytest.raises(TypeError, match="expected an open_clip ModifiedResNet, got VisionTransformer"):
+        AlphaModifiedResNet.adopt(build_encoder("clip", weights=TINY).model.visual)
 
 
 def test_resnet_checkpoints_round_trip_in_the_shipped_format(tmp_path):

@@ -20,7 +20,7 @@ names, ``attn.in_proj.weight`` instead of ``attn.in_proj_weight``) load with :fu
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from open_clip.model import CLIP
@@ -72,15 +72,23 @@ def _adopt(cls: type, tower: nn.Module) -> Any:
     return obj
 
 
-class AlphaVisionTransformer(VisionTransformer):
-    """open_clip ViT + ``conv1_alpha``; ``forward(x, alpha=None)`` (None: plain CLIP)."""
+class _AlphaTower:
+    """``adopt``: wrap an existing open_clip tower of exactly ``_base``'s type, sharing its modules/parameters,
+    and add a zero ``conv1_alpha``."""
+
+    _base: ClassVar[type]
 
     @classmethod
-    def adopt(cls, vit: VisionTransformer) -> "AlphaVisionTransformer":
-        """Wrap an existing open_clip ViT, sharing its modules/parameters, and add a zero ``conv1_alpha``."""
-        if type(vit) is not VisionTransformer:
-            raise TypeError(f"expected an open_clip VisionTransformer, got {type(vit).__name__}")
-        return _adopt(cls, vit)
+    def adopt(cls, tower: nn.Module) -> Any:
+        if type(tower) is not cls._base:
+            raise TypeError(f"expected an open_clip {cls._base.__name__}, got {type(tower).__name__}")
+        return _adopt(cls, tower)
+
+
+class AlphaVisionTransformer(_AlphaTower, VisionTransformer):
+    """open_clip ViT + ``conv1_alpha``; ``forward(x, alpha=None)`` (None: plain CLIP)."""
+
+    _base = VisionTransformer
 
     def _embeds(self, x: torch.Tensor, alpha: torch.Tensor | None = None) -> torch.Tensor:
         # Same as open_clip's VisionTransformer._embeds, plus the alpha conv on the patch tokens.
@@ -101,15 +109,10 @@ class AlphaVisionTransformer(VisionTransformer):
         return (pooled, tokens) if self.output_tokens else pooled
 
 
-class AlphaModifiedResNet(ModifiedResNet):
+class AlphaModifiedResNet(_AlphaTower, ModifiedResNet):
     """open_clip ModifiedResNet + ``conv1_alpha`` beside the stem's first convolution; ``forward(x, alpha=None)``."""
 
-    @classmethod
-    def adopt(cls, rn: ModifiedResNet) -> "AlphaModifiedResNet":
-        """Wrap an existing open_clip ModifiedResNet, sharing its modules/parameters, and add a zero ``conv1_alpha``."""
-        if type(rn) is not ModifiedResNet:
-            raise TypeError(f"expected an open_clip ModifiedResNet, got {type(rn).__name__}")
-        return _adopt(cls, rn)
+    _base = ModifiedResNet
 
     def forward(self, x: torch.Tensor, alpha: torch.Tensor | None = None) -> torch.Tensor:
         x = self.conv1(x)  # ModifiedResNet.stem, with the alpha conv added before the first batch norm
