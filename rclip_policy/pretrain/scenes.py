@@ -63,9 +63,12 @@ SurfaceUndo = tuple[np.ndarray, np.ndarray, np.ndarray]  # (geom ids, their mati
 
 
 def appearance_originals(model: mujoco.MjModel) -> dict[str, np.ndarray]:
-    """What :func:`randomize_appearance` resets to: lights, material and geom colours, geom materials."""
+    """What :func:`randomize_appearance` resets to: lights, material and geom colours, geom materials; and the
+    surfaces it may recolour (found once here, not at every render)."""
+    from rclip_policy.envs.shifts import surface_geoms  # noqa: PLC0415
+
     return {"light": model.light_diffuse.copy(), "mat": model.mat_rgba.copy(), "geom": model.geom_rgba.copy(),
-            "matid": model.geom_matid.copy()}
+            "matid": model.geom_matid.copy(), "surfaces": surface_geoms(model)}
 
 
 def randomize_appearance(model: mujoco.MjModel, originals: dict[str, np.ndarray], rng: np.random.Generator,
@@ -94,7 +97,7 @@ def randomize_appearance(model: mujoco.MjModel, originals: dict[str, np.ndarray]
         return None
     from rclip_policy.envs.shifts import recolour_surfaces, surface_geoms  # noqa: PLC0415
 
-    geoms = surface_geoms(model)
+    geoms = originals["surfaces"] if "surfaces" in originals else surface_geoms(model)
     undo = (geoms, model.geom_matid[geoms].copy(), model.geom_rgba[geoms].copy())
     recolour_surfaces(model, geoms, float(rng.uniform(0, recipe.texture)), rng)
     return undo

@@ -36,7 +36,7 @@ from rclip_policy.pretrain.losses import (
     view_consistency_loss,
 )
 from rclip_policy.pretrain.loop import train_stage
-from rclip_policy.pretrain.towers import TextCache, encode_captions, frozen_teacher, preprocess_all
+from rclip_policy.pretrain.towers import TextCache, encode_captions, frozen_teacher, preprocess_all, teacher_pixels
 
 __all__ = ["ClipStageConfig", "train_clip_stage"]
 
@@ -129,7 +129,7 @@ def train_clip_stage(
     device = encoder.device
     pixels = preprocess_all(encoder, scenes.rgb)
     # the teacher's view of a scene whose surfaces were recoloured: the same view unrecoloured (build v5)
-    plain = preprocess_all(encoder, scenes.rgb_plain) if cfg.distill and scenes.rgb_plain is not None else pixels
+    plain = teacher_pixels(encoder, scenes, pixels, cfg.distill)
     states = scenes.states
     n = len(scenes)
     bsz = min(cfg.batch_size, n)

@@ -39,7 +39,7 @@ from rclip_policy.pretrain.losses import (
 )
 from rclip_policy.pretrain.loop import train_stage
 from rclip_policy.pretrain.objects import OBJECTS
-from rclip_policy.pretrain.towers import TextCache, frozen_teacher, preprocess_all
+from rclip_policy.pretrain.towers import TextCache, frozen_teacher, preprocess_all, teacher_pixels
 
 __all__ = ["AlphaStageConfig", "sample_regions", "train_alpha_stage"]
 
@@ -105,7 +105,7 @@ def train_alpha_stage(
     device = encoder.device
     pixels = preprocess_all(encoder, scenes.rgb)
     # the teacher's view of a recoloured scene: the same view unrecoloured (as in stage 1)
-    plain = preprocess_all(encoder, scenes.rgb_plain) if cfg.distill and scenes.rgb_plain is not None else pixels
+    plain = teacher_pixels(encoder, scenes, pixels, cfg.distill)
     size = scenes.rgb.shape[1]
     counts = np.stack([object_masks(scenes.bits, k).reshape(len(scenes), -1).sum(1) for k in range(len(OBJECTS))], 1)
     min_px = min_mask_pixels(size, cfg.min_pixels_at_128)

@@ -12,13 +12,21 @@ import torch
 from rclip_policy.encoders.base import FrozenEncoder
 from rclip_policy.encoders.robotic import text_features_from_embeddings
 
-__all__ = ["preprocess_all", "encode_text_fast", "encode_captions", "TextCache", "frozen_teacher"]
+__all__ = ["preprocess_all", "teacher_pixels", "encode_text_fast", "encode_captions", "TextCache", "frozen_teacher"]
 
 
 def preprocess_all(encoder: FrozenEncoder, rgb: np.ndarray, chunk: int = 256) -> torch.Tensor:
     """All frames resized + normalised once (fp16 in memory, float32 per batch)."""
     out = [encoder.preprocess_rgb(rgb[i:i + chunk]).to(torch.float16) for i in range(0, len(rgb), chunk)]
     return torch.cat(out)
+
+
+def teacher_pixels(encoder: FrozenEncoder, scenes: Any, pixels: torch.Tensor, distill: float) -> torch.Tensor:
+    """What a stage's distillation teacher sees: the scenes' unrecoloured twins (``SceneSet.rgb_plain``, build v5),
+    preprocessed once, when there are any and the stage distils; else ``pixels`` itself (the same object)."""
+    if distill and getattr(scenes, "rgb_plain", None) is not None:
+        return preprocess_all(encoder, scenes.rgb_plain)
+    return pixels
 
 
 def encode_text_fast(model: Any, tokens: torch.Tensor) -> torch.Tensor:
