@@ -4,11 +4,11 @@ wall times, the speed-up and whether the two give identical per-episode outcomes
 
     python benchmarks/bench_sweep.py [--workers 2] [--encoders proprio,clip] [--tasks switch_on_light,slide_cabinet]
                                      [--seeds 0-1] [--demos 5] [--steps 400] [--episodes 10] [--keep DIR]
-    python benchmarks/bench_sweep.py --scenes v1,light-arm ...   # the same sweep once per scene version
+    python benchmarks/bench_sweep.py --scenes v1,light-arm,fast ...   # the same sweep once per scene version
 
-``--scenes A,B`` (issue 28's throughput goal) runs the grid as a sweep once in each scene version instead, each
-from empty folders, alternating A, B, A, B for ``--rounds`` rounds, and prints the walls, their ratio B / A, the
-summed per-phase times of the records (demos, encode, bc, val_eval, test_eval) and their ratios.
+``--scenes A,B[,C...]`` (issue 28's throughput goal) runs the grid as a sweep once in each scene version instead,
+each from empty folders, alternating A, B, ... for ``--rounds`` rounds, and prints the walls, their ratios to A,
+the summed per-phase times of the records (demos, encode, bc, val_eval, test_eval) and their ratios.
 
 Both runs use one torch / OpenMP / llvmpipe thread per unit, so the sequential run uses one core and the sweep
 N. The machine's load average is printed before each run: other processes on the cores skew the figures.
@@ -89,26 +89,31 @@ def phases(records: dict[str, RunRecord]) -> dict[str, float]:
 
 
 def compare_scenes(args: argparse.Namespace, root: Path) -> None:
-    """The same sweep in two scene versions, alternated, each from empty folders; walls, phases and ratios."""
-    a, b = args.scenes.split(",")
-    walls: dict[str, list[float]] = {a: [], b: []}
-    summed: dict[str, dict[str, float]] = {a: dict.fromkeys(PHASES, 0.0), b: dict.fromkeys(PHASES, 0.0)}
-    wins: dict[str, int] = {a: 0, b: 0}
+    """The same sweep in two or more scene versions, alternated, each from empty folders; walls, phases and their
+    ratios to the first scene."""
+    scenes = args.scenes.split(",")
+    walls: dict[str, list[float]] = {s: [] for s in scenes}
+    summed: dict[str, dict[str, float]] = {s: dict.fromkeys(PHASES, 0.0) for s in scenes}
+    wins: dict[str, int] = dict.fromkeys(scenes, 0)
     for rnd in range(args.rounds):
-        for scene in (a, b):
+        for scene in scenes:
             units = plan(args, root / f"{scene}-{rnd}", scene)
             dt, recs = timed(f"round {rnd}, scene {scene} ({len(units)} units, {args.workers} workers)", parallel,
                              units, args.workers)
             walls[scene].append(dt)
             summed[scene] = {p: summed[scene][p] + v for p, v in phases(recs).items()}
             wins[scene] += sum(sum(r.outcomes) for r in recs.values())
-    wa, wb = sum(walls[a]), sum(walls[b])
-    print(f"sweep wall, {args.rounds} round(s): {a} {wa:.1f} s, {b} {wb:.1f} s, ratio {b}/{a} {wb / wa:.2f}")
-    print(f"{'phase (summed over units)':26s} {a:>10s} {b:>10s} {'ratio':>7s}")
+    a = scenes[0]
+    wa = sum(walls[a])
+    print(f"sweep wall, {args.rounds} round(s): " + ", ".join(f"{s} {sum(walls[s]):.1f} s" for s in scenes)
+          + "; ratios to " + a + ": " + ", ".join(f"{s} {sum(walls[s]) / wa:.2f}" for s in scenes[1:]))
+    print(f"{'phase (summed over units)':26s} " + " ".join(f"{s:>10s}" for s in scenes)
+          + " " + " ".join(f"{s + '/' + a:>14s}" for s in scenes[1:]))
     for p in PHASES:
-        x, y = summed[a][p], summed[b][p]
-        print(f"{p:26s} {x:10.1f} {y:10.1f} {(y / x if x else float('nan')):7.2f}")
-    print(f"successes (best checkpoint, all rounds): {a} {wins[a]}, {b} {wins[b]}")
+        x = summed[a][p]
+        print(f"{p:26s} " + " ".join(f"{summed[s][p]:10.1f}" for s in scenes) + " "
+              + " ".join(f"{(summed[s][p] / x if x else float('nan')):14.2f}" for s in scenes[1:]))
+    print("successes (best checkpoint, all rounds): " + ", ".join(f"{s} {wins[s]}" for s in scenes))
 
 
 def main() -> None:
@@ -125,7 +130,7 @@ def main() -> None:
     ap.add_argument("--liv-steps", type=int, default=100)
     ap.add_argument("--image-size", type=int, default=64)
     ap.add_argument("--keep", type=Path, default=None, help="keep both runs' folders here (default: deleted)")
-    ap.add_argument("--scenes", default=None, help="A,B: the sweep once per scene version instead (e.g. v1,light-arm)")
+    ap.add_argument("--scenes", default=None, help="A,B[,C...]: the sweep once per scene version instead (e.g. v1,light-arm,fast); ratios to A")
     ap.add_argument("--rounds", type=int, default=1, help="with --scenes: alternated rounds of A then B")
     args = ap.parse_args()
     root = Path(args.keep or tempfile.mkdtemp(prefix="bench_sweep_"))

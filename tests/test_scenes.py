@@ -87,8 +87,9 @@ def test_light_arm_has_a_tenth_of_the_arm_faces_and_the_rest_unchanged(state_env
         assert light.mesh_facenum[i] == v1.mesh_facenum[i]
 
 
-def test_light_arm_changes_no_physics_field(state_envs):
-    light, v1 = state_envs["light-arm"].model, state_envs["v1"].model
+@pytest.mark.parametrize("scene", ["light-arm", "fast"])
+def test_light_scenes_change_no_physics_field(state_envs, scene):
+    light, v1 = state_envs[scene].model, state_envs["v1"].model
     for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_pos", "dof_armature",
                   "jnt_range", "actuator_gainprm", "geom_contype", "geom_conaffinity", "geom_friction"):
         assert np.array_equal(getattr(light, field), getattr(v1, field)), field
@@ -103,7 +104,7 @@ def test_light_arm_rolls_out_the_same_states_bit_for_bit(state_envs):
     """A noisy expert episode of open_microwave (contacts with the handle included): qpos, qvel and time equal at
     every step, and the observations (proprio with the env's noise) too."""
     runs = []
-    for scene in ("v1", "light-arm"):
+    for scene in ("v1", "light-arm", "fast"):
         env = state_envs[scene]
         obs, _ = env.reset(seed=3)
         expert, states, success = make_expert(env, noise=0.1, seed=3), [], False
@@ -114,8 +115,22 @@ def test_light_arm_rolls_out_the_same_states_bit_for_bit(state_envs):
                 success = info["success"]
                 break
         runs.append((np.stack(states), success))
-    (a, ok_a), (b, ok_b) = runs
-    assert ok_a and ok_b and a.shape == b.shape and np.array_equal(a, b)
+    (a, ok_a), *others = runs
+    assert ok_a
+    for b, ok_b in others:
+        assert ok_b and a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_fast_is_light_arm_with_coarser_primitives(state_envs):
+    """The same arrays as light-arm (meshes included); only the built-in shapes' tessellation, which the GL context
+    reads, differs; the other scenes keep the model's 28 x 16."""
+    fast, light = state_envs["fast"].model, state_envs["light-arm"].model
+    for field in ("mesh_vert", "mesh_face", "geom_pos", "geom_size", "geom_type", "geom_rgba", "body_mass"):
+        assert np.array_equal(getattr(fast, field), getattr(light, field)), field
+    assert (fast.vis.quality.numslices, fast.vis.quality.numstacks) == SCENES["fast"].primitives == (16, 8)
+    for scene in ("v1", "light-arm"):
+        q = state_envs[scene].model.vis.quality
+        assert (q.numslices, q.numstacks) == (28, 16) and SCENES[scene].primitives is None
 
 
 @pytest.mark.render
@@ -124,6 +139,20 @@ def test_light_arm_renders_the_arm_a_little_differently():
     frames = [env.reset(seed=7)[0]["pixels"].astype(int) for env in envs]
     changed = (np.abs(frames[0] - frames[1]).max(axis=2) > 8).mean()
     assert 0 < changed < 0.1  # the arm's silhouette and shading, not the kitchen
+    for env in envs:
+        env.close()
+
+
+@pytest.mark.render
+def test_fast_changes_a_few_pixels_of_the_round_shapes_and_no_mask():
+    """Coarser cylinders and capsules (knobs, handles) move edge pixels only: far fewer than the arm's decimation
+    (light-arm vs v1: ~1.4% at 128 px), and the task object's mask not at all at this state."""
+    envs = [KitchenPixelEnv("open_microwave", image_size=128, scene=s) for s in ("light-arm", "fast")]
+    obs = [env.reset(seed=7)[0] for env in envs]
+    frames = [o["pixels"].astype(int) for o in obs]
+    changed = (np.abs(frames[0] - frames[1]).max(axis=2) > 8).mean()
+    assert 0 < changed < 0.005
+    assert np.array_equal(obs[0]["mask"], obs[1]["mask"]) and obs[0]["mask"].any()
     for env in envs:
         env.close()
 

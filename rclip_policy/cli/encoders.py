@@ -38,7 +38,7 @@ def encoders_build_cmd(
     render_workers: Annotated[int, typer.Option(min=1, help="processes rendering the pretraining data")] = BuildConfig.render_workers,
     camera_jitter: Annotated[float, typer.Option(help="camera jitter of the training renders (0 = the fixed benchmark camera, as shipped)")] = BuildConfig.camera_jitter,
     texture: Annotated[Optional[float], typer.Option(help="largest surface recolouring of the training renders (material swaps and colour blends, the texture shift's change; default: the recipe's, 0.3 for v5, 0 before; at most 0.3)")] = BuildConfig.texture,
-    scene: Annotated[str, typer.Option(help="scene version the pretraining data is drawn in (v1: every build so far; light-arm: a rendered step at ~0.6x) and the invariance gate renders in")] = BuildConfig.scene,
+    scene: Annotated[str, typer.Option(help="scene version the pretraining data is drawn in (v1: every build so far; light-arm: a rendered step at ~0.6x; fast: ~0.4x) and the invariance gate renders in")] = BuildConfig.scene,
     exclude: Annotated[Optional[list[str]], typer.Option(help="leave this task's action clips out (zero-shot check; repeatable)")] = None,
     substitution: Annotated[str, typer.Option(help="Robotic-CLIP prompt substitution: replace (the paper, shipped) or add (experiment)")] = BuildConfig.substitution,
     gates: Annotated[bool, typer.Option(help="measure the quality gates afterwards")] = BuildConfig.gates,

@@ -143,21 +143,28 @@ def _version(package: str) -> str:
 @functools.lru_cache(maxsize=None)
 def _compiled(name: str) -> mujoco.MjModel:
     scene = get_scene(name)
-    spec, digest = _light_arm_spec(float(scene.arm_fraction))
+    if scene.arm_fraction is None:
+        spec, digest = mujoco.MjSpec.from_file(str(kitchen_xml())), None
+    else:
+        spec, digest = _light_arm_spec(float(scene.arm_fraction))
     if scene.mesh_digest is not None and digest != scene.mesh_digest:
         raise SceneBuildError(
             f"scene {name!r}: the decimated arm meshes differ from the registered ones (digest {digest[:16]}, "
             f"expected {scene.mesh_digest[:16]}; fast-simplification {_version('fast-simplification')}, mujoco "
             f"{mujoco.__version__}): this machine would render other pixels under the same scene name. Delete "
             f"{mesh_cache_dir()} and retry; if it persists, install the pinned versions (pyproject.toml).")
-    return spec.compile()
+    model = spec.compile()
+    if scene.primitives is not None:
+        # Only mjr_makeContext reads these (the tessellation of the built-in shapes it uploads): no physics.
+        model.vis.quality.numslices, model.vis.quality.numstacks = scene.primitives
+    return model
 
 
 def scene_model(scene: str | SceneVersion) -> mujoco.MjModel | None:
     """A fresh copy of the kitchen model of ``scene`` (its own arrays: envs edit their model), or None for a
     scene that draws the shipped model (the env keeps the one gymnasium-robotics loaded)."""
     scene = get_scene(scene)
-    if scene.arm_fraction is None:
+    if scene.is_stock:
         return None
     return copy.copy(_compiled(scene.name))
 

@@ -34,12 +34,22 @@ class SceneVersion:
         mesh_digest: SHA-256 of the decimated meshes (vertices and faces of every arm mesh, in order), which pins
             the decimation: a machine whose decimation library yields other faces is refused instead of silently
             rendering other pixels under the same name. None when nothing is decimated.
+        primitives: (slices, stacks) of the renderer's built-in cylinders, capsules and spheres
+            (``model.vis.quality.numslices`` / ``numstacks``, read when the GL context is made; visual only);
+            None: the model's own (28 x 16 in the kitchen). The kitchen draws 54 of them (knobs, handles, hinges),
+            and at 28 x 16 they cost more than all its meshes once the arm is decimated (docs/rendering.md).
     """
 
     name: str
     description: str
     arm_fraction: float | None = None
     mesh_digest: str | None = None
+    primitives: tuple[int, int] | None = None
+
+    @property
+    def is_stock(self) -> bool:
+        """True when the version draws gymnasium-robotics' model unchanged (the env keeps the model it loaded)."""
+        return self.arm_fraction is None and self.primitives is None
 
     @property
     def is_default(self) -> bool:
@@ -55,6 +65,12 @@ SCENES: dict[str, SceneVersion] = {
                      "physics unchanged",
         arm_fraction=0.10,
         mesh_digest="d659667e90817ef66fdda0fae68ebaa07df3541a18dfd917066a9f3a48ef9c79"),
+    "fast": SceneVersion(
+        "fast", "light-arm, and the built-in cylinders, capsules and spheres drawn with 16 x 8 instead of 28 x 16 "
+                "slices x stacks; physics unchanged",
+        arm_fraction=0.10,
+        mesh_digest="d659667e90817ef66fdda0fae68ebaa07df3541a18dfd917066a9f3a48ef9c79",
+        primitives=(16, 8)),
 }
 
 

@@ -152,7 +152,8 @@ class KitchenRunConfig:
                                       "when not the default.", min=0.0)
     scene: str = setting(DEFAULT_SCENE, f"scene version the frames are rendered in: {', '.join(scene_names())} "
                                         "(v1: the shipped kitchen, of every table so far; light-arm: the arm's "
-                                        "visual meshes at 10% of their faces, ~2x cheaper frames, the same physics)",
+                                        "visual meshes at 10% of their faces, a rendered step at ~0.6x; fast: "
+                                        "light-arm with coarser round shapes, ~0.4x; the same physics)",
                          note="``rclip_policy.envs.scenes``; part of the run id (encoder rows) and of the demo "
                               "datasets' names when not v1, so features and records of different pixels never mix "
                               "(docs/rendering.md \"Scene versions\").")

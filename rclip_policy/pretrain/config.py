@@ -45,8 +45,9 @@ class BuildConfig:
             recipe's (``presets.RECIPE_TEXTURE``: 0.3 for v5, 0 for the builds before). At most
             ``shift_ranges.LIMITS.texture``: ``texture=0.5`` stays held out.
         scene: the scene version the pretraining data is drawn in and the invariance gate renders in
-            (``envs.scenes``): the default ``v1`` (every build so far) or ``light-arm`` (the Panda's visual meshes
-            decimated: a rendered step costs ~0.6x on an idle machine, issue 28). Another scene's data has its own
+            (``envs.scenes``): the default ``v1`` (every build so far), ``light-arm`` (the Panda's visual meshes
+            decimated: a rendered step costs ~0.6x on an idle machine, issue 28) or ``fast`` (light-arm with coarser
+            built-in round shapes: ~0.4x). Another scene's data has its own
             cache folders.
         exclude: task slugs whose training clips stage 3 leaves out (zero-shot check; the held-out clips keep
             them). Such a build defaults ``out`` to ``<work>/exclude-<slugs>/weights`` (never the shipped
