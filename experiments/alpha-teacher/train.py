@@ -5,7 +5,8 @@ its Gates 1-2 (state recognition with the object masks in, naming):
 
 ``--teacher v2`` is v5's own recipe (v2's ViT Alpha-CLIP-mini, ``shipped:alpha-mini@v2``); ``self`` is a frozen
 copy of the student as it starts (v5's CLIP-mini tower with a zero alpha conv, i.e. v5's CLIP features, which
-ignore the mask); ``none`` drops the term (``--distill 0``). ``--out`` gets v5's clip-mini copied and the new
+ignore the mask); ``none`` drops the term (``--distill 0``); ``split`` sends the whole-image views (region mask all ones) to
+``self`` and the masked views to ``v2``. ``--out`` gets v5's clip-mini copied and the new
 alpha-mini (the training state lives there too: resumable). Then the invariance gate:
 ``rclip-bench encoders gates --encoder alpha --weights file:OUT/alpha-mini.safetensors --no-heldout``.
 """
@@ -16,6 +17,8 @@ import argparse
 import copy
 import json
 import shutil
+
+import torch
 from dataclasses import replace
 from pathlib import Path
 
@@ -31,9 +34,34 @@ from rclip_policy.pretrain.presets import RECIPE_TEXTURE, RECIPES
 from rclip_policy.pretrain.stage2_alpha import train_alpha_stage
 
 
+class _SplitVisual(torch.nn.Module):
+    """Whole-image views (a constant alpha channel: the region mask all ones) go to ``whole``, masked views to
+    ``masked``: the student's own start where ignoring the mask is right, v2's Alpha-CLIP where it is not."""
+
+    def __init__(self, whole: torch.nn.Module, masked: torch.nn.Module) -> None:
+        super().__init__()
+        self.whole, self.masked = whole, masked
+
+    def forward(self, img: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+        is_whole = alpha.flatten(1).std(1) < 1e-6
+        out = self.masked(img, alpha)
+        if is_whole.any():
+            out = out.clone()
+            out[is_whole] = self.whole(img[is_whole], alpha[is_whole]).to(out.dtype)
+        return out
+
+
+class SplitTeacher:
+    """A teacher object as ``train_alpha_stage`` uses one (``teacher.model.visual(img, alpha)``)."""
+
+    def __init__(self, whole: object, masked: object) -> None:
+        self.model = torch.nn.Module()
+        self.model.visual = _SplitVisual(whole.model.visual, masked.model.visual)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--teacher", choices=("v2", "self", "none"), required=True)
+    p.add_argument("--teacher", choices=("v2", "self", "none", "split"), required=True)
     p.add_argument("--distill", type=float, default=None, help="default: the recipe's (5); 0 with --teacher none")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--data-root", type=Path, default=Path("cache/pretrain"))
@@ -56,6 +84,9 @@ def main() -> None:
         teacher = build_encoder("alpha", weights=base_cfg.teacher)
     elif a.teacher == "self":
         teacher = copy.deepcopy(enc)  # the student at its start: v5's CLIP features, the mask ignored
+    elif a.teacher == "split":
+        from rclip_policy.encoders.factory import build_encoder  # noqa: PLC0415
+        teacher = SplitTeacher(copy.deepcopy(enc), build_encoder("alpha", weights=base_cfg.teacher))
     else:
         teacher = None
     scenes = SceneSet.load(data.scenes)
