@@ -66,6 +66,8 @@ def main() -> None:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--data-root", type=Path, default=Path("cache/pretrain"))
     p.add_argument("--steps", type=int, default=None, help="default: the recipe's (600); a few for a smoke run")
+    p.add_argument("--rest-scale", type=float, default=None,
+                   help="lr scale of the tower's trunk (default: the recipe's 0.1; 0: only conv1_alpha learns)")
     a = p.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     for src in checkpoint_paths(WEIGHTS_DIR / "v5" / SHIPPED_NAMES["clip"]):
@@ -75,7 +77,8 @@ def main() -> None:
     base_cfg = RECIPES["v5"]["alpha"]
     distill = (0.0 if a.teacher == "none" else base_cfg.distill) if a.distill is None else a.distill
     scfg = replace(base_cfg, distill=distill, teacher=None if a.teacher != "v2" else base_cfg.teacher,
-                   steps=a.steps or base_cfg.steps)
+                   steps=a.steps or base_cfg.steps,
+                   rest_scale=base_cfg.rest_scale if a.rest_scale is None else a.rest_scale)
     base_st = checkpoint_paths(a.out / SHIPPED_NAMES["clip"])[0]
     clip = load_encoder(base_st, kind="clip")
     enc = make_encoder("alpha", "alpha", clip.model, clip.backbone, clip.model_cfg)
@@ -90,14 +93,16 @@ def main() -> None:
     else:
         teacher = None
     scenes = SceneSet.load(data.scenes)
-    tag = {"experiment": "alpha-teacher", "teacher": a.teacher, "distill": distill, "base": str(base_st)}
+    tag = {"experiment": "alpha-teacher", "teacher": a.teacher, "distill": distill, "base": str(base_st),
+           "rest_scale": scfg.rest_scale}
     metrics = train_alpha_stage(enc, scenes, scfg, state_path=a.out / "alpha.train.pt", progress=False, tag=tag,
                                 teacher=teacher)
     enc.weights = f"file:{a.out / SHIPPED_NAMES['alpha']}.safetensors"
     save_encoder(enc.to("cpu"), a.out / SHIPPED_NAMES["alpha"], provenance={"experiment": tag}, base=base_st,
                  storage_dtype=STORAGE_DTYPE)
     gates = run_gates(a.out, data, {"alpha"})  # loaded back as shipped, as the build's gates do
-    result = {"teacher": a.teacher, "distill": distill, "seconds": metrics.get("seconds"), "gates": gates}
+    result = {"teacher": a.teacher, "distill": distill, "rest_scale": scfg.rest_scale, "seconds": metrics.get("seconds"),
+              "gates": gates}
     (a.out / "gates.json").write_text(json.dumps(result, default=str, indent=1))
     print(json.dumps({k: v for k, v in gates.items()}, default=str)[:2000])
 
