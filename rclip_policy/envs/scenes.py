@@ -13,7 +13,7 @@ This module holds the registry only (no MuJoCo import); ``envs.meshes`` builds a
 from __future__ import annotations
 
 import importlib.util
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from rclip_policy.common.errors import UnknownNameError
 
@@ -58,19 +58,20 @@ class SceneVersion:
 
 DEFAULT_SCENE = "v1"
 
+_LIGHT_ARM = SceneVersion(
+    "light-arm", "the Panda's 9 visual link meshes decimated to 10% of their faces (133,676 -> 13,357); "
+                 "physics unchanged",
+    arm_fraction=0.10,
+    mesh_digest="d659667e90817ef66fdda0fae68ebaa07df3541a18dfd917066a9f3a48ef9c79")
+
 SCENES: dict[str, SceneVersion] = {
     "v1": SceneVersion("v1", "gymnasium-robotics' kitchen as shipped (every table so far)"),
-    "light-arm": SceneVersion(
-        "light-arm", "the Panda's 9 visual link meshes decimated to 10% of their faces (133,676 -> 13,357); "
-                     "physics unchanged",
-        arm_fraction=0.10,
-        mesh_digest="d659667e90817ef66fdda0fae68ebaa07df3541a18dfd917066a9f3a48ef9c79"),
-    "fast": SceneVersion(
-        "fast", "light-arm, and the built-in cylinders, capsules and spheres drawn with 16 x 8 instead of 28 x 16 "
-                "slices x stacks; physics unchanged",
-        arm_fraction=0.10,
-        mesh_digest="d659667e90817ef66fdda0fae68ebaa07df3541a18dfd917066a9f3a48ef9c79",
-        primitives=(16, 8)),
+    "light-arm": _LIGHT_ARM,
+    # light-arm's decimation (the same meshes and digest), plus coarser built-in shapes
+    "fast": replace(_LIGHT_ARM, name="fast",
+                    description="light-arm, and the built-in cylinders, capsules and spheres drawn with 16 x 8 "
+                                "instead of 28 x 16 slices x stacks; physics unchanged",
+                    primitives=(16, 8)),
 }
 
 
