@@ -17,7 +17,7 @@ CHANGED = {"encoder": "clip", "text_encoder": "clip", "text": "onehot", "weights
            "camera": "left", "out": Path("elsewhere"), "data_dir": Path("d2"), "cache_dir": Path("c2"),
            "head": "linear", "video": True, "eval_shift": ("camera=0.05",), "eval_shift_checkpoint": "best",
            "horizon": 7, "bc_hidden": (8,), "mount_shift": 0.1, "noise": 0.3, "expert": "v1", "augment": "drq",
-           "bc_noise": 0.5, "demo_shift": "camera=0.005", "scene": "light-arm"}
+           "bc_noise": 0.5, "demo_shift": "camera=0.005", "scene": "light-arm", "bc_norm": "block"}
 
 
 def test_every_setting_reaches_one_spec() -> None:

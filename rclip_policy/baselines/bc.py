@@ -7,7 +7,10 @@ Normalisation: R3M puts a BatchNorm layer on the input. We instead store the tra
 mean and std as buffers and standardise with them: what BatchNorm's eval-time path converges to (up to its
 affine part, which the first linear layer can absorb), without train/eval discrepancies or batch-size
 effects. Dimensions that are (near-)constant in the training set (std < ``min_std``, e.g. a finger joint the
-demos never move) are only centred, so that tiny deviations at test time do not blow up.
+demos never move) are only centred, so that tiny deviations at test time do not blow up. ``normalise="block"``
+(``--bc-norm block``) gives the image block and the text block one scale each (the RMS of their dimensions'
+stds) instead: per-dimension scaling magnifies the feature dimensions that barely move during the demos, which
+are where a visual nuisance moves them (docs/augment.md, "Input normalisation").
 
 One policy per task or one multi-task policy: only the dataset differs (``BCDataset.from_episodes`` over the
 episodes of one or several tasks, ``BCDataset.concat``). The proprioception-only floor is the same code with
@@ -30,10 +33,11 @@ from rclip_policy.baselines._io import load_module, save_module
 from torch import nn
 
 __all__ = ["BCConfig", "BCDataset", "BCPolicy", "BCResult", "train_bc", "save_policy", "load_policy",
-           "feature_noise", "PROPRIO_DIM", "ACTION_DIM"]
+           "feature_noise", "input_scales", "NORMALISATIONS", "PROPRIO_DIM", "ACTION_DIM"]
 
 PROPRIO_DIM = 9
 ACTION_DIM = 9
+NORMALISATIONS = ("dim", "block")  # BCConfig.normalise's values (``--bc-norm``)
 
 
 @dataclass
@@ -53,6 +57,9 @@ class BCConfig:
             batch, in units of each dimension's training-set std (0: none, the default of every table). Frames
             the policy never saw (a moved camera, another light) move the features; the noise teaches it that
             moves of that size carry no information (``--bc-noise``, docs/augment.md).
+        normalise: ``"dim"`` (default, every table): each input dim standardised by its training std; ``"block"``:
+            the image features and the instruction features get one scale each (the RMS of their dims' stds),
+            proprioception keeps one per dim (``--bc-norm``).
     """
 
     hidden: tuple[int, ...] = (256, 256)
@@ -64,6 +71,7 @@ class BCConfig:
     min_std: float = 1e-3
     log_every: int = 100
     input_noise: float = 0.0
+    normalise: str = "dim"
 
     # What run ids hash (``common.hashing.identity_fields``): these fields always, the seed never (the run id holds
     # it), a field added later only when set away from its default.
@@ -171,13 +179,11 @@ class BCPolicy(nn.Module):
     def in_dim(self) -> int:
         return self.image_dim + self.text_dim + self.proprio_dim
 
-    def set_normalisation(self, inputs: np.ndarray, min_std: float = 1e-3) -> None:
-        """Store per-dim mean and std of the training inputs; near-constant dims keep std 1."""
-        mean = inputs.mean(axis=0)
-        std = inputs.std(axis=0)
-        std = np.where(std < min_std, 1.0, std)
-        self.in_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
-        self.in_std.copy_(torch.as_tensor(std, dtype=torch.float32))
+    def set_normalisation(self, inputs: np.ndarray, min_std: float = 1e-3, normalise: str = "dim") -> None:
+        """Store the training inputs' per-dim mean and the scales of :func:`input_scales`."""
+        blocks = ((0, self.image_dim), (self.image_dim, self.image_dim + self.text_dim))
+        self.in_mean.copy_(torch.as_tensor(inputs.mean(axis=0), dtype=torch.float32))
+        self.in_std.copy_(torch.as_tensor(input_scales(inputs, blocks, min_std, normalise), dtype=torch.float32))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Raw (unclipped) actions for (B, in_dim) inputs; the training target of MSE."""
@@ -238,6 +244,21 @@ class BCResult:
         return policy.eval()
 
 
+def input_scales(inputs: np.ndarray, blocks: Sequence[tuple[int, int]], min_std: float = 1e-3,
+                 normalise: str = "dim") -> np.ndarray:
+    """Per-dim divisors of the standardised input. ``dim``: each column's std; ``block``: every column of a
+    ``(lo, hi)`` block of ``blocks`` gets the block's RMS std, sqrt(mean of its columns' variances), the others
+    their own std. A scale below ``min_std`` (a constant column or block) becomes 1: centred only."""
+    if normalise not in NORMALISATIONS:
+        raise ValueError(f"unknown BC input normalisation {normalise!r}; use one of {', '.join(NORMALISATIONS)}")
+    std = inputs.std(axis=0).astype(np.float64)
+    if normalise == "block":
+        for lo, hi in blocks:
+            if hi > lo:
+                std[lo:hi] = np.sqrt(np.mean(std[lo:hi] ** 2))
+    return np.where(std < min_std, 1.0, std)
+
+
 def feature_noise(batch: torch.Tensor, scale: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     """``batch`` plus Gaussian noise of std ``scale`` (one value per input dim: ``input_noise`` x the training
     std on the feature dims, 0 on proprioception and on constant dims), drawn from ``generator``."""
@@ -270,7 +291,7 @@ def train_bc(dataset: BCDataset, cfg: BCConfig, device: torch.device | str,
         torch.manual_seed(cfg.seed)
         policy = BCPolicy(di, dt, dp, dataset.actions.shape[1], cfg.hidden)
     inputs = dataset.inputs()
-    policy.set_normalisation(inputs, cfg.min_std)
+    policy.set_normalisation(inputs, cfg.min_std, cfg.normalise)
     policy.to(device)
     x = torch.as_tensor(inputs, device=device)
     y = torch.as_tensor(dataset.actions, dtype=torch.float32, device=device)

@@ -35,6 +35,7 @@ __all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "sett
 ALL_TASKS = "all"
 AUTO_DEVICE = "auto"
 CHECKPOINT_CHOICES = ("best", "final", "both")  # what `evaluate` / --eval-shift re-test
+BC_NORM_CHOICES = ("dim", "block")  # baselines.bc.NORMALISATIONS, named here without importing torch
 _DEVICE_RE = re.compile(r"^(auto|cpu|mps|cuda(:\d+)?)$")
 
 
@@ -172,6 +173,11 @@ class KitchenRunConfig:
                                    "units of each dimension's training std (0: none)",
                               note="``BCConfig.input_noise``: a policy-side robustness option beside --augment "
                                    "(docs/augment.md). In the run id (BC's settings) only when not 0.", min=0.0)
+    bc_norm: str = setting("dim", "BC's input normalisation: 'dim' (each feature dimension by its training std) or "
+                                  "'block' (one scale for the image features, one for the instruction's)",
+                           note="``BCConfig.normalise``: per-dimension scaling magnifies the dimensions the demos "
+                                "barely move, where a visual shift moves them (docs/augment.md, \"Input "
+                                "normalisation\"). In the run id (BC's settings) only when not 'dim'.")
     demo_shift: str = setting(NO_DEMO_SHIFT, "render each demo again K times under a random camera move, light "
                                              "change and surface recolouring inside the training range (rendered "
                                              "and encoded once, cached; BC and the LIV head train on them too): "
@@ -248,7 +254,8 @@ class KitchenRunConfig:
         return RunSpecs(
             encoder=self.encoder_choice(), env=env, demos=DemoSpec(env, self.demos, self.noise, self.expert),
             training=TrainingSpec(self.head, self.liv_steps, self.steps, self.eval_every, self.bc_hidden,
-                                  DemoAugment.parse(self.augment), self.bc_noise, DemoShift.parse(self.demo_shift)),
+                                  DemoAugment.parse(self.augment), self.bc_noise, DemoShift.parse(self.demo_shift),
+                                  self.bc_norm),
             evaluation=EvalSpec(self.episodes, self.val_episodes, self.horizon, self.eval_envs, self.eval_workers,
                                 self.video, self.eval_shift, self.eval_shift_episodes, self.eval_shift_checkpoint),
             folders=Folders(self.out, self.data_dir, self.cache_dir), device=self.device, threads=self.threads)
@@ -304,6 +311,8 @@ def check_settings(cfg: KitchenRunConfig) -> list[str]:
     if cfg.eval_shift_checkpoint not in CHECKPOINT_CHOICES:
         raise ValueError(f"eval_shift_checkpoint must be one of {', '.join(CHECKPOINT_CHOICES)}, "
                          f"got {cfg.eval_shift_checkpoint!r}")
+    if cfg.bc_norm not in BC_NORM_CHOICES:
+        raise ValueError(f"bc_norm must be one of {', '.join(BC_NORM_CHOICES)}, got {cfg.bc_norm!r}")
     if not cfg.bc_hidden or min(cfg.bc_hidden) < 1:
         raise ValueError(f"bc_hidden must be one or more layer widths >= 1, got {cfg.bc_hidden}")
     check_device(cfg.device)

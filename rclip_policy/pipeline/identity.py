@@ -62,10 +62,10 @@ def run_config(specs: RunSpecs, encoder: ResolvedEncoder, tasks: Sequence[str], 
 
 
 def _bc_config(training: TrainingSpec, encoder: ResolvedEncoder) -> Any:
-    """BC's config as hashed: the proprio floor has no features to add noise to, so its row stays shared by
-    sweeps that differ only in ``bc_noise``."""
+    """BC's config as hashed: the proprio floor has no features to add noise to or to scale as a block, so its
+    row stays shared by sweeps that differ only in ``bc_noise`` or ``bc_norm``."""
     cfg = training.bc_config()
-    return replace(cfg, input_noise=0.0) if encoder.label == FLOOR else cfg
+    return replace(cfg, input_noise=0.0, normalise="dim") if encoder.label == FLOOR else cfg
 
 
 def _encoder_settings(training: TrainingSpec, source: ResolvedEncoder) -> dict[str, Any]:

@@ -93,6 +93,7 @@ class TrainingSpec:
         bc_hidden: BC MLP hidden widths.
         augment: the augmented views of the demo frames trained on (``data.views.DemoAugment``; the default: none).
         bc_noise: BC's Gaussian feature noise, in training-std units (``BCConfig.input_noise``; 0: none).
+        bc_norm: BC's input normalisation, ``dim`` or ``block`` (``BCConfig.normalise``).
         demo_shift: the randomised renders of the demos trained on (``data.demo_shift.DemoShift``; default: none).
     """
 
@@ -104,6 +105,7 @@ class TrainingSpec:
     augment: DemoAugment = DemoAugment()
     bc_noise: float = 0.0
     demo_shift: DemoShift = DemoShift()
+    bc_norm: str = "dim"
 
     def head_config(self, seed: int = 0) -> Any:
         """The ``baselines.heads.LIVHeadConfig`` the head is trained with."""
@@ -116,7 +118,7 @@ class TrainingSpec:
         from rclip_policy.baselines.bc import BCConfig  # noqa: PLC0415 - torch
 
         return BCConfig(steps=self.steps, eval_every=self.eval_every, seed=seed, hidden=self.bc_hidden,
-                        input_noise=self.bc_noise)
+                        input_noise=self.bc_noise, normalise=self.bc_norm)
 
 
 @dataclass(frozen=True)
