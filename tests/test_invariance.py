@@ -17,7 +17,7 @@ from fakes import FakeEncoder
 from rclip_policy.cli import app
 from rclip_policy.encoders import register_encoder, unregister_encoder
 from rclip_policy.pretrain import invariance as inv
-from rclip_policy.pretrain.expert_views import CANON, Views, ViewsConfig
+from rclip_policy.pretrain.expert_views import CANON, NEXT, Views, ViewsConfig, neighbour_steps
 
 MARK = np.array([255, 0, 0], np.uint8)
 
@@ -87,6 +87,28 @@ def test_nn_below_the_gate_fails_even_with_a_small_ratio() -> None:
         f["light=0.3"] = (img[::-1], full[::-1])
     r = inv.invariance_gate(feats, cfg)
     assert r["views"]["light=0.3"]["img"]["nn"] < inv.NN_GATE and not r["views"]["light=0.3"]["met"]
+
+
+def test_task_steps_by_hand() -> None:
+    canon = np.array([[0.0, 0.0], [1.0, 0.0]])
+    neighbour = canon + [0.0, 1.0]  # one env step moves each row by 1
+    other = canon + [0.0, 2.0]  # the shifted rows are 2 away: two steps
+    assert inv.task_steps(canon, other, neighbour) == pytest.approx(2.0)
+    assert neighbour_steps(np.array([0, 5, 10]), 10).tolist() == [1, 6, 9]  # the last state: the step before
+
+
+def test_with_the_next_step_view_the_gate_reports_displacements_in_task_steps() -> None:
+    views, cfg = _episodes()
+    for v in views:  # one env step later: one marker pixel more (as far as the next seed's episode, 1 pixel)
+        v.rgb[NEXT] = np.stack([_frames(5, offset=v.seed + 1, background=100)[t] for t in range(5)])
+        v.mask[NEXT] = v.mask[CANON]
+    encoder = MarkerCountEncoder()
+    r = inv.invariance_gate([(v, inv.episode_features(encoder, v)) for v in views], cfg)
+    assert r["views"]["light=0.3"]["img"]["steps"] == 0.0  # invariant: no step at all
+    # seeds 1 or 2 pixels apart, a step 1 pixel: the reference's median is one task step
+    assert r["reference"]["img"]["steps"] == pytest.approx(1.0)
+    assert r["met"] is True  # reported beside the gate, not part of its verdict
+    assert "| 0.0 / 0.0 | yes |" in inv.invariance_markdown({"fake": r})
 
 
 def test_the_gate_needs_the_between_episode_reference() -> None:
@@ -176,6 +198,8 @@ def test_cli_gates_a_plugin_on_real_renders_and_writes_the_json(gate_plugin, tmp
     assert r["config"]["tasks"] == ["switch_on_light"] and isinstance(r["met"], bool)
     # light changes every frame's colours, and the fake reads colour means: moved on a real render
     assert r["views"]["light=0.3"]["cos"] > 0
+    assert r["views"]["light=0.3"]["img"]["steps"] > 0 and r["reference"]["bc"]["steps"] > 0  # NEXT rendered
+    assert "task steps img / bc" in res.output
 
 
 @pytest.mark.parametrize("args, match", [

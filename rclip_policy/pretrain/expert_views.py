@@ -9,6 +9,9 @@ sideways, wrapping around) is a control without rendering. A scene version (``sc
 ``envs.scenes``) is another view of the same states: the episode replayed in an env of that scene, whose physics
 is the default scene's (checked the same way), so the view measures what drawing the kitchen differently does to
 the features (issue 28: may tables move to a cheaper scene with encoders pretrained on the default one?).
+With ``step_reference`` the canonical episode is also rendered one env step after each kept state (key
+``NEXT``; the step before, for the last): one step of the task, the unit a BC policy has to resolve, which
+``invariance`` reports the displacements in beside the episode's path.
 
     views = collect_views(ViewsConfig(views=("camera=0.01", "light=0.3"), roll=2))
 """
@@ -30,10 +33,11 @@ from rclip_policy.envs.tasks import get_task, task_names
 from rclip_policy.experts.scripted import make_expert
 from rclip_policy.experts.versions import ORIGINAL_EXPERT
 
-__all__ = ["CANON", "ViewsConfig", "Views", "kept_steps", "roll_label", "scene_label", "episode_views",
-           "collect_views"]
+__all__ = ["CANON", "NEXT", "ViewsConfig", "Views", "kept_steps", "neighbour_steps", "roll_label", "scene_label",
+           "episode_views", "collect_views"]
 
 CANON = ""  # the canonical view's key
+NEXT = "next step"  # the canonical render one env step from each kept state (the task-step reference)
 
 
 def roll_label(pixels: int) -> str:
@@ -60,6 +64,8 @@ class ViewsConfig:
         mount_shift: the reset's mount shift, +- metres (the demos' randomisation).
         noise: the expert's action noise (the demos').
         image_size: frame size in pixels.
+        step_reference: also render each kept state's neighbouring step canonically (``NEXT``), the task-step unit
+            of ``invariance``'s ``steps`` figures (10 more canonical frames per episode).
     """
 
     tasks: tuple[str, ...] = tuple(task_names())
@@ -72,6 +78,7 @@ class ViewsConfig:
     mount_shift: float = 0.1
     noise: float = 0.1
     image_size: int = 128
+    step_reference: bool = True
 
     def __post_init__(self) -> None:
         for t in self.tasks:
@@ -116,6 +123,11 @@ def kept_steps(length: int, frames: int) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, length, frames)).astype(int))
 
 
+def neighbour_steps(steps: np.ndarray, length: int) -> np.ndarray:
+    """The step after each kept step, or before it for the episode's last state (same order as ``steps``)."""
+    return np.where(steps < length, steps + 1, steps - 1)
+
+
 def _expert_actions(env: KitchenPixelEnv, seed: int, noise: float) -> tuple[np.ndarray, bool]:
     """The expert's actions from ``env.reset(seed=seed)`` until success or the horizon (state only)."""
     env.shift = None
@@ -151,6 +163,15 @@ def _replay(env: KitchenPixelEnv, seed: int, actions: np.ndarray, steps: np.ndar
     return np.stack(rgb), np.stack(mask), np.stack(qpos)
 
 
+def _replay_at(env: KitchenPixelEnv, seed: int, actions: np.ndarray, steps: np.ndarray, geoms: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Canonical (rgb, mask) at ``steps`` in the given order (duplicates and any order allowed)."""
+    uniq = np.unique(steps)
+    rgb, mask, _ = _replay(env, seed, actions, uniq, None, geoms)
+    at = np.searchsorted(uniq, steps)
+    return rgb[at], mask[at]
+
+
 def episode_views(env: KitchenPixelEnv, seed: int, cfg: ViewsConfig,
                   scene_envs: dict[str, KitchenPixelEnv] | None = None) -> Views:
     """The expert episode of ``seed`` and its kept states under no shift and every shift of ``cfg``; and in every
@@ -160,6 +181,9 @@ def episode_views(env: KitchenPixelEnv, seed: int, cfg: ViewsConfig,
     geoms = object_geom_ids(env.model, env.task.object_bodies)
     views = Views(env.task.slug, seed, len(actions), success, steps)
     views.rgb[CANON], views.mask[CANON], qpos0 = _replay(env, seed, actions, steps, None, geoms)
+    if cfg.step_reference:
+        nxt = neighbour_steps(steps, len(actions))
+        views.rgb[NEXT], views.mask[NEXT] = _replay_at(env, seed, actions, nxt, geoms)
     for shift in cfg.shifts:
         views.rgb[shift], views.mask[shift], qpos = _replay(env, seed, actions, steps, shift, geoms)
         if not np.array_equal(qpos, qpos0):  # the premise: the same state, only its picture differs

@@ -15,6 +15,11 @@ whose nearest canonical frame of the same episode is the right one within +-1 ke
 distance of the image features. Over episodes: the median of ratios (a few episodes' features hardly move, so
 their denominators are tiny), the mean of the rest.
 
+``steps``: the same displacement in task steps, over the mean distance between each kept canonical frame and the
+frame one env step from it (``expert_views.NEXT``; only when the views have it). The episode's path is tens of
+steps long, so a displacement at the gate's threshold can still be several task steps: the unit a BC policy,
+which must tell consecutive states apart, is sensitive in (``experiments/shift-smoothing/``). Reported, not gated.
+
 The reference row ``other seed`` puts another canonical episode of the same task (its frame at the same kept
 index) in place of the shifted one: the variation between episodes that the policy is trained across. The gate
 is met for a view when, in both spaces, ``ratio <= the reference ratio`` and ``nn >= nn_gate`` (0.6);
@@ -29,9 +34,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from rclip_policy.envs.tasks import get_task
-from rclip_policy.pretrain.expert_views import CANON, Views, ViewsConfig, roll_label, scene_label
+from rclip_policy.pretrain.expert_views import CANON, NEXT, Views, ViewsConfig, roll_label, scene_label
 
 __all__ = ["GATE_SHIFTS", "GATE_ROLL", "OTHER", "NN_GATE", "SPACES", "cosine_distance", "bc_normalisation", "ratio",
+           "task_steps",
            "rms_spread", "nn_hits", "nn_chance", "episode_metrics", "per_episode_metrics", "aggregate",
            "episode_features", "gate_views_config", "invariance_gate", "measure_invariance", "gate_build", "invariance_markdown"]
 
@@ -63,6 +69,13 @@ def ratio(canon: np.ndarray, other: np.ndarray) -> float:
     return float(np.linalg.norm(other - canon, axis=1).mean() / max(np.linalg.norm(canon[-1] - canon[0]), 1e-12))
 
 
+def task_steps(canon: np.ndarray, other: np.ndarray, neighbour: np.ndarray) -> float:
+    """Mean L2 distance of matching rows of ``other`` and ``canon`` over that of ``neighbour`` (each canonical
+    row's state one env step away) and ``canon``: the displacement in task steps."""
+    step = np.linalg.norm(neighbour - canon, axis=1).mean()
+    return float(np.linalg.norm(other - canon, axis=1).mean() / max(step, 1e-12))
+
+
 def rms_spread(canon: np.ndarray) -> float:
     """RMS distance of the rows to their mean (the episode's feature spread)."""
     return float(np.sqrt(((canon - canon.mean(axis=0)) ** 2).sum(axis=1).mean()))
@@ -80,18 +93,24 @@ def nn_chance(k: int, tol: int = 1) -> float:
     return float(np.mean([(np.abs(np.arange(k) - j) <= tol).mean() for j in i]))
 
 
-def episode_metrics(img_c: np.ndarray, img_o: np.ndarray, bc_c: np.ndarray, bc_o: np.ndarray) -> dict[str, float]:
-    """One episode's figures: canonical (``_c``) vs other (``_o``) rows of the image and the BC-input space."""
-    return {"cos": float(cosine_distance(img_c, img_o).mean()), "ratio_img": ratio(img_c, img_o),
-            "ratio_bc": ratio(bc_c, bc_o),
-            "ratio_bc_rms": float(np.linalg.norm(bc_o - bc_c, axis=1).mean() / max(rms_spread(bc_c), 1e-12)),
-            "nn_img": nn_hits(img_c, img_o), "nn_bc": nn_hits(bc_c, bc_o), "nn_chance": nn_chance(len(img_c))}
+def episode_metrics(img_c: np.ndarray, img_o: np.ndarray, bc_c: np.ndarray, bc_o: np.ndarray,
+                    next_step: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, float]:
+    """One episode's figures: canonical (``_c``) vs other (``_o``) rows of the image and the BC-input space;
+    with ``next_step`` (the (image, BC input) rows one env step from the canonical ones) also in task steps."""
+    out = {"cos": float(cosine_distance(img_c, img_o).mean()), "ratio_img": ratio(img_c, img_o),
+           "ratio_bc": ratio(bc_c, bc_o),
+           "ratio_bc_rms": float(np.linalg.norm(bc_o - bc_c, axis=1).mean() / max(rms_spread(bc_c), 1e-12)),
+           "nn_img": nn_hits(img_c, img_o), "nn_bc": nn_hits(bc_c, bc_o), "nn_chance": nn_chance(len(img_c))}
+    if next_step is not None:
+        out |= {"steps_img": task_steps(img_c, img_o, next_step[0]), "steps_bc": task_steps(bc_c, bc_o, next_step[1])}
+    return out
 
 
 def per_episode_metrics(feats: Sequence[tuple[Views, dict]], views: Sequence[str]
                         ) -> dict[tuple[str, str], list[dict[str, float]]]:
     """(task, view or ``OTHER``) -> per-episode figures. ``feats``: (episode, view key -> (image (K, D),
-    image + text (K, D + D'))); the BC space is standardised per task on its canonical frames."""
+    image + text (K, D + D'))); the BC space is standardised per task on its canonical frames. With the ``NEXT``
+    key (``ViewsConfig.step_reference``) the figures include the task-step ones."""
     by_task: dict[str, list[dict]] = {}
     for v, f in feats:
         by_task.setdefault(v.task, []).append(f)
@@ -102,18 +121,18 @@ def per_episode_metrics(feats: Sequence[tuple[Views, dict]], views: Sequence[str
         for e in z:
             for view in views:
                 per.setdefault((task, view), []).append(episode_metrics(e[CANON][0], e[view][0], e[CANON][1],
-                                                                        e[view][1]))
+                                                                        e[view][1], e.get(NEXT)))
         for a, b in permutations(range(len(z)), 2):
             (ia, ba), (ib, bb) = z[a][CANON], z[b][CANON]
             if len(ia) == len(ib):  # the same kept indices = the same progress through the episode
-                per.setdefault((task, OTHER), []).append(episode_metrics(ia, ib, ba, bb))
+                per.setdefault((task, OTHER), []).append(episode_metrics(ia, ib, ba, bb, z[a].get(NEXT)))
     return per
 
 
 def aggregate(per_episode: list[dict[str, float]]) -> dict[str, float]:
     """Over episodes: the median of the ratios (an episode whose features hardly move during the task has a
     tiny denominator: clip on slide_cabinet gives ratios of 15-30), the mean of everything else."""
-    return {k: float((np.median if k.startswith("ratio") else np.mean)([m[k] for m in per_episode]))
+    return {k: float((np.median if k.startswith(("ratio", "steps")) else np.mean)([m[k] for m in per_episode]))
             for k in per_episode[0]}
 
 
@@ -146,7 +165,8 @@ def gate_views_config(heldout: bool = True, **kw: Any) -> ViewsConfig:
 def _space(row: dict[str, float], ref: dict[str, float], space: str, nn_gate: float) -> dict[str, Any]:
     """One space's cell: its ratio and nn, met when the ratio is within the reference's and nn >= ``nn_gate``."""
     r, nn = row[f"ratio_{space}"], row[f"nn_{space}"]
-    return {"ratio": r, "nn": nn, "met": bool(r <= ref[f"ratio_{space}"] and nn >= nn_gate)}
+    steps = {"steps": row[f"steps_{space}"]} if f"steps_{space}" in row else {}  # reported, not gated
+    return {"ratio": r, "nn": nn, **steps, "met": bool(r <= ref[f"ratio_{space}"] and nn >= nn_gate)}
 
 
 def invariance_gate(feats: Sequence[tuple[Views, dict]], cfg: ViewsConfig, *, nn_gate: float = NN_GATE,
@@ -172,8 +192,9 @@ def invariance_gate(feats: Sequence[tuple[Views, dict]], cfg: ViewsConfig, *, nn
         rows[view] = {"part": part, "cos": row["cos"], **cells,
                       "met": all(c["met"] for c in cells.values()), "n": len(feats)}
     verdict = lambda part: all(r["met"] for r in rows.values() if r["part"] == part)  # noqa: E731
-    return {"views": rows, "reference": {"cos": ref["cos"], **{s: {"ratio": ref[f"ratio_{s}"], "nn": ref[f"nn_{s}"]}
-                                                                for s in SPACES}},
+    reference = {s: {"ratio": ref[f"ratio_{s}"], "nn": ref[f"nn_{s}"],
+                     **({"steps": ref[f"steps_{s}"]} if f"steps_{s}" in ref else {})} for s in SPACES}
+    return {"views": rows, "reference": {"cos": ref["cos"], **reference},
             "met": verdict("gate"), "heldout_met": verdict("held-out") if heldout else None,
             "nn_gate": nn_gate, "nn_chance": ref["nn_chance"], "episodes": len(feats),
             "config": {"tasks": list(cfg.tasks), "seeds": list(cfg.seeds), "frames": cfg.frames,
@@ -233,19 +254,25 @@ def gate_build(out: Any, names: Sequence[str], *, device: str = "cpu", cfg: View
 
 
 def _cell(c: dict[str, Any]) -> str:
-    return f"{c['ratio']:.2f} / {c['nn']:.2f}" + ("" if c["met"] else " ✗")
+    return f"{c['ratio']:.2f} / {c['nn']:.2f}" + ("" if c.get("met", True) else " ✗")
+
+
+def _steps(img: dict[str, Any], bc: dict[str, Any]) -> str:
+    return f"{img['steps']:.1f} / {bc['steps']:.1f}" if "steps" in img else "-"
 
 
 def invariance_markdown(results: dict[str, dict[str, Any]]) -> str:
-    """One table: per encoder, the reference row, then each view's ``ratio / nn`` in both spaces and the verdict."""
-    lines = ["| encoder | view | part | img ratio / nn | bc ratio / nn | met |", "|---|---|---|---|---|---|"]
+    """One table: per encoder, the reference row, then each view's ``ratio / nn`` in both spaces, the task steps
+    (image / BC input) and the verdict."""
+    lines = ["| encoder | view | part | img ratio / nn | bc ratio / nn | task steps img / bc | met |",
+             "|---|---|---|---|---|---|---|"]
     for name, r in results.items():
         ref = r["reference"]
-        lines.append(f"| {name} | {OTHER} (reference) | | {ref['img']['ratio']:.2f} / {ref['img']['nn']:.2f} | "
-                     f"{ref['bc']['ratio']:.2f} / {ref['bc']['nn']:.2f} | |")
+        lines.append(f"| {name} | {OTHER} (reference) | | {_cell(ref['img'])} | {_cell(ref['bc'])} | "
+                     f"{_steps(ref['img'], ref['bc'])} | |")
         for view, v in r["views"].items():
             lines.append(f"| {name} | {view} | {v['part']} | {_cell(v['img'])} | {_cell(v['bc'])} | "
-                         f"{'yes' if v['met'] else 'no'} |")
+                         f"{_steps(v['img'], v['bc'])} | {'yes' if v['met'] else 'no'} |")
         held = "" if r["heldout_met"] is None else f"; held-out part: {'met' if r['heldout_met'] else 'not met'}"
-        lines.append(f"| {name} | **gate** | | | | **{'MET' if r['met'] else 'NOT MET'}**{held} |")
+        lines.append(f"| {name} | **gate** | | | | | **{'MET' if r['met'] else 'NOT MET'}**{held} |")
     return "\n".join(lines)
