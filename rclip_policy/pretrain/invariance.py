@@ -64,16 +64,20 @@ def bc_normalisation(inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return policy.in_mean.numpy().astype(np.float64), policy.in_std.numpy().astype(np.float64)
 
 
+def _displacement(canon: np.ndarray, other: np.ndarray, unit: float) -> float:
+    """Mean L2 distance of matching rows of ``canon`` and ``other``, in units of ``unit``."""
+    return float(np.linalg.norm(other - canon, axis=1).mean() / max(unit, 1e-12))
+
+
 def ratio(canon: np.ndarray, other: np.ndarray) -> float:
     """Mean L2 distance of matching rows over the distance between the first and last canonical row."""
-    return float(np.linalg.norm(other - canon, axis=1).mean() / max(np.linalg.norm(canon[-1] - canon[0]), 1e-12))
+    return _displacement(canon, other, float(np.linalg.norm(canon[-1] - canon[0])))
 
 
 def task_steps(canon: np.ndarray, other: np.ndarray, neighbour: np.ndarray) -> float:
     """Mean L2 distance of matching rows of ``other`` and ``canon`` over that of ``neighbour`` (each canonical
     row's state one env step away) and ``canon``: the displacement in task steps."""
-    step = np.linalg.norm(neighbour - canon, axis=1).mean()
-    return float(np.linalg.norm(other - canon, axis=1).mean() / max(step, 1e-12))
+    return _displacement(canon, other, float(np.linalg.norm(neighbour - canon, axis=1).mean()))
 
 
 def rms_spread(canon: np.ndarray) -> float:
@@ -99,7 +103,7 @@ def episode_metrics(img_c: np.ndarray, img_o: np.ndarray, bc_c: np.ndarray, bc_o
     with ``next_step`` (the (image, BC input) rows one env step from the canonical ones) also in task steps."""
     out = {"cos": float(cosine_distance(img_c, img_o).mean()), "ratio_img": ratio(img_c, img_o),
            "ratio_bc": ratio(bc_c, bc_o),
-           "ratio_bc_rms": float(np.linalg.norm(bc_o - bc_c, axis=1).mean() / max(rms_spread(bc_c), 1e-12)),
+           "ratio_bc_rms": _displacement(bc_c, bc_o, rms_spread(bc_c)),
            "nn_img": nn_hits(img_c, img_o), "nn_bc": nn_hits(bc_c, bc_o), "nn_chance": nn_chance(len(img_c))}
     if next_step is not None:
         out |= {"steps_img": task_steps(img_c, img_o, next_step[0]), "steps_bc": task_steps(bc_c, bc_o, next_step[1])}
@@ -162,11 +166,16 @@ def gate_views_config(heldout: bool = True, **kw: Any) -> ViewsConfig:
     return ViewsConfig(shifts=tuple(shifts), roll=kw.pop("roll", GATE_ROLL), **kw)
 
 
+def _figures(row: dict[str, float], space: str) -> dict[str, float]:
+    """One space's ratio and nn, and its task steps when measured (reported, not gated)."""
+    steps = {"steps": row[f"steps_{space}"]} if f"steps_{space}" in row else {}
+    return {"ratio": row[f"ratio_{space}"], "nn": row[f"nn_{space}"], **steps}
+
+
 def _space(row: dict[str, float], ref: dict[str, float], space: str, nn_gate: float) -> dict[str, Any]:
-    """One space's cell: its ratio and nn, met when the ratio is within the reference's and nn >= ``nn_gate``."""
-    r, nn = row[f"ratio_{space}"], row[f"nn_{space}"]
-    steps = {"steps": row[f"steps_{space}"]} if f"steps_{space}" in row else {}  # reported, not gated
-    return {"ratio": r, "nn": nn, **steps, "met": bool(r <= ref[f"ratio_{space}"] and nn >= nn_gate)}
+    """One space's cell: its figures, met when the ratio is within the reference's and nn >= ``nn_gate``."""
+    cell = _figures(row, space)
+    return {**cell, "met": bool(cell["ratio"] <= ref[f"ratio_{space}"] and cell["nn"] >= nn_gate)}
 
 
 def invariance_gate(feats: Sequence[tuple[Views, dict]], cfg: ViewsConfig, *, nn_gate: float = NN_GATE,
@@ -192,9 +201,7 @@ def invariance_gate(feats: Sequence[tuple[Views, dict]], cfg: ViewsConfig, *, nn
         rows[view] = {"part": part, "cos": row["cos"], **cells,
                       "met": all(c["met"] for c in cells.values()), "n": len(feats)}
     verdict = lambda part: all(r["met"] for r in rows.values() if r["part"] == part)  # noqa: E731
-    reference = {s: {"ratio": ref[f"ratio_{s}"], "nn": ref[f"nn_{s}"],
-                     **({"steps": ref[f"steps_{s}"]} if f"steps_{s}" in ref else {})} for s in SPACES}
-    return {"views": rows, "reference": {"cos": ref["cos"], **reference},
+    return {"views": rows, "reference": {"cos": ref["cos"], **{s: _figures(ref, s) for s in SPACES}},
             "met": verdict("gate"), "heldout_met": verdict("held-out") if heldout else None,
             "nn_gate": nn_gate, "nn_chance": ref["nn_chance"], "episodes": len(feats),
             "config": {"tasks": list(cfg.tasks), "seeds": list(cfg.seeds), "frames": cfg.frames,
