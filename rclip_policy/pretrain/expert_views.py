@@ -163,13 +163,12 @@ def _replay(env: KitchenPixelEnv, seed: int, actions: np.ndarray, steps: np.ndar
     return np.stack(rgb), np.stack(mask), np.stack(qpos)
 
 
-def _replay_at(env: KitchenPixelEnv, seed: int, actions: np.ndarray, steps: np.ndarray, geoms: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Canonical (rgb, mask) at ``steps`` in the given order (duplicates and any order allowed)."""
+def _replay_at(env: KitchenPixelEnv, seed: int, actions: np.ndarray, steps: np.ndarray, shift: str | None,
+               geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_replay` at ``steps`` in the given order (duplicates and any order allowed): one replay."""
     uniq = np.unique(steps)
-    rgb, mask, _ = _replay(env, seed, actions, uniq, None, geoms)
     at = np.searchsorted(uniq, steps)
-    return rgb[at], mask[at]
+    return tuple(a[at] for a in _replay(env, seed, actions, uniq, shift, geoms))
 
 
 def episode_views(env: KitchenPixelEnv, seed: int, cfg: ViewsConfig,
@@ -180,10 +179,13 @@ def episode_views(env: KitchenPixelEnv, seed: int, cfg: ViewsConfig,
     steps = kept_steps(len(actions), cfg.frames)
     geoms = object_geom_ids(env.model, env.task.object_bodies)
     views = Views(env.task.slug, seed, len(actions), success, steps)
-    views.rgb[CANON], views.mask[CANON], qpos0 = _replay(env, seed, actions, steps, None, geoms)
+    # the kept states and (step_reference) their neighbouring steps, canonical, from one replay
+    canon_steps = np.concatenate([steps, neighbour_steps(steps, len(actions))]) if cfg.step_reference else steps
+    rgb, mask, qpos = _replay_at(env, seed, actions, canon_steps, None, geoms)
+    k = len(steps)
+    views.rgb[CANON], views.mask[CANON], qpos0 = rgb[:k], mask[:k], qpos[:k]
     if cfg.step_reference:
-        nxt = neighbour_steps(steps, len(actions))
-        views.rgb[NEXT], views.mask[NEXT] = _replay_at(env, seed, actions, nxt, geoms)
+        views.rgb[NEXT], views.mask[NEXT] = rgb[k:], mask[k:]
     for shift in cfg.shifts:
         views.rgb[shift], views.mask[shift], qpos = _replay(env, seed, actions, steps, shift, geoms)
         if not np.array_equal(qpos, qpos0):  # the premise: the same state, only its picture differs
