@@ -27,6 +27,7 @@ from rclip_policy.eval.stats import (
     paired_difference,
     paired_differences,
     paired_episode_differences,
+    paired_ratio,
     stratified_bootstrap_ci,
 )
 from rclip_policy.eval.tables import build_tables, episode_cells, pair_order
@@ -100,6 +101,36 @@ def test_pairing_removes_the_shared_episode_difficulty() -> None:
     assert hi - lo > 2 * (ci[1] - ci[0])
     point, (ulo, uhi) = difference_of_means({"t": [0.5, 0.5]}, {"t": [0.4, 0.4]})
     assert point == ulo == uhi == pytest.approx(0.1)
+
+
+def test_retained_fraction_of_identical_rows_is_exactly_one() -> None:
+    same = {"t": cell([1, 0, 1, 1, 0, 0, 1, 0, 1, 1], [0, 0, 1, 1, 1, 0, 0, 0, 1, 1])}
+    assert paired_ratio(same, same, n_resamples=999) == (1.0, (1.0, 1.0))
+
+
+def test_known_episodes_give_the_known_retained_fraction() -> None:
+    """B (canonical) succeeds on all 10 episodes of t1, A (shifted) on 7 of them: the ratio is 0.7 and a resample
+    of the episodes gives Binomial(10, .7) / 10 over 1. Its 2.5% quantile is 4/10 (P(<= 3) = .011, P(<= 4) =
+    .047) and its 97.5% quantile 10/10 (P(<= 9) = .972). Task t2 adds the same episodes to both rows, so the ratio
+    over both tasks is (0.7 + 0.5) / (1 + 0.5) = 0.8."""
+    a1, b1 = [1] * 7 + [0] * 3, [1] * 10
+    ratio, ci = paired_ratio({"t1": cell(a1)}, {"t1": cell(b1, b1)}, n_resamples=9999)
+    assert ratio == pytest.approx(0.7) and ci == pytest.approx((0.4, 1.0))
+    same = [1, 0] * 5
+    ratio, _ = paired_ratio({"t1": cell(a1), "t2": cell(same)}, {"t1": cell(b1), "t2": cell(same)}, n_resamples=999)
+    assert ratio == pytest.approx(0.8)
+
+
+def test_retained_fraction_without_canonical_successes_is_undefined() -> None:
+    """No canonical success: nothing to retain. One success in 10: (9/10)^10 = 35% of the resamples have none,
+    far over the 1% that an interval may leave out, so the point stands and the interval is open."""
+    shifted = {"t": cell([1] + [0] * 9)}
+    ratio, ci = paired_ratio(shifted, {"t": cell([0] * 10)}, n_resamples=999)
+    assert math.isnan(ratio) and all(math.isnan(x) for x in ci)
+    ratio, ci = paired_ratio(shifted, {"t": cell([1] + [0] * 9)}, n_resamples=999)
+    assert ratio == 1.0 and all(math.isnan(x) for x in ci)
+    with pytest.raises(ValueError, match="both rows ran"):
+        paired_ratio(shifted, {"u": cell([1] * 10)})
 
 
 def test_pairs_without_common_units_are_reported() -> None:

@@ -142,8 +142,14 @@ def test_shift_table_on_hand_made_records(tmp_path) -> None:
     assert float(rows["clip"]["retained"]) == pytest.approx(0.15 / 0.7, abs=1e-4)  # shifted / canonical, same episodes
     assert rows["proprio"]["role"] == "floor" and rows["proprio"]["drop_pp"] == "+0.0"
     assert rows["proprio"]["separated"] == "no" and rows["proprio"]["retained"] == "1.0000"
+    # the floor's shifted outcomes are its canonical ones, episode for episode: every resample gives 1
+    assert (rows["proprio"]["retained_ci_low"], rows["proprio"]["retained_ci_high"]) == ("1.0000", "1.0000")
+    assert float(rows["clip"]["retained_ci_low"]) < 0.15 / 0.7 < float(rows["clip"]["retained_ci_high"]) < 1
     md = paths["md"].read_text()
     assert "| clip | 70.0% (n=2) | 15.0% (-55.0 pp [" in md and "proprio (floor)" in md and "camera=0.05" in md
+    retained = md[md.index("## Retained fraction"):]
+    assert "| proprio (floor) | 1.00 [1.00, 1.00] (n=20) | – |" in retained  # not tested under light=0.5
+    assert "| clip | 0.21 [" in retained
 
     # the table folder carries its inputs: once the run folders are gone it alone rebuilds the same tables
     assert len(paths["records"].read_text().splitlines()) == 4

@@ -180,7 +180,7 @@ def robustness_markdown(by_shift: Mapping[str, Sequence[PairedDifference]],
             "conditional on the trained policies; the Bonferroni one covers the pairs of that shift together. "
             "A / B canonical and drop: their cells of shifts.md. Units: the pair's common episodes. A drop is "
             "bounded by the canonical success (a policy at 0% cannot drop): a smaller drop from a lower start that "
-            "ends no higher is the bound, not robustness; shifts.csv gives each cell's retained fraction.\n")
+            "ends no higher is the bound, not robustness; shifts.md gives each cell's retained fraction.\n")
     statements = [robustness_statement(sh, pairs, {e: c for (e, s), c in cells.items() if s == sh})
                   for sh, pairs in by_shift.items()]
     return (f"# Difference of drops between encoders under visual shifts ({checkpoint} checkpoint)\n\n"

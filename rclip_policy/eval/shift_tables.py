@@ -10,7 +10,8 @@ A cell (encoder, shift): ``success`` is the mean over runs (task x training seed
 ``canonical`` the same of the canonical records; ``drop`` is ``stats.paired_difference(shifted, canonical)`` over
 the (task, test seed) episodes both have (each averaged over training seeds first; test episodes resampled
 within tasks, the same for both), so it is conditional on the trained policies, and negative when the shift
-hurts; ``retained`` (``shifts.csv``) is shifted over canonical success on those episodes. The proprio floor row
+hurts; ``retained`` is shifted over canonical success on those episodes (``stats.paired_ratio``, with the same
+paired interval; a second table in ``shifts.md``, and ``shifts.csv``). The proprio floor row
 shows what a policy that never looks gets: only the kettle shift can move it.
 
 ``robustness.md`` / ``.csv`` (``eval.robustness``) compare the drops of every two encoders per shift: is any
@@ -38,7 +39,7 @@ from rclip_policy.eval.robustness import (
     robustness_markdown,
     robustness_rows,
 )
-from rclip_policy.eval.stats import Cell, PairedDifference, episode_means, paired_difference
+from rclip_policy.eval.stats import Cell, PairedDifference, episode_means, paired_difference, paired_ratio
 from rclip_policy.eval.tables import episode_cells, final_checkpoint_records, write_csv
 
 __all__ = ["SHIFTED_BUNDLE", "ShiftCell", "shifted_records", "shift_cells", "shift_drop_differences",
@@ -128,7 +129,9 @@ def _write_bundles(out: Path, sources: Sequence[str | Path], canonical: Sequence
 class ShiftCell:
     """One (encoder, shift) cell; fractions. ``canonical``: over all the canonical runs' episodes;
     ``canonical_paired``: over the (task, test seed) episodes the shifted runs were tested on too (mean over tasks
-    of seed-averaged outcomes); ``drop``: shifted minus canonical on those common episodes, ``ci`` its interval."""
+    of seed-averaged outcomes); ``drop``: shifted minus canonical on those common episodes, ``ci`` its interval;
+    ``retained``: shifted over canonical on them (``stats.paired_ratio``; NaN from a canonical 0), ``retained_ci``
+    its interval."""
 
     encoder: str
     shift: str
@@ -139,15 +142,12 @@ class ShiftCell:
     canonical_paired: float
     drop: float
     ci: tuple[float, float]
+    retained: float = math.nan
+    retained_ci: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def separated(self) -> bool:
         return self.ci[0] > 0 or self.ci[1] < 0
-
-    @property
-    def retained(self) -> float:
-        """Shifted over canonical success on the common episodes (NaN from a canonical 0: nothing to retain)."""
-        return (self.canonical_paired + self.drop) / self.canonical_paired if self.canonical_paired > 0 else math.nan
 
 
 def _mean_success(records: Sequence[RunRecord]) -> float:
@@ -167,13 +167,16 @@ def shift_cells(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecor
             mine = [r for r in recs if r.encoder == enc]
             if not mine:
                 continue
+            nan = (math.nan, math.nan)
             try:
                 drop, ci = paired_difference(cells[enc], canon_cells.get(enc, {}), confidence, n_resamples, seed)
+                retained, retained_ci = paired_ratio(cells[enc], canon_cells.get(enc, {}), confidence,
+                                                     n_resamples, seed)
             except ValueError:  # no common test episode: nothing to pair
-                drop, ci = math.nan, (math.nan, math.nan)
+                drop, ci, retained, retained_ci = math.nan, nan, math.nan, nan
             out.append(ShiftCell(enc, label, len(mine), sum(len(r.outcomes) for r in mine), _mean_success(mine),
                                  _mean_success(by_enc[enc]), _paired_mean(canon_cells.get(enc, {}), cells[enc]),
-                                 drop, ci))
+                                 drop, ci, retained, retained_ci))
     return out
 
 
@@ -233,6 +236,28 @@ def _markdown(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str
     note = (f"\nCells: shifted success (mean over runs), then the drop from canonical in percentage points with its "
             f"paired {100 * confidence:g}% bootstrap interval over the test episodes both were run on (same test "
             "seeds; outcomes averaged over training seeds first); `*`: the interval excludes 0. n: runs.\n")
+    return "\n".join(lines) + "\n" + note + _retained_markdown(encoders, shifts, cells, confidence)
+
+
+def _ratio(x: float) -> str:
+    return "–" if math.isnan(x) else f"{x:.2f}"
+
+
+def _retained_markdown(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str], ShiftCell],
+                       confidence: float) -> str:
+    """The retained fraction per encoder and shift, with its paired interval."""
+    lines = ["\n## Retained fraction\n", "| encoder | " + " | ".join(shifts) + " |", "|" + "---|" * (len(shifts) + 1)]
+    for enc in encoders:
+        row = [row_label(enc)]
+        for sh in shifts:
+            c = cells.get((enc, sh))
+            row.append("–" if c is None else f"{_ratio(c.retained)} [{_ratio(c.retained_ci[0])}, "
+                                             f"{_ratio(c.retained_ci[1])}] (n={c.episodes})")
+        lines.append("| " + " | ".join(row) + " |")
+    note = (f"\nCells: shifted over canonical success on the same test episodes, with its paired "
+            f"{100 * confidence:g}% bootstrap interval (the episodes resampled within tasks, once for both; `–` "
+            "for a canonical 0, or an interval left open when over 1% of resamples have no canonical success). "
+            "1 means the shift costs nothing. n: shifted episodes.\n")
     return "\n".join(lines) + "\n" + note
 
 
@@ -260,10 +285,12 @@ def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, check
     md = atomic_write_text(out / "shifts.md", f"# Success under visual shifts ({checkpoint} checkpoint)\n\n"
                            + _markdown(encoders, shifts, cells, by_enc, confidence))
     fields = ["encoder", "role", "shift", "runs", "episodes", "success", "canonical_success",
-              "canonical_success_same_episodes", "retained", "drop_pp", "ci_low_pp", "ci_high_pp", "separated"]
+              "canonical_success_same_episodes", "retained", "retained_ci_low", "retained_ci_high", "drop_pp",
+              "ci_low_pp", "ci_high_pp", "separated"]
     rows = [{"encoder": c.encoder, "role": row_role(c.encoder), "shift": c.shift, "runs": c.runs, "episodes": c.episodes,
              "success": f"{c.success:.4f}", "canonical_success": f"{c.canonical:.4f}",
              "canonical_success_same_episodes": f"{c.canonical_paired:.4f}", "retained": f"{c.retained:.4f}",
+             "retained_ci_low": f"{c.retained_ci[0]:.4f}", "retained_ci_high": f"{c.retained_ci[1]:.4f}",
              "drop_pp": _pp(c.drop), "ci_low_pp": _pp(c.ci[0]), "ci_high_pp": _pp(c.ci[1]),
              "separated": "yes" if c.separated else "no"}
             for enc in encoders for sh in shifts if (c := cells.get((enc, sh))) is not None]

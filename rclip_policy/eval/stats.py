@@ -27,6 +27,7 @@ robot success rates. Strata with a single observation are held fixed (there is n
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -35,8 +36,8 @@ from scipy import stats
 
 __all__ = ["CellStats", "AggregateStats", "PairDifference", "success_rate", "iqm", "stratified_bootstrap_ci",
            "cell_stats", "aggregate_over_tasks", "difference_of_means", "bonferroni", "pairwise_differences", "Cell",
-           "PairedDifference", "episode_means", "paired_episode_differences", "paired_difference",
-           "paired_differences"]
+           "PairedDifference", "episode_means", "paired_episode_values", "paired_episode_differences",
+           "paired_difference", "paired_ratio", "paired_differences"]
 
 
 @dataclass(frozen=True)
@@ -280,25 +281,33 @@ def episode_means(cell: Cell) -> dict[int, float]:
     return {t: float(np.mean(v)) for t, v in runs.items()}
 
 
-def paired_episode_differences(cells_a: Mapping[str, Cell],
-                               cells_b: Mapping[str, Cell]) -> tuple[dict[str, np.ndarray], int]:
-    """Per task, ``a``'s minus ``b``'s seed-averaged outcome on each test seed both ran (sorted by test seed).
+def paired_episode_values(cells_a: Mapping[str, Cell],
+                          cells_b: Mapping[str, Cell]) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], int]:
+    """Per task, ``a``'s and ``b``'s seed-averaged outcomes on each test seed both ran (sorted by test seed).
 
     Args:
         cells_a, cells_b: task -> cell (``Cell``) of each row.
 
     Returns:
-        task -> per-episode differences (tasks without a common test seed left out), and the number of
+        task -> (a's, b's) per-episode values (tasks without a common test seed left out), and the number of
         (task, test seed) units of either row that have no partner in the other (reported, never used).
     """
-    diffs, unmatched = {}, 0
+    values, unmatched = {}, 0
     for task in cells_a.keys() | cells_b.keys():
         ma, mb = episode_means(cells_a.get(task, {})), episode_means(cells_b.get(task, {}))
         common = sorted(ma.keys() & mb.keys())
         unmatched += len(ma) + len(mb) - 2 * len(common)
         if common:
-            diffs[task] = np.array([ma[t] - mb[t] for t in common])
-    return dict(sorted(diffs.items())), unmatched
+            values[task] = (np.array([ma[t] for t in common]), np.array([mb[t] for t in common]))
+    return dict(sorted(values.items())), unmatched
+
+
+def paired_episode_differences(cells_a: Mapping[str, Cell],
+                               cells_b: Mapping[str, Cell]) -> tuple[dict[str, np.ndarray], int]:
+    """Per task, ``a``'s minus ``b``'s seed-averaged outcome on each test seed both ran (``paired_episode_values``
+    subtracted), and the unmatched units."""
+    values, unmatched = paired_episode_values(cells_a, cells_b)
+    return {task: va - vb for task, (va, vb) in values.items()}, unmatched
 
 
 def paired_difference(cells_a: Mapping[str, Cell], cells_b: Mapping[str, Cell], confidence: float = 0.95,
@@ -315,6 +324,41 @@ def paired_difference(cells_a: Mapping[str, Cell], cells_b: Mapping[str, Cell], 
     strata = list(diffs.values())
     return float(_mean_of_means(strata, -1)), stratified_bootstrap_ci(strata, _mean_of_means, confidence,
                                                                       n_resamples, seed)
+
+
+def paired_ratio(cells_a: Mapping[str, Cell], cells_b: Mapping[str, Cell], confidence: float = 0.95,
+                 n_resamples: int = 9999, seed: int = 0) -> tuple[float, tuple[float, float]]:
+    """``a``'s over ``b``'s success on the (task, test seed) units both ran (each the mean over tasks of the
+    per-task mean), with a paired, task-stratified percentile bootstrap CI: one resample of each task's episodes
+    serves both rows, so what they share (the episode's difficulty) cancels as in ``paired_difference``.
+
+    The robustness table's retained fraction (shifted over canonical). NaN, with a NaN interval, when ``b``
+    never succeeds on those units (nothing to retain). A resample in which ``b`` never succeeds has no ratio: such
+    resamples are left out (the interval is conditional on ``b`` > 0), and when they are more than 1% of all
+    the interval is NaN (too few successes to bound a ratio). Raises ``ValueError`` when the rows share no
+    (task, test seed) unit.
+    """
+    values, _ = paired_episode_values(cells_a, cells_b)
+    if not values:
+        raise ValueError("paired_ratio needs a (task, test seed) that both rows ran")
+    num, den = [va.mean() for va, _ in values.values()], [vb.mean() for _, vb in values.values()]
+    if np.mean(den) <= 0:
+        return math.nan, (math.nan, math.nan)
+    point = float(np.mean(num) / np.mean(den))
+    # scipy.stats.bootstrap cannot leave undefined resamples out, so the (few) index draws are made here
+    rng = np.random.default_rng(seed)
+    sum_a, sum_b = np.zeros(n_resamples), np.zeros(n_resamples)
+    for va, vb in values.values():
+        idx = rng.integers(0, va.size, size=(n_resamples, va.size))
+        sum_a += va[idx].mean(axis=1)
+        sum_b += vb[idx].mean(axis=1)
+    ok = sum_b > 0
+    if ok.mean() < 0.99:
+        return point, (math.nan, math.nan)
+    ratios = sum_a[ok] / sum_b[ok]  # the mean over tasks' 1 / n_tasks cancels
+    tail = 100 * (1 - confidence) / 2
+    lo, hi = np.percentile(ratios, [tail, 100 - tail])
+    return point, (float(lo), float(hi))
 
 
 @dataclass(frozen=True)
