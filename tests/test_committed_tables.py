@@ -18,7 +18,7 @@ from rclip_policy.cli import app
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 TABLE_FOLDERS = ["kitchen-planning", "kitchen-per-task", "kitchen-per-task-mount10",
-                 "kitchen-per-task-mount10-jitter0", "kitchen-per-task-mount10-sweep"]
+                 "kitchen-per-task-mount10-jitter0", "kitchen-per-task-mount10-sweep", "kitchen-per-task-mount10-v4"]
 SWEEP_TASKS = ["open_microwave", "open_left_door", "slide_cabinet", "switch_on_light", "turn_on_stove"]
 
 
