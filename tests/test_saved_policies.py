@@ -223,6 +223,32 @@ def test_expert_and_floor_rows_grow_too(tmp_path: Path, fake_demos) -> None:
     assert "n=5" in tables["main_md"].read_text()
 
 
+def test_evaluate_keeps_one_session_open_at_a_time(tmp_path: Path, fake_demos, monkeypatch) -> None:
+    """A session holds its evaluation workers (envs and an encoder apiece) until it is closed: a re-test of many
+    runs closes one run's session before the next one starts, and the last at the end. (It once kept every run's
+    open until the end: a 25-run shifted re-test with 2 workers filled 24 GB.)"""
+    (expert,) = run_kitchen(_tiny(tmp_path, encoder="expert", horizon=60), progress=False)
+    (floor,) = run_kitchen(_tiny(tmp_path, encoder="proprio"), progress=False)
+    live: set[int] = set()
+    open_at_start: list[int] = []
+
+    class Tracked(evaluate_mod.Session):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            open_at_start.append(len(live))
+            live.add(id(self))
+
+        def close(self) -> None:
+            live.discard(id(self))
+            super().close()
+
+    monkeypatch.setattr(evaluate_mod, "Session", Tracked)
+    out = evaluate_runs([expert.run_id, floor.run_id], episodes=1, first_episode=3, out=tmp_path / "runs",
+                        progress=False)
+    assert [e.run_id for e in out] == [expert.run_id, floor.run_id, floor.run_id]
+    assert open_at_start == [0, 0] and not live
+
+
 def test_final_checkpoint_table_follows_its_own_seeds(fake_demos, saved_run) -> None:
     """Extending only the best checkpoint: the final table keeps its own (fewer) episodes, paired by seed."""
     rec, run_dir = saved_run.record, saved_run.run_dir

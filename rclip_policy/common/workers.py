@@ -4,11 +4,15 @@ demonstration collection (:mod:`rclip_policy.data.parallel`).
 
 The pool uses ``spawn`` (an EGL context cannot cross a fork) and gives each worker one llvmpipe rasteriser thread
 (``LP_NUM_THREADS=1``, set before the worker's first GL context), since the workers already run side by side.
+A worker whose parent is gone (killed, so it never shut the pool down) exits by itself within seconds: a
+``ProcessPoolExecutor`` worker would otherwise wait on its queue forever, holding its envs and encoder.
 """
 
 from __future__ import annotations
 
 import os
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
@@ -30,8 +34,20 @@ def resolve_workers(workers: int) -> int:
     return int(workers) or usable_cores()
 
 
+PARENT_CHECK_SECONDS = 2.0
+
+
+def _exit_with_parent(parent: int, every: float = PARENT_CHECK_SECONDS) -> None:
+    """Exit this process once it is re-parented (its parent died); polled, since ``getppid`` has no event."""
+    while True:
+        time.sleep(every)
+        if os.getppid() != parent:
+            os._exit(1)  # no cleanup: nobody waits for this worker's results any more
+
+
 def _init_render_worker(initializer: Callable[..., None] | None, initargs: tuple[Any, ...]) -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True, name="exit-with-parent").start()
     if initializer is not None:
         initializer(*initargs)
 

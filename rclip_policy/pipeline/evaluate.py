@@ -100,7 +100,13 @@ def _checkpoints(checkpoint: str) -> tuple[str, ...]:
 
 
 class _Runner:
-    """Sessions (encoder + envs) shared by the runs that rebuild the same encoder and envs."""
+    """The session (encoder + envs + evaluation workers) of the runs that rebuild the same encoder and envs.
+
+    One session is open at a time: each holds its worker processes, every one with its envs and a copy of the
+    encoder (~0.6-1.2 GB), until it is closed. Keeping every run's session open, as this did until 2026-12-21, kept
+    every run's workers alive until the end, and a 25-run shifted re-test filled 24 GB. Runs that share a session
+    are consecutive in practice (a run's checkpoints); a session asked for again is rebuilt (an encoder build and
+    a worker start, seconds)."""
 
     def __init__(self, out: Path, device: str | None, eval_envs: int | None, encoder: Any, progress: bool,
                  shift: ShiftSet | None = None, eval_workers: int | None = None) -> None:
@@ -111,11 +117,13 @@ class _Runner:
     def close(self) -> None:
         for s in self.sessions.values():
             s.close()
+        self.sessions = {}
 
     def session(self, cfg: KitchenRunConfig) -> Session:
         key = repr(sorted(cfg.to_dict().items()))
         if key not in self.sessions:
-            self.sessions[key] = Session(cfg, self.progress, self.shift)
+            self.close()  # the previous session's workers go before this one's start
+            self.sessions = {key: Session(cfg, self.progress, self.shift)}
         return self.sessions[key]
 
     def expert_config(self, rec: RunRecord) -> KitchenRunConfig:
