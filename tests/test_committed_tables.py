@@ -63,7 +63,8 @@ def test_committed_tables_rebuild_byte_identical(name, tmp_path):
 
 
 @pytest.mark.slow
-def test_shift_table_rebuilds_byte_identical(tmp_path):
-    folder = RESULTS / "kitchen-shifts"
+@pytest.mark.parametrize("name", ["kitchen-shifts", "kitchen-shifts-v4"])
+def test_shift_table_rebuilds_byte_identical(name, tmp_path):
+    folder = RESULTS / name
     _table(["shifts", "--table", str(folder), "--out", str(tmp_path)])
     assert _same_files(tmp_path, folder) == []
