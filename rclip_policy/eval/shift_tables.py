@@ -21,7 +21,7 @@ encoder's policy measurably more robust?
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -142,8 +142,10 @@ class ShiftCell:
     canonical_paired: float
     drop: float
     ci: tuple[float, float]
-    retained: float = math.nan
-    retained_ci: tuple[float, float] = (math.nan, math.nan)
+    # the ratio of the two means, as paired_ratio gives it; (canonical_paired + drop) / canonical_paired is the same
+    # number but for the last bits, which turn a 0.875 into 0.88 instead of 0.87 in the table
+    retained: float
+    retained_ci: tuple[float, float]
 
     @property
     def separated(self) -> bool:
@@ -167,13 +169,12 @@ def shift_cells(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecor
             mine = [r for r in recs if r.encoder == enc]
             if not mine:
                 continue
-            nan = (math.nan, math.nan)
             try:
                 drop, ci = paired_difference(cells[enc], canon_cells.get(enc, {}), confidence, n_resamples, seed)
                 retained, retained_ci = paired_ratio(cells[enc], canon_cells.get(enc, {}), confidence,
                                                      n_resamples, seed)
             except ValueError:  # no common test episode: nothing to pair
-                drop, ci, retained, retained_ci = math.nan, nan, math.nan, nan
+                drop, ci, retained, retained_ci = math.nan, (math.nan, math.nan), math.nan, (math.nan, math.nan)
             out.append(ShiftCell(enc, label, len(mine), sum(len(r.outcomes) for r in mine), _mean_success(mine),
                                  _mean_success(by_enc[enc]), _paired_mean(canon_cells.get(enc, {}), cells[enc]),
                                  drop, ci, retained, retained_ci))
@@ -221,44 +222,40 @@ def _pp(x: float) -> str:
     return "–" if math.isnan(x) else f"{round(100 * x, 1) + 0.0:+.1f}"
 
 
-def _markdown(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str], ShiftCell],
-              canonical: dict[str, list[RunRecord]], confidence: float) -> str:
-    head = ["encoder", "canonical", *shifts]
+def _grid(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str], ShiftCell],
+          cell: Callable[[ShiftCell], str], lead: tuple[str, Callable[[str], str]] | None = None) -> list[str]:
+    """Markdown rows of an encoder x shift table: ``cell(c)`` per cell (`–` where none), after an optional
+    ``lead`` column (its header, and its text per encoder)."""
+    head = ["encoder", *([lead[0]] if lead else []), *shifts]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for enc in encoders:
-        row = [row_label(enc),
-               f"{_pct(_mean_success(canonical[enc]))} (n={len(canonical[enc])})"]
-        for sh in shifts:
-            c = cells.get((enc, sh))
-            row.append("–" if c is None else
-                       f"{_pct(c.success)} ({_pp(c.drop)} pp [{_pp(c.ci[0])}, {_pp(c.ci[1])}]){' *' if c.separated else ''}")
+        row = [row_label(enc), *([lead[1](enc)] if lead else [])]
+        row += ["–" if (c := cells.get((enc, sh))) is None else cell(c) for sh in shifts]
         lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def _markdown(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str], ShiftCell],
+              canonical: dict[str, list[RunRecord]], confidence: float) -> str:
+    drops = _grid(encoders, shifts, cells,
+                  lambda c: f"{_pct(c.success)} ({_pp(c.drop)} pp [{_pp(c.ci[0])}, {_pp(c.ci[1])}])"
+                            f"{' *' if c.separated else ''}",
+                  ("canonical", lambda enc: f"{_pct(_mean_success(canonical[enc]))} (n={len(canonical[enc])})"))
     note = (f"\nCells: shifted success (mean over runs), then the drop from canonical in percentage points with its "
             f"paired {100 * confidence:g}% bootstrap interval over the test episodes both were run on (same test "
             "seeds; outcomes averaged over training seeds first); `*`: the interval excludes 0. n: runs.\n")
-    return "\n".join(lines) + "\n" + note + _retained_markdown(encoders, shifts, cells, confidence)
+    retained = _grid(encoders, shifts, cells, lambda c: f"{_ratio(c.retained)} [{_ratio(c.retained_ci[0])}, "
+                                                        f"{_ratio(c.retained_ci[1])}] (n={c.episodes})")
+    retained_note = (f"\nCells: shifted over canonical success on the same test episodes, with its paired "
+                     f"{100 * confidence:g}% bootstrap interval (the episodes resampled within tasks, once for both; "
+                     "`–` for a canonical 0, or an interval left open when over 1% of resamples have no canonical "
+                     "success). 1 means the shift costs nothing. n: shifted episodes.\n")
+    return ("\n".join(drops) + "\n" + note + "\n## Retained fraction\n\n" + "\n".join(retained) + "\n"
+            + retained_note)
 
 
 def _ratio(x: float) -> str:
     return "–" if math.isnan(x) else f"{x:.2f}"
-
-
-def _retained_markdown(encoders: list[str], shifts: list[str], cells: dict[tuple[str, str], ShiftCell],
-                       confidence: float) -> str:
-    """The retained fraction per encoder and shift, with its paired interval."""
-    lines = ["\n## Retained fraction\n", "| encoder | " + " | ".join(shifts) + " |", "|" + "---|" * (len(shifts) + 1)]
-    for enc in encoders:
-        row = [row_label(enc)]
-        for sh in shifts:
-            c = cells.get((enc, sh))
-            row.append("–" if c is None else f"{_ratio(c.retained)} [{_ratio(c.retained_ci[0])}, "
-                                             f"{_ratio(c.retained_ci[1])}] (n={c.episodes})")
-        lines.append("| " + " | ".join(row) + " |")
-    note = (f"\nCells: shifted over canonical success on the same test episodes, with its paired "
-            f"{100 * confidence:g}% bootstrap interval (the episodes resampled within tasks, once for both; `–` "
-            "for a canonical 0, or an interval left open when over 1% of resamples have no canonical success). "
-            "1 means the shift costs nothing. n: shifted episodes.\n")
-    return "\n".join(lines) + "\n" + note
 
 
 def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, checkpoint: str = "best",

@@ -112,19 +112,19 @@ class _Runner:
                  shift: ShiftSet | None = None, eval_workers: int | None = None) -> None:
         self.out, self.device, self.eval_envs, self.encoder, self.progress = out, device, eval_envs, encoder, progress
         self.shift, self.eval_workers = shift, eval_workers
-        self.sessions: dict[str, Session] = {}
+        self._open: tuple[str, Session] | None = None  # (its config key, the session)
 
     def close(self) -> None:
-        for s in self.sessions.values():
-            s.close()
-        self.sessions = {}
+        if self._open is not None:
+            self._open[1].close()
+            self._open = None
 
     def session(self, cfg: KitchenRunConfig) -> Session:
         key = repr(sorted(cfg.to_dict().items()))
-        if key not in self.sessions:
+        if self._open is None or self._open[0] != key:
             self.close()  # the previous session's workers go before this one's start
-            self.sessions = {key: Session(cfg, self.progress, self.shift)}
-        return self.sessions[key]
+            self._open = (key, Session(cfg, self.progress, self.shift))
+        return self._open[1]
 
     def expert_config(self, rec: RunRecord) -> KitchenRunConfig:
         c = rec.config
