@@ -169,7 +169,7 @@ def test_tables_without_optional_rows_and_duplicates(tmp_path) -> None:
     paths = build_tables(recs, tmp_path, n_resamples=99)
     assert "ablation_md" not in paths and "pairwise_md" not in paths  # one row: nothing to compare
     assert "ceiling" not in paths["main_md"].read_text()
-    with pytest.raises(ValueError, match="two records for encoder=clip task=open_microwave seed=0"):
+    with pytest.raises(ValueError, match="two records for row=clip task=open_microwave seed=0"):
         build_tables(recs + [make("clip", "open_microwave", 0, [True])], tmp_path)
 
 
@@ -365,3 +365,32 @@ def test_main_table_warns_when_cells_have_different_seed_counts(tmp_path) -> Non
     assert "clip (1-2 seeds)" in note and "alpha (1-2 seeds)" in note
     fewer = [r for r in balanced if not (r.encoder == "alpha" and r.seed == 1)]  # alpha: 1 seed on every task
     assert "Unbalanced" not in build_tables(fewer, tmp_path / "f", n_resamples=99)["main_md"].read_text()
+
+
+def test_policy_side_options_make_a_row_of_their_own() -> None:
+    """``rows.policy_row``: the encoder, then each policy-side option the run config sets (defaults are absent)."""
+    from rclip_policy.common.rows import policy_row
+
+    assert policy_row("alpha", {"bc": {"steps": 100}}) == "alpha"
+    assert policy_row("alpha", {"demo_shift": "camera=0.006,views=2"}) == "alpha +demo-shift camera=0.006,views=2"
+    assert policy_row("clip", {"augment": "drq,color", "bc": {"input_noise": 1.0, "normalise": "block"}}) == \
+        "clip +augment drq,color +bc-noise 1 +bc-norm block"
+    assert policy_row("clip", {"bc": {"input_noise": 0.0, "normalise": "dim"}}) == "clip"  # the defaults spelt out
+
+
+def test_an_ablation_row_sits_beside_the_plain_row_and_is_paired_with_it(tmp_path) -> None:
+    """An alpha run trained with --demo-shift and a plain alpha run of the same task and seed are two rows (before:
+    a collision in one cell), compared in pairwise.md on their shared test episodes."""
+    plain = make("alpha", "open_microwave", 0, [True, True, False, False])
+    shifted = make("alpha", "open_microwave", 0, [True, True, True, False])
+    shifted.config["demo_shift"] = "camera=0.006,views=2"
+    shifted = replace(shifted, run_id=run_id("alpha", "open_microwave", 0, config_hash(shifted.config)))  # its own id
+    for r in (plain, shifted):
+        r.config["details"] = {"test_seeds": [100, 101, 102, 103]}
+    paths = build_tables([plain, shifted], tmp_path, n_resamples=99)
+    rows = {r["encoder"]: r for r in csv.DictReader(paths["main_csv"].open()) if r["task"] == "open_microwave"}
+    assert (rows["alpha"]["mean_pct"], rows["alpha +demo-shift camera=0.006,views=2"]["mean_pct"]) == ("50.0", "75.0")
+    pair = next(csv.DictReader(paths["pairwise_csv"].open()))
+    assert {pair["a"], pair["b"]} == {"alpha", "alpha +demo-shift camera=0.006,views=2"}
+    assert pair["paired_units"] == "4" and pair["paired_diff_pp"] == "+25.0"
+    assert [r.encoder for r in load_records([paths["records"]])] == ["alpha", "alpha"]  # the bundle keeps its records

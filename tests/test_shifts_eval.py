@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -172,3 +173,31 @@ def test_a_drop_pairs_only_the_runs_tested_under_the_shift() -> None:
     (cell,) = shift_cells(canon, shifted, n_resamples=99)
     assert cell.drop == pytest.approx(-0.6) and cell.canonical_paired == pytest.approx(0.8)
     assert cell.canonical == pytest.approx(0.4)  # the canonical column still covers every run
+
+
+def test_shift_table_keeps_a_demo_shift_ablation_apart_from_the_plain_row(tmp_path) -> None:
+    """Plain alpha and alpha trained with --demo-shift (same task, seed and test episodes) are two rows of the
+    shift table, and robustness.md compares their drops: the question `--demo-shift` is asked."""
+    runs = tmp_path / "runs" / "records"
+    variant = "alpha +demo-shift camera=0.006,views=2"
+    canon = {"alpha": [True] * 8 + [False] * 2, variant: [True] * 6 + [False] * 4}
+    moved = {"alpha": [True] + [False] * 9, variant: [True] * 6 + [False] * 4}
+    for row in canon:
+        rec = _record("alpha", 0, canon[row])
+        shift = _shifted(rec, "camera=0.003", moved[row])
+        if row == variant:
+            for r in (rec, shift):
+                r.config["demo_shift"] = "camera=0.006,views=2"
+            rec, shift = (replace(r, run_id="alpha-open_microwave-s0-dshift") for r in (rec, shift))
+        write_record(runs / rec.run_id / "record.json", rec)
+        write_record(runs / rec.run_id / evaluation_name(0, 10, "best", "camera0.003"), shift)
+    paths = build_shift_tables([tmp_path / "runs"], tmp_path / "out", n_resamples=999)
+    cells = {r["encoder"]: r for r in csv.DictReader(paths["csv"].open())}
+    assert set(cells) == {"alpha", variant}
+    assert (cells["alpha"]["drop_pp"], cells[variant]["drop_pp"]) == ("-70.0", "+0.0")
+    assert float(cells["alpha"]["retained"]) == pytest.approx(1 / 8, abs=1e-4)
+    assert cells[variant]["retained"] == "1.0000"
+    pair = next(csv.DictReader(paths["robustness_csv"].open()))
+    assert {pair["a"], pair["b"]} == {"alpha", variant} and pair["units"] == "10"
+    # the variant's drop is 70 pp smaller, on the same 10 test episodes
+    assert abs(float(pair["diff_pp"])) == pytest.approx(70.0)

@@ -8,8 +8,11 @@ executed alone: the floor). Everything else is an encoder row. No torch, no MuJo
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 __all__ = ["CEILING", "FLOOR", "PLAN_CEILING", "PLAN_FLOOR", "KITCHEN_BASELINES", "SPECIAL_ROWS", "row_role",
-           "row_label"]
+           "row_label", "policy_row"]
 
 CEILING = "expert"  # the scripted expert's records (kitchen's ceiling row)
 FLOOR = "proprio"  # proprioception-only BC records (kitchen's floor row)
@@ -32,3 +35,25 @@ def row_role(row: str) -> str:
 def row_label(row: str) -> str:
     """How a table shows the row: ``expert (ceiling)``, ``proprio (floor)``, ...; an encoder row as it is."""
     return _LABELS.get(row, row)
+
+
+def policy_row(encoder: str, config: Mapping[str, Any]) -> str:
+    """The table row of a record: its encoder, then each policy-side training option the record's run config
+    sets away from its default (``alpha +demo-shift camera=0.006,light=0.2,texture=0.2,views=2``).
+
+    Those options (``--augment``, ``--demo-shift``, ``--bc-noise``, ``--bc-norm``) train another policy from the
+    same frozen encoder, so an ablation is a row of its own beside the encoder's plain row (paired against it on
+    the shared test episodes) instead of a collision in the plain row's cells. The run config holds an option
+    only when it is not the default (``pipeline.identity.run_config``), so every earlier record keeps its row.
+    """
+    parts = [encoder]
+    if config.get("augment"):
+        parts.append(f"+augment {config['augment']}")
+    if config.get("demo_shift"):
+        parts.append(f"+demo-shift {config['demo_shift']}")
+    bc = config.get("bc") or {}
+    if bc.get("input_noise"):
+        parts.append(f"+bc-noise {bc['input_noise']:g}")
+    if bc.get("normalise", "dim") != "dim":
+        parts.append(f"+bc-norm {bc['normalise']}")
+    return " ".join(parts)

@@ -48,7 +48,7 @@ def _outcomes(records: Sequence[RunRecord], seeds: Collection[int]) -> dict[str,
     out: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in records:
         if r.seed in seeds:
-            out[r.encoder][r.task] += [float(o) for o in r.outcomes]
+            out[r.row][r.task] += [float(o) for o in r.outcomes]
     return out
 
 

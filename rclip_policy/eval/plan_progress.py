@@ -48,7 +48,7 @@ def progress_rows(records: Sequence[RunRecord], label=str) -> list[dict[str, obj
     for r in records:
         distances = (r.config.get("details") or {}).get("final_distances")
         if distances:
-            pooled[(r.encoder, r.task)].extend(float(d) for d in distances)
+            pooled[(r.row, r.task)].extend(float(d) for d in distances)
     rows = []
     for (enc, task), distances in pooled.items():
         start = start_distance(task)

@@ -76,7 +76,7 @@ def plot_curves(records: Sequence[RunRecord], path: Path, label: Callable[[str],
     curves: dict[str, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in records:
         for step, success in r.eval_curve:
-            curves[r.encoder][int(step)].append(float(success))
+            curves[r.row][int(step)].append(float(success))
     if not curves:
         return None
     fig = _figure(6, 4)

@@ -23,6 +23,7 @@ from typing import Any
 from rclip_policy.common.errors import RecordError
 from rclip_policy.common.hashing import config_hash as _config_hash
 from rclip_policy.common.io import atomic_write_text
+from rclip_policy.common.rows import policy_row
 from rclip_policy.common.provenance import git_commit, machine_facts  # git_commit re-exported: records have always offered it
 from rclip_policy.eval.evaluations import evaluation_files, merge_evaluations
 
@@ -79,6 +80,11 @@ class RunRecord:
     def success(self) -> float:
         """Success rate over ``outcomes`` (NaN for none)."""
         return sum(self.outcomes) / len(self.outcomes) if self.outcomes else float("nan")
+
+    @property
+    def row(self) -> str:
+        """The table row this record belongs to: ``encoder`` plus its policy-side options (``rows.policy_row``)."""
+        return policy_row(self.encoder, self.config)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

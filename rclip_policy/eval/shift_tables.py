@@ -161,12 +161,12 @@ def shift_cells(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecor
     """Every (encoder, shift) cell with shifted records, encoders as in ``canonical``."""
     by_enc: dict[str, list[RunRecord]] = {}
     for r in canonical:
-        by_enc.setdefault(r.encoder, []).append(r)
+        by_enc.setdefault(r.row, []).append(r)
     out = []
     for label, recs in shifted.items():
         cells, canon_cells = _same_run_cells(canonical, recs)
         for enc in by_enc:
-            mine = [r for r in recs if r.encoder == enc]
+            mine = [r for r in recs if r.row == enc]
             if not mine:
                 continue
             try:
@@ -186,8 +186,8 @@ def _same_run_cells(canonical: Sequence[RunRecord], shifted: Sequence[RunRecord]
     """``episode_cells`` of one shift's records and of the canonical records of the same runs."""
     # the SAME runs (encoder, task, training seed): a run without this shift's evaluation (e.g. a seed trained
     # later) must not enter its drop
-    runs = {(r.encoder, r.task, r.seed) for r in shifted}
-    return episode_cells(shifted), episode_cells([r for r in canonical if (r.encoder, r.task, r.seed) in runs])
+    runs = {(r.row, r.task, r.seed) for r in shifted}
+    return episode_cells(shifted), episode_cells([r for r in canonical if (r.row, r.task, r.seed) in runs])
 
 
 def shift_drop_differences(canonical: Sequence[RunRecord], shifted: dict[str, list[RunRecord]],
@@ -274,7 +274,7 @@ def build_shift_tables(sources: Sequence[str | Path], out_dir: str | Path, check
     cells = {(c.encoder, c.shift): c for c in shift_cells(canonical, shifted, confidence, n_resamples, seed)}
     by_enc: dict[str, list[RunRecord]] = {}
     for r in canonical:
-        by_enc.setdefault(r.encoder, []).append(r)
+        by_enc.setdefault(r.row, []).append(r)
     encoders = sorted(by_enc, key=lambda e: (e in (FLOOR, CEILING), e == CEILING, e))
     shifts = sorted(shifted)
     out = Path(out_dir)

@@ -52,7 +52,7 @@ def balance_note(cells: Mapping[tuple[str, str], Any], rows: Sequence[str], labe
 def collision_message(a: RunRecord, b: RunRecord) -> str:
     """The error for two records in one (encoder, task, seed) cell: the settings that differ, as ``--where``."""
     differ = distinguishing_settings({"a": [a], "b": [b]})
-    text = f"two records for encoder={a.encoder} task={a.task} seed={a.seed}: {a.run_id or '?'} and {b.run_id or '?'}"
+    text = f"two records for row={a.row} task={a.task} seed={a.seed}: {a.run_id or '?'} and {b.run_id or '?'}"
     if not differ["a"]:
         return text + "; they have the same settings (the same run stored twice?): keep one"
     return (f"{text}, with different settings; one table per setting: add {where_flags(differ['a'])} or "

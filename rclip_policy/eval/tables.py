@@ -82,13 +82,13 @@ def _group(records: Sequence[RunRecord]) -> dict[tuple[str, str], list[RunRecord
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     seen: dict[tuple[str, str, int], RunRecord] = {}
     for r in records:
-        key = (r.encoder, r.task, r.seed)
+        key = (r.row, r.task, r.seed)
         if key in seen:  # mixing two configs in one cell would silently average them
             raise ValueError(collision_message(seen[key], r))
         seen[key] = r
         if not r.outcomes:
             raise ValueError(f"record {r.run_id or key} has no evaluation outcomes")
-        groups[(r.encoder, r.task)].append(r)
+        groups[(r.row, r.task)].append(r)
     return {k: sorted(v, key=lambda r: r.seed) for k, v in groups.items()}
 
 
