@@ -201,3 +201,26 @@ def test_shift_table_keeps_a_demo_shift_ablation_apart_from_the_plain_row(tmp_pa
     assert {pair["a"], pair["b"]} == {"alpha", variant} and pair["units"] == "10"
     # the variant's drop is 70 pp smaller, on the same 10 test episodes
     assert abs(float(pair["diff_pp"])) == pytest.approx(70.0)
+
+
+def test_a_shifted_bundle_tabulates_one_shift_at_a_time(tmp_path) -> None:
+    """One run's re-tests under two shifts are two records (before: one, the run id deduplicated them), a table of
+    both refuses with the --where clauses, and `--where shift=...` tables one shift, its rows paired."""
+    from rclip_policy.eval.groups import settings_groups
+    from rclip_policy.eval.records import write_bundle
+
+    plain = [_shifted(_record(e, 0, []), sh, o) for e, sh, o in
+             [("clip", "camera=0.003", [False] * 4), ("clip", "light=0.1", [True] * 4),
+              ("proprio", "camera=0.003", [True, True, False, False]), ("proprio", "light=0.1", [True] * 4)]]
+    bundle = write_bundle(tmp_path / "shifted.jsonl", plain)
+    recs = load_records([bundle])
+    assert len(recs) == 4
+    assert sorted(dict(w)["shift"] for w in settings_groups(recs)) == ["camera=0.003", "light=0.1"]
+    runner = CliRunner()
+    mixed = runner.invoke(app, ["table", str(bundle), "--out", str(tmp_path / "t0")])
+    assert mixed.exit_code != 0 and "--where shift=camera=0.003 (2 records)" in mixed.output
+    one = runner.invoke(app, ["table", str(bundle), "--where", "shift=camera=0.003", "--out", str(tmp_path / "t1")])
+    assert one.exit_code == 0, one.output
+    rows = {r["encoder"]: r["mean_pct"] for r in csv.DictReader((tmp_path / "t1" / "main.csv").open())
+            if r["task"] == "open_microwave"}
+    assert rows == {"clip": "0.0", "proprio": "50.0"}

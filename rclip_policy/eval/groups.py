@@ -23,7 +23,7 @@ __all__ = ["PROTOCOL", "MixedSettingsError", "settings_groups", "check_one_group
 # settings that define the protocol a record was made under (dotted config paths, as ``--where`` takes them)
 PROTOCOL = ("protocol", "expert", "scene", "demos", "noise", "horizon", "episode_length", "mount_shift", "multitask",
             "train_tasks", "image_size", "camera", "val_episodes", "test_seed_offset", "bc.steps", "bc.hidden",
-            "mppi.samples", "mppi.horizon", "mppi.iterations", "warm_start.kind")
+            "mppi.samples", "mppi.horizon", "mppi.iterations", "warm_start.kind", "shift")
 
 
 class MixedSettingsError(ValueError):

@@ -187,13 +187,15 @@ def load_records(run_dirs: Iterable[str | Path]) -> list[RunRecord]:
     directories (searched recursively for ``record.json`` and ``records.jsonl``). A run id met twice (say a
     bundle and the run folder it came from) counts once, the record file winning. A record file comes with the
     evaluation records beside it merged in (``eval.evaluations``: extra test episodes of ``rclip-bench
-    evaluate``). Sorted by (encoder, task, seed, run_id); ``RecordError`` on a bad file."""
+    evaluate``). A shifted re-test (a shift table's ``shifted.jsonl``) is told apart by its shift
+    (``details.shift``): one run's re-tests under two shifts are two records, which ``--where shift=...`` picks
+    (``eval.select``). Sorted by (encoder, task, seed, run_id); ``RecordError`` on a bad file."""
     files: set[Path] = set()
-    by_id: dict[str, RunRecord] = {}
+    by_id: dict[tuple[str, str | None], RunRecord] = {}
     for entry in run_dirs:
         entry = Path(entry)
         if entry.is_file() and entry.suffix == BUNDLE_SUFFIX:
-            by_id.update((r.run_id, r) for r in read_bundle(entry))
+            by_id.update((_identity(r), r) for r in read_bundle(entry))
         elif entry.is_file():
             files.add(entry)
         elif (entry / RECORD_NAME).is_file():
@@ -201,11 +203,16 @@ def load_records(run_dirs: Iterable[str | Path]) -> list[RunRecord]:
         elif entry.is_dir():
             files.update(entry.rglob(RECORD_NAME))
             for bundle in sorted(entry.rglob(BUNDLE_NAME)):
-                by_id.update((r.run_id, r) for r in read_bundle(bundle))
+                by_id.update((_identity(r), r) for r in read_bundle(bundle))
         else:
             raise RecordError(f"{entry}: no such record file or directory")
-    by_id.update((r.run_id, r) for r in (with_evaluations(read_record(f), f) for f in sorted(files)))
+    by_id.update((_identity(r), r) for r in (with_evaluations(read_record(f), f) for f in sorted(files)))
     return sorted(by_id.values(), key=lambda r: (r.encoder, r.task, r.seed, r.run_id))
+
+
+def _identity(rec: RunRecord) -> tuple[str, str | None]:
+    """What makes two records one: the run id, and the shift of a shifted re-test (None for a canonical record)."""
+    return rec.run_id, (rec.config.get("details") or {}).get("shift")
 
 
 def with_evaluations(rec: RunRecord, record_file: str | Path) -> RunRecord:

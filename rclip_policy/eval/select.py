@@ -31,7 +31,8 @@ _RESULTS = "details"  # config.details: outcomes, curves, timings of the run, no
 
 
 def settings_of(record: RunRecord) -> dict[str, Any]:
-    """The record's settings as ``{dotted path: value}`` (nested dicts flattened, ``details`` left out).
+    """The record's settings as ``{dotted path: value}`` (nested dicts flattened, ``details`` left out but for a
+    shifted re-test's ``shift``, e.g. ``camera=0.003``: ``--where shift=camera=0.003`` picks those records).
 
     A record without ``expert`` was made by the original scripted expert (run ids leave v1 out): where a version
     changes its task's script it gets ``expert: v1``, so it never pools with v2's records of that task; on the
@@ -51,6 +52,9 @@ def settings_of(record: RunRecord) -> dict[str, Any]:
                 out[path] = value
 
     walk({k: v for k, v in record.config.items() if k != _RESULTS}, "")
+    shift = (record.config.get(_RESULTS) or {}).get("shift")
+    if shift:  # a shifted re-test (`evaluate --shift`, a shift table's shifted.jsonl): its shift is a setting
+        out["shift"] = shift
     return out
 
 
