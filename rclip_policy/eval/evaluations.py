@@ -81,8 +81,8 @@ def _check(rec: RunRecord, ev: RunRecord, source: str) -> list[int]:
     if (ev.run_id, ev.encoder, ev.task, ev.seed) != (rec.run_id, rec.encoder, rec.task, rec.seed):
         raise RecordError(f"{source}: an evaluation of run {ev.run_id!r}, not of {rec.run_id!r} beside it; move it "
                           "to its own run folder or delete it")
-    if (ev.config.get("details") or {}).get("shift"):
-        raise RecordError(f"{source}: a shifted evaluation ({ev.config['details']['shift']}) is not merged into the "
+    if ev.shift:
+        raise RecordError(f"{source}: a shifted evaluation ({ev.shift}) is not merged into the "
                           "canonical record; name it eval-<K>-<N>-<checkpoint>-<shift slug>.json")
     seeds = (ev.config.get("details") or {}).get("test_seeds")
     if not seeds or len(seeds) != len(ev.outcomes):

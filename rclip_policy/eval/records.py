@@ -82,6 +82,11 @@ class RunRecord:
         return sum(self.outcomes) / len(self.outcomes) if self.outcomes else float("nan")
 
     @property
+    def shift(self) -> str | None:
+        """The visual shift of a shifted re-test (``details.shift``, e.g. ``camera=0.003``); None for a canonical run."""
+        return (self.config.get("details") or {}).get("shift")
+
+    @property
     def row(self) -> str:
         """The table row this record belongs to: ``encoder`` plus its policy-side options (``rows.policy_row``)."""
         return policy_row(self.encoder, self.config)
@@ -212,7 +217,7 @@ def load_records(run_dirs: Iterable[str | Path]) -> list[RunRecord]:
 
 def _identity(rec: RunRecord) -> tuple[str, str | None]:
     """What makes two records one: the run id, and the shift of a shifted re-test (None for a canonical record)."""
-    return rec.run_id, (rec.config.get("details") or {}).get("shift")
+    return rec.run_id, rec.shift
 
 
 def with_evaluations(rec: RunRecord, record_file: str | Path) -> RunRecord:

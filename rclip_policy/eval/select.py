@@ -52,9 +52,8 @@ def settings_of(record: RunRecord) -> dict[str, Any]:
                 out[path] = value
 
     walk({k: v for k, v in record.config.items() if k != _RESULTS}, "")
-    shift = (record.config.get(_RESULTS) or {}).get("shift")
-    if shift:  # a shifted re-test (`evaluate --shift`, a shift table's shifted.jsonl): its shift is a setting
-        out["shift"] = shift
+    if record.shift:  # a shifted re-test (`evaluate --shift`, a shift table's shifted.jsonl): its shift is a setting
+        out["shift"] = record.shift
     return out
 
 

@@ -65,7 +65,7 @@ def _merged(files: Sequence[Path], checkpoint: str) -> tuple[str, RunRecord] | N
     evs = [e for e in map(read_record, files) if e.which_checkpoint == checkpoint or e.encoder == CEILING]
     if not evs:
         return None
-    labels = {(e.config.get("details") or {}).get("shift") for e in evs}
+    labels = {e.shift for e in evs}
     if len(labels) != 1 or None in labels:
         raise RecordError(f"{files[0].parent}: shifted evaluation files of one slug name shifts {sorted(map(str, labels))}")
     by_seed: dict[int, tuple[bool, int | None]] = {}
@@ -89,7 +89,7 @@ def _bundled(sources: Iterable[str | Path], checkpoint: str) -> list[tuple[str, 
     out = []
     for f in dict.fromkeys(files):
         for r in read_bundle(f):
-            label = (r.config.get("details") or {}).get("shift")
+            label = r.shift
             if not label:
                 raise RecordError(f"{f}: a shifted record ({r.run_id}) names no shift in config.details.shift")
             if r.which_checkpoint == checkpoint or r.encoder == CEILING:
