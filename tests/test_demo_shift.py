@@ -221,6 +221,34 @@ def test_the_default_keeps_the_run_ids_and_a_spec_changes_them() -> None:
     assert floor(demo_shift="camera=0.005") == floor()  # renders change the frames only: the floor's row is shared
 
 
+
+def test_augments_clean_and_liv_alone_choose_what_trains_on_the_renders() -> None:
+    """``--augment liv=0`` beside ``--demo-shift``: the LIV head trains on the clean demos only (BC on all), its own
+    run id; ``clean=0``: BC on the renders only; alone (no renders to choose among) it is refused."""
+    from rclip_policy.data.views import DemoAugment  # noqa: PLC0415
+    from rclip_policy.pipeline.specs import TrainingSpec  # noqa: PLC0415
+    from rclip_policy.pipeline.training import training_episodes  # noqa: PLC0415
+
+    ids = lambda **kw: planned_runs(KitchenRunConfig(encoder="random", **kw))[0].run_ids  # noqa: E731
+    plain = ids(demo_shift="camera=0.005")
+    assert ids(demo_shift="camera=0.005", augment="liv=0") != plain
+    assert ids(demo_shift="camera=0.005", augment="liv=0,clean=0") not in (plain, ids(demo_shift="camera=0.005",
+                                                                                       augment="liv=0"))
+    assert KitchenRunConfig(augment="clean=0,liv=0").augment == "clean=0,liv=0"
+    with pytest.raises(ValueError, match="--demo-shift"):
+        planned_runs(KitchenRunConfig(encoder="random", augment="liv=0"))
+    with pytest.raises(ValueError, match="augments nothing"):
+        DemoAugment.parse("views=8,liv=0")
+    clean, renders = [episode(seed=0), episode(seed=1)], [episode(seed=0), episode(seed=1)]
+    spec = lambda text: TrainingSpec(augment=DemoAugment.parse(text))  # noqa: E731
+    same = lambda got, want: [id(e) for e in got] == [id(e) for e in want]  # noqa: E731 - the very episodes
+    bc, head = training_episodes(clean, renders, spec("liv=0"))
+    assert same(bc, clean + renders) and same(head, clean)
+    bc, head = training_episodes(clean, renders, spec("clean=0"))
+    assert same(bc, renders) and same(head, renders)
+    bc, head = training_episodes(clean, renders, spec("none"))
+    assert same(bc, clean + renders) and same(head, clean + renders)
+
 @pytest.fixture
 def fake_renders(monkeypatch):
     """Replace the renders' collection by a dataset folder of the demos' synthetic episodes (no rendering; the

@@ -89,27 +89,35 @@ class DemoAugment:
             raise ValueError(f"--augment views must be >= 1 and seed >= 0, got views={self.views}, seed={self.seed}")
         if self.per not in PER_CHOICES:
             raise ValueError(f"--augment per must be one of {', '.join(PER_CHOICES)}, got {self.per!r}")
-        if not self.active and self._pairs():  # e.g. views=8 alone
+        if not self.active and self._pairs(_CHOICES):  # e.g. views=8 alone
             raise ValueError(f"--augment {self._pairs()!r} augments nothing: give a range ({', '.join(_RANGES)}) "
-                             f"or a preset ({', '.join(AUGMENT_PRESETS)}), or '{NO_AUGMENT}'")
+                             f"or a preset ({', '.join(AUGMENT_PRESETS)}), or '{NO_AUGMENT}' (`clean` / `liv` "
+                             "alone choose what trains on --demo-shift's renders)")
 
     @property
     def active(self) -> bool:
         """Whether any frame is changed (False: the default, today's training on the canonical frames only)."""
         return any(getattr(self, f) for f in _RANGES)
 
-    def _pairs(self) -> str:
+    @property
+    def choices_only(self) -> bool:
+        """Nothing augmented, but ``clean`` / ``liv`` away from 1: a choice among ``--demo-shift``'s renders
+        (``liv=0``: the LIV head trains on the clean demos only; ``clean=0``: BC on the renders only)."""
+        return not self.active and bool(self._pairs())
+
+    def _pairs(self, skip: tuple[str, ...] = ()) -> str:
         out = []
         for f in fields(self):
             value = getattr(self, f.name)
-            if value != f.default:
+            if value != f.default and f.name not in skip:
                 out.append(f"{f.name}={_show(value)}")
         return ",".join(out)
 
     @property
     def label(self) -> str:
-        """The canonical text: the settings away from their defaults (``shift=4,views=4``), or ``none``."""
-        return self._pairs() if self.active else NO_AUGMENT
+        """The canonical text: the settings away from their defaults (``shift=4,views=4``, ``liv=0``), or
+        ``none``."""
+        return self._pairs() if self.active or self.choices_only else NO_AUGMENT
 
     def feature_identity(self) -> dict[str, Any] | None:
         """What the views' features depend on (the feature cache's key; ``clean`` and ``liv`` only choose what is
@@ -153,6 +161,7 @@ class DemoAugment:
 
 
 _RANGES = ("shift", "scale", "rotate", "brightness", "contrast", "saturation", "gain", "blur")
+_CHOICES = ("clean", "liv")  # what is trained on, not how a frame is changed
 _KEYS = tuple(f.name for f in fields(DemoAugment))
 _TYPES = {f.name: type(f.default) for f in fields(DemoAugment)}
 

@@ -313,6 +313,9 @@ def check_settings(cfg: KitchenRunConfig) -> list[str]:
                          f"got {cfg.eval_shift_checkpoint!r}")
     if cfg.bc_norm not in BC_NORM_CHOICES:
         raise ValueError(f"bc_norm must be one of {', '.join(BC_NORM_CHOICES)}, got {cfg.bc_norm!r}")
+    if DemoAugment.parse(cfg.augment).choices_only and cfg.demo_shift == NO_DEMO_SHIFT:
+        raise ValueError(f"--augment {cfg.augment} chooses what trains on --demo-shift's renders but there are "
+                         "none: add --demo-shift (e.g. camera=0.006,views=2) or an augmentation range (e.g. drq)")
     if not cfg.bc_hidden or min(cfg.bc_hidden) < 1:
         raise ValueError(f"bc_hidden must be one or more layer widths >= 1, got {cfg.bc_hidden}")
     check_device(cfg.device)

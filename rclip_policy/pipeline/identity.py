@@ -20,6 +20,7 @@ from typing import Any
 from rclip_policy.common.hashing import config_hash, identity_fields
 from rclip_policy.common.rows import CEILING, FLOOR
 from rclip_policy.common.seeds import EVAL_SEED_OFFSET, VAL_SEED_OFFSET
+from rclip_policy.data.views import NO_AUGMENT
 from rclip_policy.envs.scenes import DEFAULT_SCENE
 from rclip_policy.envs.tasks import DEFAULT_MOUNT_SHIFT
 from rclip_policy.eval.records import run_id
@@ -74,7 +75,7 @@ def _encoder_settings(training: TrainingSpec, source: ResolvedEncoder) -> dict[s
     head = training.head
     liv = identity_fields(LIVHeadConfig(kind=head, steps=training.liv_steps if head != "identity" else 0))
     out = encoder_identity(source) | {"head": head, "liv_steps": liv["steps"], "liv": liv}
-    if training.augment.active:  # the default (none) keeps the run ids of earlier tables
+    if training.augment.label != NO_AUGMENT:  # the default (none) keeps the run ids of earlier tables
         out["augment"] = training.augment.label
     if training.demo_shift.active:  # likewise
         out["demo_shift"] = training.demo_shift.label
