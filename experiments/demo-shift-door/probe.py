@@ -15,6 +15,8 @@ import numpy as np
 import torch
 
 from rclip_policy.pipeline.saved import load_run_policy
+from rclip_policy.pipeline.training import bc_dataset
+from rclip_policy.rollouts.feature_cache import EpisodeFeatures
 
 SPEC = "camera0p006_light0p2_texture0p2_views2"  # the ablation row's renders (their dataset / cache slug)
 
@@ -69,18 +71,16 @@ def drift_by_family(task: str, runs: Path) -> None:
 
 @torch.no_grad()
 def action_error(run_dir: Path, clean: list[dict[str, np.ndarray]]) -> str:
+    """The saved policy's mean squared action error on the clean demo frames (per episode, then averaged), its
+    inputs made by the pipeline's own ``bc_dataset`` (the head applied as at test time)."""
     saved = load_run_policy(run_dir)
     head = saved.head("cpu")
+    data = [bc_dataset([EpisodeFeatures("", "", 0, e["image"], e["text"], e["proprio"], e["actions"])], head,
+                       torch.device("cpu")) for e in clean]
     out = []
     for which in ("best", "final"):
         pol = saved.policy(which, "cpu")
-        errs = []
-        for e in clean:
-            img = head.image(torch.as_tensor(e["image"][:-1])).numpy()
-            txt = head.text(torch.as_tensor(e["text"])).numpy()
-            txt = np.broadcast_to(txt, (len(img), txt.shape[1])) if len(txt) == 1 else txt[:-1]
-            x = np.concatenate([img, txt, e["proprio"][:-1]], 1).astype(np.float32)
-            errs.append(((pol.act(x) - np.clip(e["actions"], -1, 1)) ** 2).mean())
+        errs = [((pol.act(d.inputs()) - np.clip(d.actions, -1, 1)) ** 2).mean() for d in data]
         out.append(f"{which} {np.mean(errs):.4f}")
     return ", ".join(out)
 

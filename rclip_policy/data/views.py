@@ -117,7 +117,7 @@ class DemoAugment:
     def label(self) -> str:
         """The canonical text: the settings away from their defaults (``shift=4,views=4``, ``liv=0``), or
         ``none``."""
-        return self._pairs() if self.active or self.choices_only else NO_AUGMENT
+        return self._pairs() or NO_AUGMENT  # an active spec always has pairs
 
     def feature_identity(self) -> dict[str, Any] | None:
         """What the views' features depend on (the feature cache's key; ``clean`` and ``liv`` only choose what is
