@@ -17,6 +17,8 @@ from rclip_policy.eval.records import RecordError, RunRecord, load_records, read
 from rclip_policy.eval.shift_tables import build_shift_tables, shift_cells, shifted_records
 from rclip_policy.eval.tables import build_tables
 from rclip_policy.pipeline import evaluate_runs, planned_runs, run_kitchen
+from rclip_policy.pipeline.grid import GridPoint
+from rclip_policy.pipeline.sweep import plan_sweep
 
 from fakes import EVAL0, fake_saved_run, seeded_record
 from fakes import tiny_run_config as _tiny
@@ -57,6 +59,26 @@ def test_a_blind_policy_is_not_moved_by_a_visual_shift(tmp_path, fake_demos) -> 
     shifted = evaluate_runs([floor.run_id], episodes=3, out=runs, shift="texture=1,distractor=0.1", progress=False)
     assert shifted[0].record.outcomes == floor.outcomes
     assert shifted[0].record.config["details"]["episode_lengths"] == floor.config["details"]["episode_lengths"]
+
+
+def test_a_finished_sweep_unit_owes_the_shifted_retests_added_later(tmp_path, fake_demos) -> None:
+    """`sweep --eval-shift` on units trained earlier: the unit is not finished while its shifted files are missing
+    (until session 26 it counted as finished and the shifts were silently never run), and the files the run then
+    writes are the ones it was waiting for."""
+    plain = _tiny(tmp_path, encoder="proprio", episodes=2)
+    shifted = _tiny(tmp_path, encoder="proprio", episodes=2, eval_shift="light=0.3;camera=0.01",
+                    eval_shift_episodes=1, eval_shift_checkpoint="best")
+    run_kitchen(plain, progress=False)
+    (p_unit,), (s_unit,) = plan_sweep([GridPoint(plain, ())]), plan_sweep([GridPoint(shifted, ())])
+    assert p_unit.run_ids == s_unit.run_ids  # evaluation only: the same runs
+    assert p_unit.done() and not s_unit.done()
+    run_kitchen(s_unit.config, progress=False)  # what the unit's Ray task runs
+    run_dir = tmp_path / "runs" / "records" / s_unit.run_ids[0]
+    assert sorted(p.name for p in run_dir.glob("eval-*")) == ["eval-0-1-best-camera0.01.json",
+                                                             "eval-0-1-best-light0.3.json"]
+    assert s_unit.done()
+    (run_dir / "eval-0-1-best-light0.3.json").write_text("{broken")  # a damaged file is owed again
+    assert not s_unit.done()
 
 
 def test_cli_refuses_bad_shifts_before_any_work(tmp_path) -> None:

@@ -27,7 +27,7 @@ from rclip_policy.common.rows import policy_row
 from rclip_policy.common.provenance import git_commit, machine_facts  # git_commit re-exported: records have always offered it
 from rclip_policy.eval.evaluations import evaluation_files, merge_evaluations
 
-__all__ = ["RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
+__all__ = ["RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record", "finished",
            "write_bundle", "read_bundle", "restore_bundle", "load_records", "with_evaluations", "run_id", "config_hash", "record_path", "is_done",
            "collect_versions", "git_commit"]
 
@@ -245,17 +245,21 @@ def record_path(out_dir: str | Path, rid: str) -> Path:
     return Path(out_dir) / rid / RECORD_NAME
 
 
+def finished(path: Path) -> RunRecord | None:
+    """The record (or evaluation file) at ``path`` when it exists and reads; None otherwise (a damaged file is
+    redone)."""
+    if not path.is_file():
+        return None
+    try:
+        return read_record(path)
+    except RecordError:
+        return None
+
+
 def is_done(out_dir: str | Path, run_id: str) -> bool:
     """True when the run's record exists and is valid. A corrupt record counts as not done (the rerun
     overwrites it); records are written atomically, so this only happens after outside damage."""
-    path = record_path(out_dir, run_id)
-    if not path.is_file():
-        return False
-    try:
-        read_record(path)
-    except RecordError:
-        return False
-    return True
+    return finished(record_path(out_dir, run_id)) is not None
 
 
 def collect_versions(packages: Iterable[str] = _VERSIONED) -> dict[str, str]:

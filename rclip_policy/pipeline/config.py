@@ -28,7 +28,7 @@ from rclip_policy.experts.versions import DEFAULT_EXPERT, expert_names, get_expe
 from rclip_policy.pipeline.encoder_source import EncoderChoice, ResolvedEncoder, resolve_encoder_choice
 from rclip_policy.pipeline.specs import DemoSpec, EnvSpec, EvalSpec, Folders, RunSpecs, TrainingSpec
 
-__all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "Setting", "setting", "settings", "ALL_TASKS", "parse_seeds", "parse_widths", "format_ints", "check_settings", "check_config",
+__all__ = ["KitchenRunConfig", "CHECKPOINT_CHOICES", "checkpoint_names", "Setting", "setting", "settings", "ALL_TASKS", "parse_seeds", "parse_widths", "format_ints", "check_settings", "check_config",
            "validate_config",
            "resolve_tasks", "check_device", "resolve_device"]
 
@@ -37,6 +37,13 @@ AUTO_DEVICE = "auto"
 CHECKPOINT_CHOICES = ("best", "final", "both")  # what `evaluate` / --eval-shift re-test
 BC_NORM_CHOICES = ("dim", "block")  # baselines.bc.NORMALISATIONS, named here without importing torch
 _DEVICE_RE = re.compile(r"^(auto|cpu|mps|cuda(:\d+)?)$")
+
+
+def checkpoint_names(choice: str) -> tuple[str, ...]:
+    """The checkpoints a ``CHECKPOINT_CHOICES`` value re-tests: ``both`` is best and final."""
+    if choice not in CHECKPOINT_CHOICES:
+        raise ValueError(f"unknown checkpoint {choice!r}; valid: {', '.join(CHECKPOINT_CHOICES)}")
+    return ("best", "final") if choice == "both" else (choice,)
 
 
 @dataclass(frozen=True)

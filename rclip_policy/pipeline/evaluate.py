@@ -39,7 +39,7 @@ from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, mer
 from rclip_policy.common.rows import CEILING
 from rclip_policy.eval.records import RECORD_NAME, RunRecord, read_record, record_path
 from rclip_policy.rollouts.rollout import ExpertAgent, RolloutResult
-from rclip_policy.pipeline.config import CHECKPOINT_CHOICES, KitchenRunConfig
+from rclip_policy.pipeline.config import CHECKPOINT_CHOICES, KitchenRunConfig, checkpoint_names
 from rclip_policy.pipeline.encoder_source import encoder_dtype, encoder_identity
 from rclip_policy.pipeline.identity import ResolvedRun
 from rclip_policy.pipeline.saved import SavedPolicy, load_run_policy
@@ -91,12 +91,6 @@ def resolve_runs(sources: Sequence[str | Path], out: str | Path = "runs") -> lis
             raise ValueError(f"no run record for {str(src)!r}: give a run folder (holding {RECORD_NAME}) or a run id "
                              f"under {Path(out) / 'records'} (--out RUNS for another runs folder)")
     return list(dict.fromkeys(dirs))
-
-
-def _checkpoints(checkpoint: str) -> tuple[str, ...]:
-    if checkpoint not in CHECKPOINT_CHOICES:
-        raise ValueError(f"unknown checkpoint {checkpoint!r}; valid: {', '.join(CHECKPOINT_CHOICES)}")
-    return ("best", "final") if checkpoint == "both" else (checkpoint,)
 
 
 class _Runner:
@@ -234,7 +228,7 @@ def evaluate_runs(sources: Sequence[str | Path], *, episodes: int, first_episode
     (the runs go through the one loop, ``pending.run_pending``)."""
     if episodes < 1 or first_episode < 0:
         raise ValueError(f"need episodes >= 1 and first_episode >= 0, got {episodes} and {first_episode}")
-    todo, dirs = _checkpoints(checkpoint), resolve_runs(sources, out)
+    todo, dirs = checkpoint_names(checkpoint), resolve_runs(sources, out)
     seeds = eval_seeds(episodes, EVAL_SEED_OFFSET + first_episode)
     shift = as_shift_set(shift)
     runner = _Runner(Path(out), device, eval_envs, encoder, progress, shift, eval_workers)

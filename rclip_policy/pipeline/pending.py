@@ -17,24 +17,13 @@ from typing import Any, TypeVar
 import torch
 from tqdm.auto import tqdm
 
-from rclip_policy.common.errors import RecordError
-from rclip_policy.eval.records import RunRecord, collect_versions, git_commit, read_record, write_record
+from rclip_policy.eval.records import RunRecord, collect_versions, finished, git_commit, write_record
 
 __all__ = ["finished", "run_pending"]
 
 U = TypeVar("U")
 _REPO_ROOT = Path(__file__).resolve().parents[2]
 Work = Callable[[Any, list[Path], Callable[[str], None]], Iterable[tuple[Path, RunRecord]]]
-
-
-def finished(path: Path) -> RunRecord | None:
-    """The record at ``path`` when it exists and reads; None otherwise (a damaged file is redone)."""
-    if not path.is_file():
-        return None
-    try:
-        return read_record(path)
-    except RecordError:
-        return None
 
 
 def run_pending(units: Sequence[U], files: Callable[[U], Sequence[Path]], work: Work, *, threads: int,

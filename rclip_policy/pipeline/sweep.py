@@ -21,17 +21,22 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
-from rclip_policy.eval.records import RunRecord
+from rclip_policy.common.rows import CEILING
+from rclip_policy.envs.shifts import as_shift_set
+from rclip_policy.eval.evaluations import evaluation_name
+from rclip_policy.eval.records import RunRecord, finished, record_path
+from rclip_policy.pipeline.config import checkpoint_names
 from rclip_policy.pipeline.encoder_source import check_local_weights
 from rclip_policy.pipeline.grid import GridPoint
 from rclip_policy.pipeline.identity import ResolvedRun, resolve_run
 from rclip_policy.pipeline.ray_units import RayUnit, SweepOptions, SweepResult, UnitFailure, run_units, \
     thread_env, write_failures
 
-__all__ = ["SweepUnit", "SweepOptions", "UnitFailure", "SweepResult", "SweepEstimate", "plan_sweep", "run_sweep",
+__all__ = ["SweepUnit", "owed_shift_files", "SweepOptions", "UnitFailure", "SweepResult", "SweepEstimate", "plan_sweep", "run_sweep",
            "estimate_sweep", "thread_env", "point_records", "write_failures"]
 
 
@@ -45,6 +50,11 @@ class SweepUnit(RayUnit):
     run_ids: tuple[str, ...]
     points: tuple[str, ...] = ("",)
 
+    def done(self) -> bool:
+        """Its records exist, and so do the shifted re-tests it owes (``--eval-shift``): a finished sweep rerun with
+        shifts added re-tests its saved policies instead of skipping every unit."""
+        return super().done() and all(finished(p) is not None for p in owed_shift_files(self.config, self.run_ids))
+
     def label(self) -> str:
         """e.g. ``clip open_microwave s0 (mount_shift=0.1)``."""
         run = self.config
@@ -54,6 +64,16 @@ class SweepUnit(RayUnit):
 
 
 # --------------------------------------------------------------------------------------------------- plan
+def owed_shift_files(run: ResolvedRun, run_ids: Sequence[str]) -> list[Path]:
+    """The evaluation files ``evaluate.evaluate_shifts`` writes for ``run_ids`` (none without ``--eval-shift``):
+    per shift set and checkpoint, on the first ``shift_episodes`` test seeds (the expert has one checkpoint)."""
+    ev = run.specs.evaluation
+    which = ("best",) if run.encoder == CEILING else checkpoint_names(ev.shift_checkpoint)
+    n = ev.shift_episodes or ev.episodes
+    return [record_path(run.records_dir, rid).parent / evaluation_name(0, n, w, as_shift_set(shift).slug)
+            for rid in run_ids for shift in ev.shifts for w in which]
+
+
 def plan_sweep(points: Sequence[GridPoint]) -> list[SweepUnit]:
     """The units of a grid, each point resolved once (``identity.resolve_run``: ``UnknownNameError`` /
     ``ValueError`` before any work; the workers get it resolved), one unit per distinct set of run ids, in grid
