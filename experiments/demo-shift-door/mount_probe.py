@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probe import episodes  # the same folder's reader of a feature-cache file
 from rclip_policy.envs.kitchen import ResetRandomization, make_kitchen_env
 
 TASKS = ("open_microwave", "open_left_door", "slide_cabinet", "switch_on_light", "turn_on_stove")
@@ -31,10 +32,9 @@ ALPHAS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)  # ridge strength per frame on z-sc
 
 
 def load(path: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Per-episode image features and proprio of one feature-cache file (its frames are lengths + 1)."""
-    with np.load(path, allow_pickle=False) as z:
-        cuts = np.cumsum(z["lengths"] + 1)[:-1]
-        return np.split(z["image"], cuts), np.split(z["proprio"], cuts)
+    """Per-episode image features and proprio of one feature-cache file (``probe.episodes``' reader)."""
+    eps = episodes(path)
+    return [e["image"] for e in eps], [e["proprio"] for e in eps]
 
 
 def offsets(task: str, seeds: list[int], first_proprio: list[np.ndarray]) -> np.ndarray:

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rclip_policy.common.errors import UnknownNameError
+from rclip_policy.common.rows import CEILING
 from rclip_policy.data.demo_shift import NO_DEMO_SHIFT, DemoShift, demo_shift_label
 from rclip_policy.data.views import NO_AUGMENT, DemoAugment, augment_label
 from rclip_policy.envs.scenes import DEFAULT_SCENE, check_scene, scene_names
@@ -39,10 +40,13 @@ BC_NORM_CHOICES = ("dim", "block")  # baselines.bc.NORMALISATIONS, named here wi
 _DEVICE_RE = re.compile(r"^(auto|cpu|mps|cuda(:\d+)?)$")
 
 
-def checkpoint_names(choice: str) -> tuple[str, ...]:
-    """The checkpoints a ``CHECKPOINT_CHOICES`` value re-tests: ``both`` is best and final."""
+def checkpoint_names(choice: str, encoder: str | None = None) -> tuple[str, ...]:
+    """The checkpoints a ``CHECKPOINT_CHOICES`` value re-tests: ``both`` is best and final; the expert ceiling
+    (``encoder``) has one "checkpoint", ``best``, whatever the choice."""
     if choice not in CHECKPOINT_CHOICES:
         raise ValueError(f"unknown checkpoint {choice!r}; valid: {', '.join(CHECKPOINT_CHOICES)}")
+    if encoder == CEILING:
+        return ("best",)
     return ("best", "final") if choice == "both" else (choice,)
 
 

@@ -228,12 +228,13 @@ def evaluate_runs(sources: Sequence[str | Path], *, episodes: int, first_episode
     (the runs go through the one loop, ``pending.run_pending``)."""
     if episodes < 1 or first_episode < 0:
         raise ValueError(f"need episodes >= 1 and first_episode >= 0, got {episodes} and {first_episode}")
-    todo, dirs = checkpoint_names(checkpoint), resolve_runs(sources, out)
+    checkpoint_names(checkpoint)  # an unknown choice fails before any run is read
+    dirs = resolve_runs(sources, out)
     seeds = eval_seeds(episodes, EVAL_SEED_OFFSET + first_episode)
     shift = as_shift_set(shift)
     runner = _Runner(Path(out), device, eval_envs, encoder, progress, shift, eval_workers)
     slug = shift.slug if shift is not None else None
-    plans = [_plan(d, todo, first_episode, episodes, slug) for d in dirs]
+    plans = [_plan(d, checkpoint, first_episode, episodes, slug) for d in dirs]
     before = {p for plan in plans for p in plan.paths.values() if finished(p) is not None}
 
     def work(plan: _RunPlan, todo_paths: list[Path], status: Any) -> Iterator[tuple[Path, RunRecord]]:
@@ -265,9 +266,9 @@ class _RunPlan:
     known: RunRecord | None = None
 
 
-def _plan(run_dir: Path, todo: Sequence[str], first: int, episodes: int, slug: str | None) -> _RunPlan:
+def _plan(run_dir: Path, checkpoint: str, first: int, episodes: int, slug: str | None) -> _RunPlan:
     rec = read_record(run_dir / RECORD_NAME)
-    todo = ("best",) if rec.encoder == CEILING else tuple(todo)  # the expert has one "checkpoint"
+    todo = checkpoint_names(checkpoint, rec.encoder)
     return _RunPlan(run_dir, rec, {w: run_dir / evaluation_name(first, episodes, w, slug) for w in todo})
 
 
@@ -289,7 +290,7 @@ def evaluate_shifts(run: ResolvedRun, records: Sequence[RunRecord], progress: bo
     dirs = [record_path(folders.records, r.run_id).parent for r in records]
     out = []
     for shift in ev.shifts:
-        out += evaluate_runs(dirs, episodes=ev.shift_episodes or ev.episodes, checkpoint=ev.shift_checkpoint,
+        out += evaluate_runs(dirs, episodes=ev.shift_test_episodes, checkpoint=ev.shift_checkpoint,
                              out=folders.out, threads=run.specs.threads, progress=progress,
                              encoder=None if isinstance(encoder, str) else encoder, shift=shift)
     return out

@@ -147,6 +147,11 @@ class EvalSpec:
     shift_episodes: int = 0
     shift_checkpoint: str = "both"
 
+    @property
+    def shift_test_episodes(self) -> int:
+        """Test episodes per shift set: ``shift_episodes``, or ``episodes`` when it is 0."""
+        return self.shift_episodes or self.episodes
+
 
 @dataclass(frozen=True)
 class Folders:

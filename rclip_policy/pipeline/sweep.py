@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rclip_policy.common.rows import CEILING
 from rclip_policy.envs.shifts import as_shift_set
 from rclip_policy.eval.evaluations import evaluation_name
 from rclip_policy.eval.records import RunRecord, finished, record_path
@@ -68,9 +67,9 @@ def owed_shift_files(run: ResolvedRun, run_ids: Sequence[str]) -> list[Path]:
     """The evaluation files ``evaluate.evaluate_shifts`` writes for ``run_ids`` (none without ``--eval-shift``):
     per shift set and checkpoint, on the first ``shift_episodes`` test seeds (the expert has one checkpoint)."""
     ev = run.specs.evaluation
-    which = ("best",) if run.encoder == CEILING else checkpoint_names(ev.shift_checkpoint)
-    n = ev.shift_episodes or ev.episodes
-    return [record_path(run.records_dir, rid).parent / evaluation_name(0, n, w, as_shift_set(shift).slug)
+    which = checkpoint_names(ev.shift_checkpoint, run.encoder)
+    return [record_path(run.records_dir, rid).parent /
+            evaluation_name(0, ev.shift_test_episodes, w, as_shift_set(shift).slug)
             for rid in run_ids for shift in ev.shifts for w in which]
 
 
