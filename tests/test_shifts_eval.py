@@ -12,12 +12,14 @@ import pytest
 from typer.testing import CliRunner
 
 from rclip_policy.cli import app
+from rclip_policy.cli.sweep import _estimate_line
 from rclip_policy.eval.evaluations import evaluation_files, evaluation_name, merge_evaluations
 from rclip_policy.eval.records import RecordError, RunRecord, load_records, read_record, write_record
 from rclip_policy.eval.shift_tables import build_shift_tables, shift_cells, shifted_records
 from rclip_policy.eval.tables import build_tables
 from rclip_policy.pipeline import evaluate_runs, planned_runs, run_kitchen
 from rclip_policy.pipeline.grid import GridPoint
+from rclip_policy.pipeline.ray_units import SweepOptions
 from rclip_policy.pipeline.sweep import plan_sweep
 
 from fakes import EVAL0, fake_saved_run, seeded_record
@@ -72,11 +74,14 @@ def test_a_finished_sweep_unit_owes_the_shifted_retests_added_later(tmp_path, fa
     (p_unit,), (s_unit,) = plan_sweep([GridPoint(plain, ())]), plan_sweep([GridPoint(shifted, ())])
     assert p_unit.run_ids == s_unit.run_ids  # evaluation only: the same runs
     assert p_unit.done() and not s_unit.done()
+    assert s_unit.retest() and not p_unit.retest()  # trained: it owes re-tests only
+    line = _estimate_line([s_unit], [False], SweepOptions(workers=2))  # the dry run's cost line
+    assert line == "1 of 1 unit(s) to run (1 of them trained earlier, to re-test only: not in the estimate)."
     run_kitchen(s_unit.config, progress=False)  # what the unit's Ray task runs
     run_dir = tmp_path / "runs" / "records" / s_unit.run_ids[0]
     assert sorted(p.name for p in run_dir.glob("eval-*")) == ["eval-0-1-best-camera0.01.json",
                                                              "eval-0-1-best-light0.3.json"]
-    assert s_unit.done()
+    assert s_unit.done() and not s_unit.retest()
     (run_dir / "eval-0-1-best-light0.3.json").write_text("{broken")  # a damaged file is owed again
     assert not s_unit.done()
 

@@ -284,8 +284,10 @@ def run_units_cli(units: Sequence[Any], run: Callable[[Callable[[Any, Any], None
     import datetime  # noqa: PLC0415
 
     done = sum(u.done() for u in units)
-    console.print(f"{len(units)} unit(s): {done} finished earlier (reused), {len(units) - done} to run",
-                  highlight=False)
+    retest = sum(u.retest() for u in units)  # trained earlier, owing only re-tests (sweep --eval-shift)
+    again = f", {retest} trained earlier to re-test" if retest else ""
+    console.print(f"{len(units)} unit(s): {done} finished earlier (reused){again}, {len(units) - done - retest} "
+                  "to run", highlight=False)
     count = [0]
 
     def on_done(unit: Any, records: Any) -> None:

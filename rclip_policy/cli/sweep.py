@@ -104,7 +104,8 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
         _fail(str(err), 1)
     finished = [u.done() for u in units]
     if dry_run:
-        rows = [(u.label(), "finished" if f else "to run", ", ".join(u.run_ids)) for u, f in zip(units, finished)]
+        rows = [(u.label(), "finished" if f else "to re-test" if u.retest() else "to run", ", ".join(u.run_ids))
+                for u, f in zip(units, finished)]
         print_listing(listing(("unit", "status", "run ids"), rows, names=(0, 2)))
         console.print(_estimate_line(units, finished, options), highlight=False)
         return
@@ -117,8 +118,11 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
         if records:
             show_markdown(pipeline.print_summary(records, echo=False))
     outs = sorted({str(u.config.specs.folders.out) for u in units})
-    new = len(result.records) - len(result.reused)
-    console.print(f"records: {', '.join(f'{o}/records/' for o in outs)} ({new} new, {len(result.reused)} reused); "
+    retested = len(result.retested & result.records.keys())
+    new = len(result.records) - len(result.reused) - retested
+    again = f", {retested} re-tested" if retested else ""
+    console.print(f"records: {', '.join(f'{o}/records/' for o in outs)} ({new} new{again}, {len(result.reused)} "
+                  f"reused); "
                   f"tables: {_table_hint(outs, points)}", highlight=False)
     if result.failures:
         fail_units(result.failures, len(units), Path(outs[0]) / "sweep-failures.log")
@@ -133,12 +137,15 @@ def _estimate_line(units: Sequence[Any], finished: Sequence[bool], options: Any)
     from rclip_policy.pipeline.sweep import estimate_sweep  # noqa: PLC0415
 
     todo = [u for u, f in zip(units, finished) if not f]
+    train = [u for u in todo if not u.trained()]  # a re-test only evaluates: the records' training times do not fit
     done = [(u, [read_record(record_path(u.records_dir(), rid)) for rid in u.run_ids])
-            for u, f in zip(units, finished) if f]
+            for u in units if u.trained()]
     head = f"{len(todo)} of {len(units)} unit(s) to run"
-    if not todo:
+    if len(train) < len(todo):
+        head += f" ({len(todo) - len(train)} of them trained earlier, to re-test only: not in the estimate)"
+    if not train:
         return head + "."
-    est = estimate_sweep(todo, done)
+    est = estimate_sweep(train, done)
     if not est.estimated:
         return f"{head}; no finished unit of their encoders to estimate the time from."
     workers = options.workers or (None if options.address else os.cpu_count())

@@ -63,9 +63,18 @@ class RayUnit:
         """OpenMP / MKL / llvmpipe threads of the unit's worker (``thread_env``): the run's own."""
         return self.config.specs.threads
 
-    def done(self) -> bool:
+    def trained(self) -> bool:
         """Whether all the unit's records exist (and are valid)."""
         return all(is_done(self.records_dir(), rid) for rid in self.run_ids)
+
+    def done(self) -> bool:
+        """Whether nothing of the unit is left to run: here its records exist (a kind of unit that owes more than
+        its records, e.g. a sweep unit's shifted re-tests, says so by overriding this)."""
+        return self.trained()
+
+    def retest(self) -> bool:
+        """Whether the unit's records exist but something it owes does not (it runs without training again)."""
+        return not self.done() and self.trained()
 
 
 @dataclass(frozen=True)
@@ -115,10 +124,12 @@ class UnitFailure:
 
 @dataclass
 class SweepResult:
-    """Records by run id (finished earlier or now), the run ids that were finished before, and the failures."""
+    """Records by run id (finished earlier or now), the run ids that were finished before, those of units that
+    were trained before and ran again only for what they still owed (``RayUnit.retest``), and the failures."""
 
     records: dict[str, RunRecord] = field(default_factory=dict)
     reused: set[str] = field(default_factory=set)
+    retested: set[str] = field(default_factory=set)
     failures: list[UnitFailure] = field(default_factory=list)
 
 
@@ -169,6 +180,8 @@ def _finished(units: Sequence[RayUnit], result: SweepResult) -> list[RayUnit]:
             result.reused |= set(u.run_ids)
         else:
             todo.append(u)
+            if u.retest():
+                result.retested |= set(u.run_ids)
     return todo
 
 
