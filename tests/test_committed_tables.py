@@ -17,7 +17,8 @@ from typer.testing import CliRunner
 from rclip_policy.cli import app
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
-TABLE_FOLDERS = ["kitchen-planning", "kitchen-per-task", "kitchen-per-task-mount10",
+PLANNING_FOLDERS = ["kitchen-planning", "kitchen-planning-v4"]  # small: in the default run
+TABLE_FOLDERS = ["kitchen-per-task", "kitchen-per-task-mount10",
                  "kitchen-per-task-mount10-jitter0", "kitchen-per-task-mount10-sweep", "kitchen-per-task-mount10-v4"]
 SWEEP_TASKS = ["open_microwave", "open_left_door", "slide_cabinet", "switch_on_light", "turn_on_stove"]
 
@@ -52,12 +53,13 @@ def _check_folder(name: str, tmp_path: Path) -> None:
             assert _same_files(out, folder / "per-task", {"pairwise.md": f"pairwise_{task}.md"}) == []
 
 
-def test_planning_table_rebuilds_byte_identical(tmp_path):
-    _check_folder("kitchen-planning", tmp_path)
+@pytest.mark.parametrize("name", PLANNING_FOLDERS)
+def test_planning_table_rebuilds_byte_identical(name, tmp_path):
+    _check_folder(name, tmp_path)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", TABLE_FOLDERS[1:])
+@pytest.mark.parametrize("name", TABLE_FOLDERS)
 def test_committed_tables_rebuild_byte_identical(name, tmp_path):
     _check_folder(name, tmp_path)
 
