@@ -389,7 +389,7 @@ def test_without_a_progress_bar_each_finished_unit_gets_a_log_line(capsys) -> No
 
     class Unit:
         def __init__(self, name: str, finished: bool, retest: bool = False) -> None:
-            self.name, self.finished, self.again = name, finished, retest
+            self.name, self.finished, self.again, self.run_ids = name, finished, retest, (name,)
 
         def done(self) -> bool:
             return self.finished
@@ -413,6 +413,8 @@ def test_without_a_progress_bar_each_finished_unit_gets_a_log_line(capsys) -> No
     assert "3 unit(s): 1 finished earlier (reused), 2 to run" in out
     assert "[1/2 " in out and "b: 7/20 (35%), 412 s" in out and "[2/2 " in out and "c: FAILED" in out
     assert run_units_cli(units, run) == "ran" and "7/20" not in capsys.readouterr().out  # with a bar: no lines
-    units[2] = Unit("c", False, retest=True)  # trained earlier, owing its shifted re-tests
+    units[1] = Unit("b", False, retest=True)  # trained earlier, owing its shifted re-tests
     run_units_cli(units, run, log_units=True)
-    assert "3 unit(s): 1 finished earlier (reused), 1 trained earlier to re-test, 1 to run" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "3 unit(s): 1 finished earlier (reused), 1 trained earlier to re-test, 1 to run" in out
+    assert "b: re-tested; canonical 7/20 (35%)\n" in out  # not the training's 412 s

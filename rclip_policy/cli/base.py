@@ -263,17 +263,25 @@ GPUS_PER_RUN = Annotated[float, typer.Option(min=0.0, help="GPUs each unit reser
 RETRIES = Annotated[int, typer.Option(min=0, help="further tries of a unit that fails")]
 
 
-def unit_line(k: int, total: int, label: str, records: Sequence[Any] | None, now: str) -> str:
+def unit_line(k: int, total: int, label: str, records: Sequence[Any] | None, now: str, retest: bool = False) -> str:
     """One finished unit, for logs: ``[3/36 01:23:45Z] clip open_left_door s1: 7/20 (35%), 412 s`` (a unit of
-    several tasks: one count per task, the percentage over all; the wall time is its records' longest)."""
+    several tasks: one count per task, the percentage over all; the wall time is its records' longest). A unit
+    that only re-tested (``retest``): ``...: re-tested; canonical 7/20 (35%)``, without the training's seconds."""
     head = f"[{k}/{total} {now}] {label}: "
     if records is None:
         return head + "FAILED (its error is listed at the end)"
+    if retest:
+        return head + f"re-tested; canonical {_counts(records)}"
+    secs = max(float((r.timings or {}).get("total") or 0.0) for r in records) if records else 0.0
+    return head + f"{_counts(records)}, {secs:.0f} s"
+
+
+def _counts(records: Sequence[Any]) -> str:
+    """``7/20 (35%)``; several tasks: ``7/20 open_left_door, 2/2 slide_cabinet (41%)``."""
     wins = [sum(map(bool, r.outcomes)) for r in records]
     counts = [f"{w}/{len(r.outcomes)}" + (f" {r.task}" if len(records) > 1 else "") for w, r in zip(wins, records)]
     episodes = sum(len(r.outcomes) for r in records)
-    secs = max(float((r.timings or {}).get("total") or 0.0) for r in records) if records else 0.0
-    return head + ", ".join(counts) + f" ({100 * sum(wins) / max(1, episodes):.0f}%), {secs:.0f} s"
+    return ", ".join(counts) + f" ({100 * sum(wins) / max(1, episodes):.0f}%)"
 
 
 def run_units_cli(units: Sequence[Any], run: Callable[[Callable[[Any, Any], None] | None], T],
@@ -284,16 +292,17 @@ def run_units_cli(units: Sequence[Any], run: Callable[[Callable[[Any, Any], None
     import datetime  # noqa: PLC0415
 
     done = sum(u.done() for u in units)
-    retest = sum(u.retest() for u in units)  # trained earlier, owing only re-tests (sweep --eval-shift)
-    again = f", {retest} trained earlier to re-test" if retest else ""
-    console.print(f"{len(units)} unit(s): {done} finished earlier (reused){again}, {len(units) - done - retest} "
-                  "to run", highlight=False)
+    retests = {u.run_ids for u in units if u.retest()}  # trained earlier, owing only re-tests (sweep --eval-shift)
+    again = f", {len(retests)} trained earlier to re-test" if retests else ""
+    console.print(f"{len(units)} unit(s): {done} finished earlier (reused){again}, "
+                  f"{len(units) - done - len(retests)} to run", highlight=False)
     count = [0]
 
     def on_done(unit: Any, records: Any) -> None:
         count[0] += 1
         now = datetime.datetime.now(datetime.timezone.utc).strftime("%H:%M:%SZ")
-        console.print(unit_line(count[0], len(units) - done, unit.label(), records, now), highlight=False)
+        console.print(unit_line(count[0], len(units) - done, unit.label(), records, now, unit.run_ids in retests),
+                      highlight=False)
 
     try:
         return run(on_done if log_units else None)
