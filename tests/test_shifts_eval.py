@@ -75,7 +75,7 @@ def test_a_finished_sweep_unit_owes_the_shifted_retests_added_later(tmp_path, fa
     assert p_unit.run_ids == s_unit.run_ids  # evaluation only: the same runs
     assert p_unit.done() and not s_unit.done()
     assert s_unit.retest() and not p_unit.retest()  # trained: it owes re-tests only
-    line = _estimate_line([s_unit], [False], SweepOptions(workers=2))  # the dry run's cost line
+    line = _estimate_line([s_unit], [s_unit.status()], SweepOptions(workers=2))  # the dry run's cost line
     assert line == "1 of 1 unit(s) to run (1 of them trained earlier, to re-test only: not in the estimate)."
     run_kitchen(s_unit.config, progress=False)  # what the unit's Ray task runs
     run_dir = tmp_path / "runs" / "records" / s_unit.run_ids[0]

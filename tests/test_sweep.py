@@ -391,11 +391,8 @@ def test_without_a_progress_bar_each_finished_unit_gets_a_log_line(capsys) -> No
         def __init__(self, name: str, finished: bool, retest: bool = False) -> None:
             self.name, self.finished, self.again, self.run_ids = name, finished, retest, (name,)
 
-        def done(self) -> bool:
-            return self.finished
-
-        def retest(self) -> bool:
-            return self.again
+        def status(self) -> str:
+            return "finished" if self.finished else "to re-test" if self.again else "to run"
 
         def label(self) -> str:
             return self.name

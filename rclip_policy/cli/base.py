@@ -291,8 +291,11 @@ def run_units_cli(units: Sequence[Any], run: Callable[[Callable[[Any, Any], None
     Ctrl-C say what is kept and exit 130."""
     import datetime  # noqa: PLC0415
 
-    done = sum(u.done() for u in units)
-    retests = {u.run_ids for u in units if u.retest()}  # trained earlier, owing only re-tests (sweep --eval-shift)
+    from rclip_policy.pipeline.ray_units import FINISHED, RETEST  # noqa: PLC0415 - no Ray: names only
+
+    statuses = [u.status() for u in units]  # each unit's files read once
+    done = statuses.count(FINISHED)
+    retests = {u.run_ids for u, s in zip(units, statuses) if s == RETEST}  # trained earlier, owing re-tests only
     again = f", {len(retests)} trained earlier to re-test" if retests else ""
     console.print(f"{len(units)} unit(s): {done} finished earlier (reused){again}, "
                   f"{len(units) - done - len(retests)} to run", highlight=False)

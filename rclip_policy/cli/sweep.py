@@ -102,12 +102,11 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
         _fail(str(err))
     except MissingWeightsError as err:
         _fail(str(err), 1)
-    finished = [u.done() for u in units]
     if dry_run:
-        rows = [(u.label(), "finished" if f else "to re-test" if u.retest() else "to run", ", ".join(u.run_ids))
-                for u, f in zip(units, finished)]
+        statuses = [u.status() for u in units]
+        rows = [(u.label(), s, ", ".join(u.run_ids)) for u, s in zip(units, statuses)]
         print_listing(listing(("unit", "status", "run ids"), rows, names=(0, 2)))
-        console.print(_estimate_line(units, finished, options), highlight=False)
+        console.print(_estimate_line(units, statuses, options), highlight=False)
         return
     result = run_units_cli(units, lambda on_done: sweep.run_sweep(units, options, on_done),
                            log_units=not options.progress)
@@ -128,18 +127,19 @@ def _run_sweep(points: Sequence[Any], options: Any, dry_run: bool) -> None:
         fail_units(result.failures, len(units), Path(outs[0]) / "sweep-failures.log")
 
 
-def _estimate_line(units: Sequence[Any], finished: Sequence[bool], options: Any) -> str:
+def _estimate_line(units: Sequence[Any], statuses: Sequence[str], options: Any) -> str:
     """The dry run's cost line: the units to run, estimated from this grid's finished units (their records'
     ``timings.total``, medians per encoder and tasks), and divided over the local workers."""
     import os  # noqa: PLC0415
 
     from rclip_policy.eval.records import read_record, record_path  # noqa: PLC0415
+    from rclip_policy.pipeline.ray_units import FINISHED, TO_RUN  # noqa: PLC0415
     from rclip_policy.pipeline.sweep import estimate_sweep  # noqa: PLC0415
 
-    todo = [u for u, f in zip(units, finished) if not f]
-    train = [u for u in todo if not u.trained()]  # a re-test only evaluates: the records' training times do not fit
+    todo = [u for u, s in zip(units, statuses) if s != FINISHED]
+    train = [u for u, s in zip(units, statuses) if s == TO_RUN]  # a re-test only evaluates: no training time fits
     done = [(u, [read_record(record_path(u.records_dir(), rid)) for rid in u.run_ids])
-            for u in units if u.trained()]
+            for u, s in zip(units, statuses) if s != TO_RUN]
     head = f"{len(todo)} of {len(units)} unit(s) to run"
     if len(train) < len(todo):
         head += f" ({len(todo) - len(train)} of them trained earlier, to re-test only: not in the estimate)"

@@ -27,8 +27,8 @@ from rclip_policy.common.rows import policy_row
 from rclip_policy.common.provenance import git_commit, machine_facts  # git_commit re-exported: records have always offered it
 from rclip_policy.eval.evaluations import evaluation_files, merge_evaluations
 
-__all__ = ["RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record", "finished",
-           "write_bundle", "read_bundle", "restore_bundle", "load_records", "with_evaluations", "run_id", "config_hash", "record_path", "is_done",
+__all__ = ["RECORD_NAME", "BUNDLE_NAME", "BUNDLE_SUFFIX", "RecordError", "RunRecord", "write_record", "read_record",
+           "finished", "write_bundle", "read_bundle", "restore_bundle", "load_records", "with_evaluations", "run_id", "config_hash", "record_path", "is_done",
            "collect_versions", "git_commit"]
 
 RECORD_NAME = "record.json"

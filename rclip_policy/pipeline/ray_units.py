@@ -35,11 +35,14 @@ from tqdm.auto import tqdm
 from rclip_policy.common.io import atomic_write_text
 from rclip_policy.eval.records import RunRecord, is_done, read_record, record_path
 
-__all__ = ["RayUnit", "SweepOptions", "UnitFailure", "SweepResult", "run_units", "thread_env",
+__all__ = ["RayUnit", "FINISHED", "RETEST", "TO_RUN", "SweepOptions", "UnitFailure", "SweepResult", "run_units", "thread_env",
            "write_failures"]
 
 _SOURCE_ROOT = Path(__file__).resolve().parents[2]  # the folder holding this rclip_policy package
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+FINISHED, RETEST, TO_RUN = "finished", "to re-test", "to run"  # RayUnit.status(), as the dry run lists them
 
 
 @dataclass(frozen=True)
@@ -67,14 +70,25 @@ class RayUnit:
         """Whether all the unit's records exist (and are valid)."""
         return all(is_done(self.records_dir(), rid) for rid in self.run_ids)
 
+    def owes(self) -> bool:
+        """Whether a unit whose records exist still owes files beside them (here never; a sweep unit's shifted
+        re-tests override this)."""
+        return False
+
+    def status(self) -> str:
+        """``FINISHED``, ``RETEST`` (records exist, something it owes does not: it runs without training again) or
+        ``TO_RUN``; reads the unit's files once (callers that need it twice keep the answer)."""
+        if not self.trained():
+            return TO_RUN
+        return RETEST if self.owes() else FINISHED
+
     def done(self) -> bool:
-        """Whether nothing of the unit is left to run: here its records exist (a kind of unit that owes more than
-        its records, e.g. a sweep unit's shifted re-tests, says so by overriding this)."""
-        return self.trained()
+        """Whether nothing of the unit is left to run."""
+        return self.status() == FINISHED
 
     def retest(self) -> bool:
-        """Whether the unit's records exist but something it owes does not (it runs without training again)."""
-        return not self.done() and self.trained()
+        """Whether the unit's records exist but something it owes does not."""
+        return self.status() == RETEST
 
 
 @dataclass(frozen=True)
@@ -175,12 +189,13 @@ def _finished(units: Sequence[RayUnit], result: SweepResult) -> list[RayUnit]:
     """Read the finished units' records into ``result``; returns the others."""
     todo = []
     for u in units:
-        if u.done():
+        status = u.status()
+        if status == FINISHED:
             result.records |= {rid: read_record(record_path(u.records_dir(), rid)) for rid in u.run_ids}
             result.reused |= set(u.run_ids)
         else:
             todo.append(u)
-            if u.retest():
+            if status == RETEST:
                 result.retested |= set(u.run_ids)
     return todo
 

@@ -49,10 +49,10 @@ class SweepUnit(RayUnit):
     run_ids: tuple[str, ...]
     points: tuple[str, ...] = ("",)
 
-    def done(self) -> bool:
-        """Its records exist, and so do the shifted re-tests it owes (``--eval-shift``): a finished sweep rerun with
-        shifts added re-tests its saved policies instead of skipping every unit."""
-        return self.trained() and all(finished(p) is not None for p in owed_shift_files(self.config, self.run_ids))
+    def owes(self) -> bool:
+        """Whether a shifted re-test it owes (``--eval-shift``) is missing: a finished sweep rerun with shifts added
+        re-tests its saved policies instead of skipping every unit."""
+        return any(finished(p) is None for p in owed_shift_files(self.config, self.run_ids))
 
     def label(self) -> str:
         """e.g. ``clip open_microwave s0 (mount_shift=0.1)``."""
